@@ -15,7 +15,8 @@ Closed form, with theta_i = q_i + offset_i and c23 = cos(theta2 + theta3):
 from __future__ import annotations
 
 import math
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 

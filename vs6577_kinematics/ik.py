@@ -22,9 +22,10 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -106,20 +107,19 @@ def _rows_checked(T: Any) -> list[list[float]]:
             if not math.isfinite(v):
                 raise PoseError("T: transform contains NaN or Inf")
     (r00, r01, r02, _), (r10, r11, r12, _), (r20, r21, r22, _), last = rows
-    c0 = (r00, r10, r20)
-    c1 = (r01, r11, r21)
-    c2 = (r02, r12, r22)
-
-    def dot(a: Sequence[float], b: Sequence[float]) -> float:
-        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
+    # Column dot products, written out: this runs on every scalar IK call.
     err = max(
-        abs(dot(c0, c0) - 1.0), abs(dot(c1, c1) - 1.0), abs(dot(c2, c2) - 1.0), abs(dot(c0, c1)), abs(dot(c0, c2)), abs(dot(c1, c2))
+        abs(r00 * r00 + r10 * r10 + r20 * r20 - 1.0),
+        abs(r01 * r01 + r11 * r11 + r21 * r21 - 1.0),
+        abs(r02 * r02 + r12 * r12 + r22 * r22 - 1.0),
+        abs(r00 * r01 + r10 * r11 + r20 * r21),
+        abs(r00 * r02 + r10 * r12 + r20 * r22),
+        abs(r01 * r02 + r11 * r12 + r21 * r22),
     )
     if err > ORTHO_TOL or last != [0.0, 0.0, 0.0, 1.0]:
         check_transform(np.asarray(rows))  # raises with the precise reason
-    # Orthonormal columns: det is +1 or -1; c0 x c1 must equal c2.
-    if (c0[1] * c1[2] - c0[2] * c1[1]) * c2[0] + (c0[2] * c1[0] - c0[0] * c1[2]) * c2[1] + (c0[0] * c1[1] - c0[1] * c1[0]) * c2[2] < 0:
+    # Orthonormal columns: det is +1 or -1; (c0 x c1) . c2 tells which.
+    if (r10 * r21 - r20 * r11) * r02 + (r20 * r01 - r00 * r21) * r12 + (r00 * r11 - r10 * r01) * r22 < 0:
         raise PoseError("T: rotation has determinant -1 (a reflection, not a rotation)")
     return rows
 
@@ -146,6 +146,7 @@ def _branches_rows(rows: list[list[float]], g: _Geo, hint: Sequence[float] | Non
     (r00, _, r02, px), (r10, _, r12, py), (r20, _, r22, pz) = rows[0], rows[1], rows[2]
     off = g.off
     pi = math.pi
+    wrap = math.remainder  # C builtin: x wrapped to [-pi, pi] with one call
     wx = px - g.d6 * r02
     wy = py - g.d6 * r12
     wz = pz - g.d6 * r22
@@ -179,7 +180,7 @@ def _branches_rows(rows: list[list[float]], g: _Geo, hint: Sequence[float] | Non
         v2 = s1 * r02 - c1 * r12
         sq = math.sqrt(1.0 - D * D)
         atan_xy = math.atan2(Y, X)
-        q1 = _wrap(t1 - off[0])
+        q1 = wrap(t1 - off[0], TWO_PI)
         for el in (0, 1):
             sp = sq if el == 0 else -sq  # sin(theta3 + phi)
             t3 = math.atan2(sp, D) - g.phi
@@ -192,8 +193,8 @@ def _branches_rows(rows: list[list[float]], g: _Geo, hint: Sequence[float] | Non
             m20 = -s23 * u0 - c23 * r20
             m22 = -s23 * u2 - c23 * r22
             s5 = math.hypot(m02, v2)
-            q2 = _wrap(t2 - off[1])
-            q3 = _wrap(t3 - off[2])
+            q2 = wrap(t2 - off[1], TWO_PI)
+            q3 = wrap(t3 - off[2], TWO_PI)
             if s5 < WRIST_EPS:
                 # Only theta4 + theta6 (theta6 - theta4 at theta5 = pi) is defined.
                 t5 = 0.0 if m22 > 0 else pi
@@ -201,7 +202,7 @@ def _branches_rows(rows: list[list[float]], g: _Geo, hint: Sequence[float] | Non
                     t4 = off[3]
                 elif t5 == 0.0:
                     sigma_prev = hint[3] + off[3] + hint[5] + off[5]
-                    t4 = hint[3] + off[3] + 0.5 * _wrap(math.atan2(v0, m00) - sigma_prev)
+                    t4 = hint[3] + off[3] + 0.5 * wrap(math.atan2(v0, m00) - sigma_prev, TWO_PI)
                 else:
                     t4 = hint[3] + off[3]
                 c4, s4, c5 = math.cos(t4), math.sin(t4), (1.0 if t5 == 0.0 else -1.0)
@@ -213,8 +214,8 @@ def _branches_rows(rows: list[list[float]], g: _Geo, hint: Sequence[float] | Non
             t6 = math.atan2(c4 * v0 - s4 * m00, c5 * (c4 * m00 + s4 * v0) + s5 * m20)
             # The flipped wrist is (theta4 + pi, -theta5, theta6 + pi).
             b = sh * 4 + el * 2
-            out[b] = (q1, q2, q3, _wrap(t4 - off[3]), _wrap(t5 - off[4]), _wrap(t6 - off[5]))
-            out[b + 1] = (q1, q2, q3, _wrap(t4 + pi - off[3]), _wrap(-t5 - off[4]), _wrap(t6 + pi - off[5]))
+            out[b] = (q1, q2, q3, wrap(t4 - off[3], TWO_PI), wrap(t5 - off[4], TWO_PI), wrap(t6 - off[5], TWO_PI))
+            out[b + 1] = (q1, q2, q3, wrap(t4 + pi - off[3], TWO_PI), wrap(-t5 - off[4], TWO_PI), wrap(t6 + pi - off[5], TWO_PI))
     return out
 
 

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import math
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from .ik import TWO_PI, _branches_rows, _rows_checked, geometry, inverse_batch
 from .model import VS6577, RobotModel
-from .pose import as_joint_vector, check_transform
+from .pose import PoseError, as_joint_vector, check_transform
 
 LIMIT_TOL = 1e-12
 
@@ -89,12 +90,23 @@ def solve_nearest(
         return x, y, z, w[j] * dx * dx + w[j + 1] * dy * dy + w[j + 2] * dz * dz
 
     def _fit_slow(x: float, k: int) -> float | None:
+        lo, hi = lower[k], upper[k]
+        if hi - lo < TWO_PI:
+            # A range narrower than a turn holds at most one copy: the one above lo.
+            y = lo + (x - lo) % TWO_PI
+            if y <= hi + LIMIT_TOL:
+                return min(y, hi)
+            if x - hi <= LIMIT_TOL and lo - x <= LIMIT_TOL:  # on the bound within tolerance
+                return min(max(x, lo), hi)
+            blocked.append((k, x))
+            return None
         y = _nearest_copy(x, ref[k], lower[k], upper[k])
         if y is None:
             blocked.append((k, x))  # formatted only if no branch fits
         return y
 
     best: tuple[float, ...] | None = None
+    best_cost = math.inf
     best_key: tuple[float, ...] = (math.inf,)
     reachable = False
     sols = _branches_rows(rows, g, hint)
@@ -113,7 +125,11 @@ def solve_nearest(
             if wrist is None:
                 continue
             cost = arm[3] + wrist[3]
-            key = (cost,) if q_prev is not None else (float(pair & 1), float(pair >> 1), cost)
+            if q_prev is not None:
+                if cost < best_cost:
+                    best_cost, best = cost, (arm[0], arm[1], arm[2], wrist[0], wrist[1], wrist[2])
+                continue
+            key = (float(pair & 1), float(pair >> 1), cost)  # elbow up, then front shoulder, then near home
             if key < best_key:
                 best_key, best = key, (arm[0], arm[1], arm[2], wrist[0], wrist[1], wrist[2])
     if best is None:
@@ -144,9 +160,12 @@ def solve_path(
     singular sets and every joint step is below ``max_step`` (rad); otherwise
     the samples are solved one by one, which is exact but slower.
     """
-    Ta = check_transform(T)
+    Ta = np.asarray(T, dtype=float)
     if Ta.ndim == 2:
         Ta = Ta[None]
+    if Ta.ndim != 3 or Ta.shape[1:] != (4, 4) or Ta.shape[0] == 0:
+        check_transform(Ta)  # raises with the shape; inverse_batch validates the values
+        raise PoseError(f"T: expected a non-empty (N, 4, 4) pose sequence, got shape {Ta.shape}")
     first = solve_nearest(Ta[0], q_start, weights, model)
     fast = _path_by_branch(Ta, first, model, max_step)
     if fast is not None:
@@ -171,7 +190,10 @@ def _path_by_branch(Ta: np.ndarray, first: np.ndarray, model: RobotModel, max_st
     path = sols[:, b]
     if np.any(np.isnan(path)):
         return None
-    path = np.unwrap(path, axis=0)
+    steps = np.diff(path, axis=0)
+    wrapped = np.abs(steps) > math.pi
+    if np.any(wrapped):  # a principal value crossed +-pi: undo the 2 pi jumps
+        path = path[0] + np.concatenate([np.zeros((1, 6)), np.cumsum(steps - TWO_PI * np.round(steps / TWO_PI), axis=0)])
     path += np.round((first - path[0]) / TWO_PI) * TWO_PI
     lower, upper = model.limits_array()
     if np.any(path < lower - LIMIT_TOL) or np.any(path > upper + LIMIT_TOL):

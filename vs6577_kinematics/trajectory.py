@@ -165,7 +165,7 @@ def generate(prof: ExperimentProfile | str = "short", model: RobotModel = VS6577
     t1 = prof.transition_s
     t2 = t1 + prof.circle_s
     t_end = t2 + prof.return_s
-    n = int(round(t_end * prof.rate_hz)) + 1
+    n = round(t_end * prof.rate_hz) + 1
     t = np.arange(n) / prof.rate_hz
     phase = np.where(t < t1, 0, np.where(t < t2, 1, 2)).astype(np.int8)
     i1 = int(np.searchsorted(t, t1))

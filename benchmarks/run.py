@@ -1,0 +1,94 @@
+"""Benchmarks: print one JSON record per line, {"name", "value", "unit", ...}.
+
+    .venv/bin/python benchmarks/run.py            # everything
+    .venv/bin/python benchmarks/run.py kinematics # one group
+
+Timing, not asserting: numbers go to the README with this command beside them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+import vs6577_kinematics as kin
+
+
+def emit(name: str, value: float, unit: str, **extra: object) -> None:
+    print(json.dumps({"name": name, "value": round(value, 4), "unit": unit, **extra}), flush=True)
+
+
+def per_call_us(fn: Callable[[int], object], n_inputs: int, reps: int = 20, inner: int = 200) -> tuple[float, float]:
+    """Median and p90 per-call time (us) over ``reps`` rounds of ``inner`` calls on varying inputs."""
+    rounds = []
+    for r in range(reps):
+        t0 = time.perf_counter()
+        for i in range(inner):
+            fn((r * inner + i) % n_inputs)
+        rounds.append((time.perf_counter() - t0) / inner * 1e6)
+    rounds.sort()
+    return statistics.median(rounds), rounds[int(0.9 * (len(rounds) - 1))]
+
+
+def best_rate(fn: Callable[[], object], n: int, repeat: int = 5) -> float:
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return n / best
+
+
+def kinematics() -> None:
+    rng = np.random.default_rng(7)
+    lo, hi = kin.VS6577.limits_array()
+    Q = rng.uniform(lo, hi, (1000, 6))
+    T = kin.forward_batch(Q)
+    Tl = list(T)
+    Ql = [q.tolist() for q in Q]
+    prev = [q.tolist() for q in np.clip(Q + rng.normal(0, 0.01, Q.shape), lo, hi)]
+
+    med, p90 = per_call_us(lambda i: kin.forward(Ql[i]), len(Ql))
+    emit("fk_single", med, "us/pose", p90=round(p90, 3), note="median; pure Python, list input, returns a 4x4 ndarray")
+    med, p90 = per_call_us(lambda i: kin.branches(Tl[i]), len(Tl))
+    emit("ik_single_all_branches", med, "us/pose", p90=round(p90, 3), note="all 8 branches, validated input")
+    med, p90 = per_call_us(lambda i: kin.solve_nearest(Tl[i], prev[i]), len(Tl))
+    emit("ik_single_solve_nearest", med, "us/pose", p90=round(p90, 3), note="all branches + 2pi copies + nearest selection")
+    med, p90 = per_call_us(lambda i: kin.inverse(Tl[i]), len(Tl), reps=10, inner=100)
+    emit("ik_single_inverse_all_copies", med, "us/pose", p90=round(p90, 3), note="every in-limit solution with J4/J6 copies, deduplicated")
+
+    n = 1_000_000
+    Qb = rng.uniform(lo, hi, (n, 6))
+    emit("fk_batch", best_rate(lambda: kin.forward_batch(Qb), n), "poses/s", n=n)
+    Tb = kin.forward_batch(Qb)
+    emit("ik_batch", best_rate(lambda: kin.inverse_batch(Tb), n), "poses/s", n=n, note="all 8 branches, validated input")
+
+    prof = kin.profile("paper")
+    t0 = time.perf_counter()
+    traj = kin.generate(prof)
+    emit("paper_trajectory_generate_and_ik", time.perf_counter() - t0, "s", samples=len(traj), rate_hz=prof.rate_hz)
+
+
+GROUPS: dict[str, Callable[[], None]] = {"kinematics": kinematics}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("groups", nargs="*", choices=[*sorted(GROUPS), []], help="groups to run (default: all)")
+    args = ap.parse_args(argv)
+    emit("machine", float(__import__("os").cpu_count() or 0), "cpus", python=platform.python_version(), numpy=np.__version__)
+    for name in args.groups or list(GROUPS):
+        GROUPS[name]()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

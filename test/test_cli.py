@@ -1,0 +1,33 @@
+"""The `vs6577` command line, as installed."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from conftest import REPO
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "vs6577_eval.cli", *args], capture_output=True, text=True, cwd=REPO, timeout=120)
+
+
+def test_trajectory_summary_short():
+    proc = _run("trajectory", "--profile", "short", "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    assert "within joint limits: True" in out
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["samples"] == 30 * 1024 + 1
+    assert summary["fk_error_m"] < 1e-12
+    for phase in ("transition", "circle", "return"):
+        assert phase in out
+
+
+def test_bad_arguments_are_explained():
+    proc = _run("trajectory", "--rate", "-5")
+    assert proc.returncode == 2
+    assert "rate_hz must be in [1, 10000]" in proc.stderr
+    proc = _run("trajectory", "--profile", "nope")
+    assert proc.returncode == 2 and "invalid choice" in proc.stderr

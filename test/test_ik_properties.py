@@ -1,0 +1,57 @@
+"""Property-based round trips (hypothesis)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import vs6577_kinematics as kin
+
+LO, HI = kin.VS6577.limits_array()
+
+joints = st.tuples(*[st.floats(min_value=float(lo), max_value=float(hi), allow_nan=False) for lo, hi in zip(LO, HI)]).map(np.array)
+
+
+@settings(max_examples=400, deadline=None)
+@given(joints)
+def test_every_solution_round_trips_and_source_is_found(q):
+    T = kin.forward(q)
+    sols = kin.inverse(T)
+    assert len(sols) >= 1
+    for s in sols:
+        Ts = kin.forward(s)
+        assert np.abs(Ts[:3, 3] - T[:3, 3]).max() <= 1e-9
+        assert float(kin.rotation_angle(Ts, T)) <= 1e-9
+        assert kin.VS6577.within_limits(s)
+    # the pose fixes the source up to the wrist's conditioning (eps / |sin q5|)
+    tol = 1e-9 + 1e-13 / max(abs(math.sin(q[4])), 1e-300)
+    if abs(math.sin(q[4])) > 1e-12:
+        assert np.abs(sols - q).max(axis=1).min() <= tol
+
+
+@settings(max_examples=300, deadline=None)
+@given(joints, st.lists(st.floats(-0.01, 0.01), min_size=6, max_size=6))
+def test_solve_nearest_follows_a_small_step(q, dq):
+    # From q, a pose a small joint step away is solved back to that step.
+    q2 = np.clip(q + np.array(dq), LO, HI)
+    if abs(math.sin(q2[4])) < 0.05 or kin.singularity(q2).elbow < 0.05 or kin.singularity(q2).shoulder_m < 0.05:
+        return  # near singular sets "nearest" may legitimately be another branch
+    got = kin.solve_nearest(kin.forward(q2), q)
+    np.testing.assert_allclose(got, q2, atol=1e-8)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.floats(-math.pi, math.pi),
+    st.floats(-math.pi / 2 + 1e-3, math.pi / 2 - 1e-3),
+    st.floats(-math.pi, math.pi),
+)
+def test_rpy_and_quaternion_round_trip(r, p, y):
+    R = kin.rpy_to_matrix((r, p, y))
+    np.testing.assert_allclose(kin.rpy_to_matrix(kin.matrix_to_rpy(R)), R, atol=1e-12)
+    qt = kin.matrix_to_quaternion(R)
+    assert abs(np.linalg.norm(qt) - 1) < 1e-12 and qt[3] >= 0
+    np.testing.assert_allclose(kin.quaternion_to_matrix(qt), R, atol=1e-12)

@@ -1,0 +1,74 @@
+"""The `vs6577` command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+import vs6577_kinematics as kin
+
+
+def _trajectory_summary(args: argparse.Namespace) -> int:
+    prof = kin.profile(args.profile, step=args.step, rate_hz=args.rate)
+    t0 = time.perf_counter()
+    traj = kin.generate(prof)
+    elapsed = time.perf_counter() - t0
+    q = traj.q
+    dt = 1.0 / prof.rate_hz
+    vel = np.abs(np.diff(q, axis=0)) / dt
+    back = kin.forward_batch(q)
+    fk_err = float(np.abs(back[:, :3, 3] - traj.positions).max())
+    rows = []
+    for i, name in enumerate(kin.PHASES):
+        m = traj.phase == i
+        start, end = traj.windows[name]
+        rows.append((name, start, end, int(m.sum())))
+    print(f"profile {prof.name}: {len(traj)} samples at {prof.rate_hz:g} Hz, {prof.duration_s:.3f} s"
+          f"{' (step reference)' if prof.step else ''}; generated and solved in {elapsed:.3f} s")
+    print(f"{'phase':<11} {'start s':>9} {'end s':>9} {'samples':>8}")
+    for name, start, end, n in rows:
+        print(f"{name:<11} {start:9.3f} {end:9.3f} {n:8d}")
+    print("joint  min deg   max deg   peak |dq/dt| deg/s")
+    for j in range(6):
+        print(f"J{j + 1}   {math.degrees(q[:, j].min()):8.2f}  {math.degrees(q[:, j].max()):8.2f}  {math.degrees(vel[:, j].max()):10.3f}")
+    print(f"within joint limits: {kin.VS6577.within_limits(q.min(axis=0)) and kin.VS6577.within_limits(q.max(axis=0))}")
+    if not prof.step:
+        print(f"max |FK(q) - reference| = {fk_err:.3e} m")
+    if args.json:
+        print(json.dumps({"profile": prof.name, "samples": len(traj), "seconds": elapsed, "fk_error_m": fk_err}))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="vs6577", description="Denso VS-6577 kinematics, experiment and analysis")
+    sub = p.add_subparsers(dest="command", required=True)
+    for name, help_text in (
+        ("trajectory", "generate the experiment's reference and joint path and print a summary"),
+        ("experiment", "run the paper's experiment (currently: the offline trajectory + IK summary)"),
+    ):
+        sp = sub.add_parser(name, help=help_text)
+        sp.add_argument("--profile", default="short", choices=sorted(kin.PROFILES), help="timing profile (default: short)")
+        sp.add_argument("--rate", type=float, default=1024.0, help="sampling rate in Hz (default 1024)")
+        sp.add_argument("--step", action="store_true", help="paper-style step reference in the point-to-point phases")
+        sp.add_argument("--json", action="store_true", help="also print a JSON line")
+        sp.set_defaults(func=_trajectory_summary)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (ValueError, kin.NoSolutionError) as exc:
+        print(f"vs6577: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

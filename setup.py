@@ -9,7 +9,7 @@ PACKAGE = "vs6577"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=["vs6577_kinematics", "vs6577_driver", "vs6577_eval"],
+    packages=["vs6577_kinematics", "vs6577_kinematics.nodes", "vs6577_driver", "vs6577_eval"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -29,6 +29,11 @@ setup(
     entry_points={
         "console_scripts": [
             "vs6577 = vs6577_eval.cli:main",
+            "trajectory_publisher = vs6577_kinematics.nodes.trajectory_publisher:main",
+            "ik_solver = vs6577_kinematics.nodes.ik_solver:main",
+            "fk_publisher = vs6577_kinematics.nodes.fk_publisher:main",
+            "driver = vs6577_driver.node:main",
+            "rmse_evaluator = vs6577_eval.evaluator_node:main",
         ],
     },
 )

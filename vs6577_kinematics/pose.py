@@ -160,3 +160,40 @@ def rotation_angle(Ra: Any, Rb: Any) -> np.ndarray:
     D = np.swapaxes(A, -1, -2) @ B
     v = np.stack([D[..., 2, 1] - D[..., 1, 2], D[..., 0, 2] - D[..., 2, 0], D[..., 1, 0] - D[..., 0, 1]], axis=-1)
     return np.arctan2(np.linalg.norm(v, axis=-1), tr - 1.0)
+
+
+def quaternion_of_flat(m: Sequence[float]) -> tuple[float, float, float, float]:
+    """(x, y, z, w), w >= 0, of a row-major rotation given as a flat 4x4 or 3x3 list; pure Python.
+
+    The nodes call this once per message, where numpy's per-call overhead
+    (~100 us for one matrix) would cost more than the arithmetic.
+    """
+    if len(m) == 16:
+        m00, m01, m02, m10, m11, m12, m20, m21, m22 = m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]
+    else:
+        m00, m01, m02, m10, m11, m12, m20, m21, m22 = m[:9]
+    tr = m00 + m11 + m22
+    if tr > 0.0:
+        s = 0.5 / math.sqrt(tr + 1.0)
+        q = ((m21 - m12) * s, (m02 - m20) * s, (m10 - m01) * s, 0.25 / s)
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        q = (0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s)
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        q = ((m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        q = ((m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s)
+    return q if q[3] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
+
+
+def rows_of_pose(position: Sequence[float], quat: Sequence[float]) -> list[list[float]]:
+    """4x4 transform as nested lists from a position and a *unit* quaternion (x, y, z, w); pure Python."""
+    x, y, z, w = quat
+    return [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w), float(position[0])],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w), float(position[1])],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y), float(position[2])],
+        [0.0, 0.0, 0.0, 1.0],
+    ]

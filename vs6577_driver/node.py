@@ -1,0 +1,185 @@
+"""driver: runs the arm (mode sim: simulated servos) from joint_command and publishes joint_states.
+
+Topics
+  joint_command  sensor_msgs/JointState  (in) joint_1..joint_6 in any order, rad
+  joint_states   sensor_msgs/JointState  (out) position + velocity at rate_hz, stamped
+                                          with the servo cycle's time on this node's clock
+  diagnostics    diagnostic_msgs/DiagnosticArray  state, refusals by reason
+Services (std_srvs/Trigger)
+  enable   accept commands (holds first: the set-point is the present position)
+  disable  ignore commands and hold position
+  stop     e-stop: velocity to zero at once, disabled until enable
+Safety: a command with unknown or missing joints, NaN or outside the joint limits
+is refused; motion never exceeds the velocity and acceleration limits, so a command
+that jumps is approached smoothly; with no command for watchdog_s the arm holds.
+Starts disabled unless start_enabled is true.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import yaml
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+import vs6577_kinematics as kin
+from vs6577_driver.servo import ServoConfigError, ServoModel, ServoParams
+from vs6577_kinematics.nodes.fk_publisher import joints_by_name
+from vs6577_kinematics.rosutil import JOINT_NAMES, STREAM_QOS, Diagnostics, Param, ParameterError, declare, run_node
+
+PARAMS = (
+    Param("mode", "sim", "sim: simulated servos (serial: b-CAP controller, not in this build)", choices=("sim",)),
+    Param("rate_hz", 1024.0, "servo cycle and joint_states rate (Hz)", 10.0, 4000.0),
+    Param("start_enabled", False, "accept commands from the start (else call the enable service)"),
+    Param("watchdog_s", 0.5, "hold position when no command arrived for this long (s)", 0.01, 60.0),
+    Param("initial_joints", list(kin.VS6577.home), "where the simulated arm starts (rad)"),
+    Param("servo_config", "", "YAML file with servo parameters (keys of ServoParams); '' = the parameters below"),
+    Param("natural_hz", 4.0, "servo position-loop bandwidth (Hz)", 0.1, 200.0),
+    Param("damping", 1.0, "servo damping ratio", 0.1, 10.0),
+    Param("dead_time_s", 0.0, "command dead time (s)", 0.0, 1.0),
+    Param("backlash_rad", 0.0, "gear backlash (rad)", 0.0, 0.1),
+    Param("encoder_counts", 0, "encoder counts per joint revolution (0 = no quantisation)", 0, 2**31 - 1),
+    Param("noise_rad", 0.0, "std of measurement noise (rad)", 0.0, 0.1),
+    Param("seed", 0, "noise seed", 0, 2**31 - 1),
+)
+
+SERVO_KEYS = ("natural_hz", "damping", "dead_time_s", "backlash_rad", "encoder_counts", "noise_rad", "seed")
+
+
+def servo_params_from(cfg: dict) -> ServoParams:
+    if cfg.get("servo_config"):
+        path = Path(cfg["servo_config"])
+        try:
+            data = yaml.safe_load(path.read_text()) or {}
+        except OSError as exc:
+            raise ParameterError(f"servo_config {path}: {exc.strerror}") from None
+        data = data.get("servo", data)
+        return ServoParams.from_dict(data)
+    return ServoParams(**{k: cfg[k] for k in SERVO_KEYS})
+
+
+class Driver(Node):
+    def __init__(self) -> None:
+        super().__init__("driver")
+        self.cfg = declare(self, PARAMS)
+        q0 = [float(v) for v in self.cfg["initial_joints"]]
+        if len(q0) != 6 or not kin.VS6577.within_limits(q0):
+            raise ParameterError(f"initial_joints must be 6 joint angles (rad) within the joint limits, got {q0}")
+        try:
+            self.servo = ServoModel(servo_params_from(self.cfg), 1.0 / self.cfg["rate_hz"], q0)
+        except ServoConfigError as exc:
+            raise ParameterError(str(exc)) from None
+        self.lower, self.upper = kin.VS6577.lower, kin.VS6577.upper
+        self.diag = Diagnostics(self, "driver")
+        self.enabled = bool(self.cfg["start_enabled"])
+        self.estopped = False
+        self.command = self.servo.target
+        self.last_command_ns: int | None = None
+        self.watchdog_tripped = False
+        self.pub = self.create_publisher(JointState, "joint_states", STREAM_QOS)
+        self.create_subscription(JointState, "joint_command", self._on_command, STREAM_QOS)
+        self.create_service(Trigger, "enable", self._srv_enable)
+        self.create_service(Trigger, "disable", self._srv_disable)
+        self.create_service(Trigger, "stop", self._srv_stop)
+        self.period_ns = round(1e9 / self.cfg["rate_hz"])
+        self.t0_ns = self.get_clock().now().nanoseconds
+        self.cycles = 0
+        self.msg = JointState()
+        self.msg.name = list(JOINT_NAMES)
+        self.timer = self.create_timer(min(0.001, 1.0 / self.cfg["rate_hz"]), self._tick)
+        self._update_diag()
+        self.get_logger().info(f"mode sim at {self.cfg['rate_hz']:g} Hz; {'enabled' if self.enabled else 'disabled: call the enable service'}")
+
+    # -- commands -----------------------------------------------------------
+    def _on_command(self, msg: JointState) -> None:
+        q, why = joints_by_name(msg)
+        if q is None:
+            self.diag.refuse("malformed", why)
+            return
+        for j, v in enumerate(q):
+            if not (self.lower[j] - 1e-9 <= v <= self.upper[j] + 1e-9):
+                lo, hi = kin.VS6577.lower[j], kin.VS6577.upper[j]
+                self.diag.refuse("limits", f"joint_{j + 1} = {v:.4f} rad outside [{lo:.4f}, {hi:.4f}]")
+                return
+        if not self.enabled:
+            self.diag.refuse("disabled", "command while disabled (call the enable service)")
+            return
+        self.command = [min(max(v, lo), hi) for v, lo, hi in zip(q, self.lower, self.upper)]
+        self.last_command_ns = self.get_clock().now().nanoseconds
+        if self.watchdog_tripped:
+            self.watchdog_tripped = False
+            self.get_logger().info("commands resumed")
+            self._update_diag()
+
+    # -- services -------------------------------------------------------------
+    def _srv_enable(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        self.command = self.servo.motor[:]  # hold here until the first command
+        self.enabled = True
+        self.estopped = False
+        self.last_command_ns = None
+        self.diag.clear_error()
+        res.success, res.message = True, "enabled"
+        self._update_diag()
+        return res
+
+    def _srv_disable(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        self.enabled = False
+        self.command = self.servo.motor[:]
+        res.success, res.message = True, "disabled: holding position"
+        self._update_diag()
+        return res
+
+    def _srv_stop(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        self.servo.halt()
+        self.command = self.servo.motor[:]
+        self.enabled = False
+        self.estopped = True
+        self.diag.error("e-stop: halted; call enable to resume")
+        res.success, res.message = True, "stopped"
+        self._update_diag()
+        return res
+
+    # -- servo cycle ------------------------------------------------------------
+    def _tick(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        due = (now - self.t0_ns) // self.period_ns
+        if due - self.cycles > 2048:  # far behind (suspended process): resynchronise, do not fast-forward
+            self.diag.refuse("overrun", f"{due - self.cycles} servo cycles late; skipped")
+            self.cycles = due - 1
+        if (
+            self.enabled
+            and self.last_command_ns is not None
+            and not self.watchdog_tripped
+            and now - self.last_command_ns > self.cfg["watchdog_s"] * 1e9
+        ):
+            self.watchdog_tripped = True
+            self.command = self.servo.motor[:]
+            self.diag.refuse("watchdog", f"no command for {self.cfg['watchdog_s']:g} s: holding position")
+            self._update_diag()
+        msg = self.msg
+        while self.cycles < due:
+            self.cycles += 1
+            self.servo.step(self.command)
+            stamp = self.t0_ns + self.cycles * self.period_ns
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            msg.position = self.servo.measured()
+            msg.velocity = self.servo.vel[:]
+            self.pub.publish(msg)
+
+    def _update_diag(self) -> None:
+        v = self.diag.values
+        v["mode"] = "sim"
+        v["enabled"] = str(self.enabled)
+        v["estop"] = str(self.estopped)
+        v["watchdog_tripped"] = str(self.watchdog_tripped)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(Driver, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

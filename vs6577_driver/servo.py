@@ -1,0 +1,182 @@
+"""Simulated joint servos: what the controller's position loop does to a command stream.
+
+Per joint: a second-order position loop (natural frequency, damping) whose
+acceleration and velocity are clipped to the joint's limits, an optional
+command dead time, gear backlash between motor and link, encoder
+quantisation and seeded measurement noise. The loop is stepped at a fixed
+period; the same ``step`` code serves the driver node and the offline
+pipeline, so both give the same numbers for the same command sequence.
+
+Qualitatively this gives what the paper reports on the real arm: a lag that
+grows with speed on the circle (a type-1 loop follows a ramp 2*zeta/wn
+behind) and large transients when the command steps.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from vs6577_kinematics.model import VS6577, RobotModel
+
+
+class ServoConfigError(ValueError):
+    """A servo parameter outside what is allowed."""
+
+
+@dataclass(frozen=True)
+class ServoParams:
+    """Servo model parameters. Angles rad, times s."""
+
+    natural_hz: float = 4.0  # position-loop bandwidth; the circle lag is 2*zeta/(2 pi natural_hz)
+    damping: float = 1.0
+    dead_time_s: float = 0.0
+    backlash_rad: float = 0.0
+    encoder_counts: int = 0  # counts per revolution at the joint; 0 = no quantisation
+    noise_rad: float = 0.0  # std of Gaussian measurement noise
+    seed: int = 0
+    velocity_limit: tuple[float, ...] = field(default_factory=lambda: VS6577.velocity)
+    acceleration_limit: tuple[float, ...] = field(default_factory=lambda: VS6577.acceleration)
+
+    def __post_init__(self) -> None:
+        _check_range("natural_hz", self.natural_hz, 0.1, 200.0)
+        _check_range("damping", self.damping, 0.1, 10.0)
+        _check_range("dead_time_s", self.dead_time_s, 0.0, 1.0)
+        _check_range("backlash_rad", self.backlash_rad, 0.0, 0.1)
+        _check_range("noise_rad", self.noise_rad, 0.0, 0.1)
+        if not (isinstance(self.encoder_counts, int) and 0 <= self.encoder_counts <= 1 << 31):
+            raise ServoConfigError(f"encoder_counts must be an integer in [0, 2^31] (0 = off), got {self.encoder_counts!r}")
+        for name in ("velocity_limit", "acceleration_limit"):
+            v = getattr(self, name)
+            if len(v) != 6 or not all(math.isfinite(x) and x > 0 for x in v):
+                raise ServoConfigError(f"{name} needs 6 positive finite values (rad/s or rad/s^2), got {v!r}")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], model: RobotModel = VS6577) -> ServoParams:
+        """From a YAML mapping; unknown keys are refused so a typo cannot pass silently."""
+        allowed = {f.name for f in fields(cls)}
+        unknown = set(data) - allowed
+        if unknown:
+            raise ServoConfigError(f"unknown servo parameter(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
+        kw = dict(data)
+        kw.setdefault("velocity_limit", model.velocity)
+        kw.setdefault("acceleration_limit", model.acceleration)
+        kw["velocity_limit"] = tuple(float(x) for x in kw["velocity_limit"])
+        kw["acceleration_limit"] = tuple(float(x) for x in kw["acceleration_limit"])
+        return cls(**kw)
+
+
+def _check_range(name: str, value: float, lo: float, hi: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
+        raise ServoConfigError(f"{name} must be in [{lo:g}, {hi:g}], got {value!r}")
+
+
+class ServoModel:
+    """Six simulated joint servos stepped at a fixed period ``dt``."""
+
+    def __init__(self, params: ServoParams, dt: float, q0: Sequence[float]) -> None:
+        if not (math.isfinite(dt) and 1e-5 <= dt <= 0.1):
+            raise ServoConfigError(f"servo period dt must be in [1e-5, 0.1] s, got {dt!r}")
+        self.p = params
+        self.dt = dt
+        wn = 2.0 * math.pi * params.natural_hz
+        self._kp = wn * wn
+        self._kd = 2.0 * params.damping * wn
+        self._vmax = params.velocity_limit
+        self._amax = params.acceleration_limit
+        self._delay = round(params.dead_time_s / dt)
+        self._q_step = (2.0 * math.pi / params.encoder_counts) if params.encoder_counts else 0.0
+        self._half_play = 0.5 * params.backlash_rad
+        self._rng = random.Random(params.seed)
+        self.reset(q0)
+
+    def reset(self, q0: Sequence[float]) -> None:
+        """Put motors and links at q0, at rest, with the command held there."""
+        q = [float(x) for x in q0]
+        if len(q) != 6 or not all(math.isfinite(x) for x in q):
+            raise ServoConfigError(f"servo reset needs 6 finite joint values, got {q0!r}")
+        self.motor = q[:]
+        self.link = q[:]
+        self.vel = [0.0] * 6
+        self.acc = [0.0] * 6
+        self._pipe: deque[list[float]] = deque([q[:] for _ in range(self._delay)])
+        self._target = q[:]
+
+    @property
+    def target(self) -> list[float]:
+        return self._target[:]
+
+    def halt(self) -> None:
+        """Stop at once (e-stop): velocity zero, command and pipeline held at the present position."""
+        self.vel = [0.0] * 6
+        self.acc = [0.0] * 6
+        here = self.motor[:]
+        self._pipe = deque([here[:] for _ in range(self._delay)])
+        self._target = here
+
+    def step(self, command: Sequence[float]) -> None:
+        """Advance one period with ``command`` as the position set-point."""
+        if self._delay:
+            self._pipe.append([float(c) for c in command])
+            target = self._pipe.popleft()
+        else:
+            target = command
+        self._target = list(target)
+        dt = self.dt
+        kp, kd = self._kp, self._kd
+        motor, vel, acc, link = self.motor, self.vel, self.acc, self.link
+        hp = self._half_play
+        for j in range(6):
+            a = kp * (target[j] - motor[j]) - kd * vel[j]
+            am = self._amax[j]
+            if a > am:
+                a = am
+            elif a < -am:
+                a = -am
+            v = vel[j] + a * dt
+            vm = self._vmax[j]
+            if v > vm:
+                v = vm
+                a = (v - vel[j]) / dt
+            elif v < -vm:
+                v = -vm
+                a = (v - vel[j]) / dt
+            vel[j] = v
+            acc[j] = a
+            m = motor[j] + v * dt
+            motor[j] = m
+            if hp:
+                # The link sits anywhere within the play around the motor; it moves only when pushed.
+                if link[j] < m - hp:
+                    link[j] = m - hp
+                elif link[j] > m + hp:
+                    link[j] = m + hp
+            else:
+                link[j] = m
+
+    def measured(self) -> list[float]:
+        """What the encoders report: link position with noise, then quantised."""
+        out = self.link[:]
+        if self.p.noise_rad:
+            g = self._rng.gauss
+            s = self.p.noise_rad
+            out = [x + g(0.0, s) for x in out]
+        if self._q_step:
+            st = self._q_step
+            out = [round(x / st) * st for x in out]
+        return out
+
+
+def simulate(params: ServoParams, dt: float, commands: Sequence[Sequence[float]], q0: Sequence[float]) -> tuple[list, list]:
+    """Offline: step through a command sequence; returns (measured positions, velocities) per step."""
+    servo = ServoModel(params, dt, q0)
+    pos, vel = [], []
+    for c in commands:
+        servo.step(c)
+        pos.append(servo.measured())
+        vel.append(servo.vel[:])
+    return pos, vel

@@ -1,0 +1,139 @@
+"""rosbag2 bags via rosbags: a recorder for serialized messages, and a reader into Tracks."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rosbags.rosbag2 import Reader, Writer
+from rosbags.rosbag2.enums import StoragePlugin
+from rosbags.typesys import Stores, get_typestore
+
+from . import cdr
+from .metrics import Track
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+# topic (relative) -> message type, for the experiment's topics (DESIGN section 4)
+TOPIC_TYPES = {
+    "reference_pose": "geometry_msgs/msg/PoseStamped",
+    "fk_pose": "geometry_msgs/msg/PoseStamped",
+    "joint_command": "sensor_msgs/msg/JointState",
+    "joint_states": "sensor_msgs/msg/JointState",
+    "trajectory_phase": "std_msgs/msg/String",
+    "trajectory_windows": "std_msgs/msg/String",
+    "tracking_error": "geometry_msgs/msg/Vector3Stamped",
+    "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+
+
+class BagRecorder:
+    """Write already-serialized CDR messages to a rosbag2 bag (MCAP by default, metadata v9)."""
+
+    def __init__(self, path: Path, storage: str = "mcap") -> None:
+        plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}.get(storage)
+        if plugin is None:
+            raise ValueError(f"storage must be 'mcap' or 'sqlite3', got {storage!r}")
+        if path.exists():
+            raise FileExistsError(f"bag {path} already exists; choose a new bag_path")
+        self.path = path
+        self.writer = Writer(path, version=9, storage_plugin=plugin)
+        self.writer.open()
+        self.connections: dict[str, Any] = {}
+        self.counts: dict[str, int] = {}
+        self.closed = False
+
+    def add_topic(self, topic: str, msgtype: str) -> None:
+        if topic not in self.connections:
+            self.connections[topic] = self.writer.add_connection(topic, msgtype, typestore=TYPESTORE)
+            self.counts[topic] = 0
+
+    def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
+        self.writer.write(self.connections[topic], timestamp_ns, data)
+        self.counts[topic] += 1
+
+    def set_custom(self, key: str, value: Any) -> None:
+        self.writer.set_custom_data(key, value if isinstance(value, str) else json.dumps(value))
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self.writer.close()
+
+
+@dataclass
+class BagData:
+    """The experiment's topics from one bag, as stamped tracks."""
+
+    reference: Track
+    output: Track
+    command: Track | None
+    joints: Track | None
+    windows_ns: dict[str, tuple[int, int]]
+    counts: dict[str, int]
+    custom: dict[str, str] = field(default_factory=dict)
+    phases: list[tuple[int, str]] = field(default_factory=list)
+
+
+def _topic(conns: Iterable[Any], name: str) -> Any | None:
+    want = "/" + name.strip("/")
+    for c in conns:
+        if c.topic == want or c.topic.endswith(want):
+            return c
+    return None
+
+
+def read_bag(path: Path, topics: dict[str, str] | None = None) -> BagData:
+    """Read reference_pose, fk_pose, joint_command, joint_states and the phase windows."""
+    names = {"reference": "reference_pose", "output": "fk_pose", "command": "joint_command", "joints": "joint_states"}
+    names.update(topics or {})
+    with Reader(path) as reader:
+        conns = list(reader.connections)
+        ref_c = _topic(conns, names["reference"])
+        out_c = _topic(conns, names["output"])
+        if ref_c is None or out_c is None:
+            have = sorted(c.topic for c in conns)
+            missing = [n for n, c in ((names["reference"], ref_c), (names["output"], out_c)) if c is None]
+            raise ValueError(f"bag {path} lacks topic(s) {missing}; it has {have}")
+        cmd_c = _topic(conns, names["command"])
+        js_c = _topic(conns, names["joints"])
+        win_c = _topic(conns, "trajectory_windows")
+        ph_c = _topic(conns, "trajectory_phase")
+        wanted = [c for c in (ref_c, out_c, cmd_c, js_c, win_c, ph_c) if c is not None]
+        buckets: dict[int, list] = {c.id: [] for c in wanted}
+        for conn, _t, raw in reader.messages(connections=wanted):
+            buckets[conn.id].append((_t, raw))
+        custom = dict(getattr(reader, "custom_data", {}) or {})
+        counts = {c.topic: c.msgcount for c in conns}
+
+    def poses(c: Any) -> Track:
+        rows = [cdr.pose_stamped(raw) for _, raw in buckets[c.id]]
+        return Track.of([r[0] for r in rows], np.array([r[1] for r in rows]).reshape(-1, 7))
+
+    def joints(c: Any | None) -> Track | None:
+        if c is None or not buckets[c.id]:
+            return None
+        rows = [cdr.joint_state(raw) for _, raw in buckets[c.id]]
+        return Track.of([r[0] for r in rows], np.array([r[2][:6] for r in rows]).reshape(-1, 6))
+
+    windows: dict[str, tuple[int, int]] = {}
+    if "vs6577_windows" in custom:
+        windows = {k: (int(a), int(b)) for k, (a, b) in json.loads(custom["vs6577_windows"])["windows_ns"].items()}
+    elif win_c is not None and buckets[win_c.id]:
+        info = json.loads(cdr.string(buckets[win_c.id][-1][1]))
+        windows = {k: (int(a), int(b)) for k, (a, b) in info["windows_ns"].items()}
+    phases = [(t, cdr.string(raw)) for t, raw in buckets[ph_c.id]] if ph_c is not None else []
+    return BagData(
+        reference=poses(ref_c),
+        output=poses(out_c),
+        command=joints(cmd_c),
+        joints=joints(js_c),
+        windows_ns=windows,
+        counts=counts,
+        custom=custom,
+        phases=phases,
+    )

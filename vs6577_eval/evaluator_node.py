@@ -1,0 +1,233 @@
+"""rmse_evaluator: tracking error online, and everything recorded to a rosbag2 bag.
+
+Topics (in): reference_pose, fk_pose (geometry_msgs/PoseStamped), joint_command,
+  joint_states (sensor_msgs/JointState), trajectory_phase, trajectory_windows
+  (std_msgs/String), diagnostics (diagnostic_msgs/DiagnosticArray)
+Topics (out): tracking_error (geometry_msgs/Vector3Stamped): fk_pose - reference at the
+  fk_pose stamp (reference interpolated, never extrapolated), metres, the fk_pose stamp
+On shutdown (Ctrl-C, SIGTERM or end of run) writes report.json and report.md to
+report_dir and closes the bag (MCAP, metadata v9) so that it stays readable. The phase
+windows go into the bag's custom data (key vs6577_windows) and into report.json.
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, Vector3Stamped
+from rclpy.node import Node
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from vs6577_eval import cdr, metrics, report
+from vs6577_eval.bagio import TOPIC_TYPES, BagRecorder
+from vs6577_kinematics.rosutil import LATCHED_QOS, STREAM_QOS, Param, ParameterError, declare, run_node
+
+PARAMS = (
+    Param("bag_path", "", "bag directory to create ('' = vs6577_<date-time> in report_dir)"),
+    Param("report_dir", ".", "where report.json and report.md go"),
+    Param("storage", "mcap", "bag storage", choices=("mcap", "sqlite3")),
+    Param("record", True, "write the bag (false: report only)"),
+    Param("publish_error", True, "publish tracking_error"),
+)
+
+MSG_CLASSES = {
+    "reference_pose": PoseStamped,
+    "fk_pose": PoseStamped,
+    "joint_command": JointState,
+    "joint_states": JointState,
+    "trajectory_phase": String,
+    "trajectory_windows": String,
+    "diagnostics": DiagnosticArray,
+}
+
+
+class Evaluator(Node):
+    def __init__(self) -> None:
+        super().__init__("rmse_evaluator")
+        self.cfg = declare(self, PARAMS)
+        self.report_dir = Path(self.cfg["report_dir"]).expanduser()
+        try:
+            self.report_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ParameterError(f"report_dir {self.report_dir}: {exc.strerror}") from None
+        bag = self.cfg["bag_path"] or str(self.report_dir / f"vs6577_{datetime.now():%Y%m%d_%H%M%S}")
+        self.bag: BagRecorder | None = None
+        if self.cfg["record"]:
+            try:
+                self.bag = BagRecorder(Path(bag), self.cfg["storage"])
+            except (OSError, ValueError) as exc:
+                raise ParameterError(f"bag_path {bag}: {exc}") from None
+        self.ref_t: list[int] = []
+        self.ref_v: list[tuple[float, ...]] = []
+        self.out_t: list[int] = []
+        self.out_v: list[tuple[float, ...]] = []
+        self.cmd_t: list[int] = []
+        self.cmd_v: list[tuple[float, ...]] = []
+        self.js_t: list[int] = []
+        self.js_v: list[tuple[float, ...]] = []
+        self.windows: dict[str, Any] | None = None
+        self.phase_log: list[tuple[int, str]] = []
+        self.bad: dict[str, int] = {}
+        self.err_pub = self.create_publisher(Vector3Stamped, "tracking_error", STREAM_QOS)
+        self.err_topic = self.err_pub.topic_name
+        if self.bag is not None:
+            self.bag.add_topic(self.err_topic, TOPIC_TYPES["tracking_error"])
+        self.err_msg = Vector3Stamped()
+        self.err_msg.header.frame_id = "base_link"
+        self._subs = []
+        handlers = {
+            "reference_pose": self._on_reference,
+            "fk_pose": self._on_fk,
+            "joint_command": self._on_command,
+            "joint_states": self._on_joint_states,
+            "trajectory_phase": self._on_phase,
+            "trajectory_windows": self._on_windows,
+            "diagnostics": None,
+        }
+        for name, fn in handlers.items():
+            qos = LATCHED_QOS if name in ("trajectory_phase", "trajectory_windows") else STREAM_QOS
+            if name == "diagnostics":
+                qos = 100
+            sub = self.create_subscription(MSG_CLASSES[name], name, self._recorder(name, fn), qos, raw=True)
+            self._subs.append(sub)
+            if self.bag is not None:
+                self.bag.add_topic(sub.topic_name, TOPIC_TYPES[name])
+        self._topic_of = {name: sub.topic_name for name, sub in zip(handlers, self._subs)}
+        self.finished = False
+        self.get_logger().info(f"recording to {self.bag.path if self.bag else '(no bag)'}; report in {self.report_dir}")
+
+    def _recorder(self, name: str, fn: Any) -> Any:
+        def callback(raw: bytes) -> None:
+            now = self.get_clock().now().nanoseconds
+            if self.bag is not None and not self.bag.closed:
+                self.bag.write(self._topic_of[name], now, raw)
+            if fn is not None:
+                try:
+                    fn(raw)
+                except (cdr.CdrError, ValueError, IndexError, KeyError) as exc:
+                    self.bad[name] = self.bad.get(name, 0) + 1
+                    self.get_logger().warning(f"unreadable {name} message: {exc}", throttle_duration_sec=1.0)
+
+        return callback
+
+    def _on_reference(self, raw: bytes) -> None:
+        t, v = cdr.pose_stamped(raw)
+        if self.ref_t and t <= self.ref_t[-1]:
+            # out of order or repeated: keep sorted for the online interpolation
+            i = bisect.bisect_left(self.ref_t, t)
+            if i < len(self.ref_t) and self.ref_t[i] == t:
+                return
+            self.ref_t.insert(i, t)
+            self.ref_v.insert(i, v)
+            return
+        self.ref_t.append(t)
+        self.ref_v.append(v)
+
+    def _on_fk(self, raw: bytes) -> None:
+        t, v = cdr.pose_stamped(raw)
+        self.out_t.append(t)
+        self.out_v.append(v)
+        if not self.cfg["publish_error"]:
+            return
+        i = bisect.bisect_left(self.ref_t, t)
+        if i >= len(self.ref_t) or (i == 0 and self.ref_t[0] != t):
+            return  # outside the reference received so far: no extrapolation
+        t1, v1 = self.ref_t[i], self.ref_v[i]
+        if t1 == t:
+            r = v1
+        else:
+            t0, v0 = self.ref_t[i - 1], self.ref_v[i - 1]
+            w = (t - t0) / (t1 - t0)
+            r = tuple(a + w * (b - a) for a, b in zip(v0[:3], v1[:3]))
+        m = self.err_msg
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(t, 1_000_000_000)
+        m.vector.x, m.vector.y, m.vector.z = v[0] - r[0], v[1] - r[1], v[2] - r[2]
+        self.err_pub.publish(m)
+        if self.bag is not None and not self.bag.closed:
+            self.bag.write(self.err_topic, self.get_clock().now().nanoseconds, serialize_message(m))
+
+    def _on_command(self, raw: bytes) -> None:
+        t, names, pos, _ = cdr.joint_state(raw)
+        if len(pos) == 6:
+            self.cmd_t.append(t)
+            self.cmd_v.append(_ordered(names, pos))
+
+    def _on_joint_states(self, raw: bytes) -> None:
+        t, names, pos, _ = cdr.joint_state(raw)
+        if len(pos) == 6:
+            self.js_t.append(t)
+            self.js_v.append(_ordered(names, pos))
+
+    def _on_phase(self, raw: bytes) -> None:
+        self.phase_log.append((self.get_clock().now().nanoseconds, cdr.string(raw)))
+
+    def _on_windows(self, raw: bytes) -> None:
+        self.windows = json.loads(cdr.string(raw))
+        if self.bag is not None:
+            self.bag.set_custom("vs6577_windows", self.windows)
+
+    def compute_report(self) -> dict[str, Any]:
+        if self.windows is None:
+            raise metrics.MetricsError("no trajectory_windows received: the phase windows are unknown")
+        windows = {k: (int(a), int(b)) for k, (a, b) in self.windows["windows_ns"].items()}
+        ref = metrics.Track.of(self.ref_t, self.ref_v)
+        out = metrics.Track.of(self.out_t, self.out_v)
+        cmd = metrics.Track.of(self.cmd_t, self.cmd_v) if len(self.cmd_t) >= 2 else None
+        js = metrics.Track.of(self.js_t, self.js_v) if self.js_t else None
+        rep = metrics.evaluate(ref, out, windows, cmd, js)
+        rep["counts"] = {
+            "reference_pose": len(self.ref_t),
+            "fk_pose": len(self.out_t),
+            "joint_command": len(self.cmd_t),
+            "joint_states": len(self.js_t),
+        }
+        rep["trajectory"] = {k: v for k, v in self.windows.items() if k != "windows_ns"}
+        if self.bad:
+            rep["unreadable_messages"] = self.bad
+        return rep
+
+    def on_shutdown(self) -> None:
+        """Write the report, then close the bag; the bag is closed even if the report fails."""
+        if self.finished:
+            return
+        self.finished = True
+        t0 = time.perf_counter()
+        try:
+            rep = self.compute_report()
+            if self.bag is not None:
+                rep["bag"] = str(self.bag.path)
+                self.bag.set_custom("vs6577_report", json.dumps({k: rep[k] for k in ("phases", "counts")}))
+            report.write(rep, self.report_dir)
+            self.get_logger().info("report written:\n" + report.table(rep))
+        except metrics.MetricsError as exc:
+            self.get_logger().error(f"no report: {exc}")
+            (self.report_dir / "report_error.txt").write_text(str(exc) + "\n")
+        finally:
+            if self.bag is not None:
+                self.bag.close()
+                self.get_logger().info(f"bag closed: {self.bag.path} ({sum(self.bag.counts.values())} messages) in {time.perf_counter() - t0:.2f} s")
+
+
+def _ordered(names: list[str], pos: tuple[float, ...]) -> tuple[float, ...]:
+    want = ("joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6")
+    if tuple(names) == want:
+        return pos
+    index = {n: i for i, n in enumerate(names)}
+    return tuple(pos[index[n]] for n in want)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(Evaluator, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

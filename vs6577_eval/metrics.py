@@ -1,0 +1,217 @@
+"""Tracking metrics: reference vs output by header stamp, per phase (the paper's Table 2 and more).
+
+Error convention: e = output - reference, in base_link, metres. The reference
+is interpolated linearly at the output's stamps; output samples outside the
+reference's time span are not used (no extrapolation).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+PHASES = ("transition", "circle", "return")
+AXES = ("x", "y", "z", "3d")
+
+
+class MetricsError(ValueError):
+    """Inputs the metrics cannot be computed from (no overlap, empty phase ...)."""
+
+
+@dataclass(frozen=True)
+class Track:
+    """A stamped series: t in ns (N,), values (N, k). Sorted by stamp, duplicates dropped."""
+
+    t: np.ndarray
+    v: np.ndarray
+
+    @classmethod
+    def of(cls, t: Any, v: Any) -> Track:
+        ta = np.asarray(t, dtype=np.int64)
+        va = np.asarray(v, dtype=float)
+        if va.ndim == 1:
+            va = va[:, None]
+        if ta.shape[0] != va.shape[0]:
+            raise MetricsError(f"{ta.shape[0]} stamps but {va.shape[0]} values")
+        order = np.argsort(ta, kind="stable")
+        ta, va = ta[order], va[order]
+        if ta.size > 1:
+            keep = np.concatenate([[True], np.diff(ta) > 0])
+            ta, va = ta[keep], va[keep]
+        return cls(ta, va)
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+
+def interpolate(ref: Track, t: np.ndarray, shift_ns: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Reference values at stamps t - shift (linear), and the mask of stamps inside the reference span."""
+    tq = t.astype(float) - shift_ns
+    t0 = float(ref.t[0])
+    rt = (ref.t - ref.t[0]).astype(float)  # relative: float64 keeps ns resolution this way
+    tq = tq - t0
+    inside = (tq >= rt[0]) & (tq <= rt[-1])
+    out = np.empty((t.shape[0], ref.v.shape[1]))
+    for k in range(ref.v.shape[1]):
+        out[:, k] = np.interp(tq, rt, ref.v[:, k])
+    return out, inside
+
+
+def axis_stats(e: np.ndarray) -> dict[str, Any]:
+    """n, RMSE, max |e|, mean, p95 of |e| per axis and in 3-D for errors e (M, 3)."""
+    n = int(e.shape[0])
+    if n == 0:
+        raise MetricsError("no samples")
+    norm = np.linalg.norm(e, axis=1)
+    cols = [e[:, 0], e[:, 1], e[:, 2]]
+    rmse = [float(np.sqrt(np.mean(c * c))) for c in cols] + [float(np.sqrt(np.mean(norm * norm)))]
+    mx = [float(np.max(np.abs(c))) for c in cols] + [float(norm.max())]
+    mean = [float(np.mean(c)) for c in cols] + [float(norm.mean())]
+    p95 = [float(np.percentile(np.abs(c), 95)) for c in cols] + [float(np.percentile(norm, 95))]
+    return {
+        "n": n,
+        "rmse_m": dict(zip(AXES, rmse)),
+        "max_abs_m": dict(zip(AXES, mx)),
+        "mean_m": dict(zip(AXES, mean)),
+        "p95_m": dict(zip(AXES, p95)),
+    }
+
+
+def estimate_lag(ref: Track, out: Track, max_lag_s: float = 1.0) -> tuple[float, float]:
+    """The delay L (s) for which out(t) best matches ref(t - L): (L, 3-D RMSE there).
+
+    A coarse 2 ms grid on a subsample, then golden-section refinement on all samples.
+    """
+
+    def cost(lag_s: float, stride: int = 1) -> float:
+        tq = out.t[::stride]
+        r, inside = interpolate(ref, tq, lag_s * 1e9)
+        if inside.sum() < 2:
+            return math.inf
+        d = out.v[::stride][inside, :3] - r[inside, :3]
+        return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+
+    stride = max(1, len(out) // 20000)
+    grid = np.arange(-max_lag_s, max_lag_s + 1e-12, 0.002)
+    costs = [cost(float(g), stride) for g in grid]
+    i = int(np.argmin(costs))
+    a, b = float(grid[max(i - 1, 0)]), float(grid[min(i + 1, len(grid) - 1)])
+    g = (math.sqrt(5) - 1) / 2
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = cost(c), cost(d)
+    while b - a > 1e-6:
+        if fc < fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = cost(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = cost(d)
+    lag = 0.5 * (a + b)
+    return lag, cost(lag)
+
+
+def quaternion_angle_deg(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+    """Rotation angle between unit quaternions (N, 4) (x, y, z, w), degrees."""
+    dot = np.abs(np.sum(qa * qb, axis=1)) / (np.linalg.norm(qa, axis=1) * np.linalg.norm(qb, axis=1))
+    return np.degrees(2.0 * np.arccos(np.clip(dot, 0.0, 1.0)))
+
+
+def phase_masks(t: np.ndarray, windows: Mapping[str, tuple[int, int]]) -> dict[str, np.ndarray]:
+    """Stamps in each window [start, end); the last phase also takes its end stamp."""
+    masks = {}
+    last = max(windows, key=lambda k: windows[k][1]) if windows else None
+    for name, (a, b) in windows.items():
+        masks[name] = (t >= a) & ((t <= b) if name == last else (t < b))
+    return masks
+
+
+def evaluate(
+    reference: Track,
+    output: Track,
+    windows: Mapping[str, tuple[int, int]],
+    command: Track | None = None,
+    joints: Track | None = None,
+    estimate_lags: bool = True,
+) -> dict[str, Any]:
+    """The report: per phase and overall. reference/output values are (px, py, pz[, qx, qy, qz, qw])."""
+    if len(reference) < 2:
+        raise MetricsError(f"the reference has {len(reference)} samples; need at least 2")
+    if len(output) == 0:
+        raise MetricsError("the output (fk_pose) has no samples")
+    ref_at, inside = interpolate(reference, output.t)
+    if not inside.any():
+        raise MetricsError(
+            "reference and output do not overlap in time: reference "
+            f"[{reference.t[0]}, {reference.t[-1]}] ns, output [{output.t[0]}, {output.t[-1]}] ns"
+        )
+    t = output.t[inside]
+    e = output.v[inside, :3] - ref_at[inside, :3]
+    has_q = reference.v.shape[1] >= 7 and output.v.shape[1] >= 7
+    ang = None
+    if has_q:
+        ang = quaternion_angle_deg(output.v[inside, 3:7], ref_at[inside, 3:7])
+    joint_err = None
+    joint_t = None
+    if command is not None and joints is not None and len(command) >= 2 and len(joints) > 0:
+        cmd_at, jin = interpolate(command, joints.t)
+        joint_t = joints.t[jin]
+        joint_err = joints.v[jin, :6] - cmd_at[jin, :6]
+
+    def block(mask: np.ndarray, jmask: np.ndarray | None, win: tuple[int, int] | None) -> dict[str, Any]:
+        res = axis_stats(e[mask])
+        if ang is not None:
+            a = ang[mask]
+            res["orientation_deg"] = {"rmse": float(np.sqrt(np.mean(a * a))), "max": float(a.max()), "mean": float(a.mean())}
+        if joint_err is not None and jmask is not None and jmask.any():
+            je = joint_err[jmask]
+            res["joint_rmse_rad"] = [float(v) for v in np.sqrt(np.mean(je * je, axis=0))]
+            res["joint_max_abs_rad"] = [float(v) for v in np.abs(je).max(axis=0)]
+        if estimate_lags and mask.sum() >= 10:
+            sel = output.t[inside][mask]
+            sub = Track(sel, output.v[inside][mask])
+            if win is not None:
+                # the reference around this window only (plus margin for the shift)
+                lo, hi = win[0] - 1_000_000_000, win[1] + 1_000_000_000
+                k = (reference.t >= lo) & (reference.t <= hi)
+                ref_sub = Track(reference.t[k], reference.v[k]) if k.sum() >= 2 else reference
+            else:
+                ref_sub = reference
+            lag, _ = estimate_lag(ref_sub, sub)
+            shifted, ok = interpolate(ref_sub, sub.t, lag * 1e9)
+            comp = axis_stats(sub.v[ok, :3] - shifted[ok, :3])
+            res["lag_s"] = lag
+            res["rmse_compensated_m"] = comp["rmse_m"]
+        return res
+
+    phases: dict[str, Any] = {}
+    masks = phase_masks(t, windows)
+    jmasks = phase_masks(joint_t, windows) if joint_t is not None else {}
+    for name in PHASES:
+        if name not in masks:
+            continue
+        if not masks[name].any():
+            raise MetricsError(f"phase {name!r} has no output samples inside its window {windows[name]}")
+        phases[name] = block(masks[name], jmasks.get(name), windows[name])
+    all_win = (min(w[0] for w in windows.values()), max(w[1] for w in windows.values())) if windows else None
+    overall_mask = np.ones(t.shape[0], dtype=bool)
+    if all_win is not None:
+        overall_mask = (t >= all_win[0]) & (t <= all_win[1])
+    phases["overall"] = block(overall_mask, np.ones(joint_t.shape[0], bool) if joint_t is not None else None, all_win)
+    return {
+        "phases": phases,
+        "samples": {"reference": len(reference), "output": len(output), "associated": int(inside.sum())},
+        "windows_ns": {k: [int(a), int(b)] for k, (a, b) in windows.items()},
+        "error_convention": "output - reference, metres, base_link; reference interpolated at output stamps",
+    }
+
+
+def error_series(reference: Track, output: Track) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps, errors (M, 3)) of the associated samples, for tracking_error and plots."""
+    ref_at, inside = interpolate(reference, output.t)
+    return output.t[inside], output.v[inside, :3] - ref_at[inside, :3]

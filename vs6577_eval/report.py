@@ -1,0 +1,61 @@
+"""Writing the report: report.json (canonical), report.md and the console table."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from .metrics import AXES, PHASES
+
+ORDER = (*PHASES, "overall")
+
+
+def table(report: dict[str, Any]) -> str:
+    """Per phase, per axis RMSE and max |e| in mm: the paper's Table 2, per phase."""
+    head = f"{'phase':<11} {'n':>7} " + " ".join(f"{'RMSE ' + a:>9}" for a in AXES) + " " + " ".join(f"{'max ' + a:>9}" for a in AXES)
+    lines = [head + "   (mm)"]
+    for name in ORDER:
+        ph = report["phases"].get(name)
+        if ph is None:
+            continue
+        r = " ".join(f"{1e3 * ph['rmse_m'][a]:9.4f}" for a in AXES)
+        m = " ".join(f"{1e3 * ph['max_abs_m'][a]:9.3f}" for a in AXES)
+        lines.append(f"{name:<11} {ph['n']:7d} {r} {m}")
+    extra = []
+    for name in ORDER:
+        ph = report["phases"].get(name)
+        if ph and "lag_s" in ph:
+            extra.append(f"{name}: lag {1e3 * ph['lag_s']:.1f} ms, RMSE 3d after compensating {1e3 * ph['rmse_compensated_m']['3d']:.4f} mm")
+    return "\n".join(lines + extra)
+
+
+def markdown(report: dict[str, Any], title: str = "vs6577 tracking report") -> str:
+    out = [f"# {title}", "", "Error = output (FK of joint_states) − reference, base_link, millimetres.", ""]
+    out.append("| phase | n | " + " | ".join(f"RMSE {a}" for a in AXES) + " | " + " | ".join(f"max {a}" for a in AXES) + " | lag ms | RMSE 3d lag-comp. | orient. RMSE ° |")
+    out.append("|---" * (2 + 2 * len(AXES) + 3) + "|")
+    for name in ORDER:
+        ph = report["phases"].get(name)
+        if ph is None:
+            continue
+        cells = [name, str(ph["n"])]
+        cells += [f"{1e3 * ph['rmse_m'][a]:.4f}" for a in AXES]
+        cells += [f"{1e3 * ph['max_abs_m'][a]:.3f}" for a in AXES]
+        cells.append(f"{1e3 * ph['lag_s']:.1f}" if "lag_s" in ph else "")
+        cells.append(f"{1e3 * ph['rmse_compensated_m']['3d']:.4f}" if "rmse_compensated_m" in ph else "")
+        cells.append(f"{ph['orientation_deg']['rmse']:.4f}" if "orientation_deg" in ph else "")
+        out.append("| " + " | ".join(cells) + " |")
+    jr = report["phases"].get("overall", {}).get("joint_rmse_rad")
+    if jr:
+        out += ["", "Joint tracking RMSE (joint_states − joint_command), degrees: " + ", ".join(f"J{i + 1} {v * 57.29577951308232:.4f}" for i, v in enumerate(jr))]
+    if "counts" in report:
+        out += ["", "Messages: " + ", ".join(f"`{k}` {v}" for k, v in sorted(report["counts"].items()))]
+    return "\n".join(out) + "\n"
+
+
+def write(report: dict[str, Any], out_dir: Path) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir / "report.json.tmp"
+    tmp.write_text(json.dumps(report, indent=2, sort_keys=True))
+    tmp.replace(out_dir / "report.json")  # never leave a half-written report
+    (out_dir / "report.md").write_text(markdown(report))

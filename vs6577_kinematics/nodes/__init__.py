@@ -1,0 +1,1 @@
+"""rclpy nodes around the kinematics core (each module has a main())."""

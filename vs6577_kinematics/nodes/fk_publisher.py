@@ -1,0 +1,79 @@
+"""fk_publisher: joint_states -> fk_pose, the TCP pose of the measured joints.
+
+Topics
+  joint_states  sensor_msgs/JointState      (in) joint_1..joint_6 in any order, rad
+  fk_pose       geometry_msgs/PoseStamped   (out) base_link, the joint state's own stamp
+  diagnostics   diagnostic_msgs/DiagnosticArray  refusals (missing/unknown joints, NaN)
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+import vs6577_kinematics as kin
+from vs6577_kinematics.fk import _forward_flat
+from vs6577_kinematics.pose import quaternion_of_flat
+from vs6577_kinematics.rosutil import JOINT_NAMES, STREAM_QOS, Diagnostics, Param, declare, run_node
+
+PARAMS = (Param("frame_id", "base_link", "frame_id of the published poses"),)
+
+
+def joints_by_name(msg: JointState) -> tuple[list[float] | None, str]:
+    """The six positions in joint_1..joint_6 order, or None and why not."""
+    names = list(msg.name)
+    pos = list(msg.position)
+    if len(pos) != len(names):
+        return None, f"{len(names)} names but {len(pos)} positions"
+    if names == list(JOINT_NAMES):
+        out = pos
+    else:
+        unknown = sorted(set(names) - set(JOINT_NAMES))
+        missing = sorted(set(JOINT_NAMES) - set(names))
+        if unknown or missing or len(names) != 6:
+            return None, f"joint names must be exactly {list(JOINT_NAMES)}; unknown {unknown}, missing {missing}"
+        index = {n: i for i, n in enumerate(names)}
+        out = [pos[index[n]] for n in JOINT_NAMES]
+    if not all(math.isfinite(v) for v in out):
+        return None, "positions contain NaN/Inf"
+    return out, ""
+
+
+class FkPublisher(Node):
+    def __init__(self) -> None:
+        super().__init__("fk_publisher")
+        self.cfg = declare(self, PARAMS)
+        self.diag = Diagnostics(self, "fk")
+        self.pub = self.create_publisher(PoseStamped, "fk_pose", STREAM_QOS)
+        self.create_subscription(JointState, "joint_states", self._on_joints, STREAM_QOS)
+        self.out = PoseStamped()
+        self.out.header.frame_id = self.cfg["frame_id"]
+
+    def _on_joints(self, msg: JointState) -> None:
+        q, why = joints_by_name(msg)
+        if q is None:
+            self.diag.refuse("joints", why)
+            return
+        m = _forward_flat(q, kin.VS6577)
+        if kin.VS6577.has_tool:
+            m = (np.array(m).reshape(4, 4) @ kin.VS6577.tool).ravel().tolist()
+        out = self.out
+        out.header.stamp = msg.header.stamp
+        pos = out.pose.position
+        pos.x, pos.y, pos.z = m[3], m[7], m[11]
+        ori = out.pose.orientation
+        ori.x, ori.y, ori.z, ori.w = quaternion_of_flat(m)
+        self.pub.publish(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(FkPublisher, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

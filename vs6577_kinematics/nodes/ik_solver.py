@@ -1,0 +1,91 @@
+"""ik_solver: reference_pose -> joint_command with the continuity-aware analytic IK.
+
+Topics
+  reference_pose  geometry_msgs/PoseStamped  (in)
+  joint_command   sensor_msgs/JointState     (out) joint_1..joint_6, rad, the reference's stamp
+  diagnostics     diagnostic_msgs/DiagnosticArray  refusals by reason, once a second
+A pose that is NaN, not a unit quaternion, in another frame, unreachable, or whose
+solution would jump more than max_step_rad from the previous command publishes
+nothing for that sample; it is counted, logged and reported, and the node goes on.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+import vs6577_kinematics as kin
+from vs6577_kinematics.pose import rows_of_pose
+from vs6577_kinematics.rosutil import JOINT_NAMES, STREAM_QOS, Diagnostics, Param, ParameterError, declare, run_node
+
+PARAMS = (
+    Param("max_step_rad", 0.5, "largest joint change allowed between consecutive commands (rad); 0 = no limit", 0.0, 7.0),
+    Param("quaternion_tolerance", 1e-3, "allowed | |q| - 1 | of the reference orientation", 1e-9, 0.1),
+    Param("frame_id", "base_link", "frame the reference must be in ('' accepts any)"),
+    Param("seed_joints", list(kin.VS6577.home), "configuration the first solution is chosen near (rad)"),
+)
+
+
+class IkSolver(Node):
+    def __init__(self) -> None:
+        super().__init__("ik_solver")
+        self.cfg = declare(self, PARAMS)
+        seed = [float(v) for v in self.cfg["seed_joints"]]
+        if len(seed) != 6 or not kin.VS6577.within_limits(seed):
+            raise ParameterError(f"seed_joints must be 6 joint angles (rad) within the joint limits, got {seed}")
+        self.q_prev = seed
+        self.diag = Diagnostics(self, "ik")
+        self.pub = self.create_publisher(JointState, "joint_command", STREAM_QOS)
+        self.create_subscription(PoseStamped, "reference_pose", self._on_pose, STREAM_QOS)
+        self.out = JointState()
+        self.out.name = list(JOINT_NAMES)
+        self.solved = 0
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        p, o = msg.pose.position, msg.pose.orientation
+        vals = (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
+        if not all(math.isfinite(v) for v in vals):
+            self.diag.refuse("nan", f"pose at stamp {msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d} has NaN/Inf")
+            return
+        if self.cfg["frame_id"] and msg.header.frame_id != self.cfg["frame_id"]:
+            self.diag.refuse("frame", f"pose is in frame {msg.header.frame_id!r}; expected {self.cfg['frame_id']!r}")
+            return
+        norm = math.sqrt(o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w)
+        if abs(norm - 1.0) > self.cfg["quaternion_tolerance"]:
+            self.diag.refuse("quaternion", f"orientation |q| = {norm:.6g}; must be 1 +- {self.cfg['quaternion_tolerance']:g}")
+            return
+        T = rows_of_pose((p.x, p.y, p.z), (o.x / norm, o.y / norm, o.z / norm, o.w / norm))
+        try:
+            q = kin.solve_nearest(T, self.q_prev)
+        except kin.NoSolutionError as exc:
+            self.diag.refuse("unreachable", f"({p.x:.4f}, {p.y:.4f}, {p.z:.4f}): {exc}")
+            return
+        ql = q.tolist()
+        limit = self.cfg["max_step_rad"]
+        if limit > 0.0:
+            steps = [abs(a - b) for a, b in zip(ql, self.q_prev)]
+            jump = max(steps)
+            if jump > limit:
+                j = steps.index(jump)
+                self.diag.refuse("jump", f"solution would move joint {j + 1} by {math.degrees(jump):.2f} deg > max_step_rad {limit:g} rad")
+                return
+        self.q_prev = ql
+        out = self.out
+        out.header.stamp = msg.header.stamp
+        out.header.frame_id = ""
+        out.position = self.q_prev
+        self.pub.publish(out)
+        self.solved += 1
+        self.diag.values["solved"] = str(self.solved)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(IkSolver, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,157 @@
+"""trajectory_publisher: publishes the experiment's reference pose at the trajectory rate.
+
+Topics
+  reference_pose      geometry_msgs/PoseStamped   one message per sample (1024 Hz default),
+                                                  stamped t0 + i / rate_hz on this node's clock
+  trajectory_phase    std_msgs/String (latched)   "transition", "circle", "return", then "done"
+  trajectory_windows  std_msgs/String (latched)   JSON: each phase's [start, end] stamp (ns), rate, profile
+Services
+  start               std_srvs/Trigger            start the trajectory (when autostart is false)
+Parameters: see PARAMS below (`--ros-args -p name:=value` or a --params-file).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+import vs6577_kinematics as kin
+from vs6577_kinematics.rosutil import LATCHED_QOS, STREAM_QOS, Param, ParameterError, declare, run_node
+
+PARAMS = (
+    Param("profile", "short", "timing profile", choices=tuple(sorted(kin.PROFILES))),
+    Param("rate_hz", 1024.0, "sampling rate of the reference (Hz)", 1.0, 10000.0),
+    Param("transition_s", 0.0, "transition duration (s); 0 keeps the profile's", 0.0, 3600.0),
+    Param("circle_s", 0.0, "circle duration (s); 0 keeps the profile's", 0.0, 3600.0),
+    Param("return_s", 0.0, "return duration (s); 0 keeps the profile's", 0.0, 3600.0),
+    Param("radius_m", 0.05, "circle radius (m)", 0.001, 0.5),
+    Param("step", False, "paper-style step reference in the point-to-point phases"),
+    Param("circle_law", "trapezoid", "time law on the circle", choices=("trapezoid", "quintic", "constant")),
+    Param("frame_id", "base_link", "frame of the reference poses"),
+    Param("autostart", True, "start by itself once wait_for_subscribers have matched (else call the start service)"),
+    Param("wait_for_subscribers", 1, "subscribers reference_pose must have before an autostart", 0, 100),
+    Param("start_delay_s", 0.5, "pause after the subscribers matched, so discovery settles before sample 0", 0.0, 60.0),
+    Param("exit_when_done", False, "shut the node down after the last sample"),
+)
+
+
+class TrajectoryPublisher(Node):
+    def __init__(self) -> None:
+        super().__init__("trajectory_publisher")
+        self.cfg = declare(self, PARAMS)
+        overrides = {k: self.cfg[k] for k in ("transition_s", "circle_s", "return_s") if self.cfg[k] > 0.0}
+        try:
+            prof = kin.profile(
+                self.cfg["profile"],
+                rate_hz=self.cfg["rate_hz"],
+                radius_m=self.cfg["radius_m"],
+                step=self.cfg["step"],
+                circle_law=self.cfg["circle_law"],
+                **overrides,
+            )
+            self.traj = kin.generate(prof)
+        except (kin.ProfileError, kin.NoSolutionError) as exc:
+            raise ParameterError(str(exc)) from None
+        quat = kin.matrix_to_quaternion(self.traj.poses)
+        self._pos = self.traj.positions.tolist()
+        self._quat = quat.tolist()
+        self._period_ns = 1e9 / prof.rate_hz
+        self.pub = self.create_publisher(PoseStamped, "reference_pose", STREAM_QOS)
+        self.phase_pub = self.create_publisher(String, "trajectory_phase", LATCHED_QOS)
+        self.windows_pub = self.create_publisher(String, "trajectory_windows", LATCHED_QOS)
+        self.create_service(Trigger, "start", self._on_start)
+        self.t0_ns: int | None = None
+        self.next_index = 0
+        self.phase = -1
+        self.finished = False
+        self.done = False
+        self._matched_at: int | None = None
+        self.timer = self.create_timer(0.001, self._tick)
+        self.get_logger().info(
+            f"profile {prof.name}: {len(self.traj)} samples at {prof.rate_hz:g} Hz over {prof.duration_s:.3f} s; "
+            + ("waiting for the start service" if not self.cfg["autostart"] else f"autostart after {self.cfg['wait_for_subscribers']} subscriber(s)")
+        )
+
+    def _on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self.t0_ns is not None:
+            response.success = False
+            response.message = "already started"
+            return response
+        self._begin()
+        response.success = True
+        response.message = f"started: {len(self.traj)} samples"
+        return response
+
+    def _begin(self) -> None:
+        # Sample 0 goes out one period from now, so every stamp is in the future of its publication.
+        self.t0_ns = self.get_clock().now().nanoseconds + int(self._period_ns)
+        windows = {
+            name: [self.t0_ns + round(a * 1e9), self.t0_ns + round(b * 1e9)] for name, (a, b) in self.traj.windows.items()
+        }
+        p = self.traj.profile
+        self.windows_pub.publish(
+            String(
+                data=json.dumps(
+                    {
+                        "t0_ns": self.t0_ns,
+                        "rate_hz": p.rate_hz,
+                        "samples": len(self.traj),
+                        "windows_ns": windows,
+                        "profile": {"name": p.name, "step": p.step, "transition_s": p.transition_s, "circle_s": p.circle_s, "return_s": p.return_s},
+                    }
+                )
+            )
+        )
+
+    def _tick(self) -> None:
+        if self.done:
+            return
+        now = self.get_clock().now().nanoseconds
+        if self.t0_ns is None:
+            if not self.cfg["autostart"]:
+                return
+            if self.pub.get_subscription_count() < self.cfg["wait_for_subscribers"]:
+                return
+            if self._matched_at is None:
+                self._matched_at = now
+            if now - self._matched_at < self.cfg["start_delay_s"] * 1e9:
+                return
+            self._begin()
+            return
+        due = min(len(self.traj), int((now - self.t0_ns) / self._period_ns) + 1)
+        msg = PoseStamped()
+        msg.header.frame_id = self.cfg["frame_id"]
+        phases = self.traj.phase
+        while self.next_index < due:
+            i = self.next_index
+            if phases[i] != self.phase:
+                self.phase = int(phases[i])
+                self.phase_pub.publish(String(data=kin.PHASES[self.phase]))
+            stamp = self.t0_ns + round(i * self._period_ns)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            p = self._pos[i]
+            q = self._quat[i]
+            pose = msg.pose
+            pose.position.x, pose.position.y, pose.position.z = p
+            pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = q
+            self.pub.publish(msg)
+            self.next_index += 1
+        if self.next_index >= len(self.traj):
+            self.phase_pub.publish(String(data="done"))
+            self.get_logger().info(f"trajectory done: {len(self.traj)} samples published")
+            self.timer.cancel()
+            self.finished = True
+            self.done = bool(self.cfg["exit_when_done"])  # run_node exits when set
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(TrajectoryPublisher, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

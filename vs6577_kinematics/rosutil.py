@@ -1,0 +1,245 @@
+"""Shared rclpy plumbing for the vs6577 nodes: QoS, validated parameters, executor, main().
+
+Only node modules import this (it imports rclpy); the kinematics core does not.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+# Reliable, keep-last 2048: two seconds of a 1024 Hz stream may queue while a
+# subscriber is busy (start-up, a bag flush) before anything is dropped.
+STREAM_DEPTH = 2048
+STREAM_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH)
+# Latched: a late subscriber still gets the current phase / phase windows.
+LATCHED_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+JOINT_NAMES = ("joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6")
+
+
+class ParameterError(ValueError):
+    """A parameter value outside what is allowed (the message says what is)."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """A declared parameter: default, description, and what values are allowed."""
+
+    name: str
+    default: Any
+    description: str
+    lo: float | None = None
+    hi: float | None = None
+    choices: Sequence[str] | None = None
+
+    def allowed(self) -> str:
+        if self.choices is not None:
+            return f"one of {list(self.choices)}"
+        if self.lo is not None and self.hi is not None:
+            return f"in [{self.lo:g}, {self.hi:g}]"
+        return "any value"
+
+    def check(self, value: Any) -> str | None:
+        """None when value is allowed, else the reason."""
+        if isinstance(self.default, bool):
+            return None if isinstance(value, bool) else f"{self.name} must be true or false, got {value!r}"
+        if isinstance(self.default, (int, float)) and not isinstance(value, bool):
+            if not isinstance(value, (int, float)):
+                return f"{self.name} must be a number {self.allowed()}, got {value!r}"
+            if self.lo is not None and not (self.lo <= value <= (self.hi if self.hi is not None else value)):
+                return f"{self.name}={value!r} is out of range: allowed {self.allowed()}"
+            if value != value:  # NaN
+                return f"{self.name} must not be NaN"
+        if self.choices is not None and value not in self.choices:
+            return f"{self.name}={value!r} is not allowed: choose {self.allowed()}"
+        return None
+
+
+def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
+    """Declare parameters with descriptors and ranges; refuse bad values with the allowed range.
+
+    Values come from the defaults, a --params-file or -p overrides. Later
+    set_parameters calls are checked the same way and refused with a reason.
+    """
+    by_name = {p.name: p for p in params}
+    values: dict[str, Any] = {}
+    for p in params:
+        desc = ParameterDescriptor(description=f"{p.description} (allowed: {p.allowed()})")
+        if p.lo is not None and p.hi is not None:
+            if isinstance(p.default, int) and not isinstance(p.default, bool):
+                desc.integer_range = [IntegerRange(from_value=int(p.lo), to_value=int(p.hi), step=0)]
+            elif isinstance(p.default, float):
+                desc.floating_point_range = [FloatingPointRange(from_value=float(p.lo), to_value=float(p.hi), step=0.0)]
+        try:
+            value = node.declare_parameter(p.name, p.default, desc).value
+        except Exception as exc:  # rclpy raises several types for a bad override
+            raise ParameterError(f"parameter {p.name}: {exc}; allowed {p.allowed()}") from None
+        if isinstance(p.default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        reason = p.check(value)
+        if reason:
+            raise ParameterError(reason)
+        values[p.name] = value
+
+    def on_set(changes: list) -> SetParametersResult:
+        for c in changes:
+            spec = by_name.get(c.name)
+            if spec is None:
+                continue
+            reason = spec.check(c.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(on_set)
+    return values
+
+
+def make_executor() -> Any:
+    """The executor named by VS6577_EXECUTOR: 'events' (default), 'single' or 'multi'.
+
+    rclpy's EventsExecutor (C++, rclpy.experimental) is the default: with the
+    SingleThreadedExecutor the nodes cannot keep up with 1024 Hz on two cores
+    (queues grew to 2 s); see the README's pipeline benchmark.
+    """
+    kind = os.environ.get("VS6577_EXECUTOR", "events")
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    if kind == "multi":
+        from rclpy.executors import MultiThreadedExecutor
+
+        return MultiThreadedExecutor(num_threads=2)
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor()
+
+
+def run_node(factory: Callable[[], Node], argv: Sequence[str] | None = None) -> int:
+    """Create, spin and cleanly destroy a node; SIGINT and SIGTERM both shut it down.
+
+    The node may define ``on_shutdown()``, called once before destruction
+    (the evaluator closes its bag there).
+    """
+    args = list(sys.argv if argv is None else argv)
+    if any(a in ("-h", "--help") for a in args[1:]) and "--ros-args" not in args:
+        doc = sys.modules[factory.__module__].__doc__ or ""
+        print(doc.strip())
+        return 0
+    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    node = None
+    executor = None
+    stop = {"flag": False}
+
+    def request_stop(signum: int, frame: Any) -> None:
+        stop["flag"] = True
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    code = 0
+    try:
+        node = factory()
+        executor = make_executor()
+        executor.add_node(node)
+        while rclpy.ok() and not stop["flag"] and not getattr(node, "done", False):
+            executor.spin_once(timeout_sec=0.05)
+    except ParameterError as exc:
+        print(f"{factory.__name__}: {exc}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            hook = getattr(node, "on_shutdown", None)
+            if hook is not None:
+                try:
+                    hook()
+                except Exception as exc:
+                    print(f"shutdown hook failed: {exc}", file=sys.stderr)
+                    code = 1
+            if executor is not None:
+                executor.remove_node(node)
+                executor.shutdown()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+def stamp_to_ns(stamp: Any) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int, msg_stamp: Any) -> Any:
+    msg_stamp.sec = int(ns // 1_000_000_000)
+    msg_stamp.nanosec = int(ns % 1_000_000_000)
+    return msg_stamp
+
+
+class Diagnostics:
+    """Counts refusals by reason and publishes a DiagnosticArray on ``diagnostics`` once a second.
+
+    Level is WARN while refusals happened in the last period, OK otherwise;
+    ``error(...)`` latches ERROR until ``clear_error()``.
+    """
+
+    def __init__(self, node: Node, name: str, period_s: float = 1.0) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.node = node
+        self.name = name
+        self.counts: dict[str, int] = {}
+        self.values: dict[str, str] = {}
+        self.last_reason = ""
+        self._recent = 0
+        self._error: str | None = None
+        self.pub = node.create_publisher(DiagnosticArray, "diagnostics", 10)
+        node.create_timer(period_s, self.publish)
+
+    def refuse(self, reason_key: str, detail: str) -> None:
+        """Count one refused input; log it, rate-limited so a flood cannot swamp the log."""
+        self.counts[reason_key] = self.counts.get(reason_key, 0) + 1
+        self.last_reason = detail
+        self._recent += 1
+        self.node.get_logger().warning(f"refused ({reason_key}): {detail}", throttle_duration_sec=1.0)
+
+    def error(self, message: str) -> None:
+        self._error = message
+        self.node.get_logger().error(message)
+
+    def clear_error(self) -> None:
+        self._error = None
+
+    def publish(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        st = DiagnosticStatus()
+        st.name = f"{self.node.get_name()}: {self.name}"
+        st.hardware_id = "vs6577"
+        if self._error:
+            st.level, st.message = DiagnosticStatus.ERROR, self._error
+        elif self._recent:
+            st.level, st.message = DiagnosticStatus.WARN, f"{self._recent} refused in the last period; last: {self.last_reason}"
+        else:
+            st.level, st.message = DiagnosticStatus.OK, "ok"
+        self._recent = 0
+        st.values = [KeyValue(key=f"refused_{k}", value=str(v)) for k, v in sorted(self.counts.items())]
+        st.values += [KeyValue(key=k, value=v) for k, v in sorted(self.values.items())]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        arr.status = [st]
+        self.pub.publish(arr)

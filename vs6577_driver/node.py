@@ -5,7 +5,7 @@ Topics
   joint_states   sensor_msgs/JointState  (out) position + velocity at rate_hz, stamped
                                           with the servo cycle's time on this node's clock
   diagnostics    diagnostic_msgs/DiagnosticArray  state, refusals by reason
-Services (std_srvs/Trigger)
+Services (std_srvs/Trigger, private: /driver/enable ...)
   enable   accept commands (holds first: the set-point is the present position)
   disable  ignore commands and hold position
   stop     e-stop: velocity to zero at once, disabled until enable
@@ -81,9 +81,9 @@ class Driver(Node):
         self.watchdog_tripped = False
         self.pub = self.create_publisher(JointState, "joint_states", STREAM_QOS)
         self.create_subscription(JointState, "joint_command", self._on_command, STREAM_QOS)
-        self.create_service(Trigger, "enable", self._srv_enable)
-        self.create_service(Trigger, "disable", self._srv_disable)
-        self.create_service(Trigger, "stop", self._srv_stop)
+        self.create_service(Trigger, "~/enable", self._srv_enable)
+        self.create_service(Trigger, "~/disable", self._srv_disable)
+        self.create_service(Trigger, "~/stop", self._srv_stop)
         self.period_ns = round(1e9 / self.cfg["rate_hz"])
         self.t0_ns = self.get_clock().now().nanoseconds
         self.cycles = 0

@@ -45,19 +45,77 @@ def _trajectory_summary(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_set(items: Sequence[str]) -> dict[str, dict[str, object]]:
+    out: dict[str, dict[str, object]] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        node, dot, param = key.partition(".")
+        if not sep or not dot or not node or not param:
+            raise ValueError(f"--set takes NODE.PARAM=VALUE (e.g. driver.natural_hz=6.0), got {item!r}")
+        try:
+            parsed: object = json.loads(value)
+        except json.JSONDecodeError:
+            parsed = value
+        out.setdefault(node, {})[param] = parsed
+    return out
+
+
+def _experiment(args: argparse.Namespace) -> int:
+    from datetime import datetime
+    from pathlib import Path
+
+    from . import experiment
+
+    kin.profile(args.profile)  # refuse an unknown profile before starting anything
+    out = Path(args.out) if args.out else Path("out") / f"experiment_{args.profile}_{datetime.now():%Y%m%d_%H%M%S}"
+    settings = experiment.Settings(out_dir=out, profile=args.profile, step=args.step, overrides=_parse_set(args.set), settle_s=args.settle)
+    try:
+        experiment.run(settings)
+    except experiment.ExperimentError as exc:
+        print(f"vs6577 experiment: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _offline(args: argparse.Namespace) -> int:
+    from . import offline, report
+
+    prof = kin.profile(args.profile, step=args.step)
+    t0 = time.perf_counter()
+    res = offline.run(prof, estimate_lags=not args.no_lag)
+    print(report.table(res.report))
+    print(f"offline pipeline: {len(res.trajectory)} reference samples, {len(res.out_t)} servo cycles in {time.perf_counter() - t0:.2f} s")
+    if args.json:
+        print(json.dumps(res.report["phases"]))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vs6577", description="Denso VS-6577 kinematics, experiment and analysis")
     sub = p.add_subparsers(dest="command", required=True)
-    for name, help_text in (
-        ("trajectory", "generate the experiment's reference and joint path and print a summary"),
-        ("experiment", "run the paper's experiment (currently: the offline trajectory + IK summary)"),
-    ):
-        sp = sub.add_parser(name, help=help_text)
+
+    def common(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--profile", default="short", choices=sorted(kin.PROFILES), help="timing profile (default: short)")
-        sp.add_argument("--rate", type=float, default=1024.0, help="sampling rate in Hz (default 1024)")
         sp.add_argument("--step", action="store_true", help="paper-style step reference in the point-to-point phases")
-        sp.add_argument("--json", action="store_true", help="also print a JSON line")
-        sp.set_defaults(func=_trajectory_summary)
+
+    sp = sub.add_parser("experiment", help="run the paper's experiment: five nodes over DDS, bag + report + plots")
+    common(sp)
+    sp.add_argument("--out", help="output directory (default out/experiment_<profile>_<time>)")
+    sp.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override a node parameter (repeatable)")
+    sp.add_argument("--settle", type=float, default=1.0, help="seconds to keep recording after the trajectory ends (default 1)")
+    sp.set_defaults(func=_experiment)
+
+    sp = sub.add_parser("offline", help="the same experiment without ROS (numpy pipeline), printing the RMSE table")
+    common(sp)
+    sp.add_argument("--no-lag", action="store_true", help="skip the lag estimation (faster)")
+    sp.add_argument("--json", action="store_true", help="also print the per-phase figures as JSON")
+    sp.set_defaults(func=_offline)
+
+    sp = sub.add_parser("trajectory", help="generate the experiment's reference and joint path and print a summary")
+    common(sp)
+    sp.add_argument("--rate", type=float, default=1024.0, help="sampling rate in Hz (default 1024)")
+    sp.add_argument("--json", action="store_true", help="also print a JSON line")
+    sp.set_defaults(func=_trajectory_summary)
     return p
 
 

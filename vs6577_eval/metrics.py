@@ -48,15 +48,16 @@ class Track:
         return int(self.t.shape[0])
 
 
-def interpolate(ref: Track, t: np.ndarray, shift_ns: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Reference values at stamps t - shift (linear), and the mask of stamps inside the reference span."""
+def interpolate(ref: Track, t: np.ndarray, shift_ns: float = 0.0, cols: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Reference values (the first ``cols`` columns) at stamps t - shift (linear), and the mask of stamps inside its span."""
     tq = t.astype(float) - shift_ns
     t0 = float(ref.t[0])
     rt = (ref.t - ref.t[0]).astype(float)  # relative: float64 keeps ns resolution this way
     tq = tq - t0
     inside = (tq >= rt[0]) & (tq <= rt[-1])
-    out = np.empty((t.shape[0], ref.v.shape[1]))
-    for k in range(ref.v.shape[1]):
+    ncol = ref.v.shape[1] if cols is None else min(cols, ref.v.shape[1])
+    out = np.empty((t.shape[0], ncol))
+    for k in range(ncol):
         out[:, k] = np.interp(tq, rt, ref.v[:, k])
     return out, inside
 
@@ -84,19 +85,30 @@ def axis_stats(e: np.ndarray) -> dict[str, Any]:
 def estimate_lag(ref: Track, out: Track, max_lag_s: float = 1.0) -> tuple[float, float]:
     """The delay L (s) for which out(t) best matches ref(t - L): (L, 3-D RMSE there).
 
-    A coarse 2 ms grid on a subsample, then golden-section refinement on all samples.
+    A coarse 4 ms grid on a subsample, then golden-section refinement on all samples.
     """
 
+    # Stamps relative to the reference start, as float64, computed once for every trial shift.
+    rt = (ref.t - ref.t[0]).astype(float)
+    ot = (out.t - ref.t[0]).astype(float)
+    rv = [np.ascontiguousarray(ref.v[:, k]) for k in range(3)]
+    ov = out.v[:, :3]
+
     def cost(lag_s: float, stride: int = 1) -> float:
-        tq = out.t[::stride]
-        r, inside = interpolate(ref, tq, lag_s * 1e9)
+        tq = ot[::stride] - lag_s * 1e9
+        inside = (tq >= rt[0]) & (tq <= rt[-1])
         if inside.sum() < 2:
             return math.inf
-        d = out.v[::stride][inside, :3] - r[inside, :3]
-        return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+        tq = tq[inside]
+        o = ov[::stride][inside]
+        total = 0.0
+        for k in range(3):
+            d = o[:, k] - np.interp(tq, rt, rv[k])
+            total += float(np.dot(d, d))
+        return math.sqrt(total / tq.shape[0])
 
-    stride = max(1, len(out) // 20000)
-    grid = np.arange(-max_lag_s, max_lag_s + 1e-12, 0.002)
+    stride = max(1, len(out) // 4000)
+    grid = np.arange(-max_lag_s, max_lag_s + 1e-12, 0.004)
     costs = [cost(float(g), stride) for g in grid]
     i = int(np.argmin(costs))
     a, b = float(grid[max(i - 1, 0)]), float(grid[min(i + 1, len(grid) - 1)])
@@ -183,8 +195,8 @@ def evaluate(
             else:
                 ref_sub = reference
             lag, _ = estimate_lag(ref_sub, sub)
-            shifted, ok = interpolate(ref_sub, sub.t, lag * 1e9)
-            comp = axis_stats(sub.v[ok, :3] - shifted[ok, :3])
+            shifted, ok = interpolate(ref_sub, sub.t, lag * 1e9, cols=3)
+            comp = axis_stats(sub.v[ok, :3] - shifted[ok])
             res["lag_s"] = lag
             res["rmse_compensated_m"] = comp["rmse_m"]
         return res

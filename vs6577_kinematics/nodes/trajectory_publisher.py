@@ -6,7 +6,7 @@ Topics
   trajectory_phase    std_msgs/String (latched)   "transition", "circle", "return", then "done"
   trajectory_windows  std_msgs/String (latched)   JSON: each phase's [start, end] stamp (ns), rate, profile
 Services
-  start               std_srvs/Trigger            start the trajectory (when autostart is false)
+  ~/start             std_srvs/Trigger            start the trajectory (when autostart is false)
 Parameters: see PARAMS below (`--ros-args -p name:=value` or a --params-file).
 """
 
@@ -64,7 +64,7 @@ class TrajectoryPublisher(Node):
         self.pub = self.create_publisher(PoseStamped, "reference_pose", STREAM_QOS)
         self.phase_pub = self.create_publisher(String, "trajectory_phase", LATCHED_QOS)
         self.windows_pub = self.create_publisher(String, "trajectory_windows", LATCHED_QOS)
-        self.create_service(Trigger, "start", self._on_start)
+        self.create_service(Trigger, "~/start", self._on_start)
         self.t0_ns: int | None = None
         self.next_index = 0
         self.phase = -1

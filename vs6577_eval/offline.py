@@ -1,0 +1,71 @@
+"""The experiment without ROS: trajectory -> IK -> the same servo model -> FK -> the same metrics.
+
+Timing is modelled as the ROS pipeline has it: the reference is sampled at
+rate_hz from t0; the driver cycles at driver_rate_hz and uses the newest
+command whose stamp is at least ``latency_s`` old; its outputs carry the cycle's
+stamp. With the same parameters the report equals the ROS pipeline's within
+the jitter of the real pipeline (see test_pipeline.py for the tolerance).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+import vs6577_kinematics as kin
+from vs6577_driver.servo import ServoModel, ServoParams
+
+from .metrics import Track, evaluate
+
+NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class OfflineResult:
+    report: dict
+    trajectory: kin.Trajectory
+    out_t: np.ndarray  # driver stamps (ns)
+    out_q: np.ndarray  # measured joints
+    out_pose: np.ndarray  # FK of the measured joints (N, 4, 4)
+
+
+def run(
+    prof: kin.ExperimentProfile,
+    servo: ServoParams | None = None,
+    driver_rate_hz: float = 1024.0,
+    latency_s: float = 0.0,
+    settle_s: float = 1.0,
+    lead_s: float = 0.5,
+    estimate_lags: bool = True,
+) -> OfflineResult:
+    servo = servo or ServoParams()
+    traj = kin.generate(prof)
+    t0 = 10 * NS  # any origin: only differences matter
+    ref_t = t0 + np.round(traj.t * NS).astype(np.int64)
+    period = round(NS / driver_rate_hz)
+    first = t0 - round(lead_s * NS)
+    n_cycles = int((ref_t[-1] + round(settle_s * NS) - first) // period)
+    cyc_t = first + (np.arange(1, n_cycles + 1, dtype=np.int64)) * period
+    # newest command with stamp <= cycle time - latency; before the first, hold the start pose
+    idx = np.searchsorted(ref_t, cyc_t - round(latency_s * NS), side="right") - 1
+    q0 = traj.q[0]
+    model = ServoModel(servo, period / NS, q0)
+    cmds = traj.q.tolist()
+    hold = q0.tolist()
+    out_q = np.empty((n_cycles, 6))
+    step, measured = model.step, model.measured
+    for k in range(n_cycles):
+        i = idx[k]
+        step(cmds[i] if i >= 0 else hold)
+        out_q[k] = measured()
+    poses = kin.forward_batch(out_q)
+    quat_out = kin.matrix_to_quaternion(poses)
+    quat_ref = kin.matrix_to_quaternion(traj.poses)
+    reference = Track(ref_t, np.hstack([traj.positions, quat_ref]))
+    output = Track(cyc_t, np.hstack([poses[:, :3, 3], quat_out]))
+    windows = {name: (t0 + round(a * NS), t0 + round(b * NS)) for name, (a, b) in traj.windows.items()}
+    command = Track(ref_t, traj.q)
+    joints = Track(cyc_t, out_q)
+    rep = evaluate(reference, output, windows, command, joints, estimate_lags=estimate_lags)
+    return OfflineResult(report=rep, trajectory=traj, out_t=cyc_t, out_q=out_q, out_pose=poses)

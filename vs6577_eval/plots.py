@@ -1,0 +1,110 @@
+"""PNG plots of a run: 3-D path, x/y/z reference vs output, error over time, per-phase RMSE, joints."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .bagio import BagData
+from .metrics import PHASES, error_series
+
+COLORS = {"transition": "#f2e1c1", "circle": "#d6ead6", "return": "#d9e2f3"}
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _shade(ax: Any, windows: dict[str, tuple[int, int]], t0: int) -> None:
+    for name, (a, b) in windows.items():
+        ax.axvspan((a - t0) / 1e9, (b - t0) / 1e9, color=COLORS.get(name, "#eeeeee"), alpha=0.6, lw=0, label=name)
+
+
+def make_all(data: BagData, report: dict[str, Any], out_dir: Path) -> list[Path]:
+    """Write the standard plots into out_dir; returns their paths."""
+    plt = _plt()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ref, out = data.reference, data.output
+    t0 = int(ref.t[0])
+    paths = []
+
+    def save(fig: Any, name: str) -> None:
+        p = out_dir / name
+        fig.tight_layout()
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+
+    # 3-D path
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(ref.v[:, 0], ref.v[:, 1], ref.v[:, 2], color="tab:red", lw=1.2, label="reference")
+    ax.plot(out.v[:, 0], out.v[:, 1], out.v[:, 2], color="tab:blue", lw=0.9, label="output (FK of joint_states)")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.legend(loc="upper left")
+    ax.set_title("TCP path in base_link")
+    save(fig, "path_3d.png")
+
+    # per axis, reference vs output, phases shaded
+    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    for k, axis in enumerate("xyz"):
+        a = axes[k]
+        _shade(a, data.windows_ns, t0)
+        a.plot((ref.t - t0) / 1e9, ref.v[:, k], color="tab:red", lw=1.0, label="reference")
+        a.plot((out.t - t0) / 1e9, out.v[:, k], color="tab:blue", lw=0.8, label="output")
+        a.set_ylabel(f"{axis} (m)")
+    axes[0].legend(loc="upper right", ncol=5, fontsize=8)
+    axes[-1].set_xlabel("time since the first reference sample (s)")
+    save(fig, "xyz_reference_vs_output.png")
+
+    # error over time
+    te, e = error_series(ref, out)
+    fig, ax = plt.subplots(figsize=(10, 4))
+    _shade(ax, data.windows_ns, t0)
+    for k, axis in enumerate("xyz"):
+        ax.plot((te - t0) / 1e9, 1e3 * e[:, k], lw=0.8, label=f"e{axis}")
+    ax.plot((te - t0) / 1e9, 1e3 * np.linalg.norm(e, axis=1), color="k", lw=0.8, label="|e|")
+    ax.set_ylabel("error (mm)")
+    ax.set_xlabel("time (s)")
+    ax.legend(ncol=7, fontsize=8)
+    ax.set_title("tracking error: output - reference")
+    save(fig, "error_over_time.png")
+
+    # per-phase RMSE bars
+    fig, ax = plt.subplots(figsize=(8, 4))
+    names = [p for p in (*PHASES, "overall") if p in report["phases"]]
+    width = 0.2
+    for k, axis in enumerate(("x", "y", "z", "3d")):
+        vals = [1e3 * report["phases"][n]["rmse_m"][axis] for n in names]
+        ax.bar(np.arange(len(names)) + (k - 1.5) * width, vals, width, label=axis)
+    ax.set_xticks(np.arange(len(names)), names)
+    ax.set_ylabel("RMSE (mm)")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.set_title("RMSE per phase and axis")
+    save(fig, "rmse_per_phase.png")
+
+    # joint angles: command vs measured
+    if data.joints is not None:
+        fig, axes = plt.subplots(6, 1, figsize=(10, 11), sharex=True)
+        for j in range(6):
+            a = axes[j]
+            _shade(a, data.windows_ns, t0)
+            if data.command is not None:
+                a.plot((data.command.t - t0) / 1e9, np.degrees(data.command.v[:, j]), color="tab:red", lw=1.0, label="joint_command")
+            a.plot((data.joints.t - t0) / 1e9, np.degrees(data.joints.v[:, j]), color="tab:blue", lw=0.8, label="joint_states")
+            a.set_ylabel(f"J{j + 1} (deg)")
+        axes[0].legend(loc="upper right", ncol=5, fontsize=8)
+        axes[-1].set_xlabel("time (s)")
+        save(fig, "joint_angles.png")
+    return paths
+

@@ -22,3 +22,31 @@ def fk_vectors() -> list[dict]:
 @pytest.fixture()
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261213)
+
+
+@pytest.fixture()
+def ros(tmp_path):
+    """(env for node processes, Procs, Probe) in a fresh DDS domain; everything is shut down after."""
+    from ros_harness import Probe, Procs, next_domain, ros_env
+
+    domain = next_domain()
+    env = ros_env(domain)
+    procs = Procs(env, tmp_path)
+    probe = Probe(domain)
+    try:
+        yield env, procs, probe
+    finally:
+        procs.stop_all()
+        probe.close()
+
+
+@pytest.fixture()
+def ros_domain(monkeypatch):
+    """A fresh DDS domain for this test, set in this process's environment (for in-process rclpy.init)."""
+    from ros_harness import next_domain, ros_env
+
+    env = ros_env(next_domain())
+    for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE"):
+        monkeypatch.setenv(k, env[k])
+    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+    return env

@@ -108,6 +108,7 @@ class Driver(Node):
             self.diag.refuse("disabled", "command while disabled (call the enable service)")
             return
         self.command = [min(max(v, lo), hi) for v, lo, hi in zip(q, self.lower, self.upper)]
+        self.servo.release()
         self.last_command_ns = self.get_clock().now().nanoseconds
         if self.watchdog_tripped:
             self.watchdog_tripped = False
@@ -116,7 +117,8 @@ class Driver(Node):
 
     # -- services -------------------------------------------------------------
     def _srv_enable(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
-        self.command = self.servo.motor[:]  # hold here until the first command
+        if not self.enabled:
+            self.servo.brake()  # come to rest (if still moving) and hold there until the first command
         self.enabled = True
         self.estopped = False
         self.last_command_ns = None
@@ -127,14 +129,13 @@ class Driver(Node):
 
     def _srv_disable(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         self.enabled = False
-        self.command = self.servo.motor[:]
-        res.success, res.message = True, "disabled: holding position"
+        self.servo.brake()
+        res.success, res.message = True, "disabled: braking to a stop, then holding"
         self._update_diag()
         return res
 
     def _srv_stop(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         self.servo.halt()
-        self.command = self.servo.motor[:]
         self.enabled = False
         self.estopped = True
         self.diag.error("e-stop: halted; call enable to resume")
@@ -155,14 +156,15 @@ class Driver(Node):
             and not self.watchdog_tripped
             and now - self.last_command_ns > self.cfg["watchdog_s"] * 1e9
         ):
+            # The set-point stays the last command: the arm settles there and holds.
+            # (Resetting it to the present position while moving would overshoot.)
             self.watchdog_tripped = True
-            self.command = self.servo.motor[:]
-            self.diag.refuse("watchdog", f"no command for {self.cfg['watchdog_s']:g} s: holding position")
+            self.diag.refuse("watchdog", f"no command for {self.cfg['watchdog_s']:g} s: holding the last commanded position")
             self._update_diag()
         msg = self.msg
         while self.cycles < due:
             self.cycles += 1
-            self.servo.step(self.command)
+            self.servo.step(self.command if self.enabled else self.servo.target)
             stamp = self.t0_ns + self.cycles * self.period_ns
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
             msg.position = self.servo.measured()

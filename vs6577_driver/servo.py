@@ -78,7 +78,14 @@ def _check_range(name: str, value: float, lo: float, hi: float) -> None:
 class ServoModel:
     """Six simulated joint servos stepped at a fixed period ``dt``."""
 
-    def __init__(self, params: ServoParams, dt: float, q0: Sequence[float]) -> None:
+    def __init__(
+        self,
+        params: ServoParams,
+        dt: float,
+        q0: Sequence[float],
+        lower: Sequence[float] = VS6577.lower,
+        upper: Sequence[float] = VS6577.upper,
+    ) -> None:
         if not (math.isfinite(dt) and 1e-5 <= dt <= 0.1):
             raise ServoConfigError(f"servo period dt must be in [1e-5, 0.1] s, got {dt!r}")
         self.p = params
@@ -92,6 +99,8 @@ class ServoModel:
         self._q_step = (2.0 * math.pi / params.encoder_counts) if params.encoder_counts else 0.0
         self._half_play = 0.5 * params.backlash_rad
         self._rng = random.Random(params.seed)
+        self._lower = tuple(lower)
+        self._upper = tuple(upper)
         self.reset(q0)
 
     def reset(self, q0: Sequence[float]) -> None:
@@ -105,6 +114,7 @@ class ServoModel:
         self.acc = [0.0] * 6
         self._pipe: deque[list[float]] = deque([q[:] for _ in range(self._delay)])
         self._target = q[:]
+        self.braking = False
 
     @property
     def target(self) -> list[float]:
@@ -114,12 +124,27 @@ class ServoModel:
         """Stop at once (e-stop): velocity zero, command and pipeline held at the present position."""
         self.vel = [0.0] * 6
         self.acc = [0.0] * 6
+        self.braking = False
         here = self.motor[:]
         self._pipe = deque([here[:] for _ in range(self._delay)])
         self._target = here
 
+    def brake(self) -> None:
+        """Controlled stop: decelerate at the acceleration limit, then hold where the arm came to rest."""
+        self.braking = True
+
+    def release(self) -> None:
+        """Leave braking; the next step's command is the set-point again."""
+        if self.braking:
+            self.braking = False
+            here = self.motor[:]
+            self._pipe = deque([here[:] for _ in range(self._delay)])
+
     def step(self, command: Sequence[float]) -> None:
-        """Advance one period with ``command`` as the position set-point."""
+        """Advance one period with ``command`` as the position set-point (ignored while braking)."""
+        if self.braking:
+            self._brake_step()
+            return
         if self._delay:
             self._pipe.append([float(c) for c in command])
             target = self._pipe.popleft()
@@ -145,6 +170,18 @@ class ServoModel:
             elif v < -vm:
                 v = -vm
                 a = (v - vel[j]) / dt
+            # Never faster than the arm can still stop inside the joint limits: the
+            # largest v with v*dt + v^2 / (2 am) <= room (the discrete braking curve).
+            if v > 0.0:
+                room = self._upper[j] - motor[j]
+                if v * dt + v * v / (2.0 * am) > room:
+                    v = max(0.0, -am * dt + math.sqrt((am * dt) ** 2 + 2.0 * am * max(room, 0.0)))
+                    a = (v - vel[j]) / dt
+            elif v < 0.0:
+                room = motor[j] - self._lower[j]
+                if -v * dt + v * v / (2.0 * am) > room:
+                    v = -max(0.0, -am * dt + math.sqrt((am * dt) ** 2 + 2.0 * am * max(room, 0.0)))
+                    a = (v - vel[j]) / dt
             vel[j] = v
             acc[j] = a
             m = motor[j] + v * dt
@@ -157,6 +194,23 @@ class ServoModel:
                     link[j] = m + hp
             else:
                 link[j] = m
+
+    def _brake_step(self) -> None:
+        dt = self.dt
+        for j in range(6):
+            v = self.vel[j]
+            dv = self._amax[j] * dt
+            nv = 0.0 if abs(v) <= dv else v - math.copysign(dv, v)
+            self.acc[j] = (nv - v) / dt
+            self.vel[j] = nv
+            self.motor[j] += nv * dt
+            hp = self._half_play
+            if hp:
+                self.link[j] = min(max(self.link[j], self.motor[j] - hp), self.motor[j] + hp)
+            else:
+                self.link[j] = self.motor[j]
+        if not any(self.vel):
+            self._target = self.motor[:]
 
     def measured(self) -> list[float]:
         """What the encoders report: link position with noise, then quantised."""

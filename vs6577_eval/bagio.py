@@ -87,6 +87,17 @@ def _topic(conns: Iterable[Any], name: str) -> Any | None:
     return None
 
 
+def read_custom_data(path: Path) -> dict[str, str]:
+    """The bag's metadata custom_data (rosbags' Reader does not expose it)."""
+    import yaml
+
+    meta = Path(path) / "metadata.yaml"
+    if not meta.exists():
+        return {}
+    info = yaml.safe_load(meta.read_text()).get("rosbag2_bagfile_information", {})
+    return dict(info.get("custom_data") or {})
+
+
 def read_bag(path: Path, topics: dict[str, str] | None = None) -> BagData:
     """Read reference_pose, fk_pose, joint_command, joint_states and the phase windows."""
     names = {"reference": "reference_pose", "output": "fk_pose", "command": "joint_command", "joints": "joint_states"}
@@ -107,7 +118,7 @@ def read_bag(path: Path, topics: dict[str, str] | None = None) -> BagData:
         buckets: dict[int, list] = {c.id: [] for c in wanted}
         for conn, _t, raw in reader.messages(connections=wanted):
             buckets[conn.id].append((_t, raw))
-        custom = dict(getattr(reader, "custom_data", {}) or {})
+        custom = read_custom_data(path)
         counts = {c.topic: c.msgcount for c in conns}
 
     def poses(c: Any) -> Track:

@@ -19,8 +19,8 @@ class CdrError(ValueError):
     """Bytes that are not the CDR message they were said to be."""
 
 
-def _check_header(buf: bytes | memoryview) -> None:
-    if len(buf) < 16 or buf[1] != 0x01:
+def _check_header(buf: bytes | memoryview, min_len: int = 16) -> None:
+    if len(buf) < min_len or buf[1] != 0x01:
         raise CdrError("not a little-endian CDR message (bad encapsulation header or too short)")
 
 
@@ -40,7 +40,7 @@ def _align(off: int, n: int) -> int:
 
 
 def stamp_ns(buf: bytes | memoryview) -> int:
-    _check_header(buf)
+    _check_header(buf, 12)
     sec, nsec = _STAMP.unpack_from(buf, 4)
     return sec * 1_000_000_000 + nsec
 
@@ -92,7 +92,7 @@ def joint_state(buf: bytes | memoryview) -> tuple[int, list[str], tuple[float, .
 
 
 def string(buf: bytes | memoryview) -> str:
-    _check_header(buf)
+    _check_header(buf, 9)
     (n,) = _U32.unpack_from(buf, 4)
     if 8 + n > len(buf) + 1 or n == 0:
         raise CdrError("String runs past the end of the message")

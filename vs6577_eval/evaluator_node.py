@@ -13,6 +13,7 @@ windows go into the bag's custom data (key vs6577_windows) and into report.json.
 from __future__ import annotations
 
 import bisect
+from collections import deque
 import json
 import sys
 import time
@@ -77,6 +78,7 @@ class Evaluator(Node):
         self.windows: dict[str, Any] | None = None
         self.phase_log: list[tuple[int, str]] = []
         self.bad: dict[str, int] = {}
+        self.pending: deque[tuple[int, tuple[float, ...]]] = deque()
         self.err_pub = self.create_publisher(Vector3Stamped, "tracking_error", STREAM_QOS)
         self.err_topic = self.err_pub.topic_name
         if self.bag is not None:
@@ -131,16 +133,33 @@ class Evaluator(Node):
             return
         self.ref_t.append(t)
         self.ref_v.append(v)
+        self._flush_errors()
 
     def _on_fk(self, raw: bytes) -> None:
         t, v = cdr.pose_stamped(raw)
         self.out_t.append(t)
         self.out_v.append(v)
-        if not self.cfg["publish_error"]:
+        if self.cfg["publish_error"]:
+            # Topics arrive in no fixed order: an fk_pose may come before the reference
+            # sample after its stamp. Hold it until the reference covers it.
+            self.pending.append((t, v))
+            if len(self.pending) > 20000:
+                self.pending.popleft()
+                self.bad["tracking_error_dropped"] = self.bad.get("tracking_error_dropped", 0) + 1
+            self._flush_errors()
+
+    def _flush_errors(self) -> None:
+        pending = self.pending
+        if not pending or not self.ref_t:
             return
+        last = self.ref_t[-1]
+        while pending and pending[0][0] <= last:
+            t, v = pending.popleft()
+            if t >= self.ref_t[0]:
+                self._publish_error(t, v)
+
+    def _publish_error(self, t: int, v: tuple[float, ...]) -> None:
         i = bisect.bisect_left(self.ref_t, t)
-        if i >= len(self.ref_t) or (i == 0 and self.ref_t[0] != t):
-            return  # outside the reference received so far: no extrapolation
         t1, v1 = self.ref_t[i], self.ref_v[i]
         if t1 == t:
             r = v1

@@ -138,8 +138,10 @@ class Experiment:
                 self.logs[n].close()
 
     def stop_all(self) -> None:
-        order = [n for n, _ in NODES if n != "rmse_evaluator"]
-        self.stop(order, 20.0)
+        """Upstream first, one at a time, so each node's queue drains into the next before it stops."""
+        for name in ("trajectory_publisher", "ik_solver", "driver", "fk_publisher"):
+            self.stop([name], 20.0)
+            time.sleep(0.2)
         self.stop(["rmse_evaluator"], 300.0)
 
     def run(self) -> dict[str, Any]:

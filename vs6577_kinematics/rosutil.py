@@ -5,9 +5,11 @@ Only node modules import this (it imports rclpy); the kinematics core does not.
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import sys
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -207,6 +209,7 @@ class Diagnostics:
         self.last_reason = ""
         self._recent = 0
         self._error: str | None = None
+        self._logged: dict[str, float] = {}
         self.pub = node.create_publisher(DiagnosticArray, "diagnostics", 10)
         node.create_timer(period_s, self.publish)
 
@@ -215,7 +218,11 @@ class Diagnostics:
         self.counts[reason_key] = self.counts.get(reason_key, 0) + 1
         self.last_reason = detail
         self._recent += 1
-        self.node.get_logger().warning(f"refused ({reason_key}): {detail}", throttle_duration_sec=1.0)
+        # at most one line per reason and second, so one flood cannot hide another reason
+        now = time.monotonic()
+        if now - self._logged.get(reason_key, -math.inf) >= 1.0:
+            self._logged[reason_key] = now
+            self.node.get_logger().warning(f"refused ({reason_key}): {detail} [{self.counts[reason_key]} so far]")
 
     def error(self, message: str) -> None:
         self._error = message

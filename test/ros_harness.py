@@ -1,0 +1,131 @@
+"""Helpers for tests that use DDS: an isolated domain per test, node processes, a probe node.
+
+Every test that touches DDS gets its own ROS_DOMAIN_ID (a per-run base from the
+pid, plus a counter) and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, and every
+process it starts is killed at teardown.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+_BASE = 1 + (os.getpid() * 7) % 180
+_COUNTER = itertools.count()
+
+
+def next_domain() -> int:
+    return _BASE + next(_COUNTER) % 50
+
+
+def ros_env(domain: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+class Procs:
+    """Node processes of one test; all are stopped at the end, politely first."""
+
+    def __init__(self, env: dict[str, str], log_dir: Path) -> None:
+        self.env = env
+        self.log_dir = log_dir
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, module: str, **params: Any) -> subprocess.Popen:
+        cmd = [sys.executable, "-m", module, "--ros-args"]
+        for k, v in params.items():
+            cmd += ["-p", f"{k}:={_value(v)}"]
+        log = open(self.log_dir / f"{name}.log", "w")  # noqa: SIM115 - closed with the process
+        p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=self.env, cwd=REPO, start_new_session=True)
+        p._log = log  # type: ignore[attr-defined]
+        self.procs[name] = p
+        return p
+
+    def log(self, name: str) -> str:
+        return (self.log_dir / f"{name}.log").read_text()
+
+    def alive(self, name: str) -> bool:
+        return self.procs[name].poll() is None
+
+    def stop(self, name: str, sig: int = signal.SIGINT, timeout: float = 30.0) -> int:
+        p = self.procs[name]
+        if p.poll() is None:
+            p.send_signal(sig)
+            try:
+                p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        p._log.close()  # type: ignore[attr-defined]
+        return p.returncode
+
+    def stop_all(self) -> None:
+        for name in list(self.procs):
+            self.stop(name, timeout=10.0)
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (list, tuple)):
+        return "[" + ",".join(_value(x) for x in v) + "]"
+    return str(v)
+
+
+class Probe:
+    """An rclpy node in this test process, in the test's domain, spun by hand."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node("vs6577_test_probe", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.time() + seconds
+        while time.time() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def spin_until(self, cond: Callable[[], bool], timeout: float, what: str = "condition") -> None:
+        end = time.time() + timeout
+        while not cond():
+            if time.time() > end:
+                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def collect(self, msg_type: Any, topic: str, qos: Any = None) -> list:
+        from vs6577_kinematics.rosutil import STREAM_QOS
+
+        got: list = []
+        self.node.create_subscription(msg_type, topic, got.append, qos or STREAM_QOS)
+        return got
+
+    def call(self, srv_type: Any, name: str, request: Any = None, timeout: float = 20.0) -> Any:
+        client = self.node.create_client(srv_type, name)
+        self.spin_until(lambda: client.service_is_ready(), timeout, f"service {name}")
+        fut = client.call_async(request if request is not None else srv_type.Request())
+        self.spin_until(fut.done, timeout, f"reply from {name}")
+        return fut.result()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.shutdown(context=self.context)

@@ -1,0 +1,284 @@
+"""Each node against bad input over real DDS: it refuses with a reason, keeps running, the arm never jumps."""
+
+from __future__ import annotations
+
+import math
+import signal
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rosbags.rosbag2 import Reader
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+import vs6577_kinematics as kin
+from vs6577_kinematics.rosutil import LATCHED_QOS, STREAM_QOS
+
+HOME = list(kin.VS6577.home)
+NAMES = [f"joint_{i}" for i in range(1, 7)]
+
+
+def _diag_values(msgs: list) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for m in msgs:
+        for st in m.status:
+            for kv in st.values:
+                out[kv.key] = kv.value
+    return out
+
+
+def _pose(stamp_ns: int, xyz, quat, frame="base_link") -> PoseStamped:
+    m = PoseStamped()
+    m.header.frame_id = frame
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = xyz
+    m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = quat
+    return m
+
+
+def _wait_matched(probe, pub, n: int = 1, timeout: float = 20.0) -> None:
+    probe.spin_until(lambda: pub.get_subscription_count() >= n, timeout, f"a subscriber on {pub.topic_name}")
+    probe.spin_for(0.5)
+
+
+def test_ik_solver_refuses_bad_poses_and_keeps_going(ros):
+    env, procs, probe = ros
+    p1 = (0.35, 0.0, 0.60)
+    down = (0.0, 1.0, 0.0, 0.0)  # rpy (0, 180 deg, 0)
+    seed = kin.solve_nearest(kin.pose_matrix(p1, quaternion=down), HOME)
+    procs.start("ik_solver", "vs6577_kinematics.nodes.ik_solver", max_step_rad=0.3, seed_joints=seed.tolist())
+    pub = probe.node.create_publisher(PoseStamped, "reference_pose", STREAM_QOS)
+    got = probe.collect(JointState, "joint_command")
+    diags = probe.collect(DiagnosticArray, "diagnostics", 50)
+    _wait_matched(probe, pub)
+    yawed = tuple(kin.matrix_to_quaternion(kin.rpy_to_matrix((0.0, math.pi, math.pi / 2))))
+    cases = [
+        ("ok", p1, down, "base_link"),
+        ("nan", (float("nan"), 0.0, 0.6), down, "base_link"),
+        ("quaternion", p1, (0.0, 2.0, 0.0, 0.0), "base_link"),
+        ("unreachable", (3.0, 0.0, 0.6), down, "base_link"),
+        ("frame", p1, down, "tool0"),
+        ("ok", (0.351, 0.0, 0.60), down, "base_link"),
+        ("jump", (0.351, 0.0, 0.60), yawed, "base_link"),  # J6 would turn 90 deg in one sample
+        ("ok", (0.352, 0.0, 0.60), down, "base_link"),
+    ]
+    for i, (_, xyz, q, frame) in enumerate(cases):
+        pub.publish(_pose(10**9 + i, xyz, q, frame))
+    ok = [10**9 + i for i, c in enumerate(cases) if c[0] == "ok"]
+    probe.spin_until(lambda: len(got) >= len(ok), 10, "the valid commands")
+    probe.spin_until(lambda: "refused_jump" in _diag_values(diags), 10, "diagnostics")
+    probe.spin_for(0.5)
+    assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got] == ok  # exactly the valid ones
+    v = _diag_values(diags)
+    for kind in ("nan", "quaternion", "unreachable", "frame", "jump"):
+        assert v[f"refused_{kind}"] == "1", (kind, v)
+    assert procs.alive("ik_solver")
+    log = procs.log("ik_solver")
+    assert "out of reach" in log and "|q| = 2" in log and "'tool0'" in log and "max_step_rad" in log
+    # the command after the refused jump continues from the last accepted one
+    assert np.abs(np.array(got[-1].position) - np.array(got[-2].position)).max() < 0.01
+
+
+def test_ik_solver_publishes_valid_poses_with_their_stamps(ros):
+    env, procs, probe = ros
+    procs.start("ik_solver", "vs6577_kinematics.nodes.ik_solver", seed_joints=HOME)
+    pub = probe.node.create_publisher(PoseStamped, "reference_pose", STREAM_QOS)
+    got = probe.collect(JointState, "joint_command")
+    _wait_matched(probe, pub)
+    traj = kin.generate(kin.profile("short", transition_s=1.0, circle_s=1.0, return_s=1.0, rate_hz=100.0))
+    quat = kin.matrix_to_quaternion(traj.poses)
+    bad_at = {50, 120, 200}
+    for i in range(len(traj)):
+        if i in bad_at:
+            pub.publish(_pose(10**9 + i, (float("nan"), 0.0, 0.0), (0, 0, 0, 1)))  # bad samples in between
+        pub.publish(_pose(10**9 + i, traj.positions[i], quat[i]))
+    probe.spin_until(lambda: len(got) >= len(traj), 20, "all commands")
+    assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got] == [10**9 + i for i in range(len(traj))]
+    assert all(list(m.name) == NAMES for m in got)
+    q = np.array([m.position for m in got])
+    np.testing.assert_allclose(q, traj.q, atol=1e-9)
+
+
+def _driver(procs, **params):
+    base = dict(start_enabled=True, watchdog_s=0.3, rate_hz=200.0)
+    base.update(params)
+    return procs.start("driver", "vs6577_driver.node", **base)
+
+
+def _cmd(q, names=NAMES) -> JointState:
+    m = JointState()
+    m.name = list(names)
+    m.position = [float(v) for v in q]
+    return m
+
+
+def test_driver_refuses_bad_commands_and_never_jumps(ros):
+    env, procs, probe = ros
+    _driver(procs)
+    pub = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
+    states = probe.collect(JointState, "joint_states")
+    diags = probe.collect(DiagnosticArray, "diagnostics", 50)
+    _wait_matched(probe, pub)
+    probe.spin_until(lambda: len(states) > 20, 10, "joint_states")
+    bad = [
+        _cmd(HOME, names=["j1", "j2", "j3", "j4", "j5", "j6"]),  # unknown names
+        _cmd(HOME[:5], names=NAMES[:5]),  # wrong length
+        _cmd([0.0, float("nan"), 1.5, 0.0, 0.0, 0.0]),  # NaN
+        _cmd([0.0, 0.0, 1.5, 0.0, math.radians(150), 0.0]),  # J5 beyond 120 deg
+    ]
+    m = _cmd(HOME)
+    m.position = HOME[:3]
+    bad.append(m)  # names and positions of different lengths
+    for b in bad:
+        pub.publish(b)
+    probe.spin_for(1.5)
+    v = _diag_values(diags)
+    assert int(v.get("refused_malformed", 0)) == 4 and int(v.get("refused_limits", 0)) == 1, v
+    q = np.array([s.position for s in states])
+    assert np.abs(q - HOME).max() < 1e-12  # nothing moved
+    # a far target: approached within the velocity and acceleration limits
+    n0 = len(states)
+    target = HOME.copy()
+    target[0] = 1.0
+    for _ in range(3):
+        pub.publish(_cmd(target))
+        probe.spin_for(0.1)
+    # commands stop: the watchdog holds the arm where it is, then a burst after the pause
+    probe.spin_for(1.0)
+    assert int(_diag_values(diags).get("refused_watchdog", 0)) >= 1
+    target2 = HOME.copy()
+    target2[0] = -0.5
+    for _ in range(20):
+        pub.publish(_cmd(target2))
+    probe.spin_for(2.0)
+    assert procs.alive("driver")
+    q = np.array([s.position for s in states[n0:]])
+    dq = np.diff(q, axis=0) * 200.0  # rad/s at 200 Hz
+    vmax = np.array(kin.VS6577.velocity)
+    assert np.all(np.abs(dq) <= vmax * (1 + 1e-9))
+    acc = np.diff(dq, axis=0) * 200.0
+    assert np.all(np.abs(acc) <= np.array(kin.VS6577.acceleration) * (1 + 1e-6) + 1e-6)
+    assert q[:, 0].max() > 0.05  # it did move toward the first target before the watchdog held it
+    assert q[-1, 0] < 0.0, (q[::20, 0].round(3).tolist(), procs.log("driver"))  # and then toward the second
+
+
+def test_driver_services_enable_disable_stop(ros):
+    env, procs, probe = ros
+    procs.start("driver", "vs6577_driver.node", rate_hz=200.0)  # starts disabled
+    pub = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
+    states = probe.collect(JointState, "joint_states")
+    diags = probe.collect(DiagnosticArray, "diagnostics", 50)
+    _wait_matched(probe, pub)
+    target = HOME.copy()
+    target[1] = 0.5
+    pub.publish(_cmd(target))
+    probe.spin_for(0.8)
+    assert int(_diag_values(diags).get("refused_disabled", 0)) >= 1
+    assert abs(states[-1].position[1]) < 1e-12  # disabled: did not move
+    assert probe.call(Trigger, "/driver/enable").success
+    for _ in range(10):
+        pub.publish(_cmd(target))
+        probe.spin_for(0.05)
+    assert states[-1].position[1] > 0.3  # enabled: it follows
+    far = HOME.copy()
+    far[1] = -0.9
+    pub.publish(_cmd(far))
+    probe.spin_until(lambda: states[-1].velocity[1] < -0.3, 5, "the arm moving toward the far target")
+    res = probe.call(Trigger, "/driver/stop")
+    assert res.success
+    n = len(states)
+    probe.spin_for(0.3)
+    after = states[n + 5 :]  # a few may have been in flight when the stop was served
+    assert after and all(s.velocity[1] == 0.0 for s in after)  # stopped at once
+    assert len({s.position[1] for s in after}) == 1 and after[0].position[1] > -0.9 + 0.05  # and stays short of the target
+    pub.publish(_cmd(target))
+    probe.spin_for(0.5)
+    assert all(abs(s.velocity[1]) == 0.0 for s in states[n + 1 :])  # commands ignored after e-stop
+    probe.spin_until(lambda: any(st.level == DiagnosticStatus.ERROR and "e-stop" in st.message for m in diags for st in m.status), 5, "ERROR on diagnostics")
+    assert probe.call(Trigger, "/driver/enable").success and probe.call(Trigger, "/driver/disable").success
+
+
+def test_fk_publisher_keeps_stamps_and_refuses_bad_joint_states(ros):
+    env, procs, probe = ros
+    procs.start("fk_publisher", "vs6577_kinematics.nodes.fk_publisher")
+    pub = probe.node.create_publisher(JointState, "joint_states", STREAM_QOS)
+    got = probe.collect(PoseStamped, "fk_pose")
+    diags = probe.collect(DiagnosticArray, "diagnostics", 50)
+    _wait_matched(probe, pub)
+    q = [0.1, 0.2, 1.4, 0.3, 0.5, 0.6]
+    shuffled = _cmd([q[i] for i in (5, 4, 3, 2, 1, 0)], names=NAMES[::-1])
+    for i, m in enumerate([_cmd(q), _cmd(q[:5], NAMES[:5]), _cmd([float("inf")] + q[1:]), shuffled]):
+        m.header.stamp.sec = 100 + i
+        pub.publish(m)
+    probe.spin_until(lambda: len(got) >= 2, 10, "fk_pose")
+    probe.spin_for(1.2)
+    assert [m.header.stamp.sec for m in got] == [100, 103]
+    T = kin.forward(q)
+    for m in got:
+        p = m.pose.position
+        np.testing.assert_allclose([p.x, p.y, p.z], T[:3, 3], atol=1e-12)
+        o = m.pose.orientation
+        np.testing.assert_allclose(kin.quaternion_to_matrix((o.x, o.y, o.z, o.w)), T[:3, :3], atol=1e-12)
+        assert m.header.frame_id == "base_link"
+    assert int(_diag_values(diags)["refused_joints"]) == 2
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_evaluator_leaves_a_readable_bag_on_signal(ros, tmp_path, sig):
+    env, procs, probe = ros
+    bag = tmp_path / "bag"
+    procs.start("rmse_evaluator", "vs6577_eval.evaluator_node", bag_path=str(bag), report_dir=str(tmp_path))
+    ref = probe.node.create_publisher(PoseStamped, "reference_pose", STREAM_QOS)
+    fk = probe.node.create_publisher(PoseStamped, "fk_pose", STREAM_QOS)
+    win = probe.node.create_publisher(String, "trajectory_windows", LATCHED_QOS)
+    _wait_matched(probe, ref)
+    _wait_matched(probe, fk)
+    t0 = time.time_ns()
+    import json
+
+    win.publish(String(data=json.dumps({"windows_ns": {"transition": [t0, t0 + 10**9], "circle": [t0 + 10**9, t0 + 10**10]}})))
+    n = 1500
+    for i in range(n):
+        t = t0 + i * 1_000_000
+        ref.publish(_pose(t, (0.3 + 1e-5 * i, 0.0, 0.6), (0, 1, 0, 0)))
+        fk.publish(_pose(t, (0.3 + 1e-5 * i + 0.001, 0.0, 0.6), (0, 1, 0, 0)))
+        if i % 100 == 0:
+            probe.spin_for(0.01)
+    probe.spin_for(1.0)
+    assert procs.stop("rmse_evaluator", sig) == 0
+    with Reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        assert counts["/reference_pose"] == n and counts["/fk_pose"] == n
+        assert sum(1 for _ in reader.messages()) == sum(counts.values())
+    import json as _json
+
+    rep = _json.loads((tmp_path / "report.json").read_text())
+    assert rep["phases"]["circle"]["rmse_m"]["x"] == pytest.approx(0.001, abs=1e-9)
+
+
+def _param(name: str, value: float) -> Parameter:
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+
+
+def test_parameters_out_of_range_are_refused(ros):
+    env, procs, probe = ros
+    p = procs.start("driver_bad", "vs6577_driver.node", rate_hz=99999.0)
+    assert p.wait(30) == 2
+    log = procs.log("driver_bad")
+    assert "rate_hz" in log and "[10, 4000]" in log
+    p = procs.start("tp_bad", "vs6577_kinematics.nodes.trajectory_publisher", profile="fast")
+    assert p.wait(30) == 2
+    assert "profile" in procs.log("tp_bad") and "paper" in procs.log("tp_bad")
+    # at run time too: set_parameters answers with the reason
+    procs.start("driver", "vs6577_driver.node", rate_hz=100.0)
+    req = SetParameters.Request(parameters=[_param("watchdog_s", -1.0)])
+    res = probe.call(SetParameters, "/driver/set_parameters", req)
+    assert not res.results[0].successful and "watchdog_s" in res.results[0].reason
+    req = SetParameters.Request(parameters=[_param("watchdog_s", 2.0)])
+    assert probe.call(SetParameters, "/driver/set_parameters", req).results[0].successful

@@ -1,0 +1,139 @@
+"""The experiment end to end: five node processes over DDS, the bag, the report, the offline twin."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Reader
+
+import vs6577_kinematics as kin
+from vs6577_eval import cdr, experiment, offline
+from vs6577_eval.bagio import TOPIC_TYPES, TYPESTORE, read_bag
+
+SHORT = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}
+N_REF = int(8.0 * 1024) + 1
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    import os
+
+    from ros_harness import next_domain, ros_env
+
+    env = ros_env(next_domain())
+    saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+    os.environ.update({k: env[k] for k in saved})
+    out = tmp_path_factory.mktemp("experiment")
+    try:
+        rep = experiment.run(
+            experiment.Settings(out_dir=out, profile="short", overrides={"trajectory_publisher": dict(SHORT)}, env=env, quiet=True)
+        )
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return out, rep
+
+
+def test_outputs_exist(run):
+    import yaml
+
+    out, rep = run
+    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
+    assert "vs6577_windows" in meta["custom_data"]
+    for name in ("report.json", "report.md", "path_3d.png", "xyz_reference_vs_output.png", "error_over_time.png", "rmse_per_phase.png", "joint_angles.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert (out / "bag" / "metadata.yaml").exists()
+    assert list((out / "bag").glob("*.mcap"))
+
+
+def test_report_schema(run):
+    _, rep = run
+    for phase in ("transition", "circle", "return", "overall"):
+        ph = rep["phases"][phase]
+        assert isinstance(ph["n"], int) and ph["n"] > 0
+        for key in ("rmse_m", "max_abs_m"):
+            assert set(ph[key]) == {"x", "y", "z", "3d"}
+            assert all(np.isfinite(v) and v >= 0 for v in ph[key].values())
+        assert ph["max_abs_m"]["3d"] >= ph["rmse_m"]["3d"]
+    # phase sample counts add up and match the windows at 1024 Hz
+    assert rep["phases"]["overall"]["n"] == sum(rep["phases"][p]["n"] for p in ("transition", "circle", "return"))
+    assert abs(rep["phases"]["circle"]["n"] - 4 * 1024) <= 2
+    # the servo's type-1 lag is 2 zeta / wn = 79.6 ms; the pipeline adds transport latency
+    assert 0.078 < rep["phases"]["circle"]["lag_s"] < 0.095
+
+
+def test_bag_topics_types_counts_and_stamps(run):
+    out, _ = run
+    with Reader(out / "bag") as reader:
+        conns = {c.topic: c for c in reader.connections}
+        for name, msgtype in TOPIC_TYPES.items():
+            assert f"/{name}" in conns, name
+            assert conns[f"/{name}"].msgtype == msgtype
+        counts = {t: c.msgcount for t, c in conns.items()}
+        # zero loss at the first two hops: every reference sample became a command
+        assert counts["/reference_pose"] == N_REF
+        assert counts["/joint_command"] == N_REF
+        assert counts["/tracking_error"] > 0.9 * N_REF
+        stamps = {t: [] for t in ("/reference_pose", "/joint_command", "/joint_states", "/fk_pose")}
+        names = set()
+        frames = set()
+        typed = []
+        for conn, _t, raw in reader.messages(connections=[conns[t] for t in stamps]):
+            stamps[conn.topic].append(cdr.stamp_ns(raw))
+            if conn.topic == "/joint_command" and len(typed) < 5:
+                typed.append(TYPESTORE.deserialize_cdr(raw, conn.msgtype))
+            if conn.topic in ("/joint_command", "/joint_states"):
+                names.add(tuple(cdr.joint_state(raw)[1]))
+            elif len(stamps[conn.topic]) % 500 == 1:
+                frames.add(TYPESTORE.deserialize_cdr(raw, conn.msgtype).header.frame_id)
+    assert names == {tuple(f"joint_{i}" for i in range(1, 7))}
+    assert frames == {"base_link"}
+    # reference stamps are t0 + i / 1024 s exactly (to the rounding of a nanosecond)
+    step = np.diff(np.sort(np.array(stamps["/reference_pose"])))
+    assert np.all(np.abs(step - 1e9 / 1024) <= 1)
+    # a command keeps its reference's stamp; an fk_pose keeps its joint state's stamp
+    assert set(stamps["/joint_command"]) == set(stamps["/reference_pose"])
+    # (from the first joint state the evaluator recorded: before that its subscription had not matched yet)
+    js = set(stamps["/joint_states"])
+    fk = set(stamps["/fk_pose"])
+    assert {t for t in fk if t >= min(js)} <= js
+    # and during the trajectory every joint state became an fk_pose: zero loss at that hop too
+    ref = stamps["/reference_pose"]
+    during = {t for t in js if min(ref) <= t <= max(ref)}
+    assert len(during) > 8000 and during <= fk
+    assert len(typed[0].position) == 6
+
+
+def test_phases_recoverable_from_the_bag(run):
+    out, rep = run
+    data = read_bag(out / "bag")
+    assert [p for _, p in data.phases] == ["transition", "circle", "return", "done"]
+    assert set(data.windows_ns) == {"transition", "circle", "return"}
+    assert {k: list(v) for k, v in data.windows_ns.items()} == rep["windows_ns"]
+    w = data.windows_ns
+    assert w["transition"][1] == w["circle"][0] and w["circle"][1] == w["return"][0]
+    assert abs((w["circle"][1] - w["circle"][0]) / 1e9 - 4.0) < 1e-9
+    assert json.loads(data.custom["vs6577_windows"])["samples"] == N_REF
+
+
+def test_report_matches_the_offline_pipeline(run):
+    _, rep = run
+    # Same profile, same servo parameters (config/experiment.yaml defaults), no ROS.
+    # The ROS pipeline adds ~1-3 ms of transport latency that the offline model
+    # only approximates (1 ms here): RMSE agrees within 5 % + 0.05 mm per axis.
+    off = offline.run(kin.profile("short", **SHORT), latency_s=0.001).report
+    rows = []
+    for phase in ("transition", "circle", "return", "overall"):
+        for axis in ("x", "y", "z", "3d"):
+            a = rep["phases"][phase]["rmse_m"][axis]
+            b = off["phases"][phase]["rmse_m"][axis]
+            rows.append((phase, axis, a, b, abs(a - b) <= 0.05 * b + 5e-5))
+        assert rep["phases"][phase]["n"] == pytest.approx(off["phases"][phase]["n"], abs=3)
+    print("ROS vs offline RMSE (mm):", [(p, x, round(1e3 * a, 4), round(1e3 * b, 4)) for p, x, a, b, _ in rows])
+    assert all(r[-1] for r in rows), [r for r in rows if not r[-1]]

@@ -1,0 +1,105 @@
+"""The simulated servo model (pure code)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import vs6577_kinematics as kin
+from vs6577_driver.servo import ServoConfigError, ServoModel, ServoParams, simulate
+
+DT = 1.0 / 1024
+HOME = list(kin.VS6577.home)
+
+
+def test_ramp_lag_is_two_zeta_over_wn():
+    # A type-1 second-order loop follows a ramp 2*zeta/wn behind.
+    p = ServoParams(natural_hz=4.0, damping=1.0)
+    n = 4096
+    speed = 0.1  # rad/s, far from the limits
+    cmds = [[HOME[0] + speed * k * DT] + HOME[1:] for k in range(n)]
+    pos, _ = simulate(p, DT, cmds, HOME)
+    # the state after the k-th step belongs to time (k + 1) dt, when the ramp is at speed (k + 1) dt
+    lag = (HOME[0] + speed * n * DT - pos[-1][0]) / speed
+    assert lag == pytest.approx(2 * 1.0 / (2 * math.pi * 4.0), rel=2e-3)
+
+
+def test_step_respects_velocity_and_acceleration_limits():
+    p = ServoParams(natural_hz=20.0)
+    target = [1.5, -0.5, 2.5, 2.0, 1.0, -3.0]
+    pos, vel = simulate(p, DT, [target] * 3000, HOME)
+    q = np.array(pos)
+    v = np.diff(np.vstack([HOME, q]), axis=0) / DT
+    a = np.diff(np.vstack([np.zeros(6), np.array(vel)]), axis=0) / DT
+    assert np.all(np.abs(v) <= np.array(p.velocity_limit) * (1 + 1e-9))
+    assert np.all(np.abs(a) <= np.array(p.acceleration_limit) * (1 + 1e-9))
+    np.testing.assert_allclose(q[-1], target, atol=1e-6)
+
+
+def test_never_leaves_the_joint_limits_even_when_commanded_at_them_fast():
+    p = ServoParams(natural_hz=50.0, damping=0.3)  # underdamped: would overshoot
+    hi = list(kin.VS6577.upper)
+    pos, _ = simulate(p, DT, [hi] * 4000, HOME)
+    q = np.array(pos)
+    assert np.all(q <= np.array(hi) + 1e-12) and np.all(q >= np.array(kin.VS6577.lower) - 1e-12)
+
+
+def test_dead_time_backlash_quantisation_and_seeded_noise():
+    base = [[HOME[0] + 0.2 * k * DT] + HOME[1:] for k in range(2048)]
+    ref, _ = simulate(ServoParams(), DT, base, HOME)
+    delayed, _ = simulate(ServoParams(dead_time_s=0.05), DT, base, HOME)
+    # a 50 ms dead time shifts the response by 51 samples (0.05 * 1024 rounded)
+    np.testing.assert_allclose(np.array(delayed)[1000:, 0], np.array(ref)[1000 - 51 : -51, 0], atol=1e-12)
+    play, _ = simulate(ServoParams(backlash_rad=0.01), DT, base, HOME)
+    assert np.array(play)[-1, 0] == pytest.approx(np.array(ref)[-1, 0] - 0.005, abs=1e-9)  # link trails by half the play
+    q, _ = simulate(ServoParams(encoder_counts=2**16), DT, base, HOME)
+    step = 2 * math.pi / 2**16
+    r = np.array(q) / step
+    np.testing.assert_allclose(r, np.round(r), atol=1e-6)
+    a, _ = simulate(ServoParams(noise_rad=1e-4, seed=3), DT, base, HOME)
+    b, _ = simulate(ServoParams(noise_rad=1e-4, seed=3), DT, base, HOME)
+    c, _ = simulate(ServoParams(noise_rad=1e-4, seed=4), DT, base, HOME)
+    assert a == b and a != c
+    assert np.std(np.array(a)[:, 1] - HOME[1]) == pytest.approx(1e-4, rel=0.1)
+
+
+def test_halt_and_brake():
+    s = ServoModel(ServoParams(), DT, HOME)
+    target = [1.0] + HOME[1:]
+    for _ in range(200):
+        s.step(target)
+    assert s.vel[0] > 0.5
+    s.brake()
+    v_prev = s.vel[0]
+    while any(s.vel):
+        s.step(target)  # ignored while braking
+        assert 0.0 <= s.vel[0] <= v_prev
+        assert (v_prev - s.vel[0]) <= kin.VS6577.acceleration[0] * DT * (1 + 1e-12)
+        v_prev = s.vel[0]
+    rest = s.motor[0]
+    for _ in range(100):
+        s.step(target)
+    assert s.motor[0] == rest and rest < 1.0
+    s.release()
+    for _ in range(200):
+        s.step(target)
+    assert s.vel[0] > 0.0
+    s.halt()
+    assert s.vel == [0.0] * 6 and s.target[0] == s.motor[0]
+
+
+@pytest.mark.parametrize(
+    "kw, fragment",
+    [({"natural_hz": 0.0}, "natural_hz"), ({"damping": float("nan")}, "damping"), ({"encoder_counts": -1}, "encoder_counts"), ({"velocity_limit": (1.0,) * 5}, "velocity_limit")],
+)
+def test_bad_servo_parameters(kw, fragment):
+    with pytest.raises(ServoConfigError, match=fragment):
+        ServoParams(**kw)
+
+
+def test_servo_params_from_yaml_dict_refuses_typos():
+    assert ServoParams.from_dict({"natural_hz": 6.0}).natural_hz == 6.0
+    with pytest.raises(ServoConfigError, match="natrual_hz"):
+        ServoParams.from_dict({"natrual_hz": 6.0})

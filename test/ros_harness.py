@@ -47,7 +47,7 @@ class Procs:
         cmd = [sys.executable, "-m", module, "--ros-args"]
         for k, v in params.items():
             cmd += ["-p", f"{k}:={_value(v)}"]
-        log = open(self.log_dir / f"{name}.log", "w")  # noqa: SIM115 - closed with the process
+        log = open(self.log_dir / f"{name}.log", "w")  # closed with the process
         p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=self.env, cwd=REPO, start_new_session=True)
         p._log = log  # type: ignore[attr-defined]
         self.procs[name] = p

@@ -9,7 +9,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import REPO
 
 EXES = ("trajectory_publisher", "ik_solver", "fk_publisher", "driver", "rmse_evaluator", "vs6577")

@@ -48,7 +48,7 @@ def _wait_matched(probe, pub, n: int = 1, timeout: float = 20.0) -> None:
 
 
 def test_ik_solver_refuses_bad_poses_and_keeps_going(ros):
-    env, procs, probe = ros
+    _, procs, probe = ros
     p1 = (0.35, 0.0, 0.60)
     down = (0.0, 1.0, 0.0, 0.0)  # rpy (0, 180 deg, 0)
     seed = kin.solve_nearest(kin.pose_matrix(p1, quaternion=down), HOME)
@@ -86,7 +86,7 @@ def test_ik_solver_refuses_bad_poses_and_keeps_going(ros):
 
 
 def test_ik_solver_publishes_valid_poses_with_their_stamps(ros):
-    env, procs, probe = ros
+    _, procs, probe = ros
     procs.start("ik_solver", "vs6577_kinematics.nodes.ik_solver", seed_joints=HOME)
     pub = probe.node.create_publisher(PoseStamped, "reference_pose", STREAM_QOS)
     got = probe.collect(JointState, "joint_command")
@@ -119,7 +119,7 @@ def _cmd(q, names=NAMES) -> JointState:
 
 
 def test_driver_refuses_bad_commands_and_never_jumps(ros):
-    env, procs, probe = ros
+    _, procs, probe = ros
     _driver(procs)
     pub = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
     states = probe.collect(JointState, "joint_states")
@@ -169,7 +169,7 @@ def test_driver_refuses_bad_commands_and_never_jumps(ros):
 
 
 def test_driver_services_enable_disable_stop(ros):
-    env, procs, probe = ros
+    _, procs, probe = ros
     procs.start("driver", "vs6577_driver.node", rate_hz=200.0)  # starts disabled
     pub = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
     states = probe.collect(JointState, "joint_states")
@@ -205,7 +205,7 @@ def test_driver_services_enable_disable_stop(ros):
 
 
 def test_fk_publisher_keeps_stamps_and_refuses_bad_joint_states(ros):
-    env, procs, probe = ros
+    _, procs, probe = ros
     procs.start("fk_publisher", "vs6577_kinematics.nodes.fk_publisher")
     pub = probe.node.create_publisher(JointState, "joint_states", STREAM_QOS)
     got = probe.collect(PoseStamped, "fk_pose")
@@ -213,7 +213,7 @@ def test_fk_publisher_keeps_stamps_and_refuses_bad_joint_states(ros):
     _wait_matched(probe, pub)
     q = [0.1, 0.2, 1.4, 0.3, 0.5, 0.6]
     shuffled = _cmd([q[i] for i in (5, 4, 3, 2, 1, 0)], names=NAMES[::-1])
-    for i, m in enumerate([_cmd(q), _cmd(q[:5], NAMES[:5]), _cmd([float("inf")] + q[1:]), shuffled]):
+    for i, m in enumerate([_cmd(q), _cmd(q[:5], NAMES[:5]), _cmd([float("inf"), *q[1:]]), shuffled]):
         m.header.stamp.sec = 100 + i
         pub.publish(m)
     probe.spin_until(lambda: len(got) >= 2, 10, "fk_pose")
@@ -231,7 +231,7 @@ def test_fk_publisher_keeps_stamps_and_refuses_bad_joint_states(ros):
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_evaluator_leaves_a_readable_bag_on_signal(ros, tmp_path, sig):
-    env, procs, probe = ros
+    _, procs, probe = ros
     bag = tmp_path / "bag"
     procs.start("rmse_evaluator", "vs6577_eval.evaluator_node", bag_path=str(bag), report_dir=str(tmp_path))
     ref = probe.node.create_publisher(PoseStamped, "reference_pose", STREAM_QOS)
@@ -267,7 +267,7 @@ def _param(name: str, value: float) -> Parameter:
 
 
 def test_parameters_out_of_range_are_refused(ros):
-    env, procs, probe = ros
+    _, procs, probe = ros
     p = procs.start("driver_bad", "vs6577_driver.node", rate_hz=99999.0)
     assert p.wait(30) == 2
     log = procs.log("driver_bad")

@@ -14,6 +14,9 @@ from vs6577_eval.bagio import TOPIC_TYPES, TYPESTORE, read_bag
 
 SHORT = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}
 N_REF = int(8.0 * 1024) + 1
+# The driver's jitter buffer: commands apply at stamp + 30 ms, so transport delays
+# below that (p99 is a few ms here) do not change the motion.
+DELAY = 0.03
 
 
 @pytest.fixture(scope="module")
@@ -27,9 +30,8 @@ def run(tmp_path_factory):
     os.environ.update({k: env[k] for k in saved})
     out = tmp_path_factory.mktemp("experiment")
     try:
-        rep = experiment.run(
-            experiment.Settings(out_dir=out, profile="short", overrides={"trajectory_publisher": dict(SHORT)}, env=env, quiet=True)
-        )
+        overrides = {"trajectory_publisher": dict(SHORT), "driver": {"command_delay_s": DELAY}}
+        rep = experiment.run(experiment.Settings(out_dir=out, profile="short", overrides=overrides, env=env, quiet=True))
     finally:
         for k, v in saved.items():
             if v is None:
@@ -42,7 +44,7 @@ def run(tmp_path_factory):
 def test_outputs_exist(run):
     import yaml
 
-    out, rep = run
+    out, _ = run
     meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
     assert "vs6577_windows" in meta["custom_data"]
@@ -65,7 +67,7 @@ def test_report_schema(run):
     assert rep["phases"]["overall"]["n"] == sum(rep["phases"][p]["n"] for p in ("transition", "circle", "return"))
     assert abs(rep["phases"]["circle"]["n"] - 4 * 1024) <= 2
     # the servo's type-1 lag is 2 zeta / wn = 79.6 ms; the pipeline adds transport latency
-    assert 0.078 < rep["phases"]["circle"]["lag_s"] < 0.095
+    assert 0.078 + DELAY < rep["phases"]["circle"]["lag_s"] < 0.095 + DELAY
 
 
 def test_bag_topics_types_counts_and_stamps(run):
@@ -111,7 +113,7 @@ def test_bag_topics_types_counts_and_stamps(run):
 
 
 def test_phases_recoverable_from_the_bag(run):
-    out, rep = run
+    out, _ = run
     data = read_bag(out / "bag")
     assert [p for _, p in data.phases] == ["transition", "circle", "return", "done"]
     assert set(data.windows_ns) == {"transition", "circle", "return"}
@@ -124,16 +126,17 @@ def test_phases_recoverable_from_the_bag(run):
 
 def test_report_matches_the_offline_pipeline(run):
     _, rep = run
-    # Same profile, same servo parameters (config/experiment.yaml defaults), no ROS.
-    # The ROS pipeline adds ~1-3 ms of transport latency that the offline model
-    # only approximates (1 ms here): RMSE agrees within 5 % + 0.05 mm per axis.
-    off = offline.run(kin.profile("short", **SHORT), latency_s=0.001).report
+    # Same profile, same servo parameters (config/experiment.yaml defaults), same
+    # command delay, no ROS. What remains is the driver's cycle phase against the
+    # reference grid (< 1 ms) and any transport delay beyond the buffer:
+    # RMSE agrees within 2 % + 0.02 mm per axis.
+    off = offline.run(kin.profile("short", **SHORT), latency_s=DELAY).report
     rows = []
     for phase in ("transition", "circle", "return", "overall"):
         for axis in ("x", "y", "z", "3d"):
             a = rep["phases"][phase]["rmse_m"][axis]
             b = off["phases"][phase]["rmse_m"][axis]
-            rows.append((phase, axis, a, b, abs(a - b) <= 0.05 * b + 5e-5))
+            rows.append((phase, axis, a, b, abs(a - b) <= 0.02 * b + 2e-5))
         assert rep["phases"][phase]["n"] == pytest.approx(off["phases"][phase]["n"], abs=3)
     print("ROS vs offline RMSE (mm):", [(p, x, round(1e3 * a, 4), round(1e3 * b, 4)) for p, x, a, b, _ in rows])
     assert all(r[-1] for r in rows), [r for r in rows if not r[-1]]

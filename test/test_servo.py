@@ -19,7 +19,7 @@ def test_ramp_lag_is_two_zeta_over_wn():
     p = ServoParams(natural_hz=4.0, damping=1.0)
     n = 4096
     speed = 0.1  # rad/s, far from the limits
-    cmds = [[HOME[0] + speed * k * DT] + HOME[1:] for k in range(n)]
+    cmds = [[HOME[0] + speed * k * DT, *HOME[1:]] for k in range(n)]
     pos, _ = simulate(p, DT, cmds, HOME)
     # the state after the k-th step belongs to time (k + 1) dt, when the ramp is at speed (k + 1) dt
     lag = (HOME[0] + speed * n * DT - pos[-1][0]) / speed
@@ -47,7 +47,7 @@ def test_never_leaves_the_joint_limits_even_when_commanded_at_them_fast():
 
 
 def test_dead_time_backlash_quantisation_and_seeded_noise():
-    base = [[HOME[0] + 0.2 * k * DT] + HOME[1:] for k in range(2048)]
+    base = [[HOME[0] + 0.2 * k * DT, *HOME[1:]] for k in range(2048)]
     ref, _ = simulate(ServoParams(), DT, base, HOME)
     delayed, _ = simulate(ServoParams(dead_time_s=0.05), DT, base, HOME)
     # a 50 ms dead time shifts the response by 51 samples (0.05 * 1024 rounded)
@@ -67,7 +67,7 @@ def test_dead_time_backlash_quantisation_and_seeded_noise():
 
 def test_halt_and_brake():
     s = ServoModel(ServoParams(), DT, HOME)
-    target = [1.0] + HOME[1:]
+    target = [1.0, *HOME[1:]]
     for _ in range(200):
         s.step(target)
     assert s.vel[0] > 0.5

@@ -18,6 +18,7 @@ Starts disabled unless start_enabled is true.
 from __future__ import annotations
 
 import sys
+from collections import deque
 from pathlib import Path
 
 import yaml
@@ -35,6 +36,14 @@ PARAMS = (
     Param("rate_hz", 1024.0, "servo cycle and joint_states rate (Hz)", 10.0, 4000.0),
     Param("start_enabled", False, "accept commands from the start (else call the enable service)"),
     Param("watchdog_s", 0.5, "hold position when no command arrived for this long (s)", 0.01, 60.0),
+    Param(
+        "command_delay_s",
+        0.0,
+        "0: use each command as soon as it arrives; > 0: apply it at its header stamp + this delay "
+        "(a jitter buffer: transport delays below it do not change the motion)",
+        0.0,
+        1.0,
+    ),
     Param("initial_joints", list(kin.VS6577.home), "where the simulated arm starts (rad)"),
     Param("servo_config", "", "YAML file with servo parameters (keys of ServoParams); '' = the parameters below"),
     Param("natural_hz", 4.0, "servo position-loop bandwidth (Hz)", 0.1, 200.0),
@@ -79,6 +88,8 @@ class Driver(Node):
         self.command = self.servo.target
         self.last_command_ns: int | None = None
         self.watchdog_tripped = False
+        self.delay_ns = round(self.cfg["command_delay_s"] * 1e9)
+        self.queue: deque[tuple[int, list[float]]] = deque()  # (apply at, command), for command_delay_s > 0
         self.pub = self.create_publisher(JointState, "joint_states", STREAM_QOS)
         self.create_subscription(JointState, "joint_command", self._on_command, STREAM_QOS)
         self.create_service(Trigger, "~/enable", self._srv_enable)
@@ -107,7 +118,11 @@ class Driver(Node):
         if not self.enabled:
             self.diag.refuse("disabled", "command while disabled (call the enable service)")
             return
-        self.command = [min(max(v, lo), hi) for v, lo, hi in zip(q, self.lower, self.upper)]
+        q = [min(max(v, lo), hi) for v, lo, hi in zip(q, self.lower, self.upper)]
+        if self.delay_ns:
+            self.queue.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec + self.delay_ns, q))
+        else:
+            self.command = q
         self.servo.release()
         self.last_command_ns = self.get_clock().now().nanoseconds
         if self.watchdog_tripped:
@@ -129,6 +144,7 @@ class Driver(Node):
 
     def _srv_disable(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         self.enabled = False
+        self.queue.clear()
         self.servo.brake()
         res.success, res.message = True, "disabled: braking to a stop, then holding"
         self._update_diag()
@@ -136,6 +152,7 @@ class Driver(Node):
 
     def _srv_stop(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         self.servo.halt()
+        self.queue.clear()
         self.enabled = False
         self.estopped = True
         self.diag.error("e-stop: halted; call enable to resume")
@@ -162,10 +179,13 @@ class Driver(Node):
             self.diag.refuse("watchdog", f"no command for {self.cfg['watchdog_s']:g} s: holding the last commanded position")
             self._update_diag()
         msg = self.msg
+        queue = self.queue
         while self.cycles < due:
             self.cycles += 1
-            self.servo.step(self.command if self.enabled else self.servo.target)
             stamp = self.t0_ns + self.cycles * self.period_ns
+            while queue and queue[0][0] <= stamp:
+                self.command = queue.popleft()[1]
+            self.servo.step(self.command if self.enabled else self.servo.target)
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
             msg.position = self.servo.measured()
             msg.velocity = self.servo.vel[:]

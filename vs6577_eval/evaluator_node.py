@@ -13,10 +13,10 @@ windows go into the bag's custom data (key vs6577_windows) and into report.json.
 from __future__ import annotations
 
 import bisect
-from collections import deque
 import json
 import sys
 import time
+from collections import deque
 from datetime import datetime
 from pathlib import Path
 from typing import Any

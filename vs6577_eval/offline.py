@@ -3,8 +3,9 @@
 Timing is modelled as the ROS pipeline has it: the reference is sampled at
 rate_hz from t0; the driver cycles at driver_rate_hz and uses the newest
 command whose stamp is at least ``latency_s`` old; its outputs carry the cycle's
-stamp. With the same parameters the report equals the ROS pipeline's within
-the jitter of the real pipeline (see test_pipeline.py for the tolerance).
+stamp. That is exactly the driver's behaviour with command_delay_s = latency_s
+(> 0) whenever the transport is faster than the delay, so then the two reports
+agree to the driver's sub-period phase (see test_pipeline.py for the tolerance).
 """
 
 from __future__ import annotations

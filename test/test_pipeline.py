@@ -113,7 +113,7 @@ def test_bag_topics_types_counts_and_stamps(run):
 
 
 def test_phases_recoverable_from_the_bag(run):
-    out, _ = run
+    out, rep = run
     data = read_bag(out / "bag")
     assert [p for _, p in data.phases] == ["transition", "circle", "return", "done"]
     assert set(data.windows_ns) == {"transition", "circle", "return"}

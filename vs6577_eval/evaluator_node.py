@@ -13,6 +13,7 @@ windows go into the bag's custom data (key vs6577_windows) and into report.json.
 from __future__ import annotations
 
 import bisect
+from array import array
 import json
 import sys
 import time
@@ -21,6 +22,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from rclpy.node import Node
@@ -67,14 +69,16 @@ class Evaluator(Node):
                 self.bag = BagRecorder(Path(bag), self.cfg["storage"])
             except (OSError, ValueError) as exc:
                 raise ParameterError(f"bag_path {bag}: {exc}") from None
-        self.ref_t: list[int] = []
-        self.ref_v: list[tuple[float, ...]] = []
-        self.out_t: list[int] = []
-        self.out_v: list[tuple[float, ...]] = []
-        self.cmd_t: list[int] = []
-        self.cmd_v: list[tuple[float, ...]] = []
-        self.js_t: list[int] = []
-        self.js_v: list[tuple[float, ...]] = []
+        # Flat typed buffers, not lists of tuples: millions of small objects make each
+        # full garbage collection take hundreds of ms, which stalled every callback.
+        self.ref_t = array("q")
+        self.ref_v = array("d")  # 7 per sample: position, quaternion
+        self.out_t = array("q")
+        self.out_v = array("d")
+        self.cmd_t = array("q")
+        self.cmd_v = array("d")  # 6 per sample
+        self.js_t = array("q")
+        self.js_v = array("d")
         self.windows: dict[str, Any] | None = None
         self.phase_log: list[tuple[int, str]] = []
         self.bad: dict[str, int] = {}
@@ -129,16 +133,16 @@ class Evaluator(Node):
             if i < len(self.ref_t) and self.ref_t[i] == t:
                 return
             self.ref_t.insert(i, t)
-            self.ref_v.insert(i, v)
+            self.ref_v[7 * i : 7 * i] = array("d", v)
             return
         self.ref_t.append(t)
-        self.ref_v.append(v)
+        self.ref_v.extend(v)
         self._flush_errors()
 
     def _on_fk(self, raw: bytes) -> None:
         t, v = cdr.pose_stamped(raw)
         self.out_t.append(t)
-        self.out_v.append(v)
+        self.out_v.extend(v)
         if self.cfg["publish_error"]:
             # Topics arrive in no fixed order: an fk_pose may come before the reference
             # sample after its stamp. Hold it until the reference covers it.
@@ -160,13 +164,13 @@ class Evaluator(Node):
 
     def _publish_error(self, t: int, v: tuple[float, ...]) -> None:
         i = bisect.bisect_left(self.ref_t, t)
-        t1, v1 = self.ref_t[i], self.ref_v[i]
+        t1, v1 = self.ref_t[i], self.ref_v[7 * i : 7 * i + 3]
         if t1 == t:
             r = v1
         else:
-            t0, v0 = self.ref_t[i - 1], self.ref_v[i - 1]
+            t0, v0 = self.ref_t[i - 1], self.ref_v[7 * i - 7 : 7 * i - 4]
             w = (t - t0) / (t1 - t0)
-            r = tuple(a + w * (b - a) for a, b in zip(v0[:3], v1[:3]))
+            r = [a + w * (b - a) for a, b in zip(v0, v1)]
         m = self.err_msg
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(t, 1_000_000_000)
         m.vector.x, m.vector.y, m.vector.z = v[0] - r[0], v[1] - r[1], v[2] - r[2]
@@ -178,13 +182,13 @@ class Evaluator(Node):
         t, names, pos, _ = cdr.joint_state(raw)
         if len(pos) == 6:
             self.cmd_t.append(t)
-            self.cmd_v.append(_ordered(names, pos))
+            self.cmd_v.extend(_ordered(names, pos))
 
     def _on_joint_states(self, raw: bytes) -> None:
         t, names, pos, _ = cdr.joint_state(raw)
         if len(pos) == 6:
             self.js_t.append(t)
-            self.js_v.append(_ordered(names, pos))
+            self.js_v.extend(_ordered(names, pos))
 
     def _on_phase(self, raw: bytes) -> None:
         self.phase_log.append((self.get_clock().now().nanoseconds, cdr.string(raw)))
@@ -198,10 +202,13 @@ class Evaluator(Node):
         if self.windows is None:
             raise metrics.MetricsError("no trajectory_windows received: the phase windows are unknown")
         windows = {k: (int(a), int(b)) for k, (a, b) in self.windows["windows_ns"].items()}
-        ref = metrics.Track.of(self.ref_t, self.ref_v)
-        out = metrics.Track.of(self.out_t, self.out_v)
-        cmd = metrics.Track.of(self.cmd_t, self.cmd_v) if len(self.cmd_t) >= 2 else None
-        js = metrics.Track.of(self.js_t, self.js_v) if self.js_t else None
+        def track(t: array, v: array, width: int) -> metrics.Track:
+            return metrics.Track.of(np.frombuffer(t, dtype=np.int64), np.frombuffer(v, dtype=float).reshape(-1, width))
+
+        ref = track(self.ref_t, self.ref_v, 7)
+        out = track(self.out_t, self.out_v, 7)
+        cmd = track(self.cmd_t, self.cmd_v, 6) if len(self.cmd_t) >= 2 else None
+        js = track(self.js_t, self.js_v, 6) if self.js_t else None
         rep = metrics.evaluate(ref, out, windows, cmd, js)
         rep["counts"] = {
             "reference_pose": len(self.ref_t),

@@ -80,6 +80,8 @@ class Experiment:
         self.logs: dict[str, Any] = {}
         self.out = s.out_dir.resolve()
         self.bag = self.out / "bag"
+        self.cpu_s: dict[str, float] = {}  # CPU seconds per node while the trajectory ran
+        self.wall_s = 0.0
 
     def say(self, text: str) -> None:
         if not self.s.quiet:
@@ -162,6 +164,7 @@ class Experiment:
             for srv in ("/driver/enable", "/trajectory_publisher/start"):
                 self._call(node, Trigger, srv)
             self.say(f"experiment started ({self.s.profile} profile); output in {self.out}")
+            cpu0, t0 = self._cpu(), time.time()
             seen = 0
             while "done" not in phases:
                 rclpy.spin_once(node, timeout_sec=0.2)
@@ -169,6 +172,9 @@ class Experiment:
                 while seen < len(phases):
                     self.say(f"  phase: {phases[seen]}")
                     seen += 1
+            cpu1 = self._cpu()
+            self.wall_s = time.time() - t0
+            self.cpu_s = {n: cpu1[n] - cpu0[n] for n in cpu1 if n in cpu0}
             end = time.time() + self.s.settle_s
             while time.time() < end:
                 rclpy.spin_once(node, timeout_sec=0.05)
@@ -181,6 +187,18 @@ class Experiment:
             err = self.out / "report_error.txt"
             raise ExperimentError("the evaluator wrote no report" + (f": {err.read_text().strip()}" if err.exists() else ""))
         return json.loads(rep_path.read_text())
+
+    def _cpu(self) -> dict[str, float]:
+        """CPU seconds (user + system, all threads) of each node process so far, from /proc."""
+        out = {}
+        tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+        for name, p in self.procs.items():
+            try:
+                fields = Path(f"/proc/{p.pid}/stat").read_text().rsplit(")", 1)[1].split()
+                out[name] = (int(fields[11]) + int(fields[12])) / tick
+            except (OSError, IndexError, ValueError):
+                pass
+        return out
 
     def _wait_graph(self, node: Any) -> None:
         import rclpy
@@ -215,13 +233,16 @@ class Experiment:
         node.destroy_client(client)
 
 
-def run(s: Settings) -> dict[str, Any]:
+def run(s: Settings, plots_too: bool = True) -> dict[str, Any]:
     """Run the experiment; returns report.json's content. Plots go next to it."""
     from . import plots, report
     from .bagio import read_bag
 
     exp = Experiment(s)
     rep = exp.run()
+    rep["runner"] = {"cpu_s": exp.cpu_s, "wall_s": exp.wall_s}
+    if not plots_too:
+        return rep
     exp.say("")
     exp.say(report.table(rep))
     data = read_bag(exp.bag)

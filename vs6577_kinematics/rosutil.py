@@ -5,6 +5,7 @@ Only node modules import this (it imports rclpy); the kinematics core does not.
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import signal
@@ -51,10 +52,14 @@ class Param:
 
     def allowed(self) -> str:
         if self.choices is not None:
-            return f"one of {list(self.choices)}"
+            return "one of " + ", ".join(self.choices)
         if self.lo is not None and self.hi is not None:
-            return f"in [{self.lo:g}, {self.hi:g}]"
-        return "any value"
+            return f"[{self.lo:.10g}, {self.hi:.10g}]"
+        if isinstance(self.default, bool):
+            return "true or false"
+        if isinstance(self.default, list):
+            return f"{len(self.default)} numbers"
+        return "a string"
 
     def check(self, value: Any) -> str | None:
         """None when value is allowed, else the reason."""
@@ -157,6 +162,10 @@ def run_node(factory: Callable[[], Node], argv: Sequence[str] | None = None) -> 
     code = 0
     try:
         node = factory()
+        # Start-up data (a 440k-sample trajectory, message classes...) lives for the whole
+        # run: keep it out of the garbage collector's scans, whose pauses stall callbacks.
+        gc.collect()
+        gc.freeze()
         executor = make_executor()
         executor.add_node(node)
         while rclpy.ok() and not stop["flag"] and not getattr(node, "done", False):

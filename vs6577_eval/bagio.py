@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import queue
+import threading
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,9 +34,14 @@ TOPIC_TYPES = {
 
 
 class BagRecorder:
-    """Write already-serialized CDR messages to a rosbag2 bag (MCAP by default, metadata v9)."""
+    """Write already-serialized CDR messages to a rosbag2 bag (MCAP by default, metadata v9).
 
-    def __init__(self, path: Path, storage: str = "mcap") -> None:
+    With ``threaded`` (the default) a writer thread does the file I/O, so a caller
+    at 1 kHz never waits for the disk (page-cache writeback stalled the evaluator's
+    callbacks for up to hundreds of ms on long runs).
+    """
+
+    def __init__(self, path: Path, storage: str = "mcap", threaded: bool = True) -> None:
         plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}.get(storage)
         if plugin is None:
             raise ValueError(f"storage must be 'mcap' or 'sqlite3', got {storage!r}")
@@ -46,23 +53,52 @@ class BagRecorder:
         self.connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
         self.closed = False
+        self.error: BaseException | None = None
+        self._queue: queue.SimpleQueue | None = None
+        self._thread: threading.Thread | None = None
+        if threaded:
+            self._queue = queue.SimpleQueue()
+            self._thread = threading.Thread(target=self._drain, name="bag-writer", daemon=True)
+            self._thread.start()
 
     def add_topic(self, topic: str, msgtype: str) -> None:
+        # Connections are added before any write (the writer thread only writes).
         if topic not in self.connections:
             self.connections[topic] = self.writer.add_connection(topic, msgtype, typestore=TYPESTORE)
             self.counts[topic] = 0
 
     def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
-        self.writer.write(self.connections[topic], timestamp_ns, data)
+        conn = self.connections[topic]
         self.counts[topic] += 1
+        if self._queue is not None:
+            self._queue.put((conn, timestamp_ns, data))
+        else:
+            self.writer.write(conn, timestamp_ns, data)
+
+    def _drain(self) -> None:
+        assert self._queue is not None
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            try:
+                self.writer.write(*item)
+            except BaseException as exc:  # keep draining; report at close
+                self.error = exc
 
     def set_custom(self, key: str, value: Any) -> None:
         self.writer.set_custom_data(key, value if isinstance(value, str) else json.dumps(value))
 
     def close(self) -> None:
+        """Write what is queued, then the metadata and index: the bag is complete after this."""
         if not self.closed:
             self.closed = True
+            if self._thread is not None and self._queue is not None:
+                self._queue.put(None)
+                self._thread.join()
             self.writer.close()
+            if self.error is not None:
+                raise OSError(f"bag {self.path}: a write failed: {self.error}")
 
 
 @dataclass

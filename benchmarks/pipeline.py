@@ -44,7 +44,7 @@ def analyse(bag: Path, rate_hz: float) -> dict:
     # loss per hop, inside the trajectory's time span
     js = a["/joint_states"]
     js_in = js[(js[:, 1] >= t_first) & (js[:, 1] <= t_last)]
-    expected_cycles = int(round((t_last - t_first) / period))
+    expected_cycles = round((t_last - t_first) / period)
     fk = a["/fk_pose"]
     fk_stamps = set(fk[:, 1].tolist())
     res["lost"] = {
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         experiment.Settings(out_dir=out, profile="short", overrides={"trajectory_publisher": tp, "driver": {"rate_hz": args.rate}}, env=env, quiet=True),
         plots_too=False,
     )
-    expected = int(round((2 * trans + circle) * args.rate)) + 1
+    expected = round((2 * trans + circle) * args.rate) + 1
     res = analyse(out / "bag", args.rate)
     res["lost"]["reference_pose"] = expected - res["samples"]
     tag = {"executor": args.executor, "rate_hz": args.rate, "seconds": 2 * trans + circle}

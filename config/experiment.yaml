@@ -23,6 +23,10 @@ driver:
     rate_hz: 1024.0
     start_enabled: false
     watchdog_s: 0.5
+    # Apply each command at its stamp + 30 ms: scheduling stalls of the five processes on a
+    # small machine then do not change the recorded motion (the experiment is reproducible and
+    # equals `vs6577 offline`). Set 0 for the lowest latency; the lag grows by this delay.
+    command_delay_s: 0.03
     natural_hz: 4.0         # servo bandwidth: the circle lag is 2*damping/(2*pi*natural_hz) = 80 ms
     damping: 1.0
     dead_time_s: 0.0

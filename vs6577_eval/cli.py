@@ -82,7 +82,7 @@ def _offline(args: argparse.Namespace) -> int:
 
     prof = kin.profile(args.profile, step=args.step)
     t0 = time.perf_counter()
-    res = offline.run(prof, estimate_lags=not args.no_lag)
+    res = offline.run(prof, latency_s=args.latency, estimate_lags=not args.no_lag)
     print(report.table(res.report))
     print(f"offline pipeline: {len(res.trajectory)} reference samples, {len(res.out_t)} servo cycles in {time.perf_counter() - t0:.2f} s")
     if args.json:
@@ -108,6 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("offline", help="the same experiment without ROS (numpy pipeline), printing the RMSE table")
     common(sp)
     sp.add_argument("--no-lag", action="store_true", help="skip the lag estimation (faster)")
+    sp.add_argument("--latency", type=float, default=0.03, help="command delay in s, as the driver's command_delay_s (default 0.03, as config/experiment.yaml)")
     sp.add_argument("--json", action="store_true", help="also print the per-phase figures as JSON")
     sp.set_defaults(func=_offline)
 

@@ -13,10 +13,10 @@ windows go into the bag's custom data (key vs6577_windows) and into report.json.
 from __future__ import annotations
 
 import bisect
-from array import array
 import json
 import sys
 import time
+from array import array
 from collections import deque
 from datetime import datetime
 from pathlib import Path

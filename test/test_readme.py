@@ -1,0 +1,40 @@
+"""The README stays true to the code: parameters, executables, the two set-up commands."""
+
+from __future__ import annotations
+
+import importlib
+import re
+
+from conftest import REPO
+
+NODES = {
+    "trajectory_publisher": "vs6577_kinematics.nodes.trajectory_publisher",
+    "ik_solver": "vs6577_kinematics.nodes.ik_solver",
+    "driver": "vs6577_driver.node",
+    "fk_publisher": "vs6577_kinematics.nodes.fk_publisher",
+    "rmse_evaluator": "vs6577_eval.evaluator_node",
+}
+
+
+def test_every_parameter_is_documented_with_its_range():
+    text = (REPO / "README.md").read_text()
+    for node, module in NODES.items():
+        section = text.split(f"**`{node}`**", 1)[1].split("**`", 1)[0]
+        for p in importlib.import_module(module).PARAMS:
+            row = next((line for line in section.splitlines() if line.startswith(f"| `{p.name}` |")), None)
+            assert row is not None, f"{node}.{p.name} missing from the README"
+            assert p.allowed() in row, f"{node}.{p.name}: README does not say the allowed values {p.allowed()!r}"
+
+
+def test_ci_runs_the_readme_test_command():
+    text = (REPO / "README.md").read_text()
+    commands = re.findall(r"^(\./scripts/\S+)\s", text, flags=re.M)
+    assert commands[:2] == ["./scripts/experiment", "./scripts/test"]
+    assert "exec ./scripts/test" in (REPO / ".ci" / "run").read_text()
+
+
+def test_executables_are_documented():
+    setup = (REPO / "setup.py").read_text()
+    text = (REPO / "README.md").read_text()
+    for name in re.findall(r'"(\w+) = [\w.]+:main"', setup):
+        assert f"`{name}`" in text, name

@@ -14,9 +14,10 @@ from vs6577_eval.bagio import TOPIC_TYPES, TYPESTORE, read_bag
 
 SHORT = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}
 N_REF = int(8.0 * 1024) + 1
-# The driver's jitter buffer: commands apply at stamp + 30 ms, so transport delays
-# below that (p99 is a few ms here) do not change the motion.
-DELAY = 0.03
+# The driver's jitter buffer: commands apply at stamp + 150 ms, so transport and
+# scheduling delays below that do not change the motion. (p99 is a few ms on a quiet
+# machine, but a loaded two-core box stalls single processes for 30-100 ms.)
+DELAY = 0.15
 
 
 @pytest.fixture(scope="module")

@@ -97,3 +97,53 @@ def string(buf: bytes | memoryview) -> str:
     if 8 + n > len(buf) + 1 or n == 0:
         raise CdrError("String runs past the end of the message")
     return bytes(buf[8 : 8 + n - 1]).decode("utf-8")
+
+
+# -- writing (test bags, synthetic benchmarks, recovery) --------------------------------
+
+
+def _header_bytes(stamp_ns: int, frame_id: str) -> bytearray:
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    f = frame_id.encode("utf-8") + b"\x00"
+    return bytearray(b"\x00\x01\x00\x00" + _STAMP.pack(sec, nsec) + _U32.pack(len(f)) + f)
+
+
+def _pad(buf: bytearray, n: int) -> None:
+    buf.extend(b"\x00" * (_align(len(buf), n) - len(buf)))
+
+
+def pack_pose_stamped(stamp_ns: int, pose: tuple[float, ...], frame_id: str = "base_link") -> bytes:
+    """geometry_msgs/PoseStamped CDR: pose = (px, py, pz, qx, qy, qz, qw)."""
+    b = _header_bytes(stamp_ns, frame_id)
+    _pad(b, 8)
+    b.extend(_POSE.pack(*pose))
+    return bytes(b)
+
+
+def pack_vector3_stamped(stamp_ns: int, v: tuple[float, float, float], frame_id: str = "base_link") -> bytes:
+    b = _header_bytes(stamp_ns, frame_id)
+    _pad(b, 8)
+    b.extend(_VEC3.pack(*v))
+    return bytes(b)
+
+
+def pack_joint_state(stamp_ns: int, names: list[str], position: tuple[float, ...], velocity: tuple[float, ...] = (), frame_id: str = "") -> bytes:
+    b = _header_bytes(stamp_ns, frame_id)
+    _pad(b, 4)
+    b.extend(_U32.pack(len(names)))
+    for n in names:
+        _pad(b, 4)
+        e = n.encode("utf-8") + b"\x00"
+        b.extend(_U32.pack(len(e)) + e)
+    for arr in (position, velocity, ()):
+        _pad(b, 4)
+        b.extend(_U32.pack(len(arr)))
+        if arr:
+            _pad(b, 8)
+            b.extend(struct.pack(f"<{len(arr)}d", *arr))
+    return bytes(b)
+
+
+def pack_string(text: str) -> bytes:
+    e = text.encode("utf-8") + b"\x00"
+    return b"\x00\x01\x00\x00" + _U32.pack(len(e)) + e

@@ -1,0 +1,78 @@
+"""Bulk decoding of many CDR messages at once with numpy.
+
+Messages of one topic from one publisher have one size and one layout (same
+frame_id, same joint names): then the numbers sit at the same byte offsets in
+every message, and one strided view of the concatenated bytes reads them all.
+Messages that differ in size fall back to the per-message readers in cdr.py.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from . import cdr
+
+
+def _stamps(block: np.ndarray) -> np.ndarray:
+    sec = block[:, 4:8].copy().view("<i4").astype(np.int64)[:, 0]
+    nsec = block[:, 8:12].copy().view("<u4").astype(np.int64)[:, 0]
+    return sec * 1_000_000_000 + nsec
+
+
+def _uniform(raws: Sequence[bytes]) -> np.ndarray | None:
+    """(N, size) uint8 array when every message has the same size and header layout, else None."""
+    if not raws:
+        return None
+    size = len(raws[0])
+    if any(len(r) != size for r in raws):
+        return None
+    block = np.frombuffer(b"".join(raws), dtype=np.uint8).reshape(len(raws), size)
+    # the frame_id length (and so every offset after it) must be the same too
+    if size >= 16 and not np.all(block[:, 12:16] == block[0, 12:16]):
+        return None
+    return block
+
+
+def pose_stamped(raws: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps ns (N,), values (N, 7): px, py, pz, qx, qy, qz, qw)."""
+    block = _uniform(raws)
+    if block is None:
+        rows = [cdr.pose_stamped(r) for r in raws]
+        return np.array([r[0] for r in rows], dtype=np.int64), np.array([r[1] for r in rows], dtype=float).reshape(-1, 7)
+    _, off = cdr._after_header(raws[0])
+    off = cdr._align(off, 8)
+    vals = np.ascontiguousarray(block[:, off : off + 56]).view("<f8")
+    return _stamps(block), vals
+
+
+def joint_state(raws: Sequence[bytes], width: int = 6) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """(stamps, positions (N, width), names) for messages with one layout; names in message order."""
+    block = _uniform(raws)
+    if block is not None:
+        t0, names, pos, _ = cdr.joint_state(raws[0])
+        # where the position array starts in this layout
+        off = _position_offset(raws[0])
+        same_names = np.all(block[:, 12:off] == block[0, 12:off]) if off > 16 else True
+        if same_names and len(pos) >= width:
+            vals = np.ascontiguousarray(block[:, off : off + 8 * width]).view("<f8")
+            return _stamps(block), vals, names
+    rows = [cdr.joint_state(r) for r in raws]
+    names = rows[0][1] if rows else []
+    return np.array([r[0] for r in rows], dtype=np.int64), np.array([r[2][:width] for r in rows], dtype=float).reshape(-1, width), names
+
+
+def _position_offset(buf: bytes) -> int:
+    _, off = cdr._after_header(buf)
+    off = cdr._align(off, 4)
+    (count,) = cdr._U32.unpack_from(buf, off)
+    off += 4
+    for _ in range(count):
+        off = cdr._align(off, 4)
+        (n,) = cdr._U32.unpack_from(buf, off)
+        off += 4 + n
+    off = cdr._align(off, 4)
+    (m,) = cdr._U32.unpack_from(buf, off)
+    off += 4
+    return cdr._align(off, 8) if m else off

@@ -1,0 +1,236 @@
+"""A fast, forgiving MCAP reader: whole topics as numpy blocks, and what a killed writer left.
+
+Reading message by message costs ~5 us each in Python (8.6 s for a 1.8 M-message
+bag through rosbags). MCAP chunks carry a message index per channel (log time and
+offset of every message), so the messages of a topic can be cut out of a chunk
+with one numpy gather. The scan walks the top-level records in order and stops
+cleanly at the first incomplete one, which is what recovery after SIGKILL needs.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+MAGIC = b"\x89MCAP0\r\n"
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x07, 0x0F
+_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
+
+
+class McapError(ValueError):
+    """Not an MCAP file, or a record that contradicts itself."""
+
+
+@dataclass
+class Channel:
+    id: int
+    topic: str
+    msgtype: str
+    encoding: str
+
+
+@dataclass
+class Topic:
+    """All messages of one channel: log times (N,), and the data either as an (N, size) block or a list."""
+
+    channel: Channel
+    log_time: np.ndarray
+    block: np.ndarray | None = None
+    items: list[bytes] | None = None
+
+    def __len__(self) -> int:
+        return int(self.log_time.shape[0])
+
+    def raw(self) -> list[bytes]:
+        if self.items is not None:
+            return self.items
+        assert self.block is not None
+        return [r.tobytes() for r in self.block]
+
+
+@dataclass
+class Scan:
+    channels: dict[int, Channel] = field(default_factory=dict)
+    topics: dict[str, Topic] = field(default_factory=dict)
+    complete: bool = False  # the footer was reached
+    chunks: int = 0
+    truncated_at: int | None = None  # byte offset of the first incomplete record
+    messages: int = 0
+
+
+def _string(buf: memoryview, off: int) -> tuple[str, int]:
+    (n,) = _U32.unpack_from(buf, off)
+    return bytes(buf[off + 4 : off + 4 + n]).decode("utf-8"), off + 4 + n
+
+
+def _schema_or_channel(op: int, body: memoryview, schemas: dict[int, str], channels: dict[int, Channel]) -> None:
+    if op == OP_SCHEMA:
+        (sid,) = _U16.unpack_from(body, 0)
+        name, _ = _string(body, 2)
+        schemas[sid] = name
+    elif op == OP_CHANNEL:
+        (cid,) = _U16.unpack_from(body, 0)
+        (sid,) = _U16.unpack_from(body, 2)
+        topic, off = _string(body, 4)
+        enc, _ = _string(body, off)
+        channels[cid] = Channel(cid, topic, schemas.get(sid, ""), enc)
+
+
+def _decompress(kind: str, data: bytes, size: int) -> bytes:
+    if kind == "":
+        return data
+    if kind == "zstd":
+        try:
+            from compression import zstd  # type: ignore[import-not-found]
+        except ImportError:
+            from backports import zstd  # type: ignore[no-redef]
+        return zstd.decompress(data)
+    if kind == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(data)
+    raise McapError(f"chunk compression {kind!r} is not supported (none, zstd, lz4 are)")
+
+
+def scan(path: Path, progress: Callable[[int, int], None] | None = None) -> Scan:
+    """Read every complete chunk of an MCAP file (one written by any MCAP writer with message indexes)."""
+    data = Path(path).read_bytes()
+    view = memoryview(data)
+    if not data.startswith(MAGIC):
+        raise McapError(f"{path}: not an MCAP file (bad magic)")
+    res = Scan()
+    schemas: dict[int, str] = {}
+    per_channel: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+    pos = len(MAGIC)
+    chunk: tuple[np.ndarray, dict[int, tuple[np.ndarray, np.ndarray]]] | None = None
+
+    def finish_chunk() -> None:
+        nonlocal chunk
+        if chunk is None:
+            return
+        records, index = chunk
+        chunk = None
+        if not index:  # no message indexes (another writer's option): walk the records
+            index = _index_by_walking(records, schemas, res.channels)
+        else:
+            _schemas_in_gaps(records, index, schemas, res.channels)
+        for cid, (times, offsets) in index.items():
+            per_channel.setdefault(cid, []).append((times, _gather(records, offsets)))
+
+    n_total = len(data)
+    while pos + 9 <= n_total:
+        op = data[pos]
+        (length,) = _U64.unpack_from(view, pos + 1)
+        body_start = pos + 9
+        end = body_start + length
+        if end > n_total:
+            res.truncated_at = pos
+            break
+        body = view[body_start:end]
+        if op == OP_CHUNK:
+            finish_chunk()
+            (usize,) = _U64.unpack_from(body, 16)
+            kind, off = _string(body, 28)
+            (rlen,) = _U64.unpack_from(body, off)
+            if off + 8 + rlen > len(body):
+                raise McapError(f"{path}: chunk at byte {pos} claims {rlen} bytes of records but holds fewer")
+            raw = _decompress(kind, bytes(body[off + 8 : off + 8 + rlen]), usize)
+            chunk = (np.frombuffer(raw, dtype=np.uint8), {})
+            res.chunks += 1
+        elif op == OP_MESSAGE_INDEX and chunk is not None:
+            (cid,) = _U16.unpack_from(body, 0)
+            (n,) = _U32.unpack_from(body, 2)
+            pairs = np.frombuffer(body[6 : 6 + n], dtype="<u8").reshape(-1, 2)
+            chunk[1][cid] = (pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64))
+        elif op in (OP_SCHEMA, OP_CHANNEL):
+            _schema_or_channel(op, body, schemas, res.channels)
+        elif op == OP_DATA_END:
+            finish_chunk()
+        elif op == OP_FOOTER:
+            finish_chunk()
+            res.complete = True
+            break
+        if progress is not None:
+            progress(end, n_total)
+        pos = end
+    finish_chunk()
+    for cid, parts in per_channel.items():
+        ch = res.channels.get(cid)
+        if ch is None:
+            continue
+        times = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, np.int64)
+        blocks = [p[1] for p in parts]
+        if all(isinstance(b, np.ndarray) for b in blocks) and len({b.shape[1] for b in blocks}) == 1:
+            top = Topic(ch, times, block=np.concatenate(blocks))
+        else:
+            items: list[bytes] = []
+            for b in blocks:
+                items.extend(b if isinstance(b, list) else [r.tobytes() for r in b])
+            top = Topic(ch, times, items=items)
+        res.topics[ch.topic] = top
+        res.messages += len(top)
+    return res
+
+
+def _gather(records: np.ndarray, offsets: np.ndarray) -> np.ndarray | list[bytes]:
+    """The data of the message records at ``offsets``: an (N, size) block when all sizes are equal."""
+    if offsets.size == 0:
+        return np.zeros((0, 0), np.uint8)
+    lens = _u64_at(records, offsets + 1)  # record length after opcode
+    sizes = lens - 22  # channel u16, sequence u32, log and publish time u64
+    start = offsets + 31
+    if np.all(sizes == sizes[0]):
+        idx = start[:, None] + np.arange(int(sizes[0]))
+        return records[idx]
+    return [records[s : s + n].tobytes() for s, n in zip(start.tolist(), sizes.tolist())]
+
+
+def _u64_at(records: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    idx = offsets[:, None] + np.arange(8)
+    return records[idx].copy().view("<u8")[:, 0].astype(np.int64)
+
+
+def _schemas_in_gaps(records: np.ndarray, index: dict[int, tuple[np.ndarray, np.ndarray]], schemas: dict[int, str], channels: dict[int, Channel]) -> None:
+    """Schema and channel records live between the message records: read just the gaps."""
+    offs = np.sort(np.concatenate([o for _, o in index.values()])) if index else np.zeros(0, np.int64)
+    ends = offs + 9 + _u64_at(records, offs) if offs.size else offs
+    gaps = []
+    first = int(offs[0]) if offs.size else records.size
+    if first > 0:
+        gaps.append((0, first))
+    if offs.size > 1:
+        k = np.nonzero(ends[:-1] != offs[1:])[0]
+        gaps += [(int(ends[i]), int(offs[i + 1])) for i in k]
+    if offs.size and int(ends[-1]) < records.size:
+        gaps.append((int(ends[-1]), records.size))
+    buf = memoryview(records.tobytes()) if gaps else None
+    for a, b in gaps:
+        pos = a
+        while pos + 9 <= b:
+            op = int(records[pos])
+            (length,) = _U64.unpack_from(buf, pos + 1)
+            _schema_or_channel(op, buf[pos + 9 : pos + 9 + length], schemas, channels)
+            pos += 9 + length
+
+
+def _index_by_walking(records: np.ndarray, schemas: dict[int, str], channels: dict[int, Channel]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    buf = memoryview(records.tobytes())
+    found: dict[int, tuple[list[int], list[int]]] = {}
+    pos = 0
+    while pos + 9 <= len(buf):
+        op = buf[pos]
+        (length,) = _U64.unpack_from(buf, pos + 1)
+        if op == OP_MESSAGE:
+            (cid,) = _U16.unpack_from(buf, pos + 9)
+            (t,) = _U64.unpack_from(buf, pos + 15)
+            ts, os_ = found.setdefault(cid, ([], []))
+            ts.append(t)
+            os_.append(pos)
+        else:
+            _schema_or_channel(op, buf[pos + 9 : pos + 9 + length], schemas, channels)
+        pos += 9 + length
+    return {c: (np.array(t, dtype=np.int64), np.array(o, dtype=np.int64)) for c, (t, o) in found.items()}

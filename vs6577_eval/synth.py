@@ -1,0 +1,76 @@
+"""Bags with known content: from the offline pipeline or from arrays, for tests and benchmarks."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from . import cdr
+from .bagio import TOPIC_TYPES, BagRecorder
+
+NAMES = [f"joint_{i}" for i in range(1, 7)]
+
+
+def write_bag(
+    path: Path,
+    ref_t: np.ndarray,
+    ref_pose: np.ndarray,
+    out_t: np.ndarray,
+    out_pose: np.ndarray,
+    windows_ns: dict[str, tuple[int, int]],
+    cmd_q: np.ndarray | None = None,
+    js_t: np.ndarray | None = None,
+    js_q: np.ndarray | None = None,
+    storage: str = "mcap",
+    receive_delay_ns: int = 1_000_000,
+    shuffle_seed: int | None = None,
+) -> Path:
+    """Write reference_pose / fk_pose (7 values each) and, if given, joint_command / joint_states.
+
+    Receive times are stamp + receive_delay_ns; with shuffle_seed the messages are
+    written in a shuffled order (receive times then not sorted by stamp).
+    """
+    rec = BagRecorder(Path(path), storage, threaded=False)
+    for name in ("reference_pose", "fk_pose", "joint_command", "joint_states", "trajectory_windows"):
+        rec.add_topic("/" + name, TOPIC_TYPES[name])
+    items: list[tuple[str, int, bytes]] = []
+    t_first = int(min(ref_t[0], out_t[0]))
+    info = {"t0_ns": int(ref_t[0]), "windows_ns": {k: [int(a), int(b)] for k, (a, b) in windows_ns.items()}}
+    items.append(("/trajectory_windows", t_first, cdr.pack_string(json.dumps(info))))
+    rp, op = ref_pose.tolist(), out_pose.tolist()
+    for t, p in zip(ref_t.tolist(), rp):
+        items.append(("/reference_pose", t + receive_delay_ns, cdr.pack_pose_stamped(t, p)))
+    for t, p in zip(out_t.tolist(), op):
+        items.append(("/fk_pose", t + receive_delay_ns, cdr.pack_pose_stamped(t, p)))
+    if cmd_q is not None:
+        for t, q in zip(ref_t.tolist(), cmd_q.tolist()):
+            items.append(("/joint_command", t + receive_delay_ns, cdr.pack_joint_state(t, NAMES, q)))
+    if js_q is not None and js_t is not None:
+        for t, q in zip(js_t.tolist(), js_q.tolist()):
+            items.append(("/joint_states", t + receive_delay_ns, cdr.pack_joint_state(t, NAMES, q, [0.0] * 6)))
+    if shuffle_seed is not None:
+        order = np.random.default_rng(shuffle_seed).permutation(len(items))
+        items = [items[i] for i in order]
+    for topic, t, raw in items:
+        rec.write(topic, t, raw)
+    rec.set_custom("vs6577_windows", info)
+    rec.close()
+    return Path(path)
+
+
+def paper_bag(path: Path, profile: str = "paper") -> Path:
+    """The offline paper experiment written as a bag (~2.2 M messages for 'paper')."""
+    import vs6577_kinematics as kin
+
+    from . import offline
+
+    res = offline.run(kin.profile(profile), latency_s=0.03, estimate_lags=False)
+    traj = res.trajectory
+    t0 = 10 * 1_000_000_000
+    ref_t = t0 + np.round(traj.t * 1e9).astype(np.int64)
+    ref_pose = np.hstack([traj.positions, kin.matrix_to_quaternion(traj.poses)])
+    out_pose = np.hstack([res.out_pose[:, :3, 3], kin.matrix_to_quaternion(res.out_pose)])
+    windows = {k: tuple(v) for k, v in res.report["windows_ns"].items()}
+    return write_bag(path, ref_t, ref_pose, res.out_t, out_pose, windows, cmd_q=traj.q, js_t=res.out_t, js_q=res.out_q)

@@ -77,7 +77,45 @@ def kinematics() -> None:
     emit("paper_trajectory_generate_and_ik", time.perf_counter() - t0, "s", samples=len(traj), rate_hz=prof.rate_hz)
 
 
-GROUPS: dict[str, Callable[[], None]] = {"kinematics": kinematics}
+def analysis() -> None:
+    """`vs6577 analyze` on a paper-length bag (~2.2 M messages), written once into a temp dir."""
+    import os
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    from vs6577_eval import bulk, mcapscan, synth
+
+    root = Path(os.environ.get("VS6577_BENCH_DIR", tempfile.gettempdir())) / "vs6577_paper_bag"
+    bag = root / "bag"
+    if not (bag / "metadata.yaml").exists():
+        root.mkdir(parents=True, exist_ok=True)
+        synth.paper_bag(bag)
+    t0 = time.perf_counter()
+    sc = mcapscan.scan(next(bag.glob("*.mcap")))
+    t_scan = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    n_dec = 0
+    for top in sc.topics.values():
+        if top.channel.msgtype == "geometry_msgs/msg/PoseStamped":
+            bulk.pose_stamped(top.raw())
+            n_dec += len(top)
+    t_dec = time.perf_counter() - t0
+    emit("bag_read_scan", sc.messages / t_scan, "messages/s", messages=sc.messages, seconds=round(t_scan, 3))
+    emit("bag_decode_bulk_pose", n_dec / t_dec, "messages/s", messages=n_dec, note="from per-message bytes; analyze decodes the scanned blocks directly")
+    out = root / "analysis"
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "vs6577_eval.cli", "analyze", str(bag), "--out", str(out), "--quiet"], capture_output=True, text=True)
+    elapsed = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(proc.stderr)
+    emit("analyze_paper_bag", elapsed, "s", messages=sc.messages, note="whole command: read, metrics with lag, CSV, plots")
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "vs6577_eval.cli", "analyze", str(bag), "--out", str(out) + "_np", "--quiet", "--no-plots"], check=True, capture_output=True)
+    emit("analyze_paper_bag_no_plots", time.perf_counter() - t0, "s", messages=sc.messages)
+
+
+GROUPS: dict[str, Callable[[], None]] = {"kinematics": kinematics, "analysis": analysis}
 
 
 def main(argv: list[str] | None = None) -> int:

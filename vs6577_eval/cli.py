@@ -13,6 +13,8 @@ import numpy as np
 
 import vs6577_kinematics as kin
 
+from . import report
+
 
 def _trajectory_summary(args: argparse.Namespace) -> int:
     prof = kin.profile(args.profile, step=args.step, rate_hz=args.rate)
@@ -90,6 +92,65 @@ def _offline(args: argparse.Namespace) -> int:
     return 0
 
 
+def _analyze(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from . import analyze
+
+    topics = {k: v for k, v in (("reference", args.reference_topic), ("output", args.output_topic), ("command", args.command_topic), ("joints", args.joints_topic)) if v}
+    out_root = Path(args.out) if args.out else None
+    named, datas = [], []
+    for i, bag in enumerate(args.bags):
+        t0 = time.perf_counter()
+        data = analyze.load(Path(bag), topics, progress=not args.quiet)
+        rep = analyze.analyse(data, lag=not args.no_lag)
+        rep["bag"] = str(bag)
+        name = Path(bag).name or f"run{i + 1}"
+        if len(args.bags) > 1 and name in {n for n, _ in named}:
+            name = f"{name}_{i + 1}"
+        named.append((name, rep))
+        datas.append(data)
+        out = (out_root / name if len(args.bags) > 1 else out_root) if out_root else Path(bag).with_name(Path(bag).name + "_analysis")
+        written = analyze.write_outputs(data, rep, out, plots_too=not args.no_plots)
+        n_msgs = sum(data.counts.values())
+        print(f"== {bag}: {n_msgs} messages analysed in {time.perf_counter() - t0:.2f} s -> {out}")
+        print(report.table(rep))
+        if args.quiet:
+            continue
+        print("wrote " + ", ".join(p.name for p in written))
+    if len(named) > 1:
+        text, table_ = analyze.compare(named)
+        print("\ncomparison (mm):\n" + text)
+        extra = {}
+        try:
+            extra = analyze.repeatability(datas)
+            print(
+                f"repeatability on the circle over {extra['runs']} runs (ISO 9283 style): "
+                f"path accuracy AT {1e3 * extra['path_accuracy_AT_m']:.4f} mm, path repeatability RT {1e3 * extra['path_repeatability_RT_m']:.4f} mm"
+            )
+        except analyze.AnalysisError as exc:
+            print(f"no repeatability figures: {exc}")
+        if out_root:
+            out_root.mkdir(parents=True, exist_ok=True)
+            (out_root / "comparison.md").write_text(text)
+            (out_root / "comparison.json").write_text(json.dumps({"runs": table_, "repeatability": extra}, indent=2))
+    return 0
+
+
+def _recover(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from . import analyze
+
+    dest, counts, sc = analyze.recover(Path(args.bag), Path(args.out) if args.out else None)
+    total = sum(counts.values())
+    state = "complete file" if sc.complete else f"file cut at byte {sc.truncated_at}; the chunk being written then is lost"
+    print(f"recovered {total} messages from {sc.chunks} chunks ({state}) into {dest}")
+    for t, n in sorted(counts.items()):
+        print(f"  {t}: {n}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vs6577", description="Denso VS-6577 kinematics, experiment and analysis")
     sub = p.add_subparsers(dest="command", required=True)
@@ -112,6 +173,21 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", action="store_true", help="also print the per-phase figures as JSON")
     sp.set_defaults(func=_offline)
 
+    sp = sub.add_parser("analyze", help="recompute the report from bags; several bags: comparison and repeatability")
+    sp.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 directory (MCAP or SQLite3) or a .mcap/.db3 file")
+    sp.add_argument("--out", help="output directory (default BAG_analysis next to each bag)")
+    for role, default in (("reference", "reference_pose"), ("output", "fk_pose"), ("command", "joint_command"), ("joints", "joint_states")):
+        sp.add_argument(f"--{role}-topic", help=f"topic of the {role} (default {default})")
+    sp.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    sp.add_argument("--no-lag", action="store_true", help="skip the lag estimation")
+    sp.add_argument("--quiet", action="store_true", help="no progress bar or file list")
+    sp.set_defaults(func=_analyze)
+
+    sp = sub.add_parser("recover", help="rebuild a readable bag (metadata, index) from a killed run's MCAP data")
+    sp.add_argument("bag", metavar="BAG", help="the bag directory or its .mcap file")
+    sp.add_argument("--out", help="where the rebuilt bag goes (default BAG_recovered)")
+    sp.set_defaults(func=_recover)
+
     sp = sub.add_parser("trajectory", help="generate the experiment's reference and joint path and print a summary")
     common(sp)
     sp.add_argument("--rate", type=float, default=1024.0, help="sampling rate in Hz (default 1024)")
@@ -124,7 +200,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except (ValueError, kin.NoSolutionError) as exc:
+    except (ValueError, OSError, kin.NoSolutionError) as exc:
         print(f"vs6577: error: {exc}", file=sys.stderr)
         return 2
 

@@ -116,7 +116,8 @@ def scan(path: Path, progress: Callable[[int, int], None] | None = None) -> Scan
         chunk = None
         if not index:  # no message indexes (another writer's option): walk the records
             index = _index_by_walking(records, schemas, res.channels)
-        else:
+        elif any(cid not in res.channels for cid in index):
+            # a channel defined in this chunk: its record sits between the messages
             _schemas_in_gaps(records, index, schemas, res.channels)
         for cid, (times, offsets) in index.items():
             per_channel.setdefault(cid, []).append((times, _gather(records, offsets)))

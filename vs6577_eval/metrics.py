@@ -85,7 +85,8 @@ def axis_stats(e: np.ndarray) -> dict[str, Any]:
 def estimate_lag(ref: Track, out: Track, max_lag_s: float = 1.0) -> tuple[float, float]:
     """The delay L (s) for which out(t) best matches ref(t - L): (L, 3-D RMSE there).
 
-    A coarse 4 ms grid on a subsample, then golden-section refinement on all samples.
+    A coarse 10 ms grid on a subsample, golden-section refinement on a finer
+    subsample (the cost is smooth in the shift), and the RMSE at the result on all samples.
     """
 
     # Stamps relative to the reference start, as float64, computed once for every trial shift.
@@ -108,22 +109,23 @@ def estimate_lag(ref: Track, out: Track, max_lag_s: float = 1.0) -> tuple[float,
         return math.sqrt(total / tq.shape[0])
 
     stride = max(1, len(out) // 4000)
-    grid = np.arange(-max_lag_s, max_lag_s + 1e-12, 0.004)
+    fine = max(1, len(out) // 50000)
+    grid = np.arange(-max_lag_s, max_lag_s + 1e-12, 0.01)
     costs = [cost(float(g), stride) for g in grid]
     i = int(np.argmin(costs))
     a, b = float(grid[max(i - 1, 0)]), float(grid[min(i + 1, len(grid) - 1)])
     g = (math.sqrt(5) - 1) / 2
     c, d = b - g * (b - a), a + g * (b - a)
-    fc, fd = cost(c), cost(d)
+    fc, fd = cost(c, fine), cost(d, fine)
     while b - a > 1e-6:
         if fc < fd:
             b, d, fd = d, c, fc
             c = b - g * (b - a)
-            fc = cost(c)
+            fc = cost(c, fine)
         else:
             a, c, fc = c, d, fd
             d = a + g * (b - a)
-            fd = cost(d)
+            fd = cost(d, fine)
     lag = 0.5 * (a + b)
     return lag, cost(lag)
 

@@ -27,11 +27,29 @@ def _shade(ax: Any, windows: dict[str, tuple[int, int]], t0: int) -> None:
         ax.axvspan((a - t0) / 1e9, (b - t0) / 1e9, color=COLORS.get(name, "#eeeeee"), alpha=0.6, lw=0, label=name)
 
 
+MAX_POINTS = 20000  # per line: a 1100-pixel-wide figure shows no more; 440k points took ~7 s to draw
+
+
+def _thin(t: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every k-th sample, plus the sample of largest |v| in each stride so peaks stay visible."""
+    n = t.shape[0]
+    k = max(1, n // MAX_POINTS)
+    if k == 1:
+        return t, v
+    m = (n // k) * k
+    mag = np.abs(v[:m].reshape(-1, k, *v.shape[1:])).reshape(n // k, k, -1).max(axis=2)
+    pick = np.arange(0, m, k) + np.argmax(mag, axis=1)
+    return t[pick], v[pick]
+
+
 def make_all(data: BagData, report: dict[str, Any], out_dir: Path) -> list[Path]:
     """Write the standard plots into out_dir; returns their paths."""
     plt = _plt()
     out_dir.mkdir(parents=True, exist_ok=True)
-    ref, out = data.reference, data.output
+    from .metrics import Track
+
+    ref = Track(*_thin(data.reference.t, data.reference.v))
+    out = Track(*_thin(data.output.t, data.output.v))
     t0 = int(ref.t[0])
     paths = []
 
@@ -67,7 +85,7 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path) -> list[Path]
     save(fig, "xyz_reference_vs_output.png")
 
     # error over time
-    te, e = error_series(ref, out)
+    te, e = _thin(*error_series(data.reference, data.output))
     fig, ax = plt.subplots(figsize=(10, 4))
     _shade(ax, data.windows_ns, t0)
     for k, axis in enumerate("xyz"):
@@ -100,8 +118,10 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path) -> list[Path]
             a = axes[j]
             _shade(a, data.windows_ns, t0)
             if data.command is not None:
-                a.plot((data.command.t - t0) / 1e9, np.degrees(data.command.v[:, j]), color="tab:red", lw=1.0, label="joint_command")
-            a.plot((data.joints.t - t0) / 1e9, np.degrees(data.joints.v[:, j]), color="tab:blue", lw=0.8, label="joint_states")
+                ct, cv = _thin(data.command.t, data.command.v[:, j])
+                a.plot((ct - t0) / 1e9, np.degrees(cv), color="tab:red", lw=1.0, label="joint_command")
+            jt, jv = _thin(data.joints.t, data.joints.v[:, j])
+            a.plot((jt - t0) / 1e9, np.degrees(jv), color="tab:blue", lw=0.8, label="joint_states")
             a.set_ylabel(f"J{j + 1} (deg)")
         axes[0].legend(loc="upper right", ncol=5, fontsize=8)
         axes[-1].set_xlabel("time (s)")

@@ -26,6 +26,7 @@ def write_bag(
     storage: str = "mcap",
     receive_delay_ns: int = 1_000_000,
     shuffle_seed: int | None = None,
+    tracking_error: bool = False,
 ) -> Path:
     """Write reference_pose / fk_pose (7 values each) and, if given, joint_command / joint_states.
 
@@ -33,7 +34,7 @@ def write_bag(
     written in a shuffled order (receive times then not sorted by stamp).
     """
     rec = BagRecorder(Path(path), storage, threaded=False)
-    for name in ("reference_pose", "fk_pose", "joint_command", "joint_states", "trajectory_windows"):
+    for name in ("reference_pose", "fk_pose", "joint_command", "joint_states", "trajectory_windows", "tracking_error"):
         rec.add_topic("/" + name, TOPIC_TYPES[name])
     items: list[tuple[str, int, bytes]] = []
     t_first = int(min(ref_t[0], out_t[0]))
@@ -50,6 +51,12 @@ def write_bag(
     if js_q is not None and js_t is not None:
         for t, q in zip(js_t.tolist(), js_q.tolist()):
             items.append(("/joint_states", t + receive_delay_ns, cdr.pack_joint_state(t, NAMES, q, [0.0] * 6)))
+    if tracking_error:
+        from .metrics import Track, error_series
+
+        te_t, te = error_series(Track.of(ref_t, ref_pose), Track.of(out_t, out_pose))
+        for t, v in zip(te_t.tolist(), te.tolist()):
+            items.append(("/tracking_error", t + receive_delay_ns, cdr.pack_vector3_stamped(t, v)))
     if shuffle_seed is not None:
         order = np.random.default_rng(shuffle_seed).permutation(len(items))
         items = [items[i] for i in order]
@@ -73,4 +80,4 @@ def paper_bag(path: Path, profile: str = "paper") -> Path:
     ref_pose = np.hstack([traj.positions, kin.matrix_to_quaternion(traj.poses)])
     out_pose = np.hstack([res.out_pose[:, :3, 3], kin.matrix_to_quaternion(res.out_pose)])
     windows = {k: tuple(v) for k, v in res.report["windows_ns"].items()}
-    return write_bag(path, ref_t, ref_pose, res.out_t, out_pose, windows, cmd_q=traj.q, js_t=res.out_t, js_q=res.out_q)
+    return write_bag(path, ref_t, ref_pose, res.out_t, out_pose, windows, cmd_q=traj.q, js_t=res.out_t, js_q=res.out_q, tracking_error=True)

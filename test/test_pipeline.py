@@ -141,3 +141,38 @@ def test_report_matches_the_offline_pipeline(run):
         assert rep["phases"][phase]["n"] == pytest.approx(off["phases"][phase]["n"], abs=3)
     print("ROS vs offline RMSE (mm):", [(p, x, round(1e3 * a, 4), round(1e3 * b, 4)) for p, x, a, b, _ in rows])
     assert all(r[-1] for r in rows), [r for r in rows if not r[-1]]
+
+
+def test_analysis_of_the_bag_reproduces_the_report(run):
+    from vs6577_eval import analyze
+
+    out, rep = run
+    again = analyze.analyse(analyze.load(out / "bag"))
+    for phase, ph in rep["phases"].items():
+        for key in ("rmse_m", "max_abs_m", "mean_m", "p95_m", "rmse_compensated_m"):
+            for axis, v in ph[key].items():
+                assert again["phases"][phase][key][axis] == pytest.approx(v, rel=1e-9, abs=1e-12), (phase, key, axis)
+        assert again["phases"][phase]["n"] == ph["n"]
+        assert again["phases"][phase]["lag_s"] == pytest.approx(ph["lag_s"], abs=1e-9)
+
+
+def test_bulk_decoder_equals_rosbags_on_every_message_of_a_real_bag(run):
+    from vs6577_eval import bulk, mcapscan
+
+    out, _ = run
+    sc = mcapscan.scan(next((out / "bag").glob("*.mcap")))
+    with Reader(out / "bag") as reader:
+        for topic in ("/reference_pose", "/fk_pose", "/joint_command", "/joint_states"):
+            conn = next(c for c in reader.connections if c.topic == topic)
+            msgs = [TYPESTORE.deserialize_cdr(raw, conn.msgtype) for _, _, raw in reader.messages(connections=[conn])]
+            top = sc.topics[topic]
+            assert len(top) == len(msgs) == conn.msgcount
+            stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in msgs])
+            if conn.msgtype.endswith("PoseStamped"):
+                t, v = bulk.pose_stamped(top.raw())
+                ref = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w] for m in msgs])
+            else:
+                t, v, names = bulk.joint_state(top.raw())
+                ref = np.array([m.position for m in msgs])
+                assert names == list(msgs[0].name)
+            assert np.array_equal(t, stamps) and np.array_equal(v, ref), topic

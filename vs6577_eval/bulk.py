@@ -51,7 +51,7 @@ def joint_state(raws: Sequence[bytes], width: int = 6) -> tuple[np.ndarray, np.n
     """(stamps, positions (N, width), names) for messages with one layout; names in message order."""
     block = _uniform(raws)
     if block is not None:
-        t0, names, pos, _ = cdr.joint_state(raws[0])
+        _t0, names, pos, _ = cdr.joint_state(raws[0])
         # where the position array starts in this layout
         off = _position_offset(raws[0])
         same_names = np.all(block[:, 12:off] == block[0, 12:off]) if off > 16 else True

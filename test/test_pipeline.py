@@ -170,7 +170,12 @@ def test_bulk_decoder_equals_rosbags_on_every_message_of_a_real_bag(run):
             stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in msgs])
             if conn.msgtype.endswith("PoseStamped"):
                 t, v = bulk.pose_stamped(top.raw())
-                ref = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w] for m in msgs])
+                ref = np.array(
+                    [
+                        [m.pose.position.x, m.pose.position.y, m.pose.position.z, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w]
+                        for m in msgs
+                    ]
+                )
             else:
                 t, v, names = bulk.joint_state(top.raw())
                 ref = np.array([m.position for m in msgs])

@@ -254,7 +254,9 @@ def compare(named: Sequence[tuple[str, dict[str, Any]]]) -> tuple[str, dict[str,
             table[name][phase] = {"rmse_m": ph["rmse_m"], "max_abs_m": ph["max_abs_m"], "lag_s": ph.get("lag_s")}
             r = ph["rmse_m"]
             lag = f"{1e3 * ph['lag_s']:.1f}" if "lag_s" in ph else ""
-            lines.append(f"| {name} | {phase} | {ph['n']} | {1e3 * r['x']:.4f} | {1e3 * r['y']:.4f} | {1e3 * r['z']:.4f} | {1e3 * r['3d']:.4f} | {1e3 * ph['max_abs_m']['3d']:.3f} | {lag} |")
+            lines.append(
+                f"| {name} | {phase} | {ph['n']} | {1e3 * r['x']:.4f} | {1e3 * r['y']:.4f} | {1e3 * r['z']:.4f} | {1e3 * r['3d']:.4f} | {1e3 * ph['max_abs_m']['3d']:.3f} | {lag} |"
+            )
     return "\n".join(lines) + "\n", table
 
 

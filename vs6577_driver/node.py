@@ -32,7 +32,16 @@ from vs6577_kinematics.nodes.fk_publisher import joints_by_name
 from vs6577_kinematics.rosutil import JOINT_NAMES, STREAM_QOS, Diagnostics, Param, ParameterError, declare, run_node
 
 PARAMS = (
-    Param("mode", "sim", "sim: simulated servos (serial: b-CAP controller, not in this build)", choices=("sim",)),
+    Param("mode", "sim", "sim: simulated servos; serial: a controller over b-CAP (port)", choices=("sim", "serial")),
+    Param("port", "/dev/ttyUSB0", "serial mode: device path or pyserial URL (socket://host:5007 = b-CAP over TCP)"),
+    Param("baud", 38400, "serial mode: baud rate", 1200, 921600),
+    Param("parity", "N", "serial mode: parity", choices=("N", "E", "O")),
+    Param("stopbits", 1, "serial mode: stop bits", 1, 2),
+    Param("link_timeout_s", 0.5, "serial mode: reply time-out per attempt (s)", 0.01, 10.0),
+    Param("retries", 3, "serial mode: attempts per call on a serial link", 1, 7),
+    Param("stream_hz", 0.0, "serial mode: slvMove rate; 0 = what the link sustains (baud / 2260)", 0.0, 125.0),
+    Param("velocity_scale", 0.9, "serial mode: fraction of the joint speed limits the set-points may use", 0.05, 1.0),
+    Param("reconnect_s", 1.0, "serial mode: wait before reconnecting after a lost link or a controller error", 0.05, 60.0),
     Param("rate_hz", 1024.0, "servo cycle and joint_states rate (Hz)", 10.0, 4000.0),
     Param("start_enabled", False, "accept commands from the start (else call the enable service)"),
     Param("watchdog_s", 0.5, "hold position when no command arrived for this long (s)", 0.01, 60.0),
@@ -100,9 +109,16 @@ class Driver(Node):
         self.cycles = 0
         self.msg = JointState()
         self.msg.name = list(JOINT_NAMES)
-        self.timer = self.create_timer(min(0.001, 1.0 / self.cfg["rate_hz"]), self._tick)
+        self.mode = self.cfg["mode"]
+        self.serial_link: SerialLink | None = None
+        if self.mode == "sim":
+            self.timer = self.create_timer(min(0.001, 1.0 / self.cfg["rate_hz"]), self._tick)
+        else:
+            self.serial_link = SerialLink(self)
+            self.create_timer(0.05, self._serial_watchdog)
         self._update_diag()
-        self.get_logger().info(f"mode sim at {self.cfg['rate_hz']:g} Hz; {'enabled' if self.enabled else 'disabled: call the enable service'}")
+        how = f"sim at {self.cfg['rate_hz']:g} Hz" if self.mode == "sim" else f"serial on {self.cfg['port']} at {self.serial_link.rate_hz:.1f} Hz"  # type: ignore[union-attr]
+        self.get_logger().info(f"mode {how}; {'enabled' if self.enabled else 'disabled: call the enable service'}")
 
     # -- commands -----------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
@@ -151,6 +167,8 @@ class Driver(Node):
         return res
 
     def _srv_stop(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        if self.serial_link is not None:
+            self.serial_link.estop = True
         self.servo.halt()
         self.queue.clear()
         self.enabled = False
@@ -191,9 +209,25 @@ class Driver(Node):
             msg.velocity = self.servo.vel[:]
             self.pub.publish(msg)
 
+    def _serial_watchdog(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        if (
+            self.enabled
+            and self.last_command_ns is not None
+            and not self.watchdog_tripped
+            and now - self.last_command_ns > self.cfg["watchdog_s"] * 1e9
+        ):
+            self.watchdog_tripped = True
+            self.diag.refuse("watchdog", f"no command for {self.cfg['watchdog_s']:g} s: holding the last commanded position")
+            self._update_diag()
+
+    def on_shutdown(self) -> None:
+        if self.serial_link is not None:
+            self.serial_link.close()
+
     def _update_diag(self) -> None:
         v = self.diag.values
-        v["mode"] = "sim"
+        v["mode"] = self.mode
         v["enabled"] = str(self.enabled)
         v["estop"] = str(self.estopped)
         v["watchdog_tripped"] = str(self.watchdog_tripped)
@@ -201,6 +235,101 @@ class Driver(Node):
 
 def main(argv: list[str] | None = None) -> int:
     return run_node(Driver, argv)
+
+
+
+class SerialLink:
+    """The serial-mode worker: a thread that owns the b-CAP link and streams set-points.
+
+    The executor thread only hands it commands (Driver.command, enabled, estop); the
+    thread limits each set-point (StepLimiter), sends slvMove, publishes the joints the
+    controller reports, and on a lost link or a controller error reports it, holds (sends
+    nothing), reconnects and re-seeds from the measured joints so nothing jumps.
+    """
+
+    def __init__(self, node: Driver) -> None:
+        import threading
+
+        from vs6577_driver.bcap_arm import link_rate_hz
+
+        self.node = node
+        cfg = node.cfg
+        link = link_rate_hz(cfg["baud"]) if not str(cfg["port"]).startswith("socket://") else 125.0
+        self.rate_hz = min(link, cfg["stream_hz"]) if cfg["stream_hz"] > 0 else link
+        self.estop = False
+        self.connected = False
+        self.reconnects = 0
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="bcap-link", daemon=True)
+        self.thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=10.0)
+
+    def _run(self) -> None:
+        import time as _time
+
+        import serial
+
+        from vs6577_driver.bcap_arm import BcapArm, StepLimiter
+        from vs6577_driver.bcap_client import BcapClient
+        from vs6577_driver.bcap_codec import BcapError
+
+        n, cfg = self.node, self.node.cfg
+        period = 1.0 / self.rate_hz
+        msg = JointState()
+        msg.name = list(JOINT_NAMES)
+        while not self._stop.is_set():
+            arm = None
+            if n.estopped:  # after an e-stop nothing reconnects (or clears errors) until enable
+                self._stop.wait(0.1)
+                continue
+            try:
+                client = BcapClient.connect(cfg["port"], cfg["baud"], cfg["parity"], cfg["stopbits"], cfg["link_timeout_s"], cfg["retries"])
+                arm = BcapArm(client)
+                q = arm.start()
+                limiter = StepLimiter(q, velocity_scale=cfg["velocity_scale"])
+                # hold where the arm is until the next command: never jump to a stale one
+                n.command = q[:]
+                n.servo.reset(q)
+                self.connected = True
+                n.diag.clear_error()
+                n.diag.values["link"] = f"connected ({self.reconnects} reconnects)"
+                n.get_logger().info(f"b-CAP session open on {cfg['port']}; streaming at {self.rate_hz:.1f} Hz")
+                last = _time.monotonic()
+                while not self._stop.is_set():
+                    if self.estop:
+                        self.estop = False
+                        arm.stop()
+                        n.diag.values["link"] = "e-stopped: closed until enable"
+                        break
+                    now = _time.monotonic()
+                    dt = max(now - last, 1e-3)
+                    last = now
+                    if n.delay_ns:  # command_delay_s: apply each queued command at its stamp + delay
+                        t_ns = n.get_clock().now().nanoseconds
+                        while n.queue and n.queue[0][0] <= t_ns:
+                            n.command = n.queue.popleft()[1]
+                    target = n.command if n.enabled else limiter.q
+                    q_meas = arm.move(limiter.step(target, dt))
+                    msg.header.stamp = n.get_clock().now().to_msg()
+                    msg.position = q_meas
+                    msg.velocity = limiter.v[:]
+                    n.pub.publish(msg)
+                    _time.sleep(max(0.0, period - (_time.monotonic() - now)))
+            except (BcapError, serial.SerialException, OSError) as exc:
+                self.connected = False
+                self.reconnects += 1
+                n.diag.error(f"b-CAP link: {exc}; holding, reconnecting in {cfg['reconnect_s']:g} s")
+                n.diag.values["link"] = "lost"
+                if arm is not None:
+                    arm.close()
+                    arm.c.close()
+                self._stop.wait(cfg["reconnect_s"])
+                continue
+            arm.close()
+            arm.c.close()
 
 
 if __name__ == "__main__":

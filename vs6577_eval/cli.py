@@ -70,7 +70,9 @@ def _experiment(args: argparse.Namespace) -> int:
 
     kin.profile(args.profile)  # refuse an unknown profile before starting anything
     out = Path(args.out) if args.out else Path("out") / f"experiment_{args.profile}_{datetime.now():%Y%m%d_%H%M%S}"
-    settings = experiment.Settings(out_dir=out, profile=args.profile, step=args.step, overrides=_parse_set(args.set), settle_s=args.settle)
+    settings = experiment.Settings(
+        out_dir=out, profile=args.profile, step=args.step, overrides=_parse_set(args.set), settle_s=args.settle, emulator_baud=args.emulator
+    )
     try:
         experiment.run(settings)
     except experiment.ExperimentError as exc:
@@ -164,6 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", help="output directory (default out/experiment_<profile>_<time>)")
     sp.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override a node parameter (repeatable)")
     sp.add_argument("--settle", type=float, default=1.0, help="seconds to keep recording after the trajectory ends (default 1)")
+    sp.add_argument("--emulator", type=int, default=0, metavar="BAUD", help="drive the controller emulator over a pty at BAUD (driver mode serial)")
     sp.set_defaults(func=_experiment)
 
     sp = sub.add_parser("offline", help="the same experiment without ROS (numpy pipeline), printing the RMSE table")
@@ -188,6 +191,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", help="where the rebuilt bag goes (default BAG_recovered)")
     sp.set_defaults(func=_recover)
 
+    sub.add_parser("emulator", help="a VS-6577 controller emulator serving b-CAP on a pty (--pty) or TCP (--tcp HOST:PORT)")
+
     sp = sub.add_parser("trajectory", help="generate the experiment's reference and joint path and print a summary")
     common(sp)
     sp.add_argument("--rate", type=float, default=1024.0, help="sampling rate in Hz (default 1024)")
@@ -197,6 +202,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["emulator"]:
+        from vs6577_driver import emulator
+
+        return emulator.main(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))

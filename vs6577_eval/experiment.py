@@ -63,6 +63,7 @@ class Settings:
     python: str = sys.executable
     env: dict[str, str] | None = None
     quiet: bool = False
+    emulator_baud: int = 0  # > 0: run the driver in serial mode against `vs6577 emulator --pty` at this baud
 
 
 def _ros_value(v: Any) -> str:
@@ -81,6 +82,8 @@ class Experiment:
         self.out = s.out_dir.resolve()
         self.bag = self.out / "bag"
         self.cpu_s: dict[str, float] = {}  # CPU seconds per node while the trajectory ran
+        self.emulator: subprocess.Popen | None = None
+        self.emulator_port = ""
         self.wall_s = 0.0
 
     def say(self, text: str) -> None:
@@ -95,6 +98,8 @@ class Experiment:
             p["max_step_rad"] = 0.0  # a step reference jumps on purpose
         if node == "driver":
             p["start_enabled"] = False
+            if self.emulator_port:
+                p.update(mode="serial", port=self.emulator_port, baud=self.s.emulator_baud)
         if node == "rmse_evaluator":
             p.update(report_dir=str(self.out), bag_path=str(self.bag))
         p.update(self.s.overrides.get(node, {}))
@@ -107,6 +112,13 @@ class Experiment:
         cfg = config_file()
         env = dict(os.environ if self.s.env is None else self.s.env)
         env.setdefault("PYTHONUNBUFFERED", "1")
+        if self.s.emulator_baud:
+            cmd = [self.s.python, "-m", "vs6577_eval.cli", "emulator", "--pty", "--baud", str(self.s.emulator_baud)]
+            self.emulator = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True, start_new_session=True)
+            assert self.emulator.stdout is not None
+            self.emulator_port = self.emulator.stdout.readline().strip()
+            if not self.emulator_port.startswith("/dev/"):
+                raise ExperimentError(f"the emulator did not start: {self.emulator_port}")
         for name, module in NODES:
             cmd = [self.s.python, "-m", module, "--ros-args", "--params-file", str(cfg)]
             for k, v in self.params(name).items():
@@ -145,6 +157,12 @@ class Experiment:
             self.stop([name], 20.0)
             time.sleep(0.2)
         self.stop(["rmse_evaluator"], 300.0)
+        if self.emulator is not None and self.emulator.poll() is None:
+            self.emulator.send_signal(signal.SIGINT)
+            try:
+                self.emulator.wait(5)
+            except subprocess.TimeoutExpired:
+                self.emulator.kill()
 
     def run(self) -> dict[str, Any]:
         import rclpy

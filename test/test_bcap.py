@@ -1,0 +1,233 @@
+"""b-CAP: codec round trips and known frames, the frame reader, the client against the emulator, faults."""
+
+from __future__ import annotations
+
+import math
+import socket
+import struct
+import time
+from datetime import datetime
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vs6577_driver import bcap_codec as bc
+from vs6577_driver.bcap_arm import BcapArm, StepLimiter, link_rate_hz
+from vs6577_driver.bcap_client import BcapClient, open_link
+from vs6577_driver.emulator import ERR_ESTOP, ERR_SPEED_LIMIT, ERR_UNDERRUN, Controller, Faults, Server
+
+# -- codec -------------------------------------------------------------------------------
+
+INT_RANGES = {bc.VT_I1: (-128, 127), bc.VT_UI1: (0, 255), bc.VT_I2: (-(2**15), 2**15 - 1), bc.VT_UI2: (0, 2**16 - 1),
+              bc.VT_I4: (-(2**31), 2**31 - 1), bc.VT_UI4: (0, 2**32 - 1), bc.VT_I8: (-(2**63), 2**63 - 1), bc.VT_UI8: (0, 2**64 - 1),
+              bc.VT_ERROR: (-(2**31), 2**31 - 1), bc.VT_CY: (-(2**63), 2**63 - 1)}  # fmt: skip
+finite = st.floats(allow_nan=False, allow_infinity=False)
+r4 = st.floats(width=32, allow_nan=False, allow_infinity=False)
+text = st.text(alphabet=st.characters(blacklist_categories=("Cs",)), max_size=40)
+
+
+def scalar_of(vt: int) -> st.SearchStrategy:
+    if vt in INT_RANGES:
+        return st.integers(*INT_RANGES[vt])
+    return {bc.VT_R8: finite, bc.VT_R4: r4, bc.VT_BSTR: text, bc.VT_BOOL: st.booleans(),
+            bc.VT_DATE: st.datetimes(min_value=datetime(1900, 1, 1), max_value=datetime(2100, 1, 1))}[vt]  # fmt: skip
+
+
+ALL_VT = [*INT_RANGES, bc.VT_R8, bc.VT_R4, bc.VT_BSTR, bc.VT_BOOL, bc.VT_DATE]
+
+
+@st.composite
+def variants(draw, depth: int = 2):
+    kind = draw(st.sampled_from(["scalar", "array", "variant_array", "empty"] if depth else ["scalar", "array", "empty"]))
+    if kind == "empty":
+        return bc.Variant(bc.VT_EMPTY, None)
+    vt = draw(st.sampled_from(ALL_VT))
+    if kind == "scalar":
+        return bc.Variant(vt, draw(scalar_of(vt)))
+    if kind == "array":
+        if vt == bc.VT_UI1:
+            return bc.Variant(vt | bc.VT_ARRAY, draw(st.binary(max_size=20)))
+        return bc.Variant(vt | bc.VT_ARRAY, draw(st.lists(scalar_of(vt), max_size=8)))
+    return bc.Variant(bc.VT_VARIANT | bc.VT_ARRAY, draw(st.lists(variants(depth=depth - 1), max_size=5)))
+
+
+def plain(v):
+    """What decoding a Variant gives back."""
+    if isinstance(v, bc.Variant):
+        if v.vt == bc.VT_EMPTY:
+            return None
+        if v.vt == bc.VT_VARIANT | bc.VT_ARRAY:
+            return [plain(x) for x in v.value]
+        if v.vt == bc.VT_R4:
+            return struct.unpack("<f", struct.pack("<f", v.value))[0]
+        if v.vt == bc.VT_R4 | bc.VT_ARRAY:
+            return [struct.unpack("<f", struct.pack("<f", x))[0] for x in v.value]
+        return v.value
+    return v
+
+
+def _dates_close(a, b):
+    if isinstance(a, datetime):
+        return abs((a - b).total_seconds()) < 1e-3
+    if isinstance(a, list):
+        return len(a) == len(b) and all(_dates_close(x, y) for x, y in zip(a, b))
+    return a == b
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(variants(), max_size=6), st.integers(0, 0xFFFF), st.integers(0, 0xFFFFFFFF), st.booleans())
+def test_packet_round_trip_every_type(args, serial, code, crc):
+    frame = bc.Packet(serial=serial, code=code, args=args).encode(crc)
+    back = bc.decode_packet(frame, crc)
+    assert back.serial == serial and back.code == code
+    assert _dates_close([plain(a) for a in args], back.args)
+
+
+def test_known_frames_and_crc():
+    assert bc.crc16(b"123456789") == 0x29B1 == bc.crc16_fast(b"123456789")
+    # Service_Start("") over TCP: 30 bytes, every field by hand
+    tcp = bc.Packet(serial=1, code=1, args=[""]).encode(crc=False)
+    assert tcp == bytes.fromhex("01 1e000000 0100 0000 01000000 0100 0a000000 0800 01000000 00000000 04")
+    ser = bc.Packet(serial=1, code=1, args=[""]).encode(crc=True)
+    assert ser[1:5] == (32).to_bytes(4, "little") and ser[-1] == bc.EOT
+    assert int.from_bytes(ser[-3:-1], "little") == bc.crc16(ser[1:-3])
+    # handles as I4 or UI4 decode alike; angles as an R8 array
+    a = bc.decode_packet(bc.Packet(2, 64, [bc.Variant(bc.VT_UI4, 3000000000), bc.r8_array([1.5, -2.0])]).encode(True), True)
+    assert a.args == [3000000000, [1.5, -2.0]]
+
+
+def test_frame_reader_resynchronises_and_never_hangs():
+    good = bc.Packet(serial=5, code=64, args=["slvMove", bc.r8_array([0.0] * 8)]).encode(True)
+    bad_crc = bytearray(good)
+    bad_crc[20] ^= 0xFF
+    bad_len = bytes([bc.SOH]) + (10**9).to_bytes(4, "little") + b"\x00" * 20
+    stream = b"\x00\xff garbage \x01\x02" + bytes(bad_crc) + bad_len + good + good[:7]
+    r = bc.FrameReader(crc=True)
+    got = []
+    for i in range(len(stream)):  # one byte at a time: partial frames wait, nothing blocks
+        got += list(r.feed(stream[i : i + 1]))
+    assert [p.serial for p in got] == [5]
+    assert (r.rejected >= 2 and "CRC" in r.last_error) or "length" in r.last_error
+    assert bytes(r.buf) == good[:7]  # the partial frame is kept for the rest
+    got += list(r.feed(good[7:]))
+    assert [p.serial for p in got] == [5, 5]
+
+
+def test_codec_refuses_what_it_cannot_send():
+    with pytest.raises(bc.CodecError, match="NaN"):
+        bc.r8_array([0.0, float("nan")])
+    with pytest.raises(bc.CodecError, match="cannot encode"):
+        bc.encode_variant(object())
+
+
+# -- client and emulator ------------------------------------------------------------------
+
+
+@pytest.fixture()
+def emu():
+    servers = []
+
+    def make(faults=None, baud=0, **kw):
+        c = Controller(**kw)
+        s = Server(c, crc=True, faults=faults, baud=baud)
+        path = s.start_pty()
+        servers.append(s)
+        return c, s, BcapClient(open_link(path, 115200), crc=True, timeout=0.3, retries=4)
+
+    yield make
+    for s in servers:
+        s.close()
+
+
+def test_session_slave_mode_and_errors(emu):
+    c, _, client = emu()
+    arm = BcapArm(client)
+    q = arm.start()
+    assert q == pytest.approx([0.0, 0.0, math.pi / 2, 0.0, 0.0, 0.0], abs=1e-12)
+    back = arm.move([0.01, 0.0, math.pi / 2, 0.0, 0.0, 0.0])
+    assert len(back) == 6
+    with pytest.raises(bc.BcapError) as e:
+        arm.move([1.0, 0.0, math.pi / 2, 0.0, 0.0, 0.0])  # 57 deg in one cycle: over the speed limit
+    assert e.value.function == "Robot_Execute" and e.value.hresult == ERR_SPEED_LIMIT and "0x84201482" in str(e.value)
+    assert arm.error_code() == ERR_SPEED_LIMIT
+    arm.close()
+    q2 = arm.start()  # ClearError in the session start: usable again
+    assert arm.error_code() == 0 and len(q2) == 6
+    time.sleep(0.4)  # no slvMove in slave mode: buffer underrun
+    with pytest.raises(bc.BcapError):
+        arm.move(q2)
+    assert c.error == ERR_UNDERRUN
+    c.estop()
+    assert c.error == ERR_ESTOP and not c.motor
+
+
+def test_client_retries_dropped_and_corrupt_replies_and_waits_on_executing(emu):
+    for faults in (Faults(drop_every=3), Faults(corrupt_every=2), Faults(executing_first=True)):
+        _, _, client = emu(faults=faults)
+        client.service_start()
+        h = client.controller_connect()
+        for _ in range(6):
+            assert client.controller_get_robot(h) > 0
+        if not faults.executing_first:
+            assert client.retried > 0
+
+
+def test_timeout_names_the_function(emu):
+    _, _, client = emu(faults=Faults(drop_every=1))
+    client.retries = 2
+    with pytest.raises(bc.BcapError, match="Service_Start.*0x80000900"):
+        client.service_start()
+
+
+def test_independent_tcp_client_written_from_the_protocol():
+    """A client built from struct calls only (not this package's codec) against the TCP emulator."""
+    c = Controller()
+    srv = Server(c, crc=False)
+    port = srv.start_tcp("127.0.0.1", 0)
+    s = socket.create_connection(("127.0.0.1", port), timeout=2)
+    serial = [0]
+
+    def bstr(text: str) -> bytes:
+        b = text.encode("utf-16-le")
+        body = struct.pack("<HI", 8, 1) + struct.pack("<I", len(b)) + b
+        return struct.pack("<I", len(body)) + body
+
+    def i4(v: int) -> bytes:
+        body = struct.pack("<HIi", 3, 1, v)
+        return struct.pack("<I", len(body)) + body
+
+    def call(fid: int, *args: bytes) -> bytes:
+        serial[0] += 1
+        payload = b"".join(args)
+        total = 1 + 4 + 2 + 2 + 4 + 2 + len(payload) + 1
+        s.sendall(struct.pack("<BIHHIH", 1, total, serial[0], 0, fid, len(args)) + payload + b"\x04")
+        head = s.recv(5, socket.MSG_WAITALL)
+        (n,) = struct.unpack_from("<I", head, 1)
+        rest = s.recv(n - 5, socket.MSG_WAITALL)
+        _, ser, _, hr, argc = struct.unpack_from("<IHHIH", head + rest, 1)
+        assert ser == serial[0] and hr == 0 and rest[-1] == 4
+        return (head + rest)[15:-1]
+
+    call(1, bstr(""))
+    body = call(3, bstr("emu"), bstr("CaoProv.DENSO.VRC"), bstr("localhost"), bstr(""))
+    _, vt, cnt, hctrl = struct.unpack_from("<IHIi", body, 0)
+    assert vt in (3, 19) and cnt == 1
+    body = call(7, i4(hctrl), bstr("Robot"), bstr(""))
+    hrobot = struct.unpack_from("<IHIi", body, 0)[3]
+    body = call(64, i4(hrobot), bstr("HighCurJntEx"), struct.pack("<IHI", 6, 0, 1))
+    _, vt, cnt = struct.unpack_from("<IHI", body, 0)
+    vals = struct.unpack_from(f"<{cnt}d", body, 10)
+    assert vt == (5 | 0x2000) and cnt == 9 and vals[3] == pytest.approx(90.0)  # [time, J1..J8], degrees
+    s.close()
+    srv.close()
+
+
+def test_link_budget_and_limiter():
+    assert link_rate_hz(38400) == pytest.approx(38400 / 2260)
+    assert link_rate_hz(115200) == pytest.approx(50.97, abs=0.01)
+    frame = bc.Packet(9, 64, [1, "slvMove", bc.r8_array([0.0] * 8)]).encode(True)
+    assert len(frame) == 134  # the figure the budget uses
+    lim = StepLimiter([0.0] * 6)
+    out = [lim.step([1.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0.02)[0] for _ in range(200)]
+    assert out[-1] == pytest.approx(1.0) and max(out) <= 1.0  # arrives, never overshoots

@@ -1,0 +1,108 @@
+"""The driver in mode serial against the controller emulator, over real DDS and a real pty / TCP link."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+import vs6577_kinematics as kin
+from vs6577_driver.emulator import ERR_ESTOP, ERR_SPEED_LIMIT, Controller, Faults, Server
+from vs6577_eval import experiment
+from vs6577_kinematics.rosutil import STREAM_QOS
+
+NAMES = [f"joint_{i}" for i in range(1, 7)]
+
+
+def test_experiment_in_serial_mode_against_the_emulator(tmp_path, ros_domain):
+    short = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}
+    rep = experiment.run(
+        experiment.Settings(out_dir=tmp_path / "run", overrides={"trajectory_publisher": short}, env=ros_domain, quiet=True, emulator_baud=115200),
+        plots_too=False,
+    )
+    c = rep["phases"]["circle"]
+    # ~51 Hz over the emulated 115200 baud line (the slvMove round trip), not 1024 Hz
+    assert 30 * 4 < c["n"] < 60 * 4
+    # like sim mode (servo lag 80 ms + 30 ms command delay), plus the serial link's own delay
+    assert 0.11 < c["lag_s"] < 0.25
+    assert c["rmse_compensated_m"]["3d"] < 0.002
+    assert (tmp_path / "run" / "bag" / "metadata.yaml").exists()
+
+
+def _diag(msgs) -> list:
+    return [st for m in msgs for st in m.status]
+
+
+def _no_jump(states, vmax_scale=1.0) -> float:
+    """Largest joint speed between consecutive joint_states relative to the limits."""
+    q = np.array([s.position for s in states])
+    t = np.array([s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec for s in states])
+    dt = np.maximum(np.diff(t), 1e-3)
+    return float((np.abs(np.diff(q, axis=0)) / dt[:, None] / np.array(kin.VS6577.velocity)).max())
+
+
+def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ros):
+    _, procs, probe = ros
+    ctrl = Controller()
+    faults = Faults()
+    srv = Server(ctrl, crc=False, faults=faults)
+    port = srv.start_tcp("127.0.0.1", 0)
+    try:
+        procs.start("driver", "vs6577_driver.node", mode="serial", port=f"socket://127.0.0.1:{port}", start_enabled=True, stream_hz=50.0, reconnect_s=0.2)
+        pub = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
+        states = probe.collect(JointState, "joint_states")
+        diags = probe.collect(DiagnosticArray, "diagnostics", 50)
+        probe.spin_until(lambda: len(states) > 5 and pub.get_subscription_count() > 0, 20, "the serial driver")
+        cmd = JointState()
+        cmd.name = NAMES
+
+        def drive(seconds: float, j1: float) -> None:
+            end = time.time() + seconds
+            while time.time() < end:
+                cmd.position = [j1, 0.0, math.pi / 2, 0.0, 0.3, 0.0]
+                pub.publish(cmd)
+                probe.spin_for(0.02)
+
+        drive(1.5, 0.3)
+        assert abs(states[-1].position[0] - 0.3) < 1e-3  # followed the command
+        # 1) the link closes mid-run: reported, then reconnected, and no jump on the way
+        faults.close_after = srv.requests + 10
+        n0 = len(states)
+        drive(2.5, 0.5)
+        probe.spin_until(lambda: any("b-CAP link" in st.message for st in _diag(diags)), 5, "the lost link on diagnostics")
+        drive(1.0, 0.5)
+        assert len(states) > n0 + 20 and abs(states[-1].position[0] - 0.5) < 1e-3  # resumed
+        # 2) a controller error (speed-limit-over, as if a set-point were too fast)
+        with ctrl.lock:
+            ctrl._fault(ERR_SPEED_LIMIT)
+        drive(1.5, 0.2)
+        assert abs(states[-1].position[0] - 0.2) < 1e-3  # ClearError on reconnect, resumed
+        assert _no_jump(states) <= 1.0 + 1e-6  # never faster than the joint limits, all along
+        assert procs.alive("driver")
+        # 3) e-stop: Robot_Halt on the controller, and nothing moves until enable
+        assert probe.call(Trigger, "/driver/stop").success
+        probe.spin_until(lambda: ctrl.error == ERR_ESTOP, 5, "Robot_Halt at the controller")
+        n1 = len(states)
+        drive(1.0, 0.6)
+        assert len(states) - n1 <= 3  # the session is closed: no more set-points
+        assert any(st.level == DiagnosticStatus.ERROR for st in _diag(diags))
+        assert probe.call(Trigger, "/driver/enable").success
+        drive(2.0, 0.6)
+        assert abs(states[-1].position[0] - 0.6) < 1e-3
+    finally:
+        procs.stop_all()
+        srv.close()
+
+
+@pytest.mark.parametrize("bad", ["/dev/does-not-exist", "socket://127.0.0.1:1"])
+def test_serial_driver_reports_an_unreachable_controller_and_keeps_running(ros, bad):
+    _, procs, probe = ros
+    procs.start("driver", "vs6577_driver.node", mode="serial", port=bad, reconnect_s=0.2)
+    diags = probe.collect(DiagnosticArray, "diagnostics", 50)
+    probe.spin_until(lambda: any(st.level == DiagnosticStatus.ERROR and "b-CAP link" in st.message for st in _diag(diags)), 15, "the error")
+    assert procs.alive("driver")

@@ -1,0 +1,145 @@
+"""A b-CAP client over pyserial: a device path (serial framing with CRC) or any pyserial URL.
+
+`socket://host:5007` speaks b-CAP over TCP to an RC8 (no CRC). Replies are matched
+by serial number; S_EXECUTING (0x900) keeps a call waiting; a missing or corrupt
+reply is retried on serial links with a new serial number (the reserved field
+carries the first attempt's, as Denso's client does). A failed HRESULT raises
+BcapError naming the function and the code.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from .bcap_codec import E_TIMEOUT, S_EXECUTING, VT_I4, VT_UI4, BcapError, FrameReader, Packet, Variant, failed, r8_array
+
+ID_SERVICE_START, ID_SERVICE_STOP = 1, 2
+ID_CONTROLLER_CONNECT, ID_CONTROLLER_DISCONNECT, ID_CONTROLLER_GETROBOT, ID_CONTROLLER_GETVARIABLE = 3, 4, 7, 9
+ID_CONTROLLER_EXECUTE = 17
+ID_ROBOT_GETVARIABLE, ID_ROBOT_EXECUTE, ID_ROBOT_HALT, ID_ROBOT_MOVE, ID_ROBOT_RELEASE = 62, 64, 70, 72, 84
+ID_VARIABLE_GETVALUE, ID_VARIABLE_PUTVALUE, ID_VARIABLE_RELEASE = 101, 102, 111
+NAMES = {
+    1: "Service_Start", 2: "Service_Stop", 3: "Controller_Connect", 4: "Controller_Disconnect", 7: "Controller_GetRobot",
+    9: "Controller_GetVariable", 17: "Controller_Execute", 62: "Robot_GetVariable", 64: "Robot_Execute", 70: "Robot_Halt",
+    72: "Robot_Move", 84: "Robot_Release", 101: "Variable_GetValue", 102: "Variable_PutValue", 111: "Variable_Release",
+}  # fmt: skip
+
+
+def open_link(port: str, baudrate: int = 38400, parity: str = "N", stopbits: float = 1, timeout: float = 0.02, exclusive: bool = True) -> Any:
+    """A pyserial port for a device path or URL; exclusive locks a real device against a second user."""
+    import serial
+
+    kw: dict[str, Any] = {"baudrate": baudrate, "parity": parity, "stopbits": stopbits, "bytesize": 8, "timeout": timeout}
+    if not port.startswith(("socket://", "loop://", "rfc2217://", "spy://")):
+        kw["exclusive"] = exclusive
+    return serial.serial_for_url(port, **kw)
+
+
+def handle(h: int) -> Variant:
+    """Send a handle back as the controller gave it: I4, or UI4 above 2^31."""
+    return Variant(VT_UI4 if h >= 2**31 or h < 0 else VT_I4, h & 0xFFFFFFFF if h < 0 else h)
+
+
+class BcapClient:
+    def __init__(self, link: Any, crc: bool, timeout: float = 0.5, retries: int = 3) -> None:
+        self.link = link
+        self.crc = crc
+        self.timeout = timeout
+        self.retries = max(1, retries)
+        self.reader = FrameReader(crc)
+        self._serial = 1
+        self.retried = 0
+
+    @classmethod
+    def connect(cls, port: str, baudrate: int = 38400, parity: str = "N", stopbits: float = 1, timeout: float = 0.5, retries: int = 3) -> BcapClient:
+        link = open_link(port, baudrate, parity, stopbits)
+        return cls(link, crc=not port.startswith("socket://"), timeout=timeout, retries=retries)
+
+    def close(self) -> None:
+        try:
+            self.link.close()
+        except Exception:
+            pass
+
+    def _next(self) -> int:
+        s = self._serial
+        self._serial = 1 if self._serial >= 0xFFFF else self._serial + 1
+        return s
+
+    def call(self, fid: int, *args: Any) -> list[Any]:
+        name = NAMES.get(fid, f"function {fid}")
+        first = self._serial
+        attempts = self.retries if self.crc else 1
+        for attempt in range(attempts):
+            serial_no = self._next()
+            pkt = Packet(serial=serial_no, code=fid, args=list(args), reserved=first if self.crc else 0)
+            self.link.write(pkt.encode(self.crc))
+            deadline = time.monotonic() + self.timeout
+            while time.monotonic() < deadline:
+                data = self.link.read(max(1, getattr(self.link, "in_waiting", 0) or 1))
+                if not data:
+                    continue
+                for reply in self.reader.feed(data):
+                    if reply.serial != serial_no:
+                        continue  # a late reply to an earlier attempt
+                    if reply.code == S_EXECUTING:
+                        deadline = time.monotonic() + self.timeout
+                        continue
+                    if failed(reply.code):
+                        raise BcapError(name, reply.code)
+                    return reply.args
+            if attempt + 1 < attempts:
+                self.retried += 1
+        raise BcapError(name, E_TIMEOUT, f"no valid reply within {self.timeout:g} s after {attempts} attempt(s)")
+
+    # -- the functions the driver uses --------------------------------------------------------
+    def service_start(self, option: str = "") -> None:
+        self.call(ID_SERVICE_START, option)
+
+    def service_stop(self) -> None:
+        self.call(ID_SERVICE_STOP)
+
+    def controller_connect(self, name: str = "", provider: str = "CaoProv.DENSO.VRC", machine: str = "localhost", option: str = "") -> int:
+        return int(self.call(ID_CONTROLLER_CONNECT, name, provider, machine, option)[0])
+
+    def controller_disconnect(self, h: int) -> None:
+        self.call(ID_CONTROLLER_DISCONNECT, handle(h))
+
+    def controller_get_robot(self, h: int, name: str = "Robot", option: str = "") -> int:
+        return int(self.call(ID_CONTROLLER_GETROBOT, handle(h), name, option)[0])
+
+    def controller_get_variable(self, h: int, name: str, option: str = "") -> int:
+        return int(self.call(ID_CONTROLLER_GETVARIABLE, handle(h), name, option)[0])
+
+    def controller_execute(self, h: int, command: str, param: Any = None) -> Any:
+        r = self.call(ID_CONTROLLER_EXECUTE, handle(h), command, param)
+        return r[0] if r else None
+
+    def robot_execute(self, h: int, command: str, param: Any = None) -> Any:
+        r = self.call(ID_ROBOT_EXECUTE, handle(h), command, param)
+        return r[0] if r else None
+
+    def robot_move(self, h: int, comp: int, pose: Any, option: str = "") -> None:
+        self.call(ID_ROBOT_MOVE, handle(h), comp, pose, option)
+
+    def robot_halt(self, h: int, option: str = "") -> None:
+        self.call(ID_ROBOT_HALT, handle(h), option)
+
+    def robot_release(self, h: int) -> None:
+        self.call(ID_ROBOT_RELEASE, handle(h))
+
+    def variable_get_value(self, h: int) -> Any:
+        return self.call(ID_VARIABLE_GETVALUE, handle(h))[0]
+
+    def variable_put_value(self, h: int, value: Any) -> None:
+        self.call(ID_VARIABLE_PUTVALUE, handle(h), value)
+
+    def variable_release(self, h: int) -> None:
+        self.call(ID_VARIABLE_RELEASE, handle(h))
+
+    def slv_move(self, h: int, joints_deg: Sequence[float]) -> list[float]:
+        """One slave-mode set-point (degrees, padded to J1..J8); returns the pose the controller reports."""
+        vals = list(joints_deg) + [0.0] * (8 - len(joints_deg))
+        return list(self.robot_execute(h, "slvMove", r8_array(vals[:8])))

@@ -1,0 +1,397 @@
+"""A VS-6577 controller emulator serving b-CAP on a pseudo-terminal (serial framing) or TCP.
+
+Backed by the same servo model as the driver's sim mode, stepped in real time at 1 kHz.
+It behaves like the controller where a client can get it wrong:
+  * slave mode: Robot_Execute slvChangeMode (0 leaves it), then slvMove set-points in
+    degrees (J1..J8, a ninth mask element accepted, R8 or VARIANT array); the reply is
+    the current joints in degrees [J1..J8];
+  * a set-point that needs more than the joint speed limit from the last one gives a
+    speed-limit-over error and stops the arm; one outside the joint limits an error too;
+  * no slvMove for ``underrun_s`` in slave mode: a buffer-underrun error, slave mode ends;
+  * errors latch (@ERROR_CODE reads them) until Controller_Execute ClearError; e-stop
+    (``estop()`` or Robot_Halt) stops at once and turns the motor off;
+  * HighCurJntEx answers [time ms, J1..J8] (degrees); TakeArm/GiveArm/Motor as on the arm.
+Fault injection: drop every n-th reply, corrupt every n-th reply, delay replies, close the
+link after n requests; ``baud`` makes replies take a serial line's time.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import threading
+import time
+import tty
+from dataclasses import dataclass
+from typing import Any
+
+from vs6577_kinematics.model import VS6577
+
+from .bcap_codec import S_OK, VT_R8, FrameReader, Packet, Variant, decode_packet  # noqa: F401 - decode_packet for callers
+from .servo import ServoModel, ServoParams
+
+E_NOT_STARTED = 0x80000001
+E_HANDLE_BAD = 0x80070006
+E_NOT_IMPL = 0x80004001
+E_ARM_NOT_TAKEN = 0x83201483
+E_MOTOR_OFF = 0x83204071
+E_NOT_SLAVE = 0x83500121
+ERR_SPEED_LIMIT = 0x84201482  # joint speed limit over
+ERR_JOINT_LIMIT = 0x84204051  # joint range over
+ERR_UNDERRUN = 0x83500171  # slave-mode command buffer underrun
+ERR_ESTOP = 0x81501004  # emergency stop
+ERR_IN_ERROR = 0x83500178  # command refused: the controller is in an error state
+
+
+@dataclass
+class Faults:
+    drop_every: int = 0  # drop the n-th, 2n-th ... reply
+    corrupt_every: int = 0  # flip a byte of the n-th, 2n-th ... reply
+    delay_s: float = 0.0  # hold every reply this long
+    close_after: int = 0  # close the link after this many requests (0: never)
+    executing_first: bool = False  # answer S_EXECUTING (0x900) before every real reply
+
+
+class Controller:
+    """The controller's state machine; ``handle(packet)`` -> (HRESULT, return values)."""
+
+    def __init__(self, servo: ServoParams | None = None, speed_margin: float = 1.05, underrun_s: float = 0.25, q0: Any = None) -> None:
+        self.lock = threading.RLock()
+        self.servo = ServoModel(servo or ServoParams(), 0.001, list(q0 if q0 is not None else VS6577.home))
+        self.t0 = time.monotonic()
+        self.steps = 0
+        self.started = False
+        self.handles: dict[int, str] = {}
+        self.next_handle = 1
+        self.arm_taken = False
+        self.motor = False
+        self.slave = 0
+        self.error = 0
+        self.speed_margin = speed_margin
+        self.underrun_s = underrun_s
+        self.last_move: float | None = None
+        self.last_target: list[float] | None = None
+        self.target = self.servo.target
+        self.counts: dict[str, int] = {}
+
+    # -- real time -----------------------------------------------------------------------
+    def advance(self) -> None:
+        """Step the servo up to now (1 kHz) and apply the slave-mode watchdog."""
+        with self.lock:
+            now = time.monotonic()
+            due = int((now - self.t0) / 0.001)
+            if self.slave and self.last_move is not None and now - self.last_move > self.underrun_s:
+                self._fault(ERR_UNDERRUN)
+            n = min(due - self.steps, 5000)
+            cmd = self.target if (self.motor and not self.error) else self.servo.target
+            for _ in range(max(0, n)):
+                self.servo.step(cmd)
+            self.steps = due
+
+    def joints_deg(self) -> list[float]:
+        return [math.degrees(v) for v in self.servo.measured()] + [0.0, 0.0]
+
+    def estop(self) -> None:
+        with self.lock:
+            self.servo.halt()
+            self.motor = False
+            self.slave = 0
+            self.error = ERR_ESTOP
+            self.target = self.servo.target
+
+    def _fault(self, code: int) -> None:
+        self.error = code
+        self.slave = 0
+        self.servo.brake()
+        self.target = self.servo.target
+        self.counts[f"error_{code:08X}"] = self.counts.get(f"error_{code:08X}", 0) + 1
+
+    def _new_handle(self, kind: str) -> int:
+        h = self.next_handle
+        self.next_handle += 1
+        self.handles[h] = kind
+        return h
+
+    # -- functions -------------------------------------------------------------------------
+    def handle(self, pkt: Packet) -> tuple[int, list[Any]]:
+        with self.lock:
+            self.advance()
+            fid, a = pkt.code, pkt.args
+            self.counts[str(fid)] = self.counts.get(str(fid), 0) + 1
+            if fid == 1:
+                self.started = True
+                return S_OK, []
+            if fid == 2:
+                self.started = False
+                return S_OK, []
+            if not self.started:
+                return E_NOT_STARTED, []
+            if fid == 3:
+                return S_OK, [self._new_handle("controller")]
+            if fid in (7, 9):
+                if self.handles.get(_int(a, 0)) != "controller":
+                    return E_HANDLE_BAD, []
+                name = str(a[1]) if len(a) > 1 else ""
+                return S_OK, [self._new_handle("robot" if fid == 7 else f"var:{name}")]
+            if fid in (4, 84, 111):
+                self.handles.pop(_int(a, 0), None)
+                return S_OK, []
+            if fid == 17:
+                cmd = str(a[1]) if len(a) > 1 else ""
+                if cmd == "ClearError":
+                    self.error = 0
+                    return S_OK, []
+                return E_NOT_IMPL, []
+            if fid == 101:
+                kind = self.handles.get(_int(a, 0), "")
+                if kind == "var:@ERROR_CODE":
+                    return S_OK, [self.error]
+                if kind == "var:@CURRENT_TIME":
+                    return S_OK, [time.monotonic() - self.t0]
+                return (E_HANDLE_BAD, []) if not kind.startswith("var:") else (S_OK, [0])
+            if fid == 102:
+                return S_OK, []
+            if fid == 70:  # Robot_Halt: e-stop
+                self.estop()
+                return S_OK, []
+            if fid == 64:
+                if self.handles.get(_int(a, 0)) != "robot":
+                    return E_HANDLE_BAD, []
+                return self._robot_execute(str(a[1]) if len(a) > 1 else "", a[2] if len(a) > 2 else None)
+            if fid == 72:
+                return E_NOT_IMPL, []
+            return E_NOT_IMPL, []
+
+    def _robot_execute(self, cmd: str, param: Any) -> tuple[int, list[Any]]:
+        if cmd == "TakeArm":
+            self.arm_taken = True
+            return S_OK, [0]
+        if cmd == "GiveArm":
+            self.arm_taken = False
+            self.slave = 0
+            return S_OK, [0]
+        if cmd == "Motor":
+            on = bool(_first(param))
+            if on and self.error:
+                return ERR_IN_ERROR, []
+            self.motor = on
+            if not on:
+                self.servo.brake()
+                self.target = self.servo.target
+            return S_OK, [0]
+        if cmd in ("HighCurJntEx", "CurJnt"):
+            q = self.joints_deg()
+            return S_OK, [Variant(VT_R8 | 0x2000, [1000.0 * (time.monotonic() - self.t0), *q] if cmd == "HighCurJntEx" else q)]
+        if cmd == "slvChangeMode":
+            mode = int(_first(param) or 0)
+            if mode and self.error:
+                return ERR_IN_ERROR, []
+            if mode and not (self.arm_taken and self.motor):
+                return E_ARM_NOT_TAKEN if not self.arm_taken else E_MOTOR_OFF, []
+            self.slave = mode
+            self.last_move = time.monotonic() if mode else None
+            self.last_target = [math.degrees(v) for v in self.servo.motor] if mode else None
+            self.servo.release()
+            self.target = self.servo.motor[:]
+            return S_OK, []
+        if cmd == "slvRecvFormat":
+            return S_OK, []
+        if cmd == "slvMove":
+            if self.error:
+                return ERR_IN_ERROR, []
+            if not self.slave:
+                return E_NOT_SLAVE, []
+            vals = _floats(param)
+            if len(vals) < 6:
+                return 0x80070057, []
+            deg = vals[:6]
+            now = time.monotonic()
+            assert self.last_target is not None and self.last_move is not None
+            dt = max(now - self.last_move, 0.008)  # the controller's 8 ms slave cycle
+            for j in range(6):
+                if not (math.degrees(VS6577.lower[j]) - 1e-6 <= deg[j] <= math.degrees(VS6577.upper[j]) + 1e-6):
+                    self._fault(ERR_JOINT_LIMIT)
+                    return ERR_JOINT_LIMIT, []
+                if abs(deg[j] - self.last_target[j]) / dt > math.degrees(VS6577.velocity[j]) * self.speed_margin:
+                    self._fault(ERR_SPEED_LIMIT)
+                    return ERR_SPEED_LIMIT, []
+            self.last_target = deg
+            self.last_move = now
+            self.servo.release()
+            self.target = [math.radians(d) for d in deg]
+            return S_OK, [Variant(VT_R8 | 0x2000, self.joints_deg())]
+        return E_NOT_IMPL, []
+
+
+def _int(a: list, i: int) -> int:
+    try:
+        return int(a[i])
+    except (IndexError, TypeError, ValueError):
+        return -1
+
+
+def _first(param: Any) -> Any:
+    return param[0] if isinstance(param, list) and param else param
+
+
+def _floats(param: Any) -> list[float]:
+    if isinstance(param, list):
+        return [float(v) for v in param if isinstance(v, (int, float))]
+    return []
+
+
+class Server:
+    """Serves one Controller over a byte link (pty master fd or a TCP connection)."""
+
+    def __init__(self, controller: Controller, crc: bool, faults: Faults | None = None, baud: int = 0) -> None:
+        self.c = controller
+        self.crc = crc
+        self.faults = faults or Faults()
+        self.baud = baud
+        self.stop = threading.Event()
+        self.requests = 0
+        self.replies = 0
+        self.threads: list[threading.Thread] = []
+
+    def serve_fd(self, read: Any, write: Any, close: Any) -> None:
+        reader = FrameReader(self.crc)
+        while not self.stop.is_set():
+            try:
+                data = read()
+            except OSError:
+                return
+            if data is None:
+                continue
+            if data == b"":
+                return
+            for pkt in reader.feed(data):
+                self.requests += 1
+                if self.faults.close_after and self.requests >= self.faults.close_after:
+                    self.faults.close_after = 0  # once: a reconnecting client finds the link again
+                    close()
+                    return
+                code, ret = self.c.handle(pkt)
+                out = bytearray(Packet(serial=pkt.serial, code=code, args=ret, reserved=pkt.reserved).encode(self.crc))
+                n = self.requests
+                if self.faults.drop_every and n % self.faults.drop_every == 0:
+                    continue
+                if self.faults.corrupt_every and n % self.faults.corrupt_every == 0:
+                    out[len(out) // 2] ^= 0x5A
+                wait = self.faults.delay_s + (10.0 * (len(out) + reader_len(pkt, self.crc)) / self.baud if self.baud else 0.0)
+                if wait:
+                    time.sleep(wait)
+                try:
+                    if self.faults.executing_first:
+                        write(Packet(serial=pkt.serial, code=0x900, args=[], reserved=pkt.reserved).encode(self.crc))
+                    write(bytes(out))
+                except OSError:
+                    return
+                self.replies += 1
+
+    # -- pseudo-terminal ---------------------------------------------------------------------
+    def start_pty(self) -> str:
+        """Open a pty, serve on its master; returns the slave device path for the client."""
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        path = os.ttyname(slave)
+        self._pty = (master, slave)
+        import select
+
+        def read() -> bytes | None:
+            r, _, _ = select.select([master], [], [], 0.05)
+            return os.read(master, 65536) if r else None
+
+        def close() -> None:
+            os.close(master)
+
+        t = threading.Thread(target=self.serve_fd, args=(read, lambda b: os.write(master, b), close), daemon=True)
+        t.start()
+        self.threads.append(t)
+        return path
+
+    # -- TCP ----------------------------------------------------------------------------------
+    def start_tcp(self, host: str = "127.0.0.1", port: int = 5007) -> int:
+        """Listen on host:port (0 = any free port); returns the port. One client at a time, like an RC8 slot."""
+        srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        srv.bind((host, port))
+        srv.listen(1)
+        srv.settimeout(0.1)
+        self._sock = srv
+
+        def accept_loop() -> None:
+            while not self.stop.is_set():
+                try:
+                    conn, _ = srv.accept()
+                except TimeoutError:
+                    continue
+                except OSError:
+                    return
+                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                conn.settimeout(0.05)
+
+                def read(c: socket.socket = conn) -> bytes | None:
+                    try:
+                        return c.recv(65536)
+                    except TimeoutError:
+                        return None
+
+                self.serve_fd(read, conn.sendall, conn.close)
+                conn.close()
+
+        t = threading.Thread(target=accept_loop, daemon=True)
+        t.start()
+        self.threads.append(t)
+        return int(srv.getsockname()[1])
+
+    def close(self) -> None:
+        self.stop.set()
+        for t in self.threads:
+            t.join(timeout=2.0)
+        for fd in getattr(self, "_pty", ()):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        if hasattr(self, "_sock"):
+            self._sock.close()
+
+
+def reader_len(pkt: Packet, crc: bool) -> int:
+    """Bytes the request took on the wire (for the emulated line time)."""
+    return len(pkt.encode(crc))
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="vs6577 emulator", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    g = ap.add_mutually_exclusive_group(required=True)
+    g.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (serial framing, CRC); prints its path")
+    g.add_argument("--tcp", metavar="HOST:PORT", help="serve b-CAP over TCP like an RC8 (port 5007 by default)")
+    ap.add_argument("--baud", type=int, default=0, help="emulate a serial line of this speed (reply delay), e.g. 38400")
+    ap.add_argument("--drop-every", type=int, default=0)
+    ap.add_argument("--corrupt-every", type=int, default=0)
+    ap.add_argument("--delay", type=float, default=0.0, help="extra reply delay (s)")
+    ap.add_argument("--close-after", type=int, default=0)
+    ap.add_argument("--underrun", type=float, default=0.25, help="slave-mode buffer underrun after this many seconds without slvMove")
+    args = ap.parse_args(argv)
+    faults = Faults(args.drop_every, args.corrupt_every, args.delay, args.close_after)
+    ctrl = Controller(underrun_s=args.underrun)
+    if args.pty:
+        srv = Server(ctrl, crc=True, faults=faults, baud=args.baud)
+        print(srv.start_pty(), flush=True)
+    else:
+        host, _, port = args.tcp.rpartition(":")
+        srv = Server(ctrl, crc=False, faults=faults, baud=args.baud)
+        print(f"{host or '127.0.0.1'}:{srv.start_tcp(host or '127.0.0.1', int(port or 5007))}", flush=True)
+    try:
+        while True:
+            time.sleep(0.5)
+            ctrl.advance()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        srv.close()
+    return 0

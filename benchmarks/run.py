@@ -115,7 +115,38 @@ def analysis() -> None:
     emit("analyze_paper_bag_no_plots", time.perf_counter() - t0, "s", messages=sc.messages)
 
 
-GROUPS: dict[str, Callable[[], None]] = {"kinematics": kinematics, "analysis": analysis}
+def bcap() -> None:
+    """slvMove round trips against the emulator: pty at 38400 / 115200 emulated baud, and TCP."""
+    from vs6577_driver.bcap_arm import BcapArm, link_rate_hz
+    from vs6577_driver.bcap_client import BcapClient, open_link
+    from vs6577_driver.emulator import Controller, Server
+
+    for label, baud in (("pty_38400", 38400), ("pty_115200", 115200), ("pty_unthrottled", 0), ("tcp", None)):
+        ctrl = Controller()
+        if baud is None:
+            srv = Server(ctrl, crc=False)
+            client = BcapClient(open_link(f"socket://127.0.0.1:{srv.start_tcp('127.0.0.1', 0)}"), crc=False, timeout=1.0)
+        else:
+            srv = Server(ctrl, crc=True, baud=baud)
+            client = BcapClient(open_link(srv.start_pty(), baud or 115200), crc=True, timeout=1.0)
+        arm = BcapArm(client)
+        q = arm.start()
+        rtt = []
+        t_end = time.perf_counter() + 3.0
+        while time.perf_counter() < t_end:
+            t0 = time.perf_counter()
+            arm.move(q)
+            rtt.append(time.perf_counter() - t0)
+        arm.close()
+        client.close()
+        srv.close()
+        rtt.sort()
+        extra = {"link_budget_hz": round(link_rate_hz(baud), 2)} if baud else {}
+        emit(f"bcap_slvmove_rate_{label}", len(rtt) / sum(rtt), "frames/s", **extra)
+        emit(f"bcap_slvmove_rtt_{label}_p50", 1e3 * rtt[len(rtt) // 2], "ms", p99=round(1e3 * rtt[int(0.99 * (len(rtt) - 1))], 3))
+
+
+GROUPS: dict[str, Callable[[], None]] = {"kinematics": kinematics, "analysis": analysis, "bcap": bcap}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -176,7 +176,7 @@ def test_client_retries_dropped_and_corrupt_replies_and_waits_on_executing(emu):
 def test_timeout_names_the_function(emu):
     _, _, client = emu(faults=Faults(drop_every=1))
     client.retries = 2
-    with pytest.raises(bc.BcapError, match="Service_Start.*0x80000900"):
+    with pytest.raises(bc.BcapError, match=r"Service_Start.*0x80000900"):
         client.service_start()
 
 
@@ -205,7 +205,7 @@ def test_independent_tcp_client_written_from_the_protocol():
         head = s.recv(5, socket.MSG_WAITALL)
         (n,) = struct.unpack_from("<I", head, 1)
         rest = s.recv(n - 5, socket.MSG_WAITALL)
-        _, ser, _, hr, argc = struct.unpack_from("<IHHIH", head + rest, 1)
+        _, ser, _, hr, _argc = struct.unpack_from("<IHHIH", head + rest, 1)
         assert ser == serial[0] and hr == 0 and rest[-1] == 4
         return (head + rest)[15:-1]
 

@@ -163,14 +163,16 @@ def test_session_slave_mode_and_errors(emu):
 
 
 def test_client_retries_dropped_and_corrupt_replies_and_waits_on_executing(emu):
-    for faults in (Faults(drop_every=3), Faults(corrupt_every=2), Faults(executing_first=True)):
+    for faults in (Faults(drop_every=3), Faults(corrupt_every=2), Faults(executing_first=True), Faults(garbage_every=2)):
         _, _, client = emu(faults=faults)
         client.service_start()
         h = client.controller_connect()
         for _ in range(6):
             assert client.controller_get_robot(h) > 0
-        if not faults.executing_first:
+        if faults.drop_every or faults.corrupt_every:
             assert client.retried > 0
+        if faults.garbage_every:
+            assert client.reader.skipped_bytes > 0 or client.reader.rejected > 0
 
 
 def test_timeout_names_the_function(emu):

@@ -51,6 +51,7 @@ class Faults:
     delay_s: float = 0.0  # hold every reply this long
     close_after: int = 0  # close the link after this many requests (0: never)
     executing_first: bool = False  # answer S_EXECUTING (0x900) before every real reply
+    garbage_every: int = 0  # put line noise (including a stray SOH) before the n-th, 2n-th ... reply
 
 
 class Controller:
@@ -282,6 +283,8 @@ class Server:
                 if wait:
                     time.sleep(wait)
                 try:
+                    if self.faults.garbage_every and n % self.faults.garbage_every == 0:
+                        write(b"\x00\xff\x01\x07\x00\x00\x00noise")
                     if self.faults.executing_first:
                         write(Packet(serial=pkt.serial, code=0x900, args=[], reserved=pkt.reserved).encode(self.crc))
                     write(bytes(out))
@@ -375,9 +378,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--corrupt-every", type=int, default=0)
     ap.add_argument("--delay", type=float, default=0.0, help="extra reply delay (s)")
     ap.add_argument("--close-after", type=int, default=0)
+    ap.add_argument("--garbage-every", type=int, default=0, help="line noise before every n-th reply")
     ap.add_argument("--underrun", type=float, default=0.25, help="slave-mode buffer underrun after this many seconds without slvMove")
     args = ap.parse_args(argv)
-    faults = Faults(args.drop_every, args.corrupt_every, args.delay, args.close_after)
+    faults = Faults(args.drop_every, args.corrupt_every, args.delay, args.close_after, garbage_every=args.garbage_every)
     ctrl = Controller(underrun_s=args.underrun)
     if args.pty:
         srv = Server(ctrl, crc=True, faults=faults, baud=args.baud)

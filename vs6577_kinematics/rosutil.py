@@ -218,6 +218,9 @@ class Diagnostics:
         self.last_reason = ""
         self._recent = 0
         self._error: str | None = None
+        # an error that was raised and cleared between two reports must still be reported
+        self._error_since_report: str | None = None
+        self.errors = 0
         self._logged: dict[str, float] = {}
         self.pub = node.create_publisher(DiagnosticArray, "diagnostics", 10)
         node.create_timer(period_s, self.publish)
@@ -235,6 +238,10 @@ class Diagnostics:
 
     def error(self, message: str) -> None:
         self._error = message
+        self._error_since_report = message
+        self.errors += 1
+        self.values["errors"] = str(self.errors)
+        self.values["last_error"] = message
         self.node.get_logger().error(message)
 
     def clear_error(self) -> None:
@@ -248,11 +255,14 @@ class Diagnostics:
         st.hardware_id = "vs6577"
         if self._error:
             st.level, st.message = DiagnosticStatus.ERROR, self._error
+        elif self._error_since_report:
+            st.level, st.message = DiagnosticStatus.ERROR, f"recovered from: {self._error_since_report}"
         elif self._recent:
             st.level, st.message = DiagnosticStatus.WARN, f"{self._recent} refused in the last period; last: {self.last_reason}"
         else:
             st.level, st.message = DiagnosticStatus.OK, "ok"
         self._recent = 0
+        self._error_since_report = None
         st.values = [KeyValue(key=f"refused_{k}", value=str(v)) for k, v in sorted(self.counts.items())]
         st.values += [KeyValue(key=k, value=v) for k, v in sorted(self.values.items())]
         arr = DiagnosticArray()

@@ -17,6 +17,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from vs6577_eval.experiment import ros_value
+
 REPO = Path(__file__).resolve().parents[1]
 _BASE = 1 + (os.getpid() * 7) % 180
 _COUNTER = itertools.count()
@@ -46,7 +48,7 @@ class Procs:
     def start(self, name: str, module: str, **params: Any) -> subprocess.Popen:
         cmd = [sys.executable, "-m", module, "--ros-args"]
         for k, v in params.items():
-            cmd += ["-p", f"{k}:={_value(v)}"]
+            cmd += ["-p", f"{k}:={ros_value(v)}"]
         log = open(self.log_dir / f"{name}.log", "w")  # closed with the process
         p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=self.env, cwd=REPO, start_new_session=True)
         p._log = log  # type: ignore[attr-defined]
@@ -74,14 +76,6 @@ class Procs:
     def stop_all(self) -> None:
         for name in list(self.procs):
             self.stop(name, timeout=10.0)
-
-
-def _value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (list, tuple)):
-        return "[" + ",".join(_value(x) for x in v) + "]"
-    return str(v)
 
 
 class Probe:

@@ -117,3 +117,13 @@ def test_cdr_readers_equal_rosbags_deserialiser():
     assert cdr.string(s) == "circle"
     with pytest.raises(cdr.CdrError):
         cdr.pose_stamped(b"\x00\x01\x00\x00" + b"\x00" * 8)
+
+
+def test_epoch_stamps_keep_nanosecond_resolution():
+    # Stamps from a real clock (~1.8e18 ns): interpolation must not round them to 256 ns.
+    t0 = 1_797_000_000_123_456_789
+    ts = t0 + np.arange(2000, dtype=np.int64) * 1_000_000
+    ref = np.stack([0.3 + 1e-5 * np.arange(2000), np.zeros(2000), np.full(2000, 0.6)], axis=1)  # 10 mm/s ramp
+    out = ref + np.array([0.001, 0.0, 0.0])
+    rep = evaluate(Track.of(ts + 7, ref), Track.of(ts + 7, out), {"circle": (t0, t0 + 3 * NS)}, estimate_lags=False)
+    assert rep["phases"]["circle"]["rmse_m"]["x"] == pytest.approx(0.001, abs=1e-12)

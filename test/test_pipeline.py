@@ -10,7 +10,8 @@ from rosbags.rosbag2 import Reader
 
 import vs6577_kinematics as kin
 from vs6577_eval import cdr, experiment, offline
-from vs6577_eval.bagio import TOPIC_TYPES, TYPESTORE, read_bag
+from vs6577_eval.analyze import load as read_bag
+from vs6577_eval.bagio import TOPIC_TYPES, TYPESTORE
 
 SHORT = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}
 N_REF = int(8.0 * 1024) + 1

@@ -185,17 +185,7 @@ class Driver(Node):
         if due - self.cycles > 2048:  # far behind (suspended process): resynchronise, do not fast-forward
             self.diag.refuse("overrun", f"{due - self.cycles} servo cycles late; skipped")
             self.cycles = due - 1
-        if (
-            self.enabled
-            and self.last_command_ns is not None
-            and not self.watchdog_tripped
-            and now - self.last_command_ns > self.cfg["watchdog_s"] * 1e9
-        ):
-            # The set-point stays the last command: the arm settles there and holds.
-            # (Resetting it to the present position while moving would overshoot.)
-            self.watchdog_tripped = True
-            self.diag.refuse("watchdog", f"no command for {self.cfg['watchdog_s']:g} s: holding the last commanded position")
-            self._update_diag()
+        self._check_watchdog(now)
         msg = self.msg
         queue = self.queue
         while self.cycles < due:
@@ -210,7 +200,14 @@ class Driver(Node):
             self.pub.publish(msg)
 
     def _serial_watchdog(self) -> None:
-        now = self.get_clock().now().nanoseconds
+        self._check_watchdog(self.get_clock().now().nanoseconds)
+
+    def _check_watchdog(self, now: int) -> None:
+        """Report once when commands stop for watchdog_s.
+
+        The set-point stays the last command: the arm settles there and holds.
+        (Resetting it to the present position while moving would overshoot.)
+        """
         if (
             self.enabled
             and self.last_command_ns is not None

@@ -5,17 +5,14 @@ from __future__ import annotations
 import json
 import queue
 import threading
-from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from rosbags.rosbag2 import Reader, Writer
+from rosbags.rosbag2 import Writer
 from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.typesys import Stores, get_typestore
 
-from . import cdr
 from .metrics import Track
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -115,14 +112,6 @@ class BagData:
     phases: list[tuple[int, str]] = field(default_factory=list)
 
 
-def _topic(conns: Iterable[Any], name: str) -> Any | None:
-    want = "/" + name.strip("/")
-    for c in conns:
-        if c.topic == want or c.topic.endswith(want):
-            return c
-    return None
-
-
 def read_custom_data(path: Path) -> dict[str, str]:
     """The bag's metadata custom_data (rosbags' Reader does not expose it)."""
     import yaml
@@ -132,55 +121,3 @@ def read_custom_data(path: Path) -> dict[str, str]:
         return {}
     info = yaml.safe_load(meta.read_text()).get("rosbag2_bagfile_information", {})
     return dict(info.get("custom_data") or {})
-
-
-def read_bag(path: Path, topics: dict[str, str] | None = None) -> BagData:
-    """Read reference_pose, fk_pose, joint_command, joint_states and the phase windows."""
-    names = {"reference": "reference_pose", "output": "fk_pose", "command": "joint_command", "joints": "joint_states"}
-    names.update(topics or {})
-    with Reader(path) as reader:
-        conns = list(reader.connections)
-        ref_c = _topic(conns, names["reference"])
-        out_c = _topic(conns, names["output"])
-        if ref_c is None or out_c is None:
-            have = sorted(c.topic for c in conns)
-            missing = [n for n, c in ((names["reference"], ref_c), (names["output"], out_c)) if c is None]
-            raise ValueError(f"bag {path} lacks topic(s) {missing}; it has {have}")
-        cmd_c = _topic(conns, names["command"])
-        js_c = _topic(conns, names["joints"])
-        win_c = _topic(conns, "trajectory_windows")
-        ph_c = _topic(conns, "trajectory_phase")
-        wanted = [c for c in (ref_c, out_c, cmd_c, js_c, win_c, ph_c) if c is not None]
-        buckets: dict[int, list] = {c.id: [] for c in wanted}
-        for conn, _t, raw in reader.messages(connections=wanted):
-            buckets[conn.id].append((_t, raw))
-        custom = read_custom_data(path)
-        counts = {c.topic: c.msgcount for c in conns}
-
-    def poses(c: Any) -> Track:
-        rows = [cdr.pose_stamped(raw) for _, raw in buckets[c.id]]
-        return Track.of([r[0] for r in rows], np.array([r[1] for r in rows]).reshape(-1, 7))
-
-    def joints(c: Any | None) -> Track | None:
-        if c is None or not buckets[c.id]:
-            return None
-        rows = [cdr.joint_state(raw) for _, raw in buckets[c.id]]
-        return Track.of([r[0] for r in rows], np.array([r[2][:6] for r in rows]).reshape(-1, 6))
-
-    windows: dict[str, tuple[int, int]] = {}
-    if "vs6577_windows" in custom:
-        windows = {k: (int(a), int(b)) for k, (a, b) in json.loads(custom["vs6577_windows"])["windows_ns"].items()}
-    elif win_c is not None and buckets[win_c.id]:
-        info = json.loads(cdr.string(buckets[win_c.id][-1][1]))
-        windows = {k: (int(a), int(b)) for k, (a, b) in info["windows_ns"].items()}
-    phases = [(t, cdr.string(raw)) for t, raw in buckets[ph_c.id]] if ph_c is not None else []
-    return BagData(
-        reference=poses(ref_c),
-        output=poses(out_c),
-        command=joints(cmd_c),
-        joints=joints(js_c),
-        windows_ns=windows,
-        counts=counts,
-        custom=custom,
-        phases=phases,
-    )

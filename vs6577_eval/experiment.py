@@ -66,11 +66,12 @@ class Settings:
     emulator_baud: int = 0  # > 0: run the driver in serial mode against `vs6577 emulator --pty` at this baud
 
 
-def _ros_value(v: Any) -> str:
+def ros_value(v: Any) -> str:
+    """A parameter value as `--ros-args -p name:=value` takes it."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, (list, tuple)):
-        return "[" + ",".join(_ros_value(x) for x in v) + "]"
+        return "[" + ",".join(ros_value(x) for x in v) + "]"
     return str(v)
 
 
@@ -122,7 +123,7 @@ class Experiment:
         for name, module in NODES:
             cmd = [self.s.python, "-m", module, "--ros-args", "--params-file", str(cfg)]
             for k, v in self.params(name).items():
-                cmd += ["-p", f"{k}:={_ros_value(v)}"]
+                cmd += ["-p", f"{k}:={ros_value(v)}"]
             log = open(self.out / "logs" / f"{name}.log", "w")
             self.logs[name] = log
             self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
@@ -254,7 +255,7 @@ class Experiment:
 def run(s: Settings, plots_too: bool = True) -> dict[str, Any]:
     """Run the experiment; returns report.json's content. Plots go next to it."""
     from . import plots, report
-    from .bagio import read_bag
+    from .analyze import load
 
     exp = Experiment(s)
     rep = exp.run()
@@ -263,7 +264,7 @@ def run(s: Settings, plots_too: bool = True) -> dict[str, Any]:
         return rep
     exp.say("")
     exp.say(report.table(rep))
-    data = read_bag(exp.bag)
+    data = load(exp.bag)
     paths = plots.make_all(data, rep, exp.out)
     exp.say(f"\nbag: {exp.bag}\nreport: {exp.out / 'report.json'}, {exp.out / 'report.md'}\nplots: " + ", ".join(p.name for p in paths))
     return rep

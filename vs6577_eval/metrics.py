@@ -50,10 +50,9 @@ class Track:
 
 def interpolate(ref: Track, t: np.ndarray, shift_ns: float = 0.0, cols: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Reference values (the first ``cols`` columns) at stamps t - shift (linear), and the mask of stamps inside its span."""
-    tq = t.astype(float) - shift_ns
-    t0 = float(ref.t[0])
-    rt = (ref.t - ref.t[0]).astype(float)  # relative: float64 keeps ns resolution this way
-    tq = tq - t0
+    # Subtract in int64 first: epoch stamps (~1.8e18 ns) as float64 are only good to 256 ns.
+    rt = (ref.t - ref.t[0]).astype(float)
+    tq = (np.asarray(t, dtype=np.int64) - ref.t[0]).astype(float) - shift_ns
     inside = (tq >= rt[0]) & (tq <= rt[-1])
     ncol = ref.v.shape[1] if cols is None else min(cols, ref.v.shape[1])
     out = np.empty((t.shape[0], ncol))

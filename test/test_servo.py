@@ -103,3 +103,20 @@ def test_servo_params_from_yaml_dict_refuses_typos():
     assert ServoParams.from_dict({"natural_hz": 6.0}).natural_hz == 6.0
     with pytest.raises(ServoConfigError, match="natrual_hz"):
         ServoParams.from_dict({"natrual_hz": 6.0})
+
+
+def test_linear_fast_path_equals_the_step_by_step_model():
+    from vs6577_driver.servo import simulate_linear
+
+    traj = kin.generate(kin.profile("short", transition_s=2.0, circle_s=3.0, return_s=2.0))
+    for p in (ServoParams(), ServoParams(dead_time_s=0.02, encoder_counts=2**20), ServoParams(natural_hz=30.0, damping=0.7)):
+        loop, _ = simulate(p, DT, traj.q.tolist(), traj.q[0])
+        fast = simulate_linear(p, DT, traj.q, traj.q[0])
+        assert fast is not None
+        assert np.abs(np.array(loop) - fast).max() < 1e-12
+    # where a limit would act, or backlash/noise need the step-by-step model, it declines
+    step = np.tile(traj.q[-1], (2000, 1))
+    step[:, 0] += 1.0
+    assert simulate_linear(ServoParams(), DT, step, traj.q[-1]) is None
+    assert simulate_linear(ServoParams(backlash_rad=0.001), DT, traj.q, traj.q[0]) is None
+    assert simulate_linear(ServoParams(noise_rad=1e-5), DT, traj.q, traj.q[0]) is None

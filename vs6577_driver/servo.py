@@ -234,3 +234,60 @@ def simulate(params: ServoParams, dt: float, commands: Sequence[Sequence[float]]
         pos.append(servo.measured())
         vel.append(servo.vel[:])
     return pos, vel
+
+
+def simulate_linear(params: ServoParams, dt: float, commands: Any, q0: Sequence[float], lower: Sequence[float] = VS6577.lower, upper: Sequence[float] = VS6577.upper) -> Any:
+    """``simulate``'s positions for a whole command sequence at once, or None when it cannot be exact.
+
+    Away from its limits the servo is a linear recursion, x_{k+1} = A x_k + B u_k, so the
+    response to a command sequence is a convolution with A^m B, done with an FFT. That
+    holds only while no limit engages: the result is checked against the velocity,
+    acceleration and braking-curve limits and None is returned if any would have acted
+    (or if backlash or noise, which need the step-by-step model, are on); the caller then
+    steps ``ServoModel``. Quantisation is applied as ``measured`` does.
+    """
+    import numpy as np
+
+    if params.backlash_rad or params.noise_rad:
+        return None
+    u = np.asarray(commands, dtype=float)
+    n = u.shape[0]
+    q0a = np.asarray(q0, dtype=float)
+    delay = round(params.dead_time_s / dt)
+    if delay:
+        u = np.vstack([np.broadcast_to(q0a, (delay, 6)), u])[:n]
+    wn = 2.0 * math.pi * params.natural_hz
+    kp, kd = wn * wn, 2.0 * params.damping * wn
+    A = np.array([[1.0 - kp * dt * dt, dt * (1.0 - kd * dt)], [-kp * dt, 1.0 - kd * dt]])
+    B = np.array([kp * dt * dt, kp * dt])
+    rho = max(abs(np.linalg.eigvals(A)))
+    if rho >= 1.0:
+        return None
+    # impulse response until it is below 1e-15 of its peak
+    m = int(min(n, max(64, math.ceil(math.log(1e-16) / math.log(rho)) + 8)))
+    h = np.empty((m, 2))
+    s = B.copy()
+    for i in range(m):
+        h[i] = s
+        s = A @ s
+    size = 1 << (n + m - 1).bit_length()
+    du = u - q0a  # deviations from the start, which is at rest
+    U = np.fft.rfft(du, size, axis=0)
+    x = q0a + np.fft.irfft(U * np.fft.rfft(h[:, 0], size)[:, None], size, axis=0)[:n]
+    v = np.fft.irfft(U * np.fft.rfft(h[:, 1], size)[:, None], size, axis=0)[:n]
+    # acceleration the loop would have asked for at each step (state before the step)
+    x_prev = np.vstack([q0a, x[:-1]])
+    v_prev = np.vstack([np.zeros(6), v[:-1]])
+    a = kp * (u - x_prev) - kd * v_prev
+    vmax = np.asarray(params.velocity_limit)
+    amax = np.asarray(params.acceleration_limit)
+    room_hi = np.asarray(upper) - x_prev
+    room_lo = x_prev - np.asarray(lower)
+    brake = np.where(v > 0, v * dt + v * v / (2 * amax) - room_hi, -v * dt + v * v / (2 * amax) - room_lo)
+    margin = 1e-9
+    if np.any(np.abs(v) > vmax * (1 - margin)) or np.any(np.abs(a) > amax * (1 - margin)) or np.any(brake > -margin):
+        return None
+    if params.encoder_counts:
+        st = 2.0 * math.pi / params.encoder_counts
+        x = np.round(x / st) * st
+    return x

@@ -107,8 +107,8 @@ def estimate_lag(ref: Track, out: Track, max_lag_s: float = 1.0) -> tuple[float,
             total += float(np.dot(d, d))
         return math.sqrt(total / tq.shape[0])
 
-    stride = max(1, len(out) // 4000)
-    fine = max(1, len(out) // 50000)
+    stride = max(1, len(out) // 2000)
+    fine = max(1, len(out) // 20000)
     grid = np.arange(-max_lag_s, max_lag_s + 1e-12, 0.01)
     costs = [cost(float(g), stride) for g in grid]
     i = int(np.argmin(costs))

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import vs6577_kinematics as kin
-from vs6577_driver.servo import ServoModel, ServoParams
+from vs6577_driver.servo import ServoModel, ServoParams, simulate_linear
 
 from .metrics import Track, evaluate
 
@@ -51,15 +51,15 @@ def run(
     # newest command with stamp <= cycle time - latency; before the first, hold the start pose
     idx = np.searchsorted(ref_t, cyc_t - round(latency_s * NS), side="right") - 1
     q0 = traj.q[0]
-    model = ServoModel(servo, period / NS, q0)
-    cmds = traj.q.tolist()
-    hold = q0.tolist()
-    out_q = np.empty((n_cycles, 6))
-    step, measured = model.step, model.measured
-    for k in range(n_cycles):
-        i = idx[k]
-        step(cmds[i] if i >= 0 else hold)
-        out_q[k] = measured()
+    u = np.where((idx >= 0)[:, None], traj.q[np.maximum(idx, 0)], q0)
+    # The same servo, all at once when no limit engages (exact to ~1e-14 rad), else step by step.
+    out_q = simulate_linear(servo, period / NS, u, q0)
+    if out_q is None:
+        model = ServoModel(servo, period / NS, q0)
+        out_q = np.empty((n_cycles, 6))
+        for k, c in enumerate(u.tolist()):
+            model.step(c)
+            out_q[k] = model.measured()
     poses = kin.forward_batch(out_q)
     quat_out = kin.matrix_to_quaternion(poses)
     quat_ref = kin.matrix_to_quaternion(traj.poses)

@@ -27,7 +27,7 @@ def _shade(ax: Any, windows: dict[str, tuple[int, int]], t0: int) -> None:
         ax.axvspan((a - t0) / 1e9, (b - t0) / 1e9, color=COLORS.get(name, "#eeeeee"), alpha=0.6, lw=0, label=name)
 
 
-MAX_POINTS = 20000  # per line: a 1100-pixel-wide figure shows no more; 440k points took ~7 s to draw
+MAX_POINTS = 10000  # per line: ~8 per pixel of an 1100-pixel-wide figure; 440k points took ~7 s to draw
 
 
 def _thin(t: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

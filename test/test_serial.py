@@ -94,6 +94,18 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
         assert probe.call(Trigger, "/driver/enable").success
         drive(2.0, 0.6)
         assert abs(states[-1].position[0] - 0.6) < 1e-3
+        # 4) disabled half-way to a far target, then enabled with no new command: it holds where
+        # it stopped and does not resume toward the old target
+        cmd.position = [-1.2, 0.0, math.pi / 2, 0.0, 0.3, 0.0]
+        pub.publish(cmd)
+        probe.spin_until(lambda: states[-1].position[0] < 0.3, 5, "the move toward -1.2")
+        assert probe.call(Trigger, "/driver/disable").success
+        probe.spin_for(0.5)
+        stopped = states[-1].position[0]
+        assert -1.1 < stopped < 0.3
+        assert probe.call(Trigger, "/driver/enable").success
+        probe.spin_for(1.0)
+        assert abs(states[-1].position[0] - stopped) < 0.01  # (the servo settling onto the held set-point; the old code moved on by 0.45 rad)
     finally:
         procs.stop_all()
         srv.close()

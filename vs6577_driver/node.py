@@ -148,6 +148,11 @@ class Driver(Node):
 
     # -- services -------------------------------------------------------------
     def _srv_enable(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        # Hold the present position until the first new command: never resume toward one
+        # given before the disable (or queued by command_delay_s).
+        self.queue.clear()
+        if self.serial_link is not None and self.serial_link.q is not None:
+            self.command = self.serial_link.q[:]
         if not self.enabled:
             self.servo.brake()  # come to rest (if still moving) and hold there until the first command
         self.enabled = True
@@ -256,6 +261,7 @@ class SerialLink:
         self.estop = False
         self.connected = False
         self.reconnects = 0
+        self.q: list[float] | None = None  # the newest set-point sent (rad)
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._run, name="bcap-link", daemon=True)
         self.thread.start()
@@ -309,7 +315,8 @@ class SerialLink:
                         while n.queue and n.queue[0][0] <= t_ns:
                             n.command = n.queue.popleft()[1]
                     target = n.command if n.enabled else limiter.q
-                    q_meas = arm.move(limiter.step(target, dt))
+                    self.q = limiter.step(target, dt)
+                    q_meas = arm.move(self.q)
                     msg.header.stamp = n.get_clock().now().to_msg()
                     msg.position = q_meas
                     msg.velocity = limiter.v[:]

@@ -316,6 +316,7 @@ class FrameReader:
         self.rejected = 0
         self.skipped_bytes = 0
         self.last_error = ""
+        self.last_len = 0  # bytes of the frame most recently yielded
 
     def feed(self, data: bytes) -> Iterator[Packet]:
         self.buf += data
@@ -353,6 +354,7 @@ class FrameReader:
                 self._reject(str(exc))
                 continue
             del self.buf[:total]
+            self.last_len = total
             yield pkt
 
     def _later_frame(self) -> int | None:

@@ -279,7 +279,7 @@ class Server:
                     continue
                 if self.faults.corrupt_every and n % self.faults.corrupt_every == 0:
                     out[len(out) // 2] ^= 0x5A
-                wait = self.faults.delay_s + (10.0 * (len(out) + reader_len(pkt, self.crc)) / self.baud if self.baud else 0.0)
+                wait = self.faults.delay_s + (10.0 * (len(out) + reader.last_len) / self.baud if self.baud else 0.0)
                 if wait:
                     time.sleep(wait)
                 try:
@@ -359,11 +359,6 @@ class Server:
                 pass
         if hasattr(self, "_sock"):
             self._sock.close()
-
-
-def reader_len(pkt: Packet, crc: bool) -> int:
-    """Bytes the request took on the wire (for the emulated line time)."""
-    return len(pkt.encode(crc))
 
 
 def main(argv: list[str] | None = None) -> int:

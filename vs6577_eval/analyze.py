@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from vs6577_kinematics.model import JOINT_NAMES
+
 from . import bulk, cdr, mcapscan, metrics, report
 from .bagio import TYPESTORE, BagData, read_custom_data
 from .metrics import PHASES, Track
@@ -67,6 +69,13 @@ def locate(path: Path) -> Source:
     if len(mcaps) == 1:  # a killed run: data without metadata
         return Source(p, mcaps[0], None, "mcap")
     raise AnalysisError(f"{p}: no metadata.yaml and no single .mcap file: not a rosbag2 bag")
+
+
+def joint_order(names: Sequence[str]) -> list[int] | None:
+    """Column indices that put ``names`` in joint_1..joint_6 order; None when already in order or not those six."""
+    if list(names) == list(JOINT_NAMES) or sorted(names) != sorted(JOINT_NAMES):
+        return None
+    return [list(names).index(n) for n in JOINT_NAMES]
 
 
 def _match(topics: Sequence[str], name: str) -> str | None:
@@ -139,19 +148,17 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
 
     def poses(t: str) -> Track:
         msgs = raw[t][1]
-        if isinstance(msgs, np.ndarray):
-            ts, vals = _pose_block(msgs)
-        else:
-            ts, vals = bulk.pose_stamped(msgs)
+        ts, vals = bulk.pose_block(msgs) if isinstance(msgs, np.ndarray) else bulk.pose_stamped(msgs)
         return Track.of(ts, vals)
 
     def joints(t: str | None) -> Track | None:
         if t is None or counts.get(t, 0) == 0:
             return None
-        ts, vals, names_ = bulk.joint_state(rows(raw[t][1]))
-        want = [f"joint_{i}" for i in range(1, 7)]
-        if names_ and names_ != want and sorted(names_) == want:
-            vals = vals[:, [names_.index(n) for n in want]]
+        msgs = raw[t][1]
+        ts, vals, names_ = bulk.joint_block(msgs) if isinstance(msgs, np.ndarray) else bulk.joint_state(msgs)
+        order = joint_order(names_)
+        if order is not None:
+            vals = vals[:, order]
         return Track.of(ts, vals)
 
     ref_t = pick("reference", POSE, True)
@@ -185,17 +192,6 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
         data.windows_ns = {"circle": (int(data.reference.t[0]), int(data.reference.t[-1]))}
         print(f"note: {path} has no phase windows (trajectory_windows); analysing it as one phase", file=sys.stderr)
     return data
-
-
-def _pose_block(block: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    first = block[0].tobytes()
-    _, off = cdr._after_header(first)
-    off = cdr._align(off, 8)
-    if not np.all(block[:, 12:16] == block[0, 12:16]):  # frame_id lengths differ: per message
-        return bulk.pose_stamped([r.tobytes() for r in block])
-    sec = block[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
-    nsec = block[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
-    return sec * 1_000_000_000 + nsec, np.ascontiguousarray(block[:, off : off + 56]).view("<f8")
 
 
 def analyse(data: BagData, lag: bool = True) -> dict[str, Any]:

@@ -41,23 +41,45 @@ def pose_stamped(raws: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray]:
     if block is None:
         rows = [cdr.pose_stamped(r) for r in raws]
         return np.array([r[0] for r in rows], dtype=np.int64), np.array([r[1] for r in rows], dtype=float).reshape(-1, 7)
-    _, off = cdr._after_header(raws[0])
+    return pose_block(block)
+
+
+def pose_block(block: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """PoseStamped messages given as an (N, size) uint8 block (one message a row)."""
+    if block.shape[0] and not np.all(block[:, 12:16] == block[0, 12:16]):  # frame_id lengths differ
+        return pose_stamped([r.tobytes() for r in block])
+    _, off = cdr._after_header(block[0].tobytes())
     off = cdr._align(off, 8)
-    vals = np.ascontiguousarray(block[:, off : off + 56]).view("<f8")
-    return _stamps(block), vals
+    return _stamps(block), np.ascontiguousarray(block[:, off : off + 56]).view("<f8")
 
 
 def joint_state(raws: Sequence[bytes], width: int = 6) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """(stamps, positions (N, width), names) for messages with one layout; names in message order."""
     block = _uniform(raws)
     if block is not None:
-        _t0, names, pos, _ = cdr.joint_state(raws[0])
-        # where the position array starts in this layout
-        off = _position_offset(raws[0])
-        same_names = np.all(block[:, 12:off] == block[0, 12:off]) if off > 16 else True
-        if same_names and len(pos) >= width:
-            vals = np.ascontiguousarray(block[:, off : off + 8 * width]).view("<f8")
-            return _stamps(block), vals, names
+        fast = _joint_fast(block, width)
+        if fast is not None:
+            return fast
+    return _joint_slow(raws, width)
+
+
+def joint_block(block: np.ndarray, width: int = 6) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """JointState messages given as an (N, size) uint8 block (one message a row)."""
+    fast = _joint_fast(block, width) if block.shape[0] and np.all(block[:, 12:16] == block[0, 12:16]) else None
+    return fast if fast is not None else _joint_slow([r.tobytes() for r in block], width)
+
+
+def _joint_fast(block: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray, list[str]] | None:
+    first = block[0].tobytes()
+    _t0, names, pos, _ = cdr.joint_state(first)
+    off = _position_offset(first)  # where the position array starts in this layout
+    same_names = np.all(block[:, 12:off] == block[0, 12:off]) if off > 16 else True
+    if not (same_names and len(pos) >= width):
+        return None
+    return _stamps(block), np.ascontiguousarray(block[:, off : off + 8 * width]).view("<f8"), names
+
+
+def _joint_slow(raws: Sequence[bytes], width: int) -> tuple[np.ndarray, np.ndarray, list[str]]:
     rows = [cdr.joint_state(r) for r in raws]
     names = rows[0][1] if rows else []
     return np.array([r[0] for r in rows], dtype=np.int64), np.array([r[2][:width] for r in rows], dtype=float).reshape(-1, width), names

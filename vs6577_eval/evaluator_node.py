@@ -32,6 +32,7 @@ from std_msgs.msg import String
 
 from vs6577_eval import cdr, metrics, report
 from vs6577_eval.bagio import TOPIC_TYPES, BagRecorder
+from vs6577_kinematics.model import order_joints
 from vs6577_kinematics.rosutil import LATCHED_QOS, STREAM_QOS, Param, ParameterError, declare, run_node
 
 PARAMS = (
@@ -243,12 +244,11 @@ class Evaluator(Node):
                 self.get_logger().info(f"bag closed: {self.bag.path} ({sum(self.bag.counts.values())} messages) in {time.perf_counter() - t0:.2f} s")
 
 
-def _ordered(names: list[str], pos: tuple[float, ...]) -> tuple[float, ...]:
-    want = ("joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6")
-    if tuple(names) == want:
-        return pos
-    index = {n: i for i, n in enumerate(names)}
-    return tuple(pos[index[n]] for n in want)
+def _ordered(names: list[str], pos: tuple[float, ...]) -> list[float]:
+    out, why = order_joints(names, pos)
+    if out is None:
+        raise ValueError(why)  # counted as an unreadable message
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

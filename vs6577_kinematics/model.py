@@ -9,6 +9,7 @@ that the closed-form solver is never handed an arm it cannot solve.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,22 @@ _ZERO_D = (1, 2, 4)  # d2, d3, d5 (0-based)
 _ZERO_A = (3, 4, 5)  # a4, a5, a6 (0-based)
 
 JOINT_NAMES = ("joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6")
+
+
+def order_joints(names: Sequence[str], positions: Sequence[float]) -> tuple[list[float] | None, str]:
+    """Positions in joint_1..joint_6 order from a (names, positions) pair in any order, or None and why not."""
+    names = list(names)
+    pos = list(positions)
+    if len(pos) != len(names):
+        return None, f"{len(names)} names but {len(pos)} positions"
+    if names == list(JOINT_NAMES):
+        return pos, ""
+    unknown = sorted(set(names) - set(JOINT_NAMES))
+    missing = sorted(set(JOINT_NAMES) - set(names))
+    if unknown or missing or len(names) != 6:
+        return None, f"joint names must be exactly {list(JOINT_NAMES)}; unknown {unknown}, missing {missing}"
+    index = {n: i for i, n in enumerate(names)}
+    return [pos[index[n]] for n in JOINT_NAMES], ""
 
 
 class ModelError(ValueError):

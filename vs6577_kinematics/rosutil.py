@@ -20,6 +20,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from vs6577_kinematics.model import JOINT_NAMES  # noqa: F401 - the nodes import it from here
+
 # Reliable, keep-last 2048: two seconds of a 1024 Hz stream may queue while a
 # subscriber is busy (start-up, a bag flush) before anything is dropped.
 STREAM_DEPTH = 2048
@@ -32,7 +34,6 @@ LATCHED_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
-JOINT_NAMES = ("joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6")
 
 
 class ParameterError(ValueError):
@@ -189,16 +190,6 @@ def run_node(factory: Callable[[], Node], argv: Sequence[str] | None = None) -> 
         if rclpy.ok():
             rclpy.shutdown()
     return code
-
-
-def stamp_to_ns(stamp: Any) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-def ns_to_stamp(ns: int, msg_stamp: Any) -> Any:
-    msg_stamp.sec = int(ns // 1_000_000_000)
-    msg_stamp.nanosec = int(ns % 1_000_000_000)
-    return msg_stamp
 
 
 class Diagnostics:

@@ -18,30 +18,19 @@ from sensor_msgs.msg import JointState
 
 import vs6577_kinematics as kin
 from vs6577_kinematics.fk import _forward_flat
+from vs6577_kinematics.model import order_joints
 from vs6577_kinematics.pose import quaternion_of_flat
-from vs6577_kinematics.rosutil import JOINT_NAMES, STREAM_QOS, Diagnostics, Param, declare, run_node
+from vs6577_kinematics.rosutil import STREAM_QOS, Diagnostics, Param, declare, run_node
 
 PARAMS = (Param("frame_id", "base_link", "frame_id of the published poses"),)
 
 
 def joints_by_name(msg: JointState) -> tuple[list[float] | None, str]:
     """The six positions in joint_1..joint_6 order, or None and why not."""
-    names = list(msg.name)
-    pos = list(msg.position)
-    if len(pos) != len(names):
-        return None, f"{len(names)} names but {len(pos)} positions"
-    if names == list(JOINT_NAMES):
-        out = pos
-    else:
-        unknown = sorted(set(names) - set(JOINT_NAMES))
-        missing = sorted(set(JOINT_NAMES) - set(names))
-        if unknown or missing or len(names) != 6:
-            return None, f"joint names must be exactly {list(JOINT_NAMES)}; unknown {unknown}, missing {missing}"
-        index = {n: i for i, n in enumerate(names)}
-        out = [pos[index[n]] for n in JOINT_NAMES]
-    if not all(math.isfinite(v) for v in out):
+    out, why = order_joints(msg.name, msg.position)
+    if out is not None and not all(math.isfinite(v) for v in out):
         return None, "positions contain NaN/Inf"
-    return out, ""
+    return out, why
 
 
 class FkPublisher(Node):

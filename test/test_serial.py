@@ -53,7 +53,17 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
     srv = Server(ctrl, crc=False, faults=faults)
     port = srv.start_tcp("127.0.0.1", 0)
     try:
-        procs.start("driver", "vs6577_driver.node", mode="serial", port=f"socket://127.0.0.1:{port}", start_enabled=True, stream_hz=50.0, reconnect_s=0.2)
+        # velocity_scale 0.25: moves slow enough (J1 ~1.4 rad/s) that step 4 can disable one mid-way
+        procs.start(
+            "driver",
+            "vs6577_driver.node",
+            mode="serial",
+            port=f"socket://127.0.0.1:{port}",
+            start_enabled=True,
+            stream_hz=50.0,
+            reconnect_s=0.2,
+            velocity_scale=0.25,
+        )
         pub = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
         states = probe.collect(JointState, "joint_states")
         diags = probe.collect(DiagnosticArray, "diagnostics", 50)

@@ -2,10 +2,12 @@
 
     ros2 launch vs6577 experiment.launch.py [profile:=paper] [report_dir:=/tmp/run]
 
-The trajectory starts by itself once ik_solver and rmse_evaluator subscribed;
-enable the driver first: ros2 service call /driver/enable std_srvs/srv/Trigger
-(or pass start_enabled:=true). Stop with Ctrl-C: the evaluator writes its report
-and closes the bag.
+The simulated driver starts enabled (start_enabled:=false keeps it disabled until
+ros2 service call /driver/enable std_srvs/srv/Trigger); the trajectory starts by
+itself once ik_solver and rmse_evaluator subscribed and the driver reports on
+driver_status that it accepts commands, so a run never drives nothing. Stop with
+Ctrl-C: the evaluator writes its report (marked interrupted before the end) and
+closes the bag.
 """
 
 import os
@@ -28,7 +30,7 @@ def generate_launch_description():
         [
             DeclareLaunchArgument("profile", default_value="short", description="short | paper | paper_sim"),
             DeclareLaunchArgument("report_dir", default_value=".", description="where the bag and the report go"),
-            DeclareLaunchArgument("start_enabled", default_value="false", description="enable the driver at start"),
+            DeclareLaunchArgument("start_enabled", default_value="true", description="enable the (simulated) driver at start"),
             Node(package="vs6577", executable="rmse_evaluator", parameters=[config, {"report_dir": report_dir}], output="screen"),
             Node(package="vs6577", executable="fk_publisher", parameters=[config], output="screen"),
             Node(package="vs6577", executable="driver", parameters=[config, {"start_enabled": ParameterValue(start_enabled, value_type=bool)}], output="screen"),

@@ -71,8 +71,11 @@ def test_no_extrapolation_and_clear_errors():
     assert rep["samples"]["associated"] == 50
     with pytest.raises(MetricsError, match="do not overlap"):
         evaluate(ref, Track.of(ts + 10**9, np.ones((100, 3))), {"circle": (0, 10**10)})
-    with pytest.raises(MetricsError, match="no output samples"):
-        evaluate(ref, out, {"transition": (0, 10), "circle": (10, 200 * 10**6)}, estimate_lags=False)
+    # a phase without output samples (a partial run) is reported with n = 0 and null figures
+    part = evaluate(ref, out, {"transition": (0, 10), "circle": (10, 200 * 10**6)}, estimate_lags=False)
+    assert part["phases"]["transition"]["n"] == 0
+    assert part["phases"]["transition"]["rmse_m"] == {"x": None, "y": None, "z": None, "3d": None}
+    assert part["phases"]["circle"]["n"] == 50 and part["phases"]["circle"]["rmse_m"]["x"] == pytest.approx(1.0)
     with pytest.raises(MetricsError, match="no samples"):
         axis_stats(np.zeros((0, 3)))
 

@@ -5,6 +5,9 @@ Topics
   joint_states   sensor_msgs/JointState  (out) position + velocity at rate_hz, stamped
                                           with the servo cycle's time on this node's clock
   diagnostics    diagnostic_msgs/DiagnosticArray  state, refusals by reason
+  driver_status  std_msgs/String (latched, JSON)  whether it accepts commands, its cycle, refusals,
+                                          watchdog trips, and each accepted command's lateness
+                                          (arrival - stamp): once a second and on every change
 Services (std_srvs/Trigger, private: /driver/enable ...)
   enable   accept commands (holds first: the set-point is the present position)
   disable  ignore commands and hold position
@@ -17,19 +20,23 @@ Starts disabled unless start_enabled is true.
 
 from __future__ import annotations
 
+import bisect
+import json
 import sys
-from collections import deque
+import threading
+from array import array
 from pathlib import Path
 
 import yaml
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 import vs6577_kinematics as kin
 from vs6577_driver.servo import ServoConfigError, ServoModel, ServoParams
 from vs6577_kinematics.nodes.fk_publisher import joints_by_name
-from vs6577_kinematics.rosutil import JOINT_NAMES, STREAM_QOS, Diagnostics, Param, ParameterError, declare, run_node
+from vs6577_kinematics.rosutil import JOINT_NAMES, STATUS_QOS, STREAM_QOS, Diagnostics, Param, ParameterError, declare, run_node
 
 PARAMS = (
     Param("mode", "sim", "sim: simulated servos; serial: a controller over b-CAP (port)", choices=("sim", "serial")),
@@ -37,14 +44,30 @@ PARAMS = (
     Param("baud", 38400, "serial mode: baud rate", 1200, 921600),
     Param("parity", "N", "serial mode: parity", choices=("N", "E", "O")),
     Param("stopbits", 1, "serial mode: stop bits", 1, 2),
-    Param("link_timeout_s", 0.5, "serial mode: reply time-out per attempt (s)", 0.01, 10.0),
+    Param(
+        "link_timeout_s",
+        0.0,
+        "serial mode: reply time-out per attempt (s); 0 = twice the slvMove round trip at this baud + 20 ms, "
+        "so a lost reply is retried well inside the controller's 0.25 s buffer underrun",
+        0.0,
+        10.0,
+    ),
     Param("retries", 3, "serial mode: attempts per call on a serial link", 1, 7),
     Param("stream_hz", 0.0, "serial mode: slvMove rate; 0 = what the link sustains (baud / 2260)", 0.0, 125.0),
     Param("velocity_scale", 0.9, "serial mode: fraction of the joint speed limits the set-points may use", 0.05, 1.0),
     Param("reconnect_s", 1.0, "serial mode: wait before reconnecting after a lost link or a controller error", 0.05, 60.0),
     Param("rate_hz", 1024.0, "servo cycle and joint_states rate (Hz)", 10.0, 4000.0),
     Param("start_enabled", False, "accept commands from the start (else call the enable service)"),
-    Param("watchdog_s", 0.5, "hold position when no command arrived for this long (s)", 0.01, 60.0),
+    Param("watchdog_s", 0.5, "hold position when no command arrived for this long (s)", 0.01, 60.0, dynamic=True),
+    Param(
+        "command_horizon_s",
+        1.0,
+        "refuse a command stamped more than this far in the future (beyond command_delay_s): it would hold "
+        "back every later command",
+        0.001,
+        60.0,
+        dynamic=True,
+    ),
     Param(
         "command_delay_s",
         0.0,
@@ -68,15 +91,37 @@ SERVO_KEYS = ("natural_hz", "damping", "dead_time_s", "backlash_rad", "encoder_c
 
 
 def servo_params_from(cfg: dict) -> ServoParams:
-    if cfg.get("servo_config"):
-        path = Path(cfg["servo_config"])
-        try:
-            data = yaml.safe_load(path.read_text()) or {}
-        except OSError as exc:
-            raise ParameterError(f"servo_config {path}: {exc.strerror}") from None
-        data = data.get("servo", data)
+    """The servo from servo_config (a YAML mapping, optionally under a `servo:` key) or the parameters."""
+    if not cfg.get("servo_config"):
+        return ServoParams(**{k: cfg[k] for k in SERVO_KEYS})
+    path = Path(cfg["servo_config"])
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ParameterError(f"servo_config {path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ParameterError(f"servo_config {path} is not valid YAML: {str(exc).splitlines()[0]}") from None
+    if isinstance(data, dict) and isinstance(data.get("servo"), dict):
+        data = data["servo"]
+    if not isinstance(data, dict):
+        raise ParameterError(f"servo_config {path} must hold a mapping of servo parameters ({', '.join(SERVO_KEYS)}, ...)")
+    try:
         return ServoParams.from_dict(data)
-    return ServoParams(**{k: cfg[k] for k in SERVO_KEYS})
+    except ServoConfigError as exc:
+        raise ParameterError(f"servo_config {path}: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"servo_config {path}: a value has the wrong type ({exc})") from None
+
+
+def link_timeout(cfg: dict) -> float:
+    """The reply time-out: as set, or (0) twice the slvMove round trip at the baud rate + 20 ms."""
+    from vs6577_driver.bcap_arm import link_rate_hz
+
+    if cfg["link_timeout_s"] > 0:
+        return float(cfg["link_timeout_s"])
+    if str(cfg["port"]).startswith("socket://"):
+        return 0.05
+    return 2.0 / link_rate_hz(cfg["baud"]) + 0.02
 
 
 class Driver(Node):
@@ -97,9 +142,19 @@ class Driver(Node):
         self.command = self.servo.target
         self.last_command_ns: int | None = None
         self.watchdog_tripped = False
+        self.watchdog_trips_ns: list[int] = []
         self.delay_ns = round(self.cfg["command_delay_s"] * 1e9)
-        self.queue: deque[tuple[int, list[float]]] = deque()  # (apply at, command), for command_delay_s > 0
+        # (apply at, command) sorted by apply time, for command_delay_s > 0. The serial worker
+        # thread takes from it while executor callbacks add and clear: `lock` guards it and `command`.
+        self.queue: list[tuple[int, list[float]]] = []
+        self.lock = threading.Lock()
+        # stamps and lateness (arrival - stamp, ns) of the commands accepted since the last status
+        self._late_stamps = array("q")
+        self._late_ns = array("q")
+        self.accepted = 0
+        self.published_any = False
         self.pub = self.create_publisher(JointState, "joint_states", STREAM_QOS)
+        self.status_pub = self.create_publisher(String, "driver_status", STATUS_QOS)
         self.create_subscription(JointState, "joint_command", self._on_command, STREAM_QOS)
         self.create_service(Trigger, "~/enable", self._srv_enable)
         self.create_service(Trigger, "~/disable", self._srv_disable)
@@ -112,16 +167,21 @@ class Driver(Node):
         self.mode = self.cfg["mode"]
         self.serial_link: SerialLink | None = None
         if self.mode == "sim":
+            self.cycle_hz = float(self.cfg["rate_hz"])
             self.timer = self.create_timer(min(0.001, 1.0 / self.cfg["rate_hz"]), self._tick)
         else:
             self.serial_link = SerialLink(self)
+            self.cycle_hz = self.serial_link.rate_hz
             self.create_timer(0.05, self._serial_watchdog)
+        self.create_timer(1.0, self.publish_status)
         self._update_diag()
-        how = f"sim at {self.cfg['rate_hz']:g} Hz" if self.mode == "sim" else f"serial on {self.cfg['port']} at {self.serial_link.rate_hz:.1f} Hz"  # type: ignore[union-attr]
+        self.publish_status()
+        how = f"sim at {self.cfg['rate_hz']:g} Hz" if self.mode == "sim" else f"serial on {self.cfg['port']} at {self.cycle_hz:.1f} Hz"
         self.get_logger().info(f"mode {how}; {'enabled' if self.enabled else 'disabled: call the enable service'}")
 
     # -- commands -----------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
+        now = self.get_clock().now().nanoseconds
         q, why = joints_by_name(msg)
         if q is None:
             self.diag.refuse("malformed", why)
@@ -134,25 +194,53 @@ class Driver(Node):
         if not self.enabled:
             self.diag.refuse("disabled", "command while disabled (call the enable service)")
             return
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        ahead = stamp - now
+        if ahead > self.cfg["command_horizon_s"] * 1e9:
+            self.diag.refuse(
+                "future", f"command stamped {ahead / 1e9:.3f} s ahead of this node's clock (command_horizon_s {self.cfg['command_horizon_s']:g})"
+            )
+            return
         q = [min(max(v, lo), hi) for v, lo, hi in zip(q, self.lower, self.upper)]
-        if self.delay_ns:
-            self.queue.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec + self.delay_ns, q))
-        else:
-            self.command = q
+        with self.lock:
+            if self.delay_ns:
+                item = (stamp + self.delay_ns, q)
+                if self.queue and item[0] < self.queue[-1][0]:
+                    bisect.insort(self.queue, item, key=lambda x: x[0])  # out of order: keep apply-time order
+                else:
+                    self.queue.append(item)
+            else:
+                self.command = q
         self.servo.release()
-        self.last_command_ns = self.get_clock().now().nanoseconds
+        self.accepted += 1
+        self._late_stamps.append(stamp)
+        self._late_ns.append(now - stamp)
+        self.last_command_ns = now
         if self.watchdog_tripped:
             self.watchdog_tripped = False
             self.get_logger().info("commands resumed")
             self._update_diag()
 
+    def take_due(self, t_ns: int) -> None:
+        """Make the newest queued command due by t_ns the set-point (command_delay_s > 0)."""
+        queue = self.queue
+        if queue and queue[0][0] <= t_ns:
+            with self.lock:
+                k = 0
+                while k < len(queue) and queue[k][0] <= t_ns:
+                    k += 1
+                if k:
+                    self.command = queue[k - 1][1]
+                    del queue[:k]
+
     # -- services -------------------------------------------------------------
     def _srv_enable(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         # Hold the present position until the first new command: never resume toward one
         # given before the disable (or queued by command_delay_s).
-        self.queue.clear()
-        if self.serial_link is not None and self.serial_link.q is not None:
-            self.command = self.serial_link.q[:]
+        with self.lock:
+            self.queue.clear()
+            if self.serial_link is not None and self.serial_link.q is not None:
+                self.command = self.serial_link.q[:]
         if not self.enabled:
             self.servo.brake()  # come to rest (if still moving) and hold there until the first command
         self.enabled = True
@@ -165,7 +253,8 @@ class Driver(Node):
 
     def _srv_disable(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         self.enabled = False
-        self.queue.clear()
+        with self.lock:
+            self.queue.clear()
         self.servo.brake()
         res.success, res.message = True, "disabled: braking to a stop, then holding"
         self._update_diag()
@@ -175,7 +264,8 @@ class Driver(Node):
         if self.serial_link is not None:
             self.serial_link.estop = True
         self.servo.halt()
-        self.queue.clear()
+        with self.lock:
+            self.queue.clear()
         self.enabled = False
         self.estopped = True
         self.diag.error("e-stop: halted; call enable to resume")
@@ -192,20 +282,26 @@ class Driver(Node):
             self.cycles = due - 1
         self._check_watchdog(now)
         msg = self.msg
-        queue = self.queue
         while self.cycles < due:
             self.cycles += 1
             stamp = self.t0_ns + self.cycles * self.period_ns
-            while queue and queue[0][0] <= stamp:
-                self.command = queue.popleft()[1]
+            if self.delay_ns:
+                self.take_due(stamp)
             self.servo.step(self.command if self.enabled else self.servo.target)
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
             msg.position = self.servo.measured()
             msg.velocity = self.servo.vel[:]
             self.pub.publish(msg)
+            self.published_any = True
 
     def _serial_watchdog(self) -> None:
         self._check_watchdog(self.get_clock().now().nanoseconds)
+        link = self.serial_link
+        if link is not None and not link.thread.is_alive() and not link.closing:
+            # the worker must never die; if it did, say so, hold (nothing is sent) and start a new one
+            self.diag.error(f"b-CAP worker thread died ({link.crash or 'no reason'}); holding, restarting it")
+            link.start()
+            self._update_diag()
 
     def _check_watchdog(self, now: int) -> None:
         """Report once when commands stop for watchdog_s.
@@ -220,12 +316,43 @@ class Driver(Node):
             and now - self.last_command_ns > self.cfg["watchdog_s"] * 1e9
         ):
             self.watchdog_tripped = True
+            self.watchdog_trips_ns.append(now)
             self.diag.refuse("watchdog", f"no command for {self.cfg['watchdog_s']:g} s: holding the last commanded position")
             self._update_diag()
+
+    @property
+    def accepting(self) -> bool:
+        link_ok = self.serial_link is None or self.serial_link.connected
+        return self.enabled and not self.estopped and link_ok
+
+    def publish_status(self) -> None:
+        """driver_status: the state a run's validity depends on, and the lateness of new commands."""
+        stamps, late = self._late_stamps, self._late_ns
+        self._late_stamps, self._late_ns = array("q"), array("q")
+        s0 = stamps[0] if stamps else 0
+        status = {
+            "stamp_ns": self.get_clock().now().nanoseconds,
+            "mode": self.mode,
+            "accepting": self.accepting,
+            "enabled": self.enabled,
+            "estop": self.estopped,
+            "publishing": self.published_any if self.serial_link is None else self.serial_link.connected,
+            "cycle_hz": self.cycle_hz,
+            "regular_stamps": self.mode == "sim",
+            "command_delay_s": self.cfg["command_delay_s"],
+            "command_horizon_s": self.cfg["command_horizon_s"],
+            "accepted": self.accepted,
+            "refused": {k: v for k, v in self.diag.counts.items() if k not in ("watchdog", "overrun")},
+            "watchdog_trips_ns": self.watchdog_trips_ns[-100:],
+            # microseconds keep the JSON small: ~1024 pairs a second at the experiment's rate
+            "lateness": {"stamp0_ns": s0, "stamps_us": [(t - s0) // 1000 for t in stamps], "late_us": [v // 1000 for v in late]},
+        }
+        self.status_pub.publish(String(data=json.dumps(status, separators=(",", ":"))))
 
     def on_shutdown(self) -> None:
         if self.serial_link is not None:
             self.serial_link.close()
+        self.publish_status()
 
     def _update_diag(self) -> None:
         v = self.diag.values
@@ -233,107 +360,142 @@ class Driver(Node):
         v["enabled"] = str(self.enabled)
         v["estop"] = str(self.estopped)
         v["watchdog_tripped"] = str(self.watchdog_tripped)
-
-
-def main(argv: list[str] | None = None) -> int:
-    return run_node(Driver, argv)
-
+        if hasattr(self, "status_pub"):
+            self.publish_status()  # a change of state goes out at once, not at the next second
 
 
 class SerialLink:
     """The serial-mode worker: a thread that owns the b-CAP link and streams set-points.
 
-    The executor thread only hands it commands (Driver.command, enabled, estop); the
-    thread limits each set-point (StepLimiter), sends slvMove, publishes the joints the
-    controller reports, and on a lost link or a controller error reports it, holds (sends
-    nothing), reconnects and re-seeds from the measured joints so nothing jumps.
+    The executor thread only hands it commands (Driver.command and Driver.queue under
+    Driver.lock, enabled, estop); the thread limits each set-point (StepLimiter), sends
+    slvMove, publishes the joints the controller reports, and on a lost link or a controller
+    error reports it, holds (sends nothing), reconnects and re-seeds from the measured joints
+    so nothing jumps. Any other exception is reported the same way and the session restarts;
+    should the thread die regardless, the driver's 20 Hz check reports it and starts another.
     """
 
     def __init__(self, node: Driver) -> None:
-        import threading
-
         from vs6577_driver.bcap_arm import link_rate_hz
 
         self.node = node
         cfg = node.cfg
         link = link_rate_hz(cfg["baud"]) if not str(cfg["port"]).startswith("socket://") else 125.0
         self.rate_hz = min(link, cfg["stream_hz"]) if cfg["stream_hz"] > 0 else link
+        self.timeout_s = link_timeout(cfg)
         self.estop = False
         self.connected = False
         self.reconnects = 0
+        self.crash: str | None = None
+        self.closing = False
         self.q: list[float] | None = None  # the newest set-point sent (rad)
         self._stop = threading.Event()
+        self.thread = threading.Thread()
+        self.start()
+
+    def start(self) -> None:
         self.thread = threading.Thread(target=self._run, name="bcap-link", daemon=True)
         self.thread.start()
 
     def close(self) -> None:
+        self.closing = True
         self._stop.set()
         self.thread.join(timeout=10.0)
 
     def _run(self) -> None:
-        import time as _time
+        try:
+            self._sessions()
+        except BaseException as exc:  # reported by the driver's check, which starts a new thread
+            self.connected = False
+            self.crash = f"{type(exc).__name__}: {exc}"
+            raise
 
+    def _sessions(self) -> None:
         import serial
 
-        from vs6577_driver.bcap_arm import BcapArm, StepLimiter
-        from vs6577_driver.bcap_client import BcapClient
         from vs6577_driver.bcap_codec import BcapError
 
-        n, cfg = self.node, self.node.cfg
-        period = 1.0 / self.rate_hz
-        msg = JointState()
-        msg.name = list(JOINT_NAMES)
+        n = self.node
         while not self._stop.is_set():
-            arm = None
             if n.estopped:  # after an e-stop nothing reconnects (or clears errors) until enable
                 self._stop.wait(0.1)
                 continue
+            arm = None
             try:
-                client = BcapClient.connect(cfg["port"], cfg["baud"], cfg["parity"], cfg["stopbits"], cfg["link_timeout_s"], cfg["retries"])
-                arm = BcapArm(client)
-                q = arm.start()
-                limiter = StepLimiter(q, velocity_scale=cfg["velocity_scale"])
-                # hold where the arm is until the next command: never jump to a stale one
-                n.command = q[:]
-                n.servo.reset(q)
-                self.connected = True
-                n.diag.clear_error()
-                n.diag.values["link"] = f"connected ({self.reconnects} reconnects)"
-                n.get_logger().info(f"b-CAP session open on {cfg['port']}; streaming at {self.rate_hz:.1f} Hz")
-                last = _time.monotonic()
-                while not self._stop.is_set():
-                    if self.estop:
-                        self.estop = False
-                        arm.stop()
-                        n.diag.values["link"] = "e-stopped: closed until enable"
-                        break
-                    now = _time.monotonic()
-                    dt = max(now - last, 1e-3)
-                    last = now
-                    if n.delay_ns:  # command_delay_s: apply each queued command at its stamp + delay
-                        t_ns = n.get_clock().now().nanoseconds
-                        while n.queue and n.queue[0][0] <= t_ns:
-                            n.command = n.queue.popleft()[1]
-                    target = n.command if n.enabled else limiter.q
-                    self.q = limiter.step(target, dt)
-                    q_meas = arm.move(self.q)
-                    msg.header.stamp = n.get_clock().now().to_msg()
-                    msg.position = q_meas
-                    msg.velocity = limiter.v[:]
-                    n.pub.publish(msg)
-                    _time.sleep(max(0.0, period - (_time.monotonic() - now)))
+                arm = self._open()
+                self._stream(arm)
             except (BcapError, serial.SerialException, OSError) as exc:
-                self.connected = False
-                self.reconnects += 1
-                n.diag.error(f"b-CAP link: {exc}; holding, reconnecting in {cfg['reconnect_s']:g} s")
-                n.diag.values["link"] = "lost"
+                self._lost(f"b-CAP link: {exc}")
+            except Exception as exc:  # a bug must not end the session for good: report, hold, retry
+                self._lost(f"b-CAP worker error {type(exc).__name__}: {exc}")
+            finally:
                 if arm is not None:
                     arm.close()
                     arm.c.close()
-                self._stop.wait(cfg["reconnect_s"])
-                continue
-            arm.close()
-            arm.c.close()
+
+    def _lost(self, why: str) -> None:
+        n, cfg = self.node, self.node.cfg
+        self.connected = False
+        self.reconnects += 1
+        n.diag.error(f"{why}; holding, reconnecting in {cfg['reconnect_s']:g} s")
+        n.diag.values["link"] = "lost"
+        self._stop.wait(cfg["reconnect_s"])
+
+    def _open(self) -> object:
+        from vs6577_driver.bcap_arm import BcapArm
+        from vs6577_driver.bcap_client import BcapClient
+
+        n, cfg = self.node, self.node.cfg
+        client = BcapClient.connect(cfg["port"], cfg["baud"], cfg["parity"], cfg["stopbits"], self.timeout_s, cfg["retries"])
+        arm = BcapArm(client)
+        q = arm.start()
+        with n.lock:
+            n.command = q[:]  # hold where the arm is until the next command: never jump to a stale one
+            n.queue.clear()
+        n.servo.reset(q)
+        self.q = q[:]
+        self.connected = True
+        n.diag.clear_error()
+        n.diag.values["link"] = f"connected ({self.reconnects} reconnects)"
+        n.get_logger().info(f"b-CAP session open on {cfg['port']}; streaming at {self.rate_hz:.1f} Hz, reply time-out {self.timeout_s * 1e3:.0f} ms")
+        return arm
+
+    def _stream(self, arm: object) -> None:
+        import time as _time
+
+        from vs6577_driver.bcap_arm import BcapArm, StepLimiter
+
+        assert isinstance(arm, BcapArm) and self.q is not None
+        n, cfg = self.node, self.node.cfg
+        limiter = StepLimiter(self.q, velocity_scale=cfg["velocity_scale"])
+        period = 1.0 / self.rate_hz
+        msg = JointState()
+        msg.name = list(JOINT_NAMES)
+        last = _time.monotonic()
+        while not self._stop.is_set():
+            if self.estop:
+                self.estop = False
+                arm.stop()
+                n.diag.values["link"] = "e-stopped: closed until enable"
+                return
+            now = _time.monotonic()
+            dt = max(now - last, 1e-3)
+            last = now
+            if n.delay_ns:  # command_delay_s: apply each queued command at its stamp + delay
+                n.take_due(n.get_clock().now().nanoseconds)
+            with n.lock:
+                target = n.command if n.enabled else limiter.q
+            self.q = limiter.step(target, dt)
+            q_meas = arm.move(self.q)
+            msg.header.stamp = n.get_clock().now().to_msg()
+            msg.position = q_meas
+            msg.velocity = limiter.v[:]
+            n.pub.publish(msg)
+            _time.sleep(max(0.0, period - (_time.monotonic() - now)))
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(Driver, argv)
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+import struct
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -19,9 +20,10 @@ import numpy as np
 
 from vs6577_kinematics.model import JOINT_NAMES
 
-from . import bulk, cdr, mcapscan, metrics, report
-from .bagio import TYPESTORE, BagData, read_custom_data
+from . import bulk, cdr, health, mcapscan, metrics, report
+from .bagio import TYPESTORE, BagData, open_writer, read_custom_data, read_metadata
 from .metrics import PHASES, Track
+from .report import mm
 
 POSE = "geometry_msgs/msg/PoseStamped"
 JOINTS = "sensor_msgs/msg/JointState"
@@ -54,18 +56,24 @@ def locate(path: Path) -> Source:
         raise AnalysisError(f"{p}: not a bag file (expected .mcap or .db3, or a bag directory)")
     mcaps = sorted(p.glob("*.mcap"))
     if (p / "metadata.yaml").exists():
-        import yaml
-
-        info = yaml.safe_load((p / "metadata.yaml").read_text()).get("rosbag2_bagfile_information", {})
+        try:
+            info = read_metadata(p / "metadata.yaml")
+        except ValueError as exc:
+            raise AnalysisError(f"{exc}; `vs6577 recover {p}` rebuilds it from the MCAP data") from None
         storage = info.get("storage_identifier", "")
         if storage == "mcap":
-            files = [p / f for f in info.get("relative_file_paths", [])] or mcaps
+            rel = info.get("relative_file_paths") or []
+            if not isinstance(rel, list):
+                raise AnalysisError(f"{p}/metadata.yaml: relative_file_paths must be a list of file names")
+            files = [p / str(f) for f in rel] or mcaps
+            if len(files) == 1 and not files[0].exists():
+                raise AnalysisError(f"{p}/metadata.yaml names {files[0].name}, which is not there")
             if len(files) != 1:
                 raise AnalysisError(f"{p}: split bags ({len(files)} files) are not supported; merge them first")
             return Source(p, files[0], p, "mcap")
         if storage == "sqlite3":
             return Source(p, None, p, "sqlite3")
-        raise AnalysisError(f"{p}: storage {storage!r} is not supported (mcap, sqlite3 are)")
+        raise AnalysisError(f"{p}: storage_identifier {storage!r} in metadata.yaml is not supported (mcap, sqlite3 are)")
     if len(mcaps) == 1:  # a killed run: data without metadata
         return Source(p, mcaps[0], None, "mcap")
     raise AnalysisError(f"{p}: no metadata.yaml and no single .mcap file: not a rosbag2 bag")
@@ -106,30 +114,39 @@ def _progress_bar(label: str) -> Callable[[int, int], None]:
 
 
 def load(path: Path, topics: dict[str, str] | None = None, progress: bool = False) -> BagData:
-    """The experiment's topics of one bag as stamped tracks (bulk-decoded)."""
+    """The experiment's topics of one bag as stamped tracks (bulk-decoded), with what run health needs."""
     names = dict(DEFAULT_TOPICS, **(topics or {}))
     src = locate(Path(path))
     raw: dict[str, tuple[str, list[bytes] | np.ndarray]] = {}  # topic -> (msgtype, messages)
+    log_times: dict[str, np.ndarray] = {}  # topic -> receipt (log) time of each message
     counts: dict[str, int] = {}
+    problems: list[str] = []
     if src.mcap is not None:
-        try:
-            sc = mcapscan.scan(src.mcap, _progress_bar(f"reading {src.mcap.name}") if progress else None)
-        except mcapscan.McapError as exc:
-            raise AnalysisError(str(exc)) from None
+        sc = _scan(src.mcap, progress)
         for t, top in sc.topics.items():
             raw[t] = (top.channel.msgtype, top.block if top.block is not None and top.block.size else top.raw())
+            log_times[t] = top.log_time
             counts[t] = len(top)
+        for line in sc.problems:
+            print(f"warning: {src.mcap}: {line}", file=sys.stderr)
+        problems += [f"bag: {line}" for line in sc.problems if "skipped" in line]
         if not sc.complete:
             print(f"note: {src.mcap} ends early (a killed run?); using its {sc.messages} complete messages. `vs6577 recover` rebuilds a full bag.", file=sys.stderr)
     else:
         from rosbags.rosbag2 import Reader
 
-        with Reader(src.bag_dir) as reader:
-            buckets: dict[str, list[bytes]] = {c.topic: [] for c in reader.connections}
-            types = {c.topic: c.msgtype for c in reader.connections}
-            for conn, _t, data in reader.messages():
-                buckets[conn.topic].append(bytes(data))
+        try:
+            with Reader(src.bag_dir) as reader:
+                buckets: dict[str, list[bytes]] = {c.topic: [] for c in reader.connections}
+                stamps: dict[str, list[int]] = {c.topic: [] for c in reader.connections}
+                types = {c.topic: c.msgtype for c in reader.connections}
+                for conn, t_ns, data in reader.messages():
+                    buckets[conn.topic].append(bytes(data))
+                    stamps[conn.topic].append(t_ns)
+        except Exception as exc:  # rosbags raises its own error types for damaged databases
+            raise AnalysisError(f"{src.bag_dir}: cannot read the SQLite3 bag: {exc}") from None
         raw = {t: (types[t], b) for t, b in buckets.items()}
+        log_times = {t: np.asarray(v, dtype=np.int64) for t, v in stamps.items()}
         counts = {t: len(b) for t, b in buckets.items()}
     available = sorted(raw)
 
@@ -146,16 +163,20 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
     def rows(msgs: list[bytes] | np.ndarray) -> list[bytes]:
         return [r.tobytes() for r in msgs] if isinstance(msgs, np.ndarray) else msgs
 
-    def poses(t: str) -> Track:
+    streams: dict[str, health.Stream] = {}
+
+    def poses(t: str, role: str) -> Track:
         msgs = raw[t][1]
         ts, vals = bulk.pose_block(msgs) if isinstance(msgs, np.ndarray) else bulk.pose_stamped(msgs)
+        streams[role] = health.Stream.of(ts, log_times[t])
         return Track.of(ts, vals)
 
-    def joints(t: str | None) -> Track | None:
+    def joints(t: str | None, role: str) -> Track | None:
         if t is None or counts.get(t, 0) == 0:
             return None
         msgs = raw[t][1]
         ts, vals, names_ = bulk.joint_block(msgs) if isinstance(msgs, np.ndarray) else bulk.joint_state(msgs)
+        streams[role] = health.Stream.of(ts, log_times[t])
         order = joint_order(names_)
         if order is not None:
             vals = vals[:, order]
@@ -166,40 +187,85 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
     cmd_t = pick("command", JOINTS, False)
     js_t = pick("joints", JOINTS, False)
     assert ref_t is not None and out_t is not None
-    custom = read_custom_data(src.bag_dir) if src.bag_dir is not None else {}
-    windows: dict[str, tuple[int, int]] = {}
-    if "vs6577_windows" in custom:
-        windows = {k: (int(a), int(b)) for k, (a, b) in json.loads(custom["vs6577_windows"])["windows_ns"].items()}
-    else:
-        wt = _match(available, "trajectory_windows")
-        if wt is not None and counts.get(wt):
-            info = json.loads(cdr.string(rows(raw[wt][1])[-1]))
-            windows = {k: (int(a), int(b)) for k, (a, b) in info["windows_ns"].items()}
+    try:
+        custom = read_custom_data(src.bag_dir) if src.bag_dir is not None else {}
+    except ValueError as exc:
+        raise AnalysisError(str(exc)) from None
+    trajectory: dict[str, Any] | None = None
+    wt = _match(available, "trajectory_windows")
+    try:
+        if "vs6577_windows" in custom:
+            trajectory = json.loads(custom["vs6577_windows"])
+        elif wt is not None and counts.get(wt):
+            trajectory = json.loads(cdr.string(rows(raw[wt][1])[-1]))
+        windows = {k: (int(a), int(b)) for k, (a, b) in trajectory["windows_ns"].items()} if trajectory else {}
+    except (ValueError, KeyError, TypeError, cdr.CdrError) as exc:
+        raise AnalysisError(f"{path}: unreadable phase windows (vs6577_windows / trajectory_windows): {exc}") from None
     ph_t = _match(available, "trajectory_phase")
     phases = [(0, cdr.string(r)) for r in rows(raw[ph_t][1])] if ph_t else []
+    ds_t = _match(available, health.DRIVER_STATUS_TOPIC)
+    driver = [st for st in (health.parse_status(cdr.string(r)) for r in rows(raw[ds_t][1]))] if ds_t else []
     data = BagData(
-        reference=poses(ref_t),
-        output=poses(out_t),
-        command=joints(cmd_t),
-        joints=joints(js_t),
+        reference=poses(ref_t, "reference_pose"),
+        output=poses(out_t, "fk_pose"),
+        command=joints(cmd_t, "joint_command"),
+        joints=joints(js_t, "joint_states"),
         windows_ns=windows,
         counts=counts,
         custom=custom,
         phases=phases,
+        streams=streams,
+        trajectory=trajectory,
+        driver=[st for st in driver if st is not None],
+        problems=problems,
     )
-    if not data.windows_ns:
+    if not data.windows_ns and len(data.reference):
         # a bag from elsewhere: the whole reference span is one window
         data.windows_ns = {"circle": (int(data.reference.t[0]), int(data.reference.t[-1]))}
         print(f"note: {path} has no phase windows (trajectory_windows); analysing it as one phase", file=sys.stderr)
     return data
 
 
-def analyse(data: BagData, lag: bool = True) -> dict[str, Any]:
+def _scan(mcap: Path, progress: bool = False) -> mcapscan.Scan:
+    try:
+        return mcapscan.scan(mcap, _progress_bar(f"reading {mcap.name}") if progress else None)
+    except mcapscan.McapError as exc:
+        raise AnalysisError(str(exc)) from None
+    except (struct.error, IndexError, ValueError, UnicodeDecodeError) as exc:
+        raise AnalysisError(f"{mcap}: damaged MCAP records ({type(exc).__name__}: {exc}); try `vs6577 recover`") from None
+
+
+def analyse(data: BagData, lag: bool = True, partial: bool = False) -> dict[str, Any]:
+    """The report of one run, with its `run` health section.
+
+    partial: metrics that cannot be computed at all (no overlap of reference and output:
+    a run stopped before the arm moved) give a report with no phase figures instead of an error.
+    """
     try:
         rep = metrics.evaluate(data.reference, data.output, data.windows_ns, data.command, data.joints, estimate_lags=lag)
     except metrics.MetricsError as exc:
-        raise AnalysisError(str(exc)) from None
+        if not partial:
+            raise AnalysisError(str(exc)) from None
+        rep = {"phases": {}, "windows_ns": {k: [a, b] for k, (a, b) in data.windows_ns.items()}, "no_figures": str(exc)}
     rep["counts"] = {k.strip("/"): v for k, v in data.counts.items()}
+    s = data.streams
+    rep["run"] = health.assess(
+        health.RunInputs(
+            reference=s.get("reference_pose", health.Stream.of([], [])),
+            command=s.get("joint_command"),
+            joint_states=s.get("joint_states"),
+            fk_pose=s.get("fk_pose"),
+            reference_track=data.reference,
+            trajectory=data.trajectory,
+            phases=[p for _, p in data.phases],
+            driver=data.driver,
+            report_phases=rep["phases"],
+            bag_problems=data.problems,
+        )
+    )
+    if "no_figures" in rep:
+        rep["run"]["reasons"].append(f"no figures: {rep['no_figures']}")
+        rep["run"]["valid"] = False
     return rep
 
 
@@ -250,9 +316,8 @@ def compare(named: Sequence[tuple[str, dict[str, Any]]]) -> tuple[str, dict[str,
             table[name][phase] = {"rmse_m": ph["rmse_m"], "max_abs_m": ph["max_abs_m"], "lag_s": ph.get("lag_s")}
             r = ph["rmse_m"]
             lag = f"{1e3 * ph['lag_s']:.1f}" if "lag_s" in ph else ""
-            lines.append(
-                f"| {name} | {phase} | {ph['n']} | {1e3 * r['x']:.4f} | {1e3 * r['y']:.4f} | {1e3 * r['z']:.4f} | {1e3 * r['3d']:.4f} | {1e3 * ph['max_abs_m']['3d']:.3f} | {lag} |"
-            )
+            cells = [mm(r[a], 4) for a in ("x", "y", "z", "3d")] + [mm(ph["max_abs_m"]["3d"], 3)]
+            lines.append(f"| {name} | {phase} | {ph['n']} | " + " | ".join(cells) + f" | {lag} |")
     return "\n".join(lines) + "\n", table
 
 
@@ -289,21 +354,24 @@ def repeatability(datas: Sequence[BagData], phase: str = "circle", points: int =
 
 def recover(path: Path, out: Path | None = None) -> tuple[Path, dict[str, int], mcapscan.Scan]:
     """Rebuild a complete bag (metadata, index) from the MCAP data a killed writer left."""
-    from rosbags.rosbag2 import Writer
     from rosbags.rosbag2.enums import StoragePlugin
 
-    src = locate(Path(path))
+    p = Path(path)
+    mcaps = sorted(p.glob("*.mcap")) if p.is_dir() else []
+    # a damaged metadata.yaml is what recovery replaces: do not insist on reading it
+    src = Source(p, mcaps[0], p, "mcap") if len(mcaps) == 1 else locate(p)
     if src.mcap is None:
         raise AnalysisError(f"{path}: recovery reads MCAP bags (an SQLite3 bag keeps what it committed)")
-    sc = mcapscan.scan(src.mcap)
+    sc = _scan(src.mcap)
+    for line in sc.problems:
+        print(f"warning: {src.mcap}: {line}", file=sys.stderr)
     if sc.messages == 0:
         raise AnalysisError(f"{src.mcap}: no complete chunk on disk: nothing to recover")
     base = src.bag_dir or src.mcap.parent
     dest = Path(out) if out else base.with_name(base.name + "_recovered")
     if dest.exists():
         raise AnalysisError(f"{dest} exists already: choose another --out")
-    writer = Writer(dest, version=9, storage_plugin=StoragePlugin.MCAP)
-    writer.open()
+    writer = open_writer(dest, StoragePlugin.MCAP)
     counts: dict[str, int] = {}
     conns = {}
     skipped = []

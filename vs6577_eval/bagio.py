@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import json
 import queue
+import struct
 import threading
+import types
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -13,6 +16,7 @@ from rosbags.rosbag2 import Writer
 from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.typesys import Stores, get_typestore
 
+from .health import Stream
 from .metrics import Track
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -27,7 +31,36 @@ TOPIC_TYPES = {
     "trajectory_windows": "std_msgs/msg/String",
     "tracking_error": "geometry_msgs/msg/Vector3Stamped",
     "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "driver_status": "std_msgs/msg/String",
 }
+
+# A chunk record: opcode u8, length u64, start/end time u64, uncompressed size u64, then the CRC.
+_CHUNK_CRC_AT = 1 + 8 + 8 + 8 + 8
+
+
+def _close_chunk_with_crc(storage: Any) -> None:
+    """rosbags' MCAP chunk writer, then the CRC-32 of the chunk's records patched in where it writes 0.
+
+    Without it a flipped bit in message data goes unnoticed and changes the figures silently;
+    readers (ours, the mcap library, ros2 bag) check it when it is not 0.
+    """
+    crc = zlib.crc32(storage.chunk.bio.getbuffer())
+    start = storage.bio.tell()
+    type(storage).close_chunk(storage)
+    end = storage.bio.tell()
+    storage.bio.seek(start + _CHUNK_CRC_AT)
+    storage.bio.write(struct.pack("<I", crc))
+    storage.bio.seek(end)
+
+
+def open_writer(path: Path, plugin: StoragePlugin) -> Writer:
+    """A rosbags Writer (metadata v9) whose MCAP chunks carry their CRC."""
+    writer = Writer(path, version=9, storage_plugin=plugin)
+    writer.open()
+    storage = writer.storage
+    if plugin == StoragePlugin.MCAP and storage is not None and hasattr(storage, "close_chunk"):
+        storage.close_chunk = types.MethodType(_close_chunk_with_crc, storage)  # type: ignore[method-assign]
+    return writer
 
 
 class BagRecorder:
@@ -45,8 +78,7 @@ class BagRecorder:
         if path.exists():
             raise FileExistsError(f"bag {path} already exists; choose a new bag_path")
         self.path = path
-        self.writer = Writer(path, version=9, storage_plugin=plugin)
-        self.writer.open()
+        self.writer = open_writer(path, plugin)
         self.connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
         self.closed = False
@@ -110,14 +142,35 @@ class BagData:
     counts: dict[str, int]
     custom: dict[str, str] = field(default_factory=dict)
     phases: list[tuple[int, str]] = field(default_factory=list)
+    # for the run's health: header stamps with receipt times, the trajectory_windows content,
+    # the driver's status messages, and what the bag reader could not trust
+    streams: dict[str, Stream] = field(default_factory=dict)
+    trajectory: dict[str, Any] | None = None
+    driver: list[dict[str, Any]] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
 
 
 def read_custom_data(path: Path) -> dict[str, str]:
     """The bag's metadata custom_data (rosbags' Reader does not expose it)."""
-    import yaml
 
     meta = Path(path) / "metadata.yaml"
     if not meta.exists():
         return {}
-    info = yaml.safe_load(meta.read_text()).get("rosbag2_bagfile_information", {})
-    return dict(info.get("custom_data") or {})
+    custom = read_metadata(meta).get("custom_data") or {}
+    if not isinstance(custom, dict):
+        raise ValueError(f"{meta}: custom_data must be a mapping")
+    return {str(k): str(v) for k, v in custom.items()}
+
+
+def read_metadata(meta: Path) -> dict[str, Any]:
+    """rosbag2_bagfile_information of a metadata.yaml; ValueError saying what is wrong with it."""
+    import yaml
+
+    try:
+        doc = yaml.safe_load(meta.read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{meta}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
+    if not isinstance(info, dict):
+        raise ValueError(f"{meta}: no rosbag2_bagfile_information mapping: not a rosbag2 metadata file")
+    return info

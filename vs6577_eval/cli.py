@@ -70,15 +70,22 @@ def _experiment(args: argparse.Namespace) -> int:
 
     kin.profile(args.profile)  # refuse an unknown profile before starting anything
     out = Path(args.out) if args.out else Path("out") / f"experiment_{args.profile}_{datetime.now():%Y%m%d_%H%M%S}"
-    settings = experiment.Settings(
-        out_dir=out, profile=args.profile, step=args.step, overrides=_parse_set(args.set), settle_s=args.settle, emulator_baud=args.emulator
-    )
     try:
-        experiment.run(settings)
+        overrides = experiment.check_overrides(_parse_set(args.set))
+    except experiment.SettingsError as exc:
+        print(f"vs6577 experiment: {exc}", file=sys.stderr)
+        return 2
+    settings = experiment.Settings(out_dir=out, profile=args.profile, step=args.step, overrides=overrides, settle_s=args.settle, emulator_baud=args.emulator)
+    try:
+        rep = experiment.run(settings)
+    except experiment.KilledError as exc:
+        print(f"vs6577 experiment: {exc}", file=sys.stderr)
+        return 130
     except experiment.ExperimentError as exc:
         print(f"vs6577 experiment: {exc}", file=sys.stderr)
         return 1
-    return 0
+    # 3: the run finished but its figures cannot be trusted (the banner above says why)
+    return 0 if rep["run"]["valid"] else 3
 
 
 def _offline(args: argparse.Namespace) -> int:
@@ -146,7 +153,12 @@ def _recover(args: argparse.Namespace) -> int:
 
     dest, counts, sc = analyze.recover(Path(args.bag), Path(args.out) if args.out else None)
     total = sum(counts.values())
-    state = "complete file" if sc.complete else f"file cut at byte {sc.truncated_at}; the chunk being written then is lost"
+    if sc.complete:
+        state = "complete file"
+    elif sc.truncated_at is not None:
+        state = f"file cut at byte {sc.truncated_at}; the chunk being written then is lost"
+    else:
+        state = "file ends without its summary (the writer stopped between records)"
     print(f"recovered {total} messages from {sc.chunks} chunks ({state}) into {dest}")
     for t, n in sorted(counts.items()):
         print(f"  {t}: {n}")

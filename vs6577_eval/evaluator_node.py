@@ -1,13 +1,16 @@
 """rmse_evaluator: tracking error online, and everything recorded to a rosbag2 bag.
 
 Topics (in): reference_pose, fk_pose (geometry_msgs/PoseStamped), joint_command,
-  joint_states (sensor_msgs/JointState), trajectory_phase, trajectory_windows
-  (std_msgs/String), diagnostics (diagnostic_msgs/DiagnosticArray)
+  joint_states (sensor_msgs/JointState), trajectory_phase, trajectory_windows,
+  driver_status (std_msgs/String), diagnostics (diagnostic_msgs/DiagnosticArray)
 Topics (out): tracking_error (geometry_msgs/Vector3Stamped): fk_pose - reference at the
   fk_pose stamp (reference interpolated, never extrapolated), metres, the fk_pose stamp
 On shutdown (Ctrl-C, SIGTERM or end of run) writes report.json and report.md to
 report_dir and closes the bag (MCAP, metadata v9) so that it stays readable. The phase
-windows go into the bag's custom data (key vs6577_windows) and into report.json.
+windows go into the bag's custom data (key vs6577_windows) and into report.json. The
+report's `run` section (health.py) is computed by the same function `vs6577 analyze` uses,
+from the same data the bag holds, so both give one verdict; stopped before "done" on
+trajectory_phase, the run is reported as interrupted, with whatever it had.
 """
 
 from __future__ import annotations
@@ -30,17 +33,17 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from vs6577_eval import cdr, metrics, report
-from vs6577_eval.bagio import TOPIC_TYPES, BagRecorder
+from vs6577_eval import analyze, cdr, health, metrics, report
+from vs6577_eval.bagio import TOPIC_TYPES, BagData, BagRecorder
 from vs6577_kinematics.model import order_joints
-from vs6577_kinematics.rosutil import LATCHED_QOS, STREAM_QOS, Param, ParameterError, declare, run_node
+from vs6577_kinematics.rosutil import LATCHED_QOS, STATUS_QOS, STREAM_QOS, Param, ParameterError, declare, run_node
 
 PARAMS = (
     Param("bag_path", "", "bag directory to create ('' = vs6577_<date-time> in report_dir)"),
     Param("report_dir", ".", "where report.json and report.md go"),
     Param("storage", "mcap", "bag storage", choices=("mcap", "sqlite3")),
     Param("record", True, "write the bag (false: report only)"),
-    Param("publish_error", True, "publish tracking_error"),
+    Param("publish_error", True, "publish tracking_error", dynamic=True),
 )
 
 MSG_CLASSES = {
@@ -51,6 +54,7 @@ MSG_CLASSES = {
     "trajectory_phase": String,
     "trajectory_windows": String,
     "diagnostics": DiagnosticArray,
+    "driver_status": String,
 }
 
 
@@ -80,6 +84,9 @@ class Evaluator(Node):
         self.cmd_v = array("d")  # 6 per sample
         self.js_t = array("q")
         self.js_v = array("d")
+        # header stamp and receipt time of every stream message, for the run's health
+        self.rx = {name: (array("q"), array("q")) for name in ("reference_pose", "fk_pose", "joint_command", "joint_states")}
+        self.driver_status: list[dict[str, Any]] = []
         self.windows: dict[str, Any] | None = None
         self.phase_log: list[tuple[int, str]] = []
         self.bad: dict[str, int] = {}
@@ -98,12 +105,12 @@ class Evaluator(Node):
             "joint_states": self._on_joint_states,
             "trajectory_phase": self._on_phase,
             "trajectory_windows": self._on_windows,
+            "driver_status": self._on_driver_status,
             "diagnostics": None,
         }
+        qos_of = {"trajectory_phase": LATCHED_QOS, "trajectory_windows": LATCHED_QOS, "driver_status": STATUS_QOS, "diagnostics": 100}
         for name, fn in handlers.items():
-            qos = LATCHED_QOS if name in ("trajectory_phase", "trajectory_windows") else STREAM_QOS
-            if name == "diagnostics":
-                qos = 100
+            qos = qos_of.get(name, STREAM_QOS)
             sub = self.create_subscription(MSG_CLASSES[name], name, self._recorder(name, fn), qos, raw=True)
             self._subs.append(sub)
             if self.bag is not None:
@@ -113,10 +120,20 @@ class Evaluator(Node):
         self.get_logger().info(f"recording to {self.bag.path if self.bag else '(no bag)'}; report in {self.report_dir}")
 
     def _recorder(self, name: str, fn: Any) -> Any:
+        rx = self.rx.get(name)
+
         def callback(raw: bytes) -> None:
             now = self.get_clock().now().nanoseconds
             if self.bag is not None and not self.bag.closed:
                 self.bag.write(self._topic_of[name], now, raw)
+            if rx is not None:
+                try:
+                    rx[0].append(cdr.stamp_ns(raw))
+                    rx[1].append(now)
+                except (cdr.CdrError, ValueError, IndexError) as exc:
+                    self.bad[name] = self.bad.get(name, 0) + 1
+                    self.get_logger().warning(f"unreadable {name} message: {exc}", throttle_duration_sec=1.0)
+                    return
             if fn is not None:
                 try:
                     fn(raw)
@@ -194,30 +211,43 @@ class Evaluator(Node):
     def _on_phase(self, raw: bytes) -> None:
         self.phase_log.append((self.get_clock().now().nanoseconds, cdr.string(raw)))
 
+    def _on_driver_status(self, raw: bytes) -> None:
+        st = health.parse_status(cdr.string(raw))
+        if st is not None:
+            self.driver_status.append(st)
+
     def _on_windows(self, raw: bytes) -> None:
         self.windows = json.loads(cdr.string(raw))
         if self.bag is not None:
             self.bag.set_custom("vs6577_windows", self.windows)
 
     def compute_report(self) -> dict[str, Any]:
-        if self.windows is None:
-            raise metrics.MetricsError("no trajectory_windows received: the phase windows are unknown")
-        windows = {k: (int(a), int(b)) for k, (a, b) in self.windows["windows_ns"].items()}
+        """The report of what was recorded: analyze.analyse() on the same data the bag holds."""
         def track(t: array, v: array, width: int) -> metrics.Track:
             return metrics.Track.of(np.frombuffer(t, dtype=np.int64), np.frombuffer(v, dtype=float).reshape(-1, width))
 
-        ref = track(self.ref_t, self.ref_v, 7)
-        out = track(self.out_t, self.out_v, 7)
-        cmd = track(self.cmd_t, self.cmd_v, 6) if len(self.cmd_t) >= 2 else None
-        js = track(self.js_t, self.js_v, 6) if self.js_t else None
-        rep = metrics.evaluate(ref, out, windows, cmd, js)
+        windows = {k: (int(a), int(b)) for k, (a, b) in self.windows["windows_ns"].items()} if self.windows else {}
+        data = BagData(
+            reference=track(self.ref_t, self.ref_v, 7),
+            output=track(self.out_t, self.out_v, 7),
+            command=track(self.cmd_t, self.cmd_v, 6) if len(self.cmd_t) >= 2 else None,
+            joints=track(self.js_t, self.js_v, 6) if self.js_t else None,
+            windows_ns=windows,
+            counts={},
+            phases=self.phase_log,
+            streams={k: health.Stream.of(np.frombuffer(a, np.int64), np.frombuffer(b, np.int64)) for k, (a, b) in self.rx.items()},
+            trajectory=self.windows,
+            driver=self.driver_status,
+        )
+        rep = analyze.analyse(data, partial=True)
         rep["counts"] = {
             "reference_pose": len(self.ref_t),
             "fk_pose": len(self.out_t),
             "joint_command": len(self.cmd_t),
             "joint_states": len(self.js_t),
         }
-        rep["trajectory"] = {k: v for k, v in self.windows.items() if k != "windows_ns"}
+        if self.windows:
+            rep["trajectory"] = {k: v for k, v in self.windows.items() if k != "windows_ns"}
         if self.bad:
             rep["unreadable_messages"] = self.bad
         return rep
@@ -232,10 +262,10 @@ class Evaluator(Node):
             rep = self.compute_report()
             if self.bag is not None:
                 rep["bag"] = str(self.bag.path)
-                self.bag.set_custom("vs6577_report", json.dumps({k: rep[k] for k in ("phases", "counts")}))
+                self.bag.set_custom("vs6577_report", json.dumps({k: rep[k] for k in ("phases", "counts", "run")}))
             report.write(rep, self.report_dir)
             self.get_logger().info("report written:\n" + report.table(rep))
-        except metrics.MetricsError as exc:
+        except (metrics.MetricsError, analyze.AnalysisError) as exc:
             self.get_logger().error(f"no report: {exc}")
             (self.report_dir / "report_error.txt").write_text(str(exc) + "\n")
         finally:

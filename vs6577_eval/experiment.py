@@ -6,10 +6,19 @@ and the given overrides; wait until every stream has its subscribers; enable
 the driver; start the trajectory; wait for "done" on trajectory_phase and a
 settling time; stop the nodes with SIGINT (evaluator last, so the bag closes
 with everything in it); print the per-phase table; draw the plots from the bag.
+
+Stops: the nodes run in one process group of their own, so a Ctrl-C at the terminal
+reaches only this runner. SIGINT, SIGTERM or SIGHUP here stops the trajectory and then
+the nodes in order, as at the end of a run: the evaluator closes the bag and writes the
+report, marked interrupted. A second signal kills the whole group at once. Each node
+also gets SIGTERM from the kernel when this process dies (PR_SET_PDEATHSIG), so even a
+SIGKILL of the runner leaves no node behind, and the evaluator still closes its bag.
 """
 
 from __future__ import annotations
 
+import ctypes
+import importlib
 import json
 import os
 import signal
@@ -34,6 +43,54 @@ REQUIRED = {"reference_pose": 2, "joint_command": 2, "joint_states": 2, "fk_pose
 
 class ExperimentError(RuntimeError):
     """The experiment could not run to the end; the message says where it stopped."""
+
+
+class SettingsError(ExperimentError):
+    """A --set override names an unknown node or parameter, or a value it does not allow."""
+
+
+class KilledError(ExperimentError):
+    """Stopped by a second signal: everything was killed at once."""
+
+
+def check_overrides(overrides: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """The overrides with each value as its parameter declares it, or SettingsError before anything starts."""
+    modules = dict(NODES)
+    out: dict[str, dict[str, Any]] = {}
+    for node, params in overrides.items():
+        if node not in modules:
+            raise SettingsError(f"--set {node}.*: no node {node!r}; the nodes are {', '.join(sorted(modules))}")
+        specs = {p.name: p for p in importlib.import_module(modules[node]).PARAMS}
+        for name, value in params.items():
+            spec = specs.get(name)
+            if spec is None:
+                raise SettingsError(f"--set {node}.{name}: {node} has no parameter {name!r}; it has {', '.join(sorted(specs))}")
+            if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)  # 6 where 6.0 is meant
+            elif isinstance(spec.default, str) and not isinstance(value, str):
+                value = json.dumps(value)  # a frame or port name that looks like a number
+            elif isinstance(spec.default, list) and isinstance(value, list):
+                value = [float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in value]
+            why = spec.check(value)
+            if why is None and isinstance(spec.default, list) and not isinstance(value, list):
+                why = f"{name} takes a list of {len(spec.default)} numbers, e.g. [0,0,1.5708,0,0,0]"
+            if why is None and isinstance(spec.default, int) and not isinstance(spec.default, bool) and not isinstance(value, int):
+                why = f"{name} takes a whole number {spec.allowed()}, got {value!r}"
+            if why:
+                raise SettingsError(f"--set {node}.{name}={value!r}: {why}")
+            out.setdefault(node, {})[name] = value
+    return out
+
+
+def _die_with_parent(parent: int) -> None:
+    """In the child before exec: get SIGTERM when the runner dies, however it dies (Linux)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # the runner died between fork and prctl
+        os._exit(1)
 
 
 def config_file() -> Path:
@@ -86,6 +143,10 @@ class Experiment:
         self.emulator: subprocess.Popen | None = None
         self.emulator_port = ""
         self.wall_s = 0.0
+        self.pgid = 0  # the nodes' process group
+        self.signals = 0  # SIGINT/SIGTERM/SIGHUP received
+        self.interrupted = False
+        self.killed = False
 
     def say(self, text: str) -> None:
         if not self.s.quiet:
@@ -106,6 +167,29 @@ class Experiment:
         p.update(self.s.overrides.get(node, {}))
         return p
 
+    def _spawn(self, cmd: list[str], env: dict[str, str], **kw: Any) -> subprocess.Popen:
+        parent = os.getpid()
+        p = subprocess.Popen(cmd, env=env, process_group=self.pgid, preexec_fn=lambda: _die_with_parent(parent), **kw)
+        if not self.pgid:
+            self.pgid = p.pid
+        return p
+
+    def on_signal(self, signum: int, frame: Any) -> None:
+        self.signals += 1
+        if self.signals == 1:
+            self.interrupted = True
+            self.say(f"\n{signal.Signals(signum).name}: stopping the trajectory and the nodes in order (again: kill at once)")
+            return
+        self.killed = True
+        self.kill_all()
+
+    def kill_all(self) -> None:
+        if self.pgid:
+            try:
+                os.killpg(self.pgid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
     def start_nodes(self) -> None:
         if self.bag.exists():
             raise ExperimentError(f"{self.bag} exists already: choose a new --out directory")
@@ -115,7 +199,7 @@ class Experiment:
         env.setdefault("PYTHONUNBUFFERED", "1")
         if self.s.emulator_baud:
             cmd = [self.s.python, "-m", "vs6577_eval.cli", "emulator", "--pty", "--baud", str(self.s.emulator_baud)]
-            self.emulator = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True, start_new_session=True)
+            self.emulator = self._spawn(cmd, env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             assert self.emulator.stdout is not None
             self.emulator_port = self.emulator.stdout.readline().strip()
             if not self.emulator_port.startswith("/dev/"):
@@ -126,7 +210,7 @@ class Experiment:
                 cmd += ["-p", f"{k}:={ros_value(v)}"]
             log = open(self.out / "logs" / f"{name}.log", "w")
             self.logs[name] = log
-            self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+            self.procs[name] = self._spawn(cmd, env, stdout=log, stderr=subprocess.STDOUT)
 
     def check_alive(self) -> None:
         for name, p in self.procs.items():
@@ -166,27 +250,44 @@ class Experiment:
                 self.emulator.kill()
 
     def run(self) -> dict[str, Any]:
+        handlers = {sig: signal.signal(sig, self.on_signal) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+        try:
+            return self._run()
+        finally:
+            for sig, old in handlers.items():
+                signal.signal(sig, old)
+
+    def _run(self) -> dict[str, Any]:
         import rclpy
-        from rclpy.node import Node
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import String
         from std_srvs.srv import Trigger
 
         from vs6577_kinematics.rosutil import LATCHED_QOS
 
-        self.start_nodes()
-        rclpy.init()
-        node = Node("vs6577_experiment")
-        phases: list[str] = []
-        node.create_subscription(String, "trajectory_phase", lambda m: phases.append(m.data), LATCHED_QOS)
+        context = None
+        executor = None
+        node = None
         try:
-            self._wait_graph(node)
-            for srv in ("/driver/enable", "/trajectory_publisher/start"):
-                self._call(node, Trigger, srv)
-            self.say(f"experiment started ({self.s.profile} profile); output in {self.out}")
+            self.start_nodes()
+            # rclpy's own handlers would shut the context down under us on Ctrl-C: ours decide
+            context = rclpy.Context()
+            rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+            node = rclpy.create_node("vs6577_experiment", context=context)
+            executor = SingleThreadedExecutor(context=context)
+            executor.add_node(node)
+            phases: list[str] = []
+            node.create_subscription(String, "trajectory_phase", lambda m: phases.append(m.data), LATCHED_QOS)
+            self._wait_graph(executor, node)
+            if not self.interrupted:
+                self._call(executor, node, Trigger, "/driver/enable")
+                self._start_trajectory(executor, node, Trigger)
+                self.say(f"experiment started ({self.s.profile} profile); output in {self.out}")
             cpu0, t0 = self._cpu(), time.time()
             seen = 0
-            while "done" not in phases:
-                rclpy.spin_once(node, timeout_sec=0.2)
+            while "done" not in phases and not self.interrupted:
+                executor.spin_once(timeout_sec=0.2)
                 self.check_alive()
                 while seen < len(phases):
                     self.say(f"  phase: {phases[seen]}")
@@ -194,18 +295,37 @@ class Experiment:
             cpu1 = self._cpu()
             self.wall_s = time.time() - t0
             self.cpu_s = {n: cpu1[n] - cpu0[n] for n in cpu1 if n in cpu0}
-            end = time.time() + self.s.settle_s
-            while time.time() < end:
-                rclpy.spin_once(node, timeout_sec=0.05)
+            end = time.time() + (0.0 if self.interrupted else self.s.settle_s)
+            while time.time() < end and not self.interrupted:
+                executor.spin_once(timeout_sec=0.05)
         finally:
-            node.destroy_node()
-            rclpy.shutdown()
+            if executor is not None:
+                executor.shutdown()
+            if node is not None:
+                node.destroy_node()
+            if context is not None and context.ok():
+                rclpy.shutdown(context=context)
             self.stop_all()
+        if self.killed:
+            raise KilledError("interrupted twice: every node was killed at once; the bag may lack metadata.yaml (`vs6577 recover` rebuilds it)")
         rep_path = self.out / "report.json"
         if not rep_path.exists():
             err = self.out / "report_error.txt"
             raise ExperimentError("the evaluator wrote no report" + (f": {err.read_text().strip()}" if err.exists() else ""))
         return json.loads(rep_path.read_text())
+
+    def _start_trajectory(self, executor: Any, node: Any, srv: Any) -> None:
+        """Start the trajectory; it refuses until the driver's status says it accepts commands."""
+        deadline = time.time() + 20.0
+        while True:
+            res = self._call(executor, node, srv, "/trajectory_publisher/start", check=False)
+            if res.success or self.interrupted:
+                return
+            if "not ready" not in res.message or time.time() > deadline:
+                raise ExperimentError(f"/trajectory_publisher/start refused: {res.message}")
+            end = time.time() + 0.1
+            while time.time() < end:
+                executor.spin_once(timeout_sec=0.02)
 
     def _cpu(self) -> dict[str, float]:
         """CPU seconds (user + system, all threads) of each node process so far, from /proc."""
@@ -219,11 +339,9 @@ class Experiment:
                 pass
         return out
 
-    def _wait_graph(self, node: Any) -> None:
-        import rclpy
-
+    def _wait_graph(self, executor: Any, node: Any) -> None:
         deadline = time.time() + self.s.startup_timeout_s
-        while True:
+        while not self.interrupted:
             self.check_alive()
             missing = {t: n for t, n in REQUIRED.items() if node.count_subscribers(t) < n}
             services = {s for s, _ in node.get_service_names_and_types()}
@@ -232,24 +350,30 @@ class Experiment:
                 break
             if time.time() > deadline:
                 raise ExperimentError(f"nodes did not come up within {self.s.startup_timeout_s:g} s: waiting for subscribers {missing}, services {sorted(need)}")
-            rclpy.spin_once(node, timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.1)
         # let the publishers' side of discovery catch up too
         end = time.time() + 1.0
-        while time.time() < end:
-            rclpy.spin_once(node, timeout_sec=0.05)
+        while time.time() < end and not self.interrupted:
+            executor.spin_once(timeout_sec=0.05)
 
-    def _call(self, node: Any, srv_type: Any, name: str) -> None:
-        import rclpy
-
+    def _call(self, executor: Any, node: Any, srv_type: Any, name: str, check: bool = True) -> Any:
         client = node.create_client(srv_type, name)
-        if not client.wait_for_service(timeout_sec=10.0):
-            raise ExperimentError(f"service {name} is not available")
-        fut = client.call_async(srv_type.Request())
-        rclpy.spin_until_future_complete(node, fut, timeout_sec=10.0)
-        res = fut.result()
-        if res is None or not res.success:
-            raise ExperimentError(f"{name} refused: {getattr(res, 'message', 'no answer')}")
-        node.destroy_client(client)
+        try:
+            deadline = time.time() + 10.0
+            while not client.service_is_ready():
+                if time.time() > deadline or self.interrupted:
+                    raise ExperimentError(f"service {name} is not available")
+                executor.spin_once(timeout_sec=0.05)
+            fut = client.call_async(srv_type.Request())
+            deadline = time.time() + 10.0
+            while not fut.done() and time.time() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+            res = fut.result()
+            if res is None or (check and not res.success):
+                raise ExperimentError(f"{name} refused: {getattr(res, 'message', 'no answer')}")
+            return res
+        finally:
+            node.destroy_client(client)
 
 
 def run(s: Settings, plots_too: bool = True) -> dict[str, Any]:
@@ -264,7 +388,9 @@ def run(s: Settings, plots_too: bool = True) -> dict[str, Any]:
         return rep
     exp.say("")
     exp.say(report.table(rep))
-    data = load(exp.bag)
-    paths = plots.make_all(data, rep, exp.out)
-    exp.say(f"\nbag: {exp.bag}\nreport: {exp.out / 'report.json'}, {exp.out / 'report.md'}\nplots: " + ", ".join(p.name for p in paths))
+    names = "none (no motion recorded)"
+    if any(ph["n"] for ph in rep["phases"].values()):
+        paths = plots.make_all(load(exp.bag), rep, exp.out)
+        names = ", ".join(p.name for p in paths)
+    exp.say(f"\nbag: {exp.bag}\nreport: {exp.out / 'report.json'}, {exp.out / 'report.md'}\nplots: {names}")
     return rep

@@ -10,6 +10,7 @@ cleanly at the first incomplete one, which is what recovery after SIGKILL needs.
 from __future__ import annotations
 
 import struct
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,6 +61,17 @@ class Scan:
     chunks: int = 0
     truncated_at: int | None = None  # byte offset of the first incomplete record
     messages: int = 0
+    # what could not be trusted and was left out or read another way, one line each
+    problems: list[str] = field(default_factory=list)
+    lost: dict[str, int] = field(default_factory=dict)  # topic -> messages in skipped chunks
+
+
+@dataclass
+class _Chunk:
+    pos: int  # byte offset of the chunk record in the file
+    records: np.ndarray | None  # None: the chunk failed its CRC or could not be decompressed
+    index: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    why: str = ""
 
 
 def _string(buf: memoryview, off: int) -> tuple[str, int]:
@@ -106,21 +118,39 @@ def scan(path: Path, progress: Callable[[int, int], None] | None = None) -> Scan
     schemas: dict[int, str] = {}
     per_channel: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
     pos = len(MAGIC)
-    chunk: tuple[np.ndarray, dict[int, tuple[np.ndarray, np.ndarray]]] | None = None
+    chunk: _Chunk | None = None
+
+    def skip(ch: _Chunk, why: str) -> None:
+        lost = {res.channels[c].topic if c in res.channels else f"channel {c}": len(t) for c, (t, _) in ch.index.items()}
+        for topic, k in lost.items():
+            res.lost[topic] = res.lost.get(topic, 0) + k
+        detail = ", ".join(f"{t} {k}" for t, k in sorted(lost.items())) or "count unknown"
+        res.problems.append(f"chunk at byte {ch.pos} skipped ({why}): {sum(lost.values())} messages lost ({detail})")
 
     def finish_chunk() -> None:
         nonlocal chunk
         if chunk is None:
             return
-        records, index = chunk
-        chunk = None
-        if not index:  # no message indexes (another writer's option): walk the records
-            index = _index_by_walking(records, schemas, res.channels)
-        elif any(cid not in res.channels for cid in index):
-            # a channel defined in this chunk: its record sits between the messages
-            _schemas_in_gaps(records, index, schemas, res.channels)
-        for cid, (times, offsets) in index.items():
-            per_channel.setdefault(cid, []).append((times, _gather(records, offsets)))
+        ch, chunk = chunk, None
+        if ch.records is None:
+            skip(ch, ch.why)
+            return
+        records, index = ch.records, ch.index
+        try:
+            if index and not _index_fits(records, index):
+                res.problems.append(f"chunk at byte {ch.pos}: its message index does not match its records; read by walking the chunk")
+                index = {}
+            if not index:  # no (usable) message indexes: walk the records
+                index = _index_by_walking(records, schemas, res.channels)
+            elif any(cid not in res.channels for cid in index):
+                # a channel defined in this chunk: its record sits between the messages
+                _schemas_in_gaps(records, index, schemas, res.channels)
+            gathered = [(cid, times, _gather(records, offsets)) for cid, (times, offsets) in index.items()]
+        except (struct.error, IndexError, ValueError) as exc:
+            skip(ch, f"unreadable records: {exc}")
+            return
+        for cid, times, block in gathered:
+            per_channel.setdefault(cid, []).append((times, block))
 
     n_total = len(data)
     while pos + 9 <= n_total:
@@ -134,19 +164,17 @@ def scan(path: Path, progress: Callable[[int, int], None] | None = None) -> Scan
         body = view[body_start:end]
         if op == OP_CHUNK:
             finish_chunk()
-            (usize,) = _U64.unpack_from(body, 16)
-            kind, off = _string(body, 28)
-            (rlen,) = _U64.unpack_from(body, off)
-            if off + 8 + rlen > len(body):
-                raise McapError(f"{path}: chunk at byte {pos} claims {rlen} bytes of records but holds fewer")
-            raw = _decompress(kind, bytes(body[off + 8 : off + 8 + rlen]), usize)
-            chunk = (np.frombuffer(raw, dtype=np.uint8), {})
+            chunk = _open_chunk(path, pos, body)
             res.chunks += 1
         elif op == OP_MESSAGE_INDEX and chunk is not None:
             (cid,) = _U16.unpack_from(body, 0)
             (n,) = _U32.unpack_from(body, 2)
-            pairs = np.frombuffer(body[6 : 6 + n], dtype="<u8").reshape(-1, 2)
-            chunk[1][cid] = (pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64))
+            if n % 16 or 6 + n > len(body):
+                chunk.index.clear()  # a damaged index: walk the records instead
+                chunk.index[-1] = (np.zeros(0, np.int64), np.zeros(0, np.int64))
+            else:
+                pairs = np.frombuffer(body[6 : 6 + n], dtype="<u8").reshape(-1, 2)
+                chunk.index[cid] = (pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64))
         elif op in (OP_SCHEMA, OP_CHANNEL):
             _schema_or_channel(op, body, schemas, res.channels)
         elif op == OP_DATA_END:
@@ -175,6 +203,49 @@ def scan(path: Path, progress: Callable[[int, int], None] | None = None) -> Scan
         res.topics[ch.topic] = top
         res.messages += len(top)
     return res
+
+
+def _open_chunk(path: Path, pos: int, body: memoryview) -> _Chunk:
+    """The chunk's records, decompressed and checked against its CRC (0 = the writer wrote none)."""
+    (usize,) = _U64.unpack_from(body, 16)
+    (crc,) = _U32.unpack_from(body, 24)
+    kind, off = _string(body, 28)
+    (rlen,) = _U64.unpack_from(body, off)
+    if off + 8 + rlen > len(body):
+        return _Chunk(pos, None, why=f"it claims {rlen} bytes of records but holds fewer")
+    try:
+        raw = _decompress(kind, bytes(body[off + 8 : off + 8 + rlen]), usize)
+    except McapError:
+        raise
+    except Exception as exc:  # zstd/lz4 raise their own types for damaged data
+        return _Chunk(pos, None, why=f"{kind} decompression failed: {exc}")
+    if len(raw) != usize:
+        return _Chunk(pos, None, why=f"{len(raw)} bytes of records, the header says {usize}")
+    if crc and zlib.crc32(raw) != crc:
+        return _Chunk(pos, None, why="CRC mismatch: its data was damaged")
+    return _Chunk(pos, np.frombuffer(raw, dtype=np.uint8))
+
+
+def _index_fits(records: np.ndarray, index: dict[int, tuple[np.ndarray, np.ndarray]]) -> bool:
+    """Every indexed offset starts a message record of that channel, with that log time, inside the chunk."""
+    for cid, (times, offsets) in index.items():
+        if cid < 0:
+            return False
+        if offsets.size == 0:
+            continue
+        if offsets.min() < 0 or offsets.max() + 31 > records.size:
+            return False
+        if not np.all(records[offsets] == OP_MESSAGE):
+            return False
+        chan = records[offsets[:, None] + np.array([9, 10])].astype(np.int64)
+        if not np.all(chan[:, 0] + 256 * chan[:, 1] == cid):
+            return False
+        if not np.array_equal(_u64_at(records, offsets + 15), times):
+            return False
+        ends = offsets + 9 + _u64_at(records, offsets + 1)
+        if ends.max() > records.size:
+            return False
+    return True
 
 
 def _gather(records: np.ndarray, offsets: np.ndarray) -> np.ndarray | list[bytes]:

@@ -81,7 +81,22 @@ def axis_stats(e: np.ndarray) -> dict[str, Any]:
     }
 
 
-def estimate_lag(ref: Track, out: Track, max_lag_s: float = 1.0) -> tuple[float, float]:
+def empty_stats() -> dict[str, Any]:
+    """The figures of a phase without samples (an interrupted or partial run): n = 0, metrics null."""
+    none = dict.fromkeys(AXES)
+    return {"n": 0, "rmse_m": dict(none), "max_abs_m": dict(none), "mean_m": dict(none), "p95_m": dict(none)}
+
+
+# The lag search spans +-MAX_LAG_S; an estimate this close to either end found no minimum inside.
+MAX_LAG_S = 1.0
+LAG_EDGE_S = 0.011
+
+
+def lag_at_limit(lag_s: float | None, max_lag_s: float = MAX_LAG_S) -> bool:
+    return lag_s is not None and abs(lag_s) >= max_lag_s - LAG_EDGE_S
+
+
+def estimate_lag(ref: Track, out: Track, max_lag_s: float = MAX_LAG_S) -> tuple[float, float]:
     """The delay L (s) for which out(t) best matches ref(t - L): (L, 3-D RMSE there).
 
     A coarse 10 ms grid on a subsample, golden-section refinement on a finer
@@ -177,6 +192,8 @@ def evaluate(
         joint_err = joints.v[jin, :6] - cmd_at[jin, :6]
 
     def block(mask: np.ndarray, jmask: np.ndarray | None, win: tuple[int, int] | None) -> dict[str, Any]:
+        if not mask.any():
+            return empty_stats()
         res = axis_stats(e[mask])
         if ang is not None:
             a = ang[mask]
@@ -208,8 +225,6 @@ def evaluate(
     for name in PHASES:
         if name not in masks:
             continue
-        if not masks[name].any():
-            raise MetricsError(f"phase {name!r} has no output samples inside its window {windows[name]}")
         phases[name] = block(masks[name], jmasks.get(name), windows[name])
     all_win = (min(w[0] for w in windows.values()), max(w[1] for w in windows.values())) if windows else None
     overall_mask = np.ones(t.shape[0], dtype=bool)

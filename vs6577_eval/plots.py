@@ -99,7 +99,7 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path) -> list[Path]
 
     # per-phase RMSE bars
     fig, ax = plt.subplots(figsize=(8, 4))
-    names = [p for p in (*PHASES, "overall") if p in report["phases"]]
+    names = [p for p in (*PHASES, "overall") if p in report["phases"] and report["phases"][p]["n"]]
     width = 0.2
     for k, axis in enumerate(("x", "y", "z", "3d")):
         vals = [1e3 * report["phases"][n]["rmse_m"][axis] for n in names]

@@ -11,6 +11,25 @@ from .metrics import AXES, PHASES
 ORDER = (*PHASES, "overall")
 
 
+def mm(value: float | None, digits: int, width: int = 0) -> str:
+    """A length in metres as millimetres; '-' for a figure a phase without samples does not have."""
+    text = "-" if value is None else f"{1e3 * value:.{digits}f}"
+    return f"{text:>{width}}" if width else text
+
+
+def run_banner(report: dict[str, Any]) -> str:
+    """The run verdict: one line when valid, a framed list of reasons when not ('' without a run section)."""
+    run = report.get("run")
+    if not run:
+        return ""
+    if run["valid"]:
+        return "run: valid (no lost samples, commands in time, driver ready, not interrupted)"
+    bar = "!" * 78
+    lines = [bar, "INVALID RUN: the computer, not the arm, spoiled these figures. Do not use them:"]
+    lines += [f"  - {r}" for r in run["reasons"]]
+    return "\n".join([*lines, bar])
+
+
 def table(report: dict[str, Any]) -> str:
     """Per phase, per axis RMSE and max |e| in mm: the paper's Table 2, per phase."""
     head = f"{'phase':<11} {'n':>7} " + " ".join(f"{'RMSE ' + a:>9}" for a in AXES) + " " + " ".join(f"{'max ' + a:>9}" for a in AXES)
@@ -19,15 +38,16 @@ def table(report: dict[str, Any]) -> str:
         ph = report["phases"].get(name)
         if ph is None:
             continue
-        r = " ".join(f"{1e3 * ph['rmse_m'][a]:9.4f}" for a in AXES)
-        m = " ".join(f"{1e3 * ph['max_abs_m'][a]:9.3f}" for a in AXES)
+        r = " ".join(mm(ph["rmse_m"][a], 4, 9) for a in AXES)
+        m = " ".join(mm(ph["max_abs_m"][a], 3, 9) for a in AXES)
         lines.append(f"{name:<11} {ph['n']:7d} {r} {m}")
     extra = []
     for name in ORDER:
         ph = report["phases"].get(name)
         if ph and "lag_s" in ph:
             extra.append(f"{name}: lag {1e3 * ph['lag_s']:.1f} ms, RMSE 3d after compensating {1e3 * ph['rmse_compensated_m']['3d']:.4f} mm")
-    return "\n".join(lines + extra)
+    banner = run_banner(report)
+    return "\n".join(lines + extra + ([banner] if banner else []))
 
 
 def markdown(report: dict[str, Any], title: str = "vs6577 tracking report") -> str:
@@ -39,8 +59,8 @@ def markdown(report: dict[str, Any], title: str = "vs6577 tracking report") -> s
         if ph is None:
             continue
         cells = [name, str(ph["n"])]
-        cells += [f"{1e3 * ph['rmse_m'][a]:.4f}" for a in AXES]
-        cells += [f"{1e3 * ph['max_abs_m'][a]:.3f}" for a in AXES]
+        cells += [mm(ph["rmse_m"][a], 4) for a in AXES]
+        cells += [mm(ph["max_abs_m"][a], 3) for a in AXES]
         cells.append(f"{1e3 * ph['lag_s']:.1f}" if "lag_s" in ph else "")
         cells.append(f"{1e3 * ph['rmse_compensated_m']['3d']:.4f}" if "rmse_compensated_m" in ph else "")
         cells.append(f"{ph['orientation_deg']['rmse']:.4f}" if "orientation_deg" in ph else "")
@@ -48,6 +68,15 @@ def markdown(report: dict[str, Any], title: str = "vs6577 tracking report") -> s
     jr = report["phases"].get("overall", {}).get("joint_rmse_rad")
     if jr:
         out += ["", "Joint tracking RMSE (joint_states − joint_command), degrees: " + ", ".join(f"J{i + 1} {v * 57.29577951308232:.4f}" for i, v in enumerate(jr))]
+    run = report.get("run")
+    if run:
+        out += ["", "## Run health", "", "**valid**" if run["valid"] else "**INVALID**: " + "; ".join(run["reasons"])]
+        out += ["", "| topic | expected | received | lost |", "|---|---|---|---|"]
+        out += [f"| `{k}` | {v['expected']} | {v['received']} | {v['lost']} |" for k, v in run["topics"].items()]
+        late = run.get("late_commands")
+        if late:
+            out += ["", f"Commands later than the {late['buffer_ms']:g} ms buffer: {late['count']} (p50 {late['p50_ms']} ms, "
+                    f"p99 {late['p99_ms']} ms, max {late['max_ms']} ms after their stamps)"]
     if "counts" in report:
         out += ["", "Messages: " + ", ".join(f"`{k}` {v}" for k, v in sorted(report["counts"].items()))]
     return "\n".join(out) + "\n"

@@ -27,19 +27,37 @@ def write_bag(
     receive_delay_ns: int = 1_000_000,
     shuffle_seed: int | None = None,
     tracking_error: bool = False,
+    healthy: bool = True,
 ) -> Path:
     """Write reference_pose / fk_pose (7 values each) and, if given, joint_command / joint_states.
 
     Receive times are stamp + receive_delay_ns; with shuffle_seed the messages are
-    written in a shuffled order (receive times then not sorted by stamp).
+    written in a shuffled order (receive times then not sorted by stamp). With ``healthy``
+    the bag also has what an undisturbed run records for its health: the phases up to
+    "done" and a driver_status that was ready before the start and saw every command
+    receive_delay_ns after its stamp, 30 ms inside its buffer.
     """
     rec = BagRecorder(Path(path), storage, threaded=False)
-    for name in ("reference_pose", "fk_pose", "joint_command", "joint_states", "trajectory_windows", "tracking_error"):
+    names = ("reference_pose", "fk_pose", "joint_command", "joint_states", "trajectory_windows", "tracking_error")
+    for name in (*names, "trajectory_phase", "driver_status") if healthy else names:
         rec.add_topic("/" + name, TOPIC_TYPES[name])
     items: list[tuple[str, int, bytes]] = []
     t_first = int(min(ref_t[0], out_t[0]))
-    info = {"t0_ns": int(ref_t[0]), "windows_ns": {k: [int(a), int(b)] for k, (a, b) in windows_ns.items()}}
+    rate = 1e9 / float(np.median(np.diff(ref_t)))
+    info = {"t0_ns": int(ref_t[0]), "rate_hz": rate, "samples": len(ref_t), "windows_ns": {k: [int(a), int(b)] for k, (a, b) in windows_ns.items()}}
     items.append(("/trajectory_windows", t_first, cdr.pack_string(json.dumps(info))))
+    if healthy:
+        t_last = int(max(ref_t[-1], out_t[-1]))
+        for k, name in enumerate((*sorted(windows_ns, key=lambda n: windows_ns[n][0]), "done")):
+            items.append(("/trajectory_phase", t_first + k, cdr.pack_string(name)))
+        cycle = 1e9 / float(np.median(np.diff(js_t if js_t is not None and len(js_t) > 1 else out_t)))
+        base = {"mode": "sim", "accepting": True, "enabled": True, "estop": False, "publishing": True, "cycle_hz": cycle,
+                "regular_stamps": True, "command_delay_s": 0.03, "refused": {}, "watchdog_trips_ns": []}
+        late = {"stamp0_ns": int(ref_t[0]), "stamps_us": ((ref_t - ref_t[0]) // 1000).tolist() if cmd_q is not None else [],
+                "late_us": [receive_delay_ns // 1000] * (len(ref_t) if cmd_q is not None else 0)}
+        empty = {"stamp0_ns": 0, "stamps_us": [], "late_us": []}
+        for t, st in ((t_first - 10**8, dict(base, stamp_ns=t_first - 10**8, lateness=empty)), (t_last + 10**8, dict(base, stamp_ns=t_last + 10**8, lateness=late))):
+            items.append(("/driver_status", t, cdr.pack_string(json.dumps(st))))
     rp, op = ref_pose.tolist(), out_pose.tolist()
     for t, p in zip(ref_t.tolist(), rp):
         items.append(("/reference_pose", t + receive_delay_ns, cdr.pack_pose_stamped(t, p)))

@@ -33,7 +33,14 @@ LATCHED_QOS = QoSProfile(
     depth=1,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
-
+# driver_status: latched, and deep enough that the evaluator records every status (one a
+# second) even while busy; a late subscriber gets the recent ones, the newest last.
+STATUS_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 
 class ParameterError(ValueError):
@@ -50,6 +57,9 @@ class Param:
     lo: float | None = None
     hi: float | None = None
     choices: Sequence[str] | None = None
+    # True: the node reads it at each use, so set_parameters takes effect at once. False: read
+    # at start-up only, declared read-only so that set_parameters is refused with the reason.
+    dynamic: bool = False
 
     def allowed(self) -> str:
         if self.choices is not None:
@@ -81,13 +91,17 @@ class Param:
 def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
     """Declare parameters with descriptors and ranges; refuse bad values with the allowed range.
 
-    Values come from the defaults, a --params-file or -p overrides. Later
-    set_parameters calls are checked the same way and refused with a reason.
+    Values come from the defaults, a --params-file or -p overrides. At run time,
+    set_parameters on a read-only parameter is refused by rclpy ("read-only"); on a
+    dynamic one it is checked the same way, and once accepted the returned dict holds the
+    new value (nodes read it at each use) and ``node.on_parameter(name, value)`` is called
+    if the node defines it.
     """
     by_name = {p.name: p for p in params}
     values: dict[str, Any] = {}
     for p in params:
-        desc = ParameterDescriptor(description=f"{p.description} (allowed: {p.allowed()})")
+        when = "settable at run time" if p.dynamic else "read-only: set it at start-up"
+        desc = ParameterDescriptor(description=f"{p.description} (allowed: {p.allowed()}; {when})", read_only=not p.dynamic)
         if p.lo is not None and p.hi is not None:
             if isinstance(p.default, int) and not isinstance(p.default, bool):
                 desc.integer_range = [IntegerRange(from_value=int(p.lo), to_value=int(p.hi), step=0)]
@@ -105,13 +119,23 @@ def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
         values[p.name] = value
 
     def on_set(changes: list) -> SetParametersResult:
+        accepted = []
         for c in changes:
             spec = by_name.get(c.name)
             if spec is None:
                 continue
-            reason = spec.check(c.value)
+            value = c.value
+            if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            reason = spec.check(value)
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
+            accepted.append((spec.name, value))
+        hook = getattr(node, "on_parameter", None)
+        for name, value in accepted:
+            values[name] = value
+            if hook is not None:
+                hook(name, value)
         return SetParametersResult(successful=True)
 
     node.add_on_set_parameters_callback(on_set)

@@ -22,7 +22,7 @@ from vs6577_kinematics.model import order_joints
 from vs6577_kinematics.pose import quaternion_of_flat
 from vs6577_kinematics.rosutil import STREAM_QOS, Diagnostics, Param, declare, run_node
 
-PARAMS = (Param("frame_id", "base_link", "frame_id of the published poses"),)
+PARAMS = (Param("frame_id", "base_link", "frame_id of the published poses", dynamic=True),)
 
 
 def joints_by_name(msg: JointState) -> tuple[list[float] | None, str]:
@@ -42,6 +42,10 @@ class FkPublisher(Node):
         self.create_subscription(JointState, "joint_states", self._on_joints, STREAM_QOS)
         self.out = PoseStamped()
         self.out.header.frame_id = self.cfg["frame_id"]
+
+    def on_parameter(self, name: str, value: object) -> None:
+        if name == "frame_id":
+            self.out.header.frame_id = str(value)
 
     def _on_joints(self, msg: JointState) -> None:
         q, why = joints_by_name(msg)

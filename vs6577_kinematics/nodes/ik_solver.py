@@ -23,9 +23,9 @@ from vs6577_kinematics.pose import rows_of_pose
 from vs6577_kinematics.rosutil import JOINT_NAMES, STREAM_QOS, Diagnostics, Param, ParameterError, declare, run_node
 
 PARAMS = (
-    Param("max_step_rad", 0.5, "largest joint change allowed between consecutive commands (rad); 0 = no limit", 0.0, 7.0),
-    Param("quaternion_tolerance", 1e-3, "allowed | |q| - 1 | of the reference orientation", 1e-9, 0.1),
-    Param("frame_id", "base_link", "frame the reference must be in ('' accepts any)"),
+    Param("max_step_rad", 0.5, "largest joint change allowed between consecutive commands (rad); 0 = no limit", 0.0, 7.0, dynamic=True),
+    Param("quaternion_tolerance", 1e-3, "allowed | |q| - 1 | of the reference orientation", 1e-9, 0.1, dynamic=True),
+    Param("frame_id", "base_link", "frame the reference must be in ('' accepts any)", dynamic=True),
     Param("seed_joints", list(kin.VS6577.home), "configuration the first solution is chosen near (rad)"),
 )
 

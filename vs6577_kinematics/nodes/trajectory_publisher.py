@@ -5,6 +5,8 @@ Topics
                                                   stamped t0 + i / rate_hz on this node's clock
   trajectory_phase    std_msgs/String (latched)   "transition", "circle", "return", then "done"
   trajectory_windows  std_msgs/String (latched)   JSON: each phase's [start, end] stamp (ns), rate, profile
+  driver_status       std_msgs/String (in)        with wait_for_driver, the trajectory starts only when
+                                                  the driver accepts commands and publishes joint_states
 Services
   ~/start             std_srvs/Trigger            start the trajectory (when autostart is false)
 Parameters: see PARAMS below (`--ros-args -p name:=value` or a --params-file).
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
@@ -32,11 +35,25 @@ PARAMS = (
     Param("radius_m", 0.05, "circle radius (m)", 0.001, 0.5),
     Param("step", False, "paper-style step reference in the point-to-point phases"),
     Param("circle_law", "trapezoid", "time law on the circle", choices=("trapezoid", "quintic", "constant")),
-    Param("frame_id", "base_link", "frame of the reference poses"),
+    Param("frame_id", "base_link", "frame of the reference poses", dynamic=True),
     Param("autostart", True, "start by itself once wait_for_subscribers have matched (else call the start service)"),
     Param("wait_for_subscribers", 1, "subscribers reference_pose must have before an autostart", 0, 100),
     Param("start_delay_s", 0.5, "pause after the subscribers matched, so discovery settles before sample 0", 0.0, 60.0),
+    Param(
+        "lead_s",
+        0.0,
+        "publish each sample this long before its stamp (look-ahead streaming): with the driver's "
+        "command_delay_s, scheduling delays shorter than lead_s + command_delay_s change nothing",
+        0.0,
+        2.0,
+    ),
     Param("exit_when_done", False, "shut the node down after the last sample"),
+    Param(
+        "wait_for_driver",
+        True,
+        "start only once the driver reports on driver_status that it accepts commands and publishes joint_states "
+        "(false: for a driver that has no driver_status)",
+    ),
 )
 
 
@@ -61,10 +78,15 @@ class TrajectoryPublisher(Node):
         self._pos = self.traj.positions.tolist()
         self._quat = quat.tolist()
         self._period_ns = 1e9 / prof.rate_hz
+        self._lead_ns = round(self.cfg["lead_s"] * 1e9)
         self.pub = self.create_publisher(PoseStamped, "reference_pose", STREAM_QOS)
         self.phase_pub = self.create_publisher(String, "trajectory_phase", LATCHED_QOS)
         self.windows_pub = self.create_publisher(String, "trajectory_windows", LATCHED_QOS)
         self.create_service(Trigger, "~/start", self._on_start)
+        self.driver_ready = False
+        self.driver_state = "no driver_status received yet"
+        self._waiting_logged = -1e9
+        self.create_subscription(String, "driver_status", self._on_driver_status, LATCHED_QOS)
         self.t0_ns: int | None = None
         self.next_index = 0
         self.phase = -1
@@ -77,10 +99,30 @@ class TrajectoryPublisher(Node):
             + ("waiting for the start service" if not self.cfg["autostart"] else f"autostart after {self.cfg['wait_for_subscribers']} subscriber(s)")
         )
 
+    def _on_driver_status(self, msg: String) -> None:
+        try:
+            st = json.loads(msg.data)
+            self.driver_ready = bool(st["accepting"]) and bool(st["publishing"])
+            self.driver_state = "ready" if self.driver_ready else ("disabled: call its enable service" if not st["enabled"] else "not streaming joint_states")
+        except (ValueError, KeyError, TypeError):
+            self.driver_ready = False
+            self.driver_state = "unreadable driver_status"
+
+    def _driver_blocks(self) -> str | None:
+        """Why the trajectory must not start yet, or None."""
+        if self.cfg["wait_for_driver"] and not self.driver_ready:
+            return f"the driver is not ready ({self.driver_state})"
+        return None
+
     def _on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if self.t0_ns is not None:
             response.success = False
             response.message = "already started"
+            return response
+        blocked = self._driver_blocks()
+        if blocked:
+            response.success = False
+            response.message = f"not started: {blocked}; or set wait_for_driver false"
             return response
         self._begin()
         response.success = True
@@ -88,8 +130,8 @@ class TrajectoryPublisher(Node):
         return response
 
     def _begin(self) -> None:
-        # Sample 0 goes out one period from now, so every stamp is in the future of its publication.
-        self.t0_ns = self.get_clock().now().nanoseconds + int(self._period_ns)
+        # Sample 0 goes out now, stamped lead_s + one period ahead, so every stamp is in the future of its publication.
+        self.t0_ns = self.get_clock().now().nanoseconds + int(self._period_ns) + round(self.cfg["lead_s"] * 1e9)
         windows = {
             name: [self.t0_ns + round(a * 1e9), self.t0_ns + round(b * 1e9)] for name, (a, b) in self.traj.windows.items()
         }
@@ -117,13 +159,22 @@ class TrajectoryPublisher(Node):
                 return
             if self.pub.get_subscription_count() < self.cfg["wait_for_subscribers"]:
                 return
+            blocked = self._driver_blocks()
+            if blocked:
+                self._matched_at = None
+                if time.monotonic() - self._waiting_logged > 5.0:  # say it, but not at 1 kHz
+                    self._waiting_logged = time.monotonic()
+                    self.get_logger().warning(f"waiting to start: {blocked}")
+                return
             if self._matched_at is None:
                 self._matched_at = now
             if now - self._matched_at < self.cfg["start_delay_s"] * 1e9:
                 return
             self._begin()
             return
-        due = min(len(self.traj), int((now - self.t0_ns) / self._period_ns) + 1)
+        due = min(len(self.traj), int((now + self._lead_ns - self.t0_ns) / self._period_ns) + 1)
+        if due <= self.next_index:
+            return
         msg = PoseStamped()
         msg.header.frame_id = self.cfg["frame_id"]
         phases = self.traj.phase

@@ -1,0 +1,203 @@
+"""Run health (health.assess): each way a run can be spoiled, on inputs with a known answer."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from vs6577_eval import health
+from vs6577_eval.metrics import Track
+
+RATE = 1024.0
+PERIOD = round(1e9 / RATE)
+T0 = 1_800_000_000_000_000_000
+N = 3 * 1024 + 1  # 3 s: transition 1 s, circle 1 s, return 1 s
+WINDOWS = {"transition": [T0, T0 + 10**9], "circle": [T0 + 10**9, T0 + 2 * 10**9], "return": [T0 + 2 * 10**9, T0 + 3 * 10**9]}
+SPEED = 0.02  # m/s along x
+
+
+def make(delay_s: float = 0.03, lead_ns: int = 200_000_000) -> dict:
+    """An undisturbed run: every message on time, the driver ready, every command early."""
+    ref = T0 + np.round(np.arange(N) * (1e9 / RATE)).astype(np.int64)
+    js = T0 + np.arange(1, int(3e9 // PERIOD) + 1, dtype=np.int64) * PERIOD
+    pos = np.zeros((N, 7))
+    pos[:, 0] = SPEED * (ref - T0) / 1e9
+    pos[:, 6] = 1.0
+    late_ns = np.full(N, -lead_ns + 2_000_000, dtype=np.int64)
+    status = {
+        "stamp_ns": T0 - 10**8, "mode": "sim", "accepting": True, "enabled": True, "publishing": True, "cycle_hz": RATE,
+        "regular_stamps": True, "command_delay_s": delay_s, "refused": {}, "watchdog_trips_ns": [],
+        "lateness": {"stamp0_ns": 0, "stamps_us": [], "late_us": []},
+    }
+    final = dict(status, stamp_ns=T0 + 4 * 10**9, lateness={"stamp0_ns": int(ref[0]), "stamps_us": ((ref - ref[0]) // 1000).tolist(), "late_us": (late_ns // 1000).tolist()})
+    return {
+        "ref": ref, "ref_rx": ref - lead_ns + 1_000_000, "cmd": ref.copy(), "cmd_rx": ref - lead_ns + 2_000_000,
+        "js": js, "js_rx": js + 1_000_000, "fk": js.copy(), "fk_rx": js + 2_000_000, "pos": pos,
+        "status": [status, final], "phases": ["transition", "circle", "return", "done"],
+        "report_phases": {p: {"n": int(((js >= a) & (js < b)).sum()), "lag_s": 0.08} for p, (a, b) in WINDOWS.items()},
+        "problems": [],
+    }
+
+
+def assess(r: dict) -> dict:
+    return health.assess(
+        health.RunInputs(
+            reference=health.Stream.of(r["ref"], r["ref_rx"]),
+            command=health.Stream.of(r["cmd"], r["cmd_rx"]),
+            joint_states=health.Stream.of(r["js"], r["js_rx"]),
+            fk_pose=health.Stream.of(r["fk"], r["fk_rx"]),
+            reference_track=Track.of(make()["ref"], r["pos"]),
+            trajectory={"t0_ns": T0, "rate_hz": RATE, "samples": N, "windows_ns": WINDOWS},
+            phases=r["phases"],
+            driver=r["status"],
+            report_phases=r["report_phases"],
+            bag_problems=r["problems"],
+        )
+    )
+
+
+def test_an_undisturbed_run_is_valid_and_counts_add_up():
+    run = assess(make())
+    assert run["valid"] and run["reasons"] == [] and not run["interrupted"]
+    assert run["topics"]["reference_pose"] == {"expected": N, "received": N, "lost": 0}
+    assert run["topics"]["joint_command"]["lost"] == 0 and run["topics"]["fk_pose"]["lost"] == 0
+    assert run["topics"]["joint_states"] == {"expected": 3072, "received": 3072, "lost": 0}
+    assert run["late_commands"]["count"] == 0 and run["late_commands"]["measured"] == N
+    assert run["late_commands"]["p50_ms"] == pytest.approx(-198.0)
+    assert run["driver"] == {"enabled_before_start": True, "watchdog_trips": 0, "refused": {}, "mode": "sim"}
+
+
+def drop(r: dict, key: str, idx: slice) -> None:
+    keep = np.ones(r[key].shape[0], bool)
+    keep[idx] = False
+    r[key] = r[key][keep]
+    r[key + "_rx"] = r[key + "_rx"][keep]
+
+
+@pytest.mark.parametrize(("key", "topic"), [("ref", "reference_pose"), ("cmd", "joint_command"), ("js", "joint_states"), ("fk", "fk_pose")])
+def test_lost_messages_of_each_stream_are_counted(key, topic):
+    r = make()
+    drop(r, key, slice(1500, 1507))
+    if key == "ref":  # what was never published was never commanded either
+        drop(r, "cmd", slice(1500, 1507))
+    if key == "js":
+        drop(r, "fk", slice(1500, 1507))
+    run = assess(r)
+    assert not run["valid"]
+    assert run["topics"][topic]["lost"] == 7, run["topics"]
+    assert any(reason.startswith(f"{topic}: 7 of") for reason in run["reasons"]), run["reasons"]
+
+
+def test_late_commands_bound_the_path_error():
+    r = make(delay_s=0.03, lead_ns=0)
+    late = np.asarray(r["status"][1]["lateness"]["late_us"])
+    late[:] = 5_000  # 5 ms after the stamp: inside the 30 ms buffer
+    r["status"][1]["lateness"]["late_us"] = late.tolist()
+    assert assess(r)["valid"]
+    # 40 commands 130 ms late: 100 ms beyond the buffer at 20 mm/s -> up to 2 mm off the path
+    late[2000:2040] = 130_000
+    r["status"][1]["lateness"]["late_us"] = late.tolist()
+    run = assess(r)
+    assert not run["valid"]
+    lc = run["late_commands"]
+    assert lc["count"] == 40 and lc["max_ms"] == 130.0 and lc["buffer_ms"] == 30.0
+    assert lc["path_error_bound_m"] == pytest.approx(0.1 * SPEED, rel=0.01)
+    assert "40 commands later than the 30 ms buffer" in " ".join(run["reasons"])
+
+
+def test_one_late_command_that_cannot_matter_keeps_the_run_valid():
+    r = make(lead_ns=0)
+    late = np.asarray(r["status"][1]["lateness"]["late_us"])
+    late[:] = 1_000
+    late[100] = 30_500  # 0.5 ms past the buffer at 20 mm/s: 10 um, below the 20 um limit
+    r["status"][1]["lateness"]["late_us"] = late.tolist()
+    run = assess(r)
+    assert run["late_commands"]["count"] == 1
+    assert run["late_commands"]["path_error_bound_m"] == pytest.approx(0.5e-3 * SPEED, rel=0.01)
+    assert run["valid"], run["reasons"]
+
+
+def test_with_no_buffer_one_servo_cycle_is_the_limit():
+    r = make(delay_s=0.0, lead_ns=0)
+    assert assess(r)["late_commands"]["buffer_ms"] == pytest.approx(1e3 / RATE, abs=1e-3)
+    late = np.asarray(r["status"][1]["lateness"]["late_us"])
+    late[:] = 3_000  # every command 3 ms late: 2 ms past the cycle at 20 mm/s = 40 um
+    r["status"][1]["lateness"]["late_us"] = late.tolist()
+    run = assess(r)
+    assert not run["valid"] and run["late_commands"]["count"] == N
+
+
+def test_a_stalled_stream_is_caught_even_when_nothing_is_lost():
+    r = make()
+    m = (r["fk"] > T0 + 1_500_000_000) & (r["fk"] < T0 + 2_000_000_000)
+    r["fk_rx"] = np.where(m, T0 + 2_000_000_000, r["fk_rx"])  # fk_publisher stopped for 0.5 s, then caught up
+    run = assess(r)
+    assert not run["valid"] and run["topics"]["fk_pose"]["lost"] == 0
+    assert run["delivery_max_ms"]["fk_pose"] == pytest.approx(500.0, abs=2.0)
+    assert any("fk_pose: delivered up to" in reason for reason in run["reasons"])
+
+
+def test_phase_coverage_below_99_percent():
+    r = make()
+    r["report_phases"]["circle"]["n"] = 1000  # of ~1024
+    run = assess(r)
+    assert not run["valid"] and run["phase_coverage"]["circle"] == pytest.approx(1000 / 1024, abs=1e-3)
+    assert any(reason.startswith("circle: 1000 of ~1024") for reason in run["reasons"])
+
+
+def test_driver_not_ready_watchdog_and_refusals():
+    r = make()
+    r["status"][0] = dict(r["status"][0], accepting=False, enabled=False)
+    run = assess(r)
+    assert not run["valid"] and run["driver"]["enabled_before_start"] is False
+    r = make()
+    r["status"][1] = dict(r["status"][1], watchdog_trips_ns=[T0 + 1_200_000_000, T0 + 3_500_000_000], refused={"disabled": 5})
+    run = assess(r)
+    assert run["driver"]["watchdog_trips"] == 1  # the one after the end does not count
+    assert run["driver"]["refused"] == {"disabled": 5}
+    assert not run["valid"]
+
+
+def test_interrupted_and_partial_counts():
+    r = make()
+    cut = T0 + 1_500_000_000  # stopped mid-circle
+    for key in ("ref", "cmd", "js", "fk"):
+        m = r[key] <= cut
+        r[key], r[key + "_rx"] = r[key][m], r[key + "_rx"][m]
+    r["phases"] = ["transition", "circle"]
+    lat = r["status"][1]["lateness"]
+    k = int((make()["ref"] <= cut).sum())
+    lat["stamps_us"], lat["late_us"] = lat["stamps_us"][:k], lat["late_us"][:k]
+    r["report_phases"] = {"transition": {"n": 1024}, "circle": {"n": 512}, "return": {"n": 0}}
+    run = assess(r)
+    assert run["interrupted"] and not run["valid"]
+    assert run["topics"]["reference_pose"]["lost"] == 0  # what was not yet due is not lost
+    assert run["topics"]["reference_pose"]["expected"] == k
+    assert run["reasons"][0].startswith("interrupted")
+
+
+def test_lag_at_search_limit_and_missing_driver_status_and_bag_damage():
+    r = make()
+    r["report_phases"]["return"]["lag_s"] = 0.9999
+    run = assess(r)
+    assert run["lag_at_search_limit"] and not run["valid"]
+    r = make()
+    r["status"] = []
+    run = assess(r)
+    assert not run["valid"] and run["driver"] is None and "no driver_status" in run["reasons"][0]
+    r = make()
+    r["problems"] = ["bag: chunk at byte 123 skipped (CRC mismatch: its data was damaged): 9 messages lost"]
+    assert assess(r)["reasons"] == r["problems"]
+
+
+def test_never_started():
+    r = make()
+    run = health.assess(
+        health.RunInputs(
+            reference=health.Stream.of([], []), command=None, joint_states=None, fk_pose=None, reference_track=None,
+            trajectory=None, phases=[], driver=copy.deepcopy(r["status"]),
+        )
+    )
+    assert not run["valid"] and run["interrupted"] and "never started" in " ".join(run["reasons"])

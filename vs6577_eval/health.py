@@ -1,0 +1,277 @@
+"""Run health: whether a run's figures can be trusted, from what was recorded (the report's `run` section).
+
+The same function serves the evaluator (its in-memory copy of what it wrote to the bag),
+`vs6577 experiment` (the evaluator's report) and `vs6577 analyze` (the bag), so all three
+give one verdict for one run. A run is invalid when the computer, not the arm, may have
+shaped the figures:
+
+- a reference sample, command, joint state or fk pose of the trajectory was lost;
+- commands reached the driver later than its buffer (``command_delay_s``; with 0, one servo
+  cycle) by enough to move the arm off the path by more than LATE_ERROR_LIMIT_M (below);
+- a stream reached the evaluator more than STALL_LIMIT_S after its stamp (a stalled process);
+- a phase has fewer than MIN_PHASE_COVERAGE of the output samples its window should hold;
+- the driver was not accepting commands when the trajectory started, refused commands during
+  it, or its watchdog fired during it;
+- the run was interrupted (no "done" on trajectory_phase), or a lag estimate sits at the
+  edge of its search range (no real minimum was found);
+- the bag lost data (a corrupt chunk was skipped).
+
+Why LATE_ERROR_LIMIT_M = 20 um: a command applied late leaves the previous set-point in
+force for the excess time, so the set-point is off the path by at most excess x path speed.
+The simulated servo (zeta >= 1) has a non-negative impulse response with unit gain, so the
+arm cannot be pushed further off than that. 20 um is a fifth of the smallest figure the paper
+reports (z RMSE 0.089 mm on the robot) and a hundredth of the circle's lag error: below it,
+no reported figure changes in its first significant digits.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .metrics import PHASES, Track, lag_at_limit
+
+LATE_ERROR_LIMIT_M = 20e-6
+STALL_LIMIT_S = 0.25
+MIN_PHASE_COVERAGE = 0.99
+# Irregular streams (serial mode stamps each joint state when it arrives): a gap counts as
+# lost cycles only beyond this many periods.
+IRREGULAR_GAP_PERIODS = 2.5
+DRIVER_STATUS_TOPIC = "driver_status"
+
+
+@dataclass
+class Stream:
+    """One recorded topic: header stamps and receipt times (ns), in arrival order."""
+
+    stamps: np.ndarray
+    received: np.ndarray
+
+    @classmethod
+    def of(cls, stamps: Any, received: Any) -> Stream:
+        return cls(np.asarray(stamps, dtype=np.int64), np.asarray(received, dtype=np.int64))
+
+
+@dataclass
+class RunInputs:
+    reference: Stream
+    command: Stream | None
+    joint_states: Stream | None
+    fk_pose: Stream | None
+    reference_track: Track | None  # sorted reference (positions first), for the path speed
+    trajectory: Mapping[str, Any] | None  # the trajectory_windows content (t0_ns, rate_hz, samples, windows_ns)
+    phases: Sequence[str]  # trajectory_phase messages in order
+    driver: Sequence[Mapping[str, Any]]  # driver_status messages in order
+    report_phases: Mapping[str, Any] = field(default_factory=dict)  # metrics.evaluate()'s phases
+    bag_problems: Sequence[str] = ()
+
+
+def parse_status(text: str) -> dict[str, Any] | None:
+    try:
+        st = json.loads(text)
+    except ValueError:
+        return None
+    return st if isinstance(st, dict) and "stamp_ns" in st else None
+
+
+def _unique_in(stamps: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    s = np.unique(stamps)
+    return s[(s >= lo) & (s <= hi)]
+
+
+def _topic(expected: int, received: int) -> dict[str, int]:
+    return {"expected": int(expected), "received": int(received), "lost": int(max(0, expected - received))}
+
+
+def _missing_cycles(stamps: np.ndarray, lo: int, hi: int, period: float, tol: float) -> int:
+    """Cycles missing between lo and hi, from the gaps of sorted stamps (lo and hi act as neighbours)."""
+    edges = np.concatenate([[lo], stamps, [hi]]).astype(np.float64)
+    gaps = np.diff(edges)
+    big = gaps[gaps > tol * period]
+    return int(np.sum(np.maximum(0, np.round(big / period) - 1)))
+
+
+def _ms(x: float) -> float:
+    return round(float(x) / 1e6, 3)
+
+
+def _path_speed(ref: Track | None, at: np.ndarray) -> np.ndarray:
+    """|d position / dt| of the reference (m/s) at stamps ``at``: the larger of the two neighbouring segments."""
+    if ref is None or len(ref) < 2 or at.size == 0:
+        return np.zeros(at.shape[0])
+    dt = np.diff(ref.t).astype(np.float64) / 1e9
+    v = np.linalg.norm(np.diff(ref.v[:, :3], axis=0), axis=1) / dt
+    k = np.clip(np.searchsorted(ref.t, at), 1, len(v))
+    return np.maximum(v[k - 1], v[np.minimum(k, len(v) - 1)])
+
+
+def _lateness(driver: Sequence[Mapping[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    """Every accepted command's stamp and lateness (arrival at the driver - stamp), ns, from the status chunks."""
+    stamps, late = [], []
+    for st in driver:
+        chunk = st.get("lateness") or {}
+        s = chunk.get("stamps_us") or []
+        if s:
+            stamps.append(int(chunk["stamp0_ns"]) + np.asarray(s, dtype=np.int64) * 1000)
+            late.append(np.asarray(chunk["late_us"], dtype=np.int64) * 1000)
+    if not stamps:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(stamps), np.concatenate(late)
+
+
+def assess(inp: RunInputs) -> dict[str, Any]:
+    """The `run` section of a report; see the module docstring for what makes a run invalid."""
+    reasons: list[str] = list(inp.bag_problems)
+    completed = "done" in inp.phases
+    interrupted = not completed
+    if interrupted:
+        reasons.append("interrupted: the trajectory did not reach 'done'")
+    tr = inp.trajectory
+    topics: dict[str, dict[str, int]] = {}
+    run: dict[str, Any] = {"valid": False, "reasons": reasons, "interrupted": interrupted, "topics": topics}
+    if tr is None:
+        reasons.append("the trajectory never started (no trajectory_windows recorded)")
+        run["late_commands"] = None
+        run["driver"] = None
+        run["lag_at_search_limit"] = False
+        return run
+    windows = {k: (int(a), int(b)) for k, (a, b) in tr["windows_ns"].items()}
+    t0 = int(tr.get("t0_ns", min(a for a, _ in windows.values())))
+    t_end = max(b for _, b in windows.values())
+    if "rate_hz" in tr:
+        period_ref = 1e9 / float(tr["rate_hz"])
+    else:  # windows written by another tool: the reference's own spacing
+        st = np.unique(inp.reference.stamps)
+        period_ref = float(np.median(np.diff(st))) if st.size > 1 else 1e9
+
+    # reference_pose: samples t0 + i / rate
+    ref = _unique_in(inp.reference.stamps, t0, t_end + int(period_ref))
+    idx = np.round((ref - t0) / period_ref).astype(np.int64)
+    if completed:
+        expected_ref = int(tr["samples"]) if "samples" in tr else round((t_end - t0) / period_ref) + 1
+    else:
+        expected_ref = int(idx.max()) + 1 if idx.size else 0
+    topics["reference_pose"] = _topic(expected_ref, np.unique(idx[idx < expected_ref]).size)
+
+    # joint_command: one per reference sample, with its stamp
+    cmd = _unique_in(inp.command.stamps, t0, t_end + int(period_ref)) if inp.command is not None else np.zeros(0, np.int64)
+    want = ref if completed or cmd.size == 0 else ref[ref <= cmd.max()]
+    topics["joint_command"] = _topic(want.size, np.intersect1d(want, cmd, assume_unique=True).size)
+
+    # the driver's own account
+    statuses = [st for st in inp.driver if isinstance(st, Mapping)]
+    before = [st for st in statuses if int(st["stamp_ns"]) <= t0]
+    final = statuses[-1] if statuses else None
+    cycle_hz = float(final.get("cycle_hz", 0.0)) if final else 0.0
+    regular = bool(final.get("regular_stamps", False)) if final else False
+    js_stamps = np.zeros(0, np.int64)
+    if inp.joint_states is not None and inp.joint_states.stamps.size:
+        js_stamps = np.unique(inp.joint_states.stamps)
+        if cycle_hz <= 0.0 and js_stamps.size > 1:
+            cycle_hz = 1e9 / float(np.median(np.diff(js_stamps)))
+    period_js = 1e9 / cycle_hz if cycle_hz > 0 else 0.0
+
+    # joint_states: one per servo cycle (sim) or per link round trip (serial)
+    js = js_stamps[(js_stamps >= t0) & (js_stamps <= t_end)]
+    if period_js > 0:
+        hi = t_end if completed or js.size == 0 else int(js[-1])
+        missing = _missing_cycles(js, t0, hi, period_js, 1.5 if regular else IRREGULAR_GAP_PERIODS)
+        topics["joint_states"] = _topic(js.size + missing, js.size)
+    else:
+        topics["joint_states"] = _topic(0, 0)
+        reasons.append("no joint_states during the trajectory: the arm's motion was not recorded")
+
+    # fk_pose: one per joint state, with its stamp
+    fk = _unique_in(inp.fk_pose.stamps, t0, t_end) if inp.fk_pose is not None else np.zeros(0, np.int64)
+    want = js if completed or fk.size == 0 else js[js <= fk.max()]
+    topics["fk_pose"] = _topic(want.size, np.intersect1d(want, fk, assume_unique=True).size)
+
+    for name, tp in topics.items():
+        if tp["lost"]:
+            reasons.append(f"{name}: {tp['lost']} of {tp['expected']} lost")
+
+    # commands later than the driver's buffer
+    late_section: dict[str, Any] | None = None
+    if final is not None:
+        delay_s = float(final.get("command_delay_s", 0.0))
+        buffer_ns = delay_s * 1e9 if delay_s > 0 else period_js
+        st_c, late = _lateness(statuses)
+        keep = (st_c >= t0) & (st_c <= t_end)
+        st_c, late = st_c[keep], late[keep]
+        over = late > buffer_ns
+        excess = (late[over] - buffer_ns) / 1e9
+        bound = float(np.max(excess * _path_speed(inp.reference_track, st_c[over]))) if excess.size else 0.0
+        late_section = {
+            "buffer_ms": round(buffer_ns / 1e6, 3),
+            "count": int(over.sum()),
+            "p50_ms": _ms(np.percentile(late, 50)) if late.size else None,
+            "p99_ms": _ms(np.percentile(late, 99)) if late.size else None,
+            "max_ms": _ms(late.max()) if late.size else None,
+            "measured": int(late.size),
+            "path_error_bound_m": bound,
+        }
+        if bound > LATE_ERROR_LIMIT_M:
+            reasons.append(
+                f"joint_command: {int(over.sum())} commands later than the {buffer_ns / 1e6:g} ms buffer "
+                f"(max {late.max() / 1e6:.0f} ms): they could have moved the arm {1e3 * bound:.3f} mm off the path "
+                f"(limit {1e6 * LATE_ERROR_LIMIT_M:g} um)"
+            )
+        accepted = topics["joint_command"]["received"]
+        if late.size < MIN_PHASE_COVERAGE * accepted:
+            reasons.append(f"driver_status accounts for {late.size} of {accepted} commands: their timing is unknown")
+    else:
+        reasons.append("no driver_status recorded: whether the driver accepted the commands in time is unknown")
+
+    # delivery to the evaluator: a stalled process shows as a stream arriving long after its stamps
+    delivery: dict[str, float] = {}
+    for name, stream in (("reference_pose", inp.reference), ("joint_command", inp.command), ("joint_states", inp.joint_states), ("fk_pose", inp.fk_pose)):
+        if stream is None or stream.stamps.size == 0:
+            continue
+        m = (stream.stamps >= t0) & (stream.stamps <= t_end)
+        if m.any():
+            worst = float(np.max(stream.received[m] - stream.stamps[m]))
+            delivery[name] = _ms(worst)
+            if worst > STALL_LIMIT_S * 1e9:
+                reasons.append(f"{name}: delivered up to {worst / 1e6:.0f} ms after its stamps (a process stalled; limit {STALL_LIMIT_S * 1e3:g} ms)")
+    run["delivery_max_ms"] = delivery
+
+    # each phase's share of the output samples its window should hold
+    coverage: dict[str, float] = {}
+    if period_js > 0:
+        for name in PHASES:
+            if name not in windows or name not in inp.report_phases:
+                continue
+            a, b = windows[name]
+            expected = max(1, int((b - a) / period_js))
+            n = int(inp.report_phases[name]["n"])
+            coverage[name] = round(n / expected, 4)
+            if n < MIN_PHASE_COVERAGE * expected:
+                reasons.append(f"{name}: {n} of ~{expected} output samples ({100 * n / expected:.1f} %; at least {100 * MIN_PHASE_COVERAGE:g} % needed)")
+    run["phase_coverage"] = coverage
+
+    driver: dict[str, Any] | None = None
+    if final is not None:
+        ready = bool(before[-1].get("accepting")) if before else False
+        trips = [int(t) for t in final.get("watchdog_trips_ns", []) if t0 <= int(t) <= t_end]
+        base = before[-1].get("refused", {}) if before else {}
+        refused = {k: int(v) - int(base.get(k, 0)) for k, v in final.get("refused", {}).items() if int(v) - int(base.get(k, 0)) > 0}
+        driver = {"enabled_before_start": ready, "watchdog_trips": len(trips), "refused": refused, "mode": final.get("mode")}
+        if not ready:
+            reasons.append("driver: not accepting commands when the trajectory started (call its enable service first)")
+        if trips:
+            reasons.append(f"driver: the watchdog fired {len(trips)} time(s) during the trajectory (commands stopped for watchdog_s)")
+        if refused:
+            reasons.append("driver: refused commands during the run: " + ", ".join(f"{k} {v}" for k, v in sorted(refused.items())))
+    run["late_commands"] = late_section
+    run["driver"] = driver
+
+    at_limit = [name for name, ph in inp.report_phases.items() if lag_at_limit(ph.get("lag_s"))]
+    run["lag_at_search_limit"] = bool(at_limit)
+    if at_limit:
+        reasons.append("lag estimate at its search limit in " + ", ".join(at_limit) + ": output and reference do not match in time")
+    run["valid"] = not reasons
+    return run

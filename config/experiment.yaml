@@ -9,7 +9,7 @@ trajectory_publisher:
     frame_id: base_link
     autostart: true         # the experiment runner sets false and calls ~/start
     wait_for_subscribers: 2 # ik_solver and rmse_evaluator
-    start_delay_s: 0.5
+    start_delay_s: 2.0       # after the subscribers matched: start-up and discovery of five processes settle first
     # Publish each reference sample 0.25 s before its stamp: with the driver's command_delay_s
     # below, a command may be up to 0.28 s late in transport (a busy 2-core machine stalls single
     # processes for 100-300 ms) without changing the motion. The stamps, and so every figure and

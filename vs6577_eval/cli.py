@@ -77,7 +77,7 @@ def _experiment(args: argparse.Namespace) -> int:
         return 2
     settings = experiment.Settings(out_dir=out, profile=args.profile, step=args.step, overrides=overrides, settle_s=args.settle, emulator_baud=args.emulator)
     try:
-        rep = experiment.run(settings)
+        rep = experiment.run(settings, plots_too=not args.no_plots)
     except experiment.KilledError as exc:
         print(f"vs6577 experiment: {exc}", file=sys.stderr)
         return 130
@@ -179,6 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override a node parameter (repeatable)")
     sp.add_argument("--settle", type=float, default=1.0, help="seconds to keep recording after the trajectory ends (default 1)")
     sp.add_argument("--emulator", type=int, default=0, metavar="BAUD", help="drive the controller emulator over a pty at BAUD (driver mode serial)")
+    sp.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     sp.set_defaults(func=_experiment)
 
     sp = sub.add_parser("offline", help="the same experiment without ROS (numpy pipeline), printing the RMSE table")

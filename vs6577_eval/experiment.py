@@ -287,7 +287,7 @@ class Experiment:
             cpu0, t0 = self._cpu(), time.time()
             seen = 0
             while "done" not in phases and not self.interrupted:
-                executor.spin_once(timeout_sec=0.2)
+                executor.spin_once(timeout_sec=0.05)  # short: a signal is handled only between waits
                 self.check_alive()
                 while seen < len(phases):
                     self.say(f"  phase: {phases[seen]}")
@@ -384,12 +384,10 @@ def run(s: Settings, plots_too: bool = True) -> dict[str, Any]:
     exp = Experiment(s)
     rep = exp.run()
     rep["runner"] = {"cpu_s": exp.cpu_s, "wall_s": exp.wall_s}
-    if not plots_too:
-        return rep
     exp.say("")
     exp.say(report.table(rep))
-    names = "none (no motion recorded)"
-    if any(ph["n"] for ph in rep["phases"].values()):
+    names = "none (no motion recorded)" if plots_too else "not drawn (--no-plots)"
+    if plots_too and any(ph["n"] for ph in rep["phases"].values()):
         paths = plots.make_all(load(exp.bag), rep, exp.out)
         names = ", ".join(p.name for p in paths)
     exp.say(f"\nbag: {exp.bag}\nreport: {exp.out / 'report.json'}, {exp.out / 'report.md'}\nplots: {names}")

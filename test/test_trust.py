@@ -169,7 +169,7 @@ def test_a_half_second_stall_of_any_node_makes_the_run_invalid(cli, node):
     why = " ".join(run["reasons"])
     assert "later than the" in why or "delivered up to" in why or "lost" in why, run["reasons"]
     # the figures that say so: a command or a stream at least ~0.2 s behind its stamp
-    worst = max([run["late_commands"]["max_ms"]] + list(run["delivery_max_ms"].values()))
+    worst = max([run["late_commands"]["max_ms"], *run["delivery_max_ms"].values()])
     assert worst > 200.0, run
     assert analyze.analyse(analyze.load(c.out / "bag"))["run"]["valid"] is False
     wait_empty(c.pgid, 5.0)
@@ -247,7 +247,7 @@ def test_the_launch_files_defaults_give_a_valid_run(ros, tmp_path):
 
     from vs6577_kinematics.rosutil import LATCHED_QOS
 
-    env, procs, probe = ros
+    _, procs, probe = ros
     tree = ast.parse((REPO / "launch" / "experiment.launch.py").read_text())
     defaults = {}
     for call in ast.walk(tree):

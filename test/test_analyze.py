@@ -188,10 +188,14 @@ def test_recovery_after_sigkill_of_the_evaluator(ros, tmp_path):
     probe.spin_for(1.0)
     assert procs.stop("rmse_evaluator", signal.SIGKILL) == -signal.SIGKILL
     assert not (bag / "metadata.yaml").exists()  # killed: no metadata, no index
+    killed = analyze.analyse(analyze.load(bag), lag=False)  # analysable as it is, too
+    assert killed["run"]["interrupted"] and not killed["run"]["valid"]
+    assert 0 < killed["phases"]["circle"]["n"] <= sent
     dest, counts, sc = analyze.recover(bag)
     assert not sc.complete
     assert 0 < counts["/reference_pose"] <= sent and counts["/reference_pose"] > sent / 3
     data = analyze.load(dest)
     rep = analyze.analyse(data, lag=False)
     assert rep["phases"]["circle"]["rmse_m"]["x"] == pytest.approx(0.001, abs=1e-9)
+    assert rep["phases"]["circle"]["n"] == killed["phases"]["circle"]["n"]
     assert len(cdr.pack_string("x")) == 10  # (the packer the test bags use)

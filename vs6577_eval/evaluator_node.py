@@ -174,6 +174,9 @@ class Evaluator(Node):
         pending = self.pending
         if not pending or not self.ref_t:
             return
+        if not self.cfg["publish_error"]:  # switched off at run time: nothing more goes out
+            pending.clear()
+            return
         last = self.ref_t[-1]
         while pending and pending[0][0] <= last:
             t, v = pending.popleft()

@@ -213,6 +213,8 @@ class Experiment:
             self.procs[name] = self._spawn(cmd, env, stdout=log, stderr=subprocess.STDOUT)
 
     def check_alive(self) -> None:
+        if self.interrupted:  # stopping anyway; a node killed by a second signal is no surprise
+            return
         for name, p in self.procs.items():
             if p.poll() is not None:
                 tail = (self.out / "logs" / f"{name}.log").read_text()[-2000:]

@@ -31,8 +31,8 @@ def write_bag(
 ) -> Path:
     """Write reference_pose / fk_pose (7 values each) and, if given, joint_command / joint_states.
 
-    Receive times are stamp + receive_delay_ns; with shuffle_seed the messages are
-    written in a shuffled order (receive times then not sorted by stamp). With ``healthy``
+    Receive times are stamp + receive_delay_ns; messages are written in receipt order, or
+    with shuffle_seed in a shuffled order (receive times then not sorted by stamp). With ``healthy``
     the bag also has what an undisturbed run records for its health: the phases up to
     "done" and a driver_status that was ready before the start and saw every command
     receive_delay_ns after its stamp, 30 ms inside its buffer.
@@ -78,6 +78,8 @@ def write_bag(
     if shuffle_seed is not None:
         order = np.random.default_rng(shuffle_seed).permutation(len(items))
         items = [items[i] for i in order]
+    else:  # as a recorder writes them: in receipt order, so a cut file loses the end of the run
+        items.sort(key=lambda item: item[1])
     for topic, t, raw in items:
         rec.write(topic, t, raw)
     rec.set_custom("vs6577_windows", info)

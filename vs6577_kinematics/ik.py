@@ -226,6 +226,27 @@ def _copies(value: float, lo: float, hi: float, tol: float = 1e-12) -> list[floa
     return [min(max(value + k * TWO_PI, lo), hi) for k in range(k_lo, k_hi + 1)]
 
 
+def _wrist_splits_at_limits(b: Sequence[float], model: RobotModel) -> list[tuple[float, ...]]:
+    """Near q5 = 0, the same pose with q4 moved onto a J4 limit it just misses, q6 moved back.
+
+    There only q4 + q6 is well conditioned: q4 comes out with an error ~eps / |sin q5|, so a
+    configuration at a J4 limit lands just outside it and would be lost. Moving q4 by d and
+    q6 by -d moves the pose by only ~|sin q5| * d.
+    """
+    s5 = abs(math.sin(b[4]))
+    if s5 > 1e-6:
+        return []
+    tol = min(1e-13 / max(s5, 1e-300), 1e-3)
+    lo, hi = model.lower[3], model.upper[3]
+    out = []
+    for k in (-1, 0, 1):
+        v = b[3] + k * TWO_PI
+        d = hi - v if hi < v <= hi + tol else (lo - v if lo - tol <= v < lo else 0.0)
+        if d:
+            out.append((b[0], b[1], b[2], v + d, b[4], b[5] - d))
+    return out
+
+
 def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
     """Every solution within limits for one 4x4 pose, as a (k, 6) array (rad).
 
@@ -238,12 +259,13 @@ def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
     for b in branches(T, model):
         if b is None:
             continue
-        per_joint = [_copies(b[j], model.lower[j], model.upper[j]) for j in range(6)]
-        if any(not c for c in per_joint):
-            continue
-        for combo in itertools.product(*per_joint):
-            if not any(max(abs(x - y) for x, y in zip(combo, s)) < 1e-9 for s in sols):
-                sols.append(combo)
+        for cand in (b, *_wrist_splits_at_limits(b, model)):
+            per_joint = [_copies(cand[j], model.lower[j], model.upper[j]) for j in range(6)]
+            if any(not c for c in per_joint):
+                continue
+            for combo in itertools.product(*per_joint):
+                if not any(max(abs(x - y) for x, y in zip(combo, s)) < 1e-9 for s in sols):
+                    sols.append(combo)
     return np.array(sols, dtype=float).reshape(-1, 6)
 
 

@@ -1,0 +1,137 @@
+"""Bags that cannot lie: damaged chunks, indexes and metadata, truncated and recovered bags."""
+
+from __future__ import annotations
+
+import shutil
+import struct
+import subprocess
+import sys
+import zlib
+
+import pytest
+
+from vs6577_eval import analyze, synth
+
+REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory):
+    return synth.paper_bag(tmp_path_factory.mktemp("integrity") / "bag", profile="short")
+
+
+def records(data: bytes):
+    """(opcode, start, body start, end) of each top-level MCAP record."""
+    pos = 8
+    while pos + 9 <= len(data):
+        op = data[pos]
+        (n,) = struct.unpack_from("<Q", data, pos + 1)
+        yield op, pos, pos + 9, pos + 9 + n
+        pos += 9 + n
+
+
+def mcap_of(path):
+    return next(path.glob("*.mcap"))
+
+
+def copy(bag, tmp_path, name="copy"):
+    dest = tmp_path / name
+    shutil.copytree(bag, dest)
+    return dest
+
+
+def cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "vs6577_eval.cli", *args], cwd=REPO, capture_output=True, text=True, timeout=120)
+
+
+def test_chunks_carry_a_crc_that_matches(bag):
+    data = mcap_of(bag).read_bytes()
+    chunks = [(b, e) for op, _, b, e in records(data) if op == 0x06]
+    assert len(chunks) > 5
+    for b, _ in chunks:
+        (usize,) = struct.unpack_from("<Q", data, b + 16)
+        (crc,) = struct.unpack_from("<I", data, b + 24)
+        (clen,) = struct.unpack_from("<I", data, b + 28)
+        off = b + 32 + clen
+        (rlen,) = struct.unpack_from("<Q", data, off)
+        assert rlen == usize and crc == zlib.crc32(data[off + 8 : off + 8 + rlen]) and crc != 0
+
+
+def test_a_flipped_bit_in_message_data_is_caught_never_silently_used(bag, tmp_path):
+    good = analyze.analyse(analyze.load(bag), lag=False)
+    assert good["run"]["valid"], good["run"]["reasons"]
+    bad = copy(bag, tmp_path)
+    f = mcap_of(bad)
+    data = bytearray(f.read_bytes())
+    chunks = [(p, b, e) for op, p, b, e in records(bytes(data)) if op == 0x06]
+    pos, b, e = chunks[3]
+    data[(b + e) // 2] ^= 0x10  # one bit, in the middle of a chunk's messages
+    f.write_bytes(bytes(data))
+    rep = analyze.analyse(analyze.load(bad), lag=False)
+    run = rep["run"]
+    assert not run["valid"]
+    assert any(r.startswith(f"bag: chunk at byte {pos} skipped (CRC mismatch") for r in run["reasons"]), run["reasons"]
+    assert sum(t["lost"] for t in run["topics"].values()) > 0
+    # the figures come from the intact chunks only: none is off by the damage
+    assert rep["phases"]["circle"]["max_abs_m"]["3d"] <= good["phases"]["circle"]["max_abs_m"]["3d"] + 1e-12
+    proc = cli("analyze", str(bad), "--no-plots", "--no-lag", "--quiet", "--out", str(tmp_path / "out"))
+    assert proc.returncode == 0, proc.stderr
+    assert f"chunk at byte {pos} skipped" in proc.stderr and "messages lost" in proc.stderr
+    assert "INVALID RUN" in proc.stdout
+
+
+def test_a_damaged_message_index_is_read_around(bag, tmp_path):
+    good = analyze.analyse(analyze.load(bag), lag=False)
+    bad = copy(bag, tmp_path)
+    f = mcap_of(bad)
+    data = bytearray(f.read_bytes())
+    idx = [(b, e) for op, _, b, e in records(bytes(data)) if op == 0x07]
+    b, e = idx[5]
+    data[b + 6 + 8 + 5] ^= 0x40  # the offset of the first message of that index
+    data[b + 6 + 16 * 3 + 2] ^= 0x01  # and a log time
+    f.write_bytes(bytes(data))
+    rep = analyze.analyse(analyze.load(bad), lag=False)
+    assert rep["phases"] == good["phases"]  # every message found by walking the chunk
+    assert rep["run"]["valid"]
+    proc = cli("analyze", str(bad), "--no-plots", "--no-lag", "--quiet", "--out", str(tmp_path / "out"))
+    assert proc.returncode == 0 and "message index does not match" in proc.stderr, proc.stderr
+    # an index whose length field is off
+    data[b + 2] ^= 0x08
+    f.write_bytes(bytes(data))
+    assert analyze.analyse(analyze.load(bad), lag=False)["phases"] == good["phases"]
+
+
+@pytest.mark.parametrize(
+    ("meta", "fragment"),
+    [
+        ("rosbag2_bagfile_information: [unclosed", "not valid YAML"),
+        ("just a string\n", "not a rosbag2 metadata file"),
+        ("rosbag2_bagfile_information:\n  storage_identifier: rosbag_v1\n", "storage_identifier 'rosbag_v1'"),
+        ("rosbag2_bagfile_information:\n  storage_identifier: mcap\n  relative_file_paths: [gone.mcap]\n", "gone.mcap"),
+    ],
+)
+def test_bad_metadata_is_one_clear_line(bag, tmp_path, meta, fragment):
+    bad = copy(bag, tmp_path)
+    (bad / "metadata.yaml").write_text(meta)
+    proc = cli("analyze", str(bad), "--no-plots", "--quiet")
+    assert proc.returncode == 2
+    assert fragment in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+
+
+def test_truncated_and_recovered_bags_are_analysed_with_what_they_hold(bag, tmp_path):
+    cut = copy(bag, tmp_path)
+    (cut / "metadata.yaml").unlink()
+    f = mcap_of(cut)
+    data = f.read_bytes()
+    f.write_bytes(data[: int(len(data) * 0.6)])  # power lost 60 % into the file
+    rep = analyze.analyse(analyze.load(cut), lag=False)
+    n = {p: rep["phases"][p]["n"] for p in ("transition", "circle", "return")}
+    assert n["transition"] > 0 and n["circle"] > 0 and n["return"] == 0
+    assert rep["phases"]["return"]["rmse_m"]["3d"] is None
+    assert not rep["run"]["valid"] and rep["run"]["topics"]["reference_pose"]["lost"] > 0
+    dest, counts, sc = analyze.recover(cut)
+    again = analyze.analyse(analyze.load(dest), lag=False)
+    assert {p: again["phases"][p]["n"] for p in n} == n
+    proc = cli("recover", str(cut), "--out", str(tmp_path / "again"))
+    assert proc.returncode == 0 and "file cut at byte" in proc.stdout and "None" not in proc.stdout, proc.stdout

@@ -1,0 +1,257 @@
+"""Nothing that can jam: parameters at run time, future-stamped commands, lossy serial links, bad servo files."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, Vector3Stamped
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+import vs6577_kinematics as kin
+from vs6577_driver.bcap_arm import link_rate_hz
+from vs6577_kinematics.rosutil import STATUS_QOS, STREAM_QOS
+
+HOME = list(kin.VS6577.home)
+NAMES = [f"joint_{i}" for i in range(1, 7)]
+NODES = {
+    "trajectory_publisher": "vs6577_kinematics.nodes.trajectory_publisher",
+    "ik_solver": "vs6577_kinematics.nodes.ik_solver",
+    "driver": "vs6577_driver.node",
+    "fk_publisher": "vs6577_kinematics.nodes.fk_publisher",
+    "rmse_evaluator": "vs6577_eval.evaluator_node",
+}
+
+
+def _value(v: object) -> ParameterValue:
+    if isinstance(v, bool):
+        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=v)
+    if isinstance(v, int):
+        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=v)
+    if isinstance(v, float):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
+    if isinstance(v, list):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[float(x) for x in v])
+    return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=str(v))
+
+
+def set_param(probe, node: str, name: str, value: object):
+    req = SetParameters.Request(parameters=[Parameter(name=name, value=_value(value))])
+    return probe.call(SetParameters, f"/{node}/set_parameters", req).results[0]
+
+
+def _cmd(q, stamp_ns: int = 0) -> JointState:
+    m = JointState()
+    m.name = list(NAMES)
+    m.position = [float(v) for v in q]
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    return m
+
+
+def _pose(stamp_ns: int, T: np.ndarray, frame: str = "base_link", scale: float = 1.0) -> PoseStamped:
+    m = PoseStamped()
+    m.header.frame_id = frame
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in T[:3, 3])
+    q = kin.matrix_to_quaternion(T) * scale
+    m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = (float(v) for v in q)
+    return m
+
+
+def test_every_parameter_is_settable_or_refused_as_read_only(ros, tmp_path):
+    """set_parameters never answers "successful" for a value the node would not use."""
+    _, procs, probe = ros
+    procs.start("rmse_evaluator", NODES["rmse_evaluator"], report_dir=str(tmp_path), record=False)
+    for name in ("trajectory_publisher", "ik_solver", "driver", "fk_publisher"):
+        procs.start(name, NODES[name], **({"autostart": False} if name == "trajectory_publisher" else {}))
+    import importlib
+
+    for node, module in NODES.items():
+        for p in importlib.import_module(module).PARAMS:
+            res = set_param(probe, node, p.name, p.default)
+            if p.dynamic:
+                assert res.successful, (node, p.name, res.reason)
+            else:
+                assert not res.successful and "read-only" in res.reason, (node, p.name, res.reason)
+    assert all(procs.alive(n) for n in NODES)
+
+
+def test_runtime_parameters_take_effect(ros, tmp_path):
+    _, procs, probe = ros
+    p1 = kin.pose_matrix((0.35, 0.0, 0.60), rpy=(0.0, math.pi, 0.0))
+    seed = kin.solve_nearest(p1, HOME).tolist()
+    procs.start("ik_solver", NODES["ik_solver"], seed_joints=seed)
+    procs.start("fk_publisher", NODES["fk_publisher"])
+    procs.start("rmse_evaluator", NODES["rmse_evaluator"], report_dir=str(tmp_path), record=False)
+    procs.start("driver", NODES["driver"], start_enabled=True, rate_hz=100.0)
+    ref = probe.node.create_publisher(PoseStamped, "reference_pose", STREAM_QOS)
+    fk_in = probe.node.create_publisher(PoseStamped, "fk_pose", STREAM_QOS)
+    js_pub = probe.node.create_publisher(JointState, "joint_states", STREAM_QOS)
+    cmds = probe.collect(JointState, "joint_command")
+    fks = probe.collect(PoseStamped, "fk_pose")
+    errs = probe.collect(Vector3Stamped, "tracking_error")
+    status = probe.collect(String, "driver_status", STATUS_QOS)
+    probe.spin_until(lambda: ref.get_subscription_count() >= 2 and js_pub.get_subscription_count() >= 1, 30, "the nodes")
+    probe.spin_for(0.5)
+    t = time.time_ns()
+
+    def send(pose: PoseStamped, wait: float = 0.4) -> None:
+        ref.publish(pose)
+        probe.spin_for(wait)
+
+    # ik frame_id: a pose in another frame is refused until frame_id names it
+    send(_pose(t, p1, frame="tool_plate"))
+    assert len(cmds) == 0
+    assert set_param(probe, "ik_solver", "frame_id", "tool_plate").successful
+    send(_pose(t + 1, p1, frame="tool_plate"))
+    assert len(cmds) == 1
+    # ik max_step_rad: a pose 0.3 rad of J1 away is refused with 0.1, taken with 0
+    far = kin.forward(np.array(seed) + np.array([0.3, 0, 0, 0, 0, 0]))
+    assert set_param(probe, "ik_solver", "max_step_rad", 0.1).successful
+    send(_pose(t + 2, far, frame="tool_plate"))
+    assert len(cmds) == 1
+    assert set_param(probe, "ik_solver", "max_step_rad", 0.0).successful
+    send(_pose(t + 3, far, frame="tool_plate"))
+    assert len(cmds) == 2
+    # ik quaternion_tolerance: |q| = 1.01 refused at 1e-3, taken at 0.05
+    send(_pose(t + 4, far, frame="tool_plate", scale=1.01))
+    assert len(cmds) == 2
+    assert set_param(probe, "ik_solver", "quaternion_tolerance", 0.05).successful
+    send(_pose(t + 5, far, frame="tool_plate", scale=1.01))
+    assert len(cmds) == 3
+    # fk frame_id: the published poses carry the new frame
+    js = JointState(name=NAMES, position=HOME)
+    js_pub.publish(js)
+    probe.spin_until(lambda: fks and fks[-1].header.frame_id == "base_link", 10, "an fk_pose")
+    assert set_param(probe, "fk_publisher", "frame_id", "world").successful
+    js_pub.publish(js)
+    probe.spin_until(lambda: fks[-1].header.frame_id == "world", 10, "an fk_pose in world")
+    # evaluator publish_error: tracking_error stops when it is set false
+    def pair(k: int) -> None:
+        s = t + 10_000_000 * (10 + k)
+        ref.publish(_pose(s, p1))
+        fk_in.publish(_pose(s, p1))
+
+    for k in range(5):
+        pair(k)
+    probe.spin_until(lambda: len(errs) >= 3, 10, "tracking_error")
+    assert set_param(probe, "rmse_evaluator", "publish_error", False).successful
+    probe.spin_for(0.3)
+    n = len(errs)
+    for k in range(5, 15):
+        pair(k)
+    probe.spin_for(0.5)
+    assert len(errs) == n
+    # driver watchdog_s: with 5 s no trip after 1 s without commands; with 0.2 s it trips
+    drive = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
+    probe.spin_until(lambda: drive.get_subscription_count() >= 1, 10, "the driver")
+    def trips() -> int:
+        return len(json.loads(status[-1].data)["watchdog_trips_ns"]) if status else -1
+
+    probe.spin_for(1.0)  # the commands the IK sent above have tripped it already: count from here
+    n0 = trips()
+    assert set_param(probe, "driver", "watchdog_s", 5.0).successful
+    drive.publish(_cmd(HOME))
+    probe.spin_for(1.2)
+    assert trips() == n0
+    assert set_param(probe, "driver", "watchdog_s", 0.2).successful
+    probe.spin_until(lambda: trips() == n0 + 1, 5, "a watchdog trip")
+
+
+def _j1(states: list) -> float:
+    return states[-1].position[0]
+
+
+@pytest.mark.parametrize("horizon", [1.0, 10.0])
+def test_a_command_stamped_in_the_future_never_blocks_later_ones(ros, horizon):
+    _, procs, probe = ros
+    procs.start("driver", NODES["driver"], start_enabled=True, rate_hz=200.0, command_delay_s=0.03, command_horizon_s=horizon)
+    pub = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
+    states = probe.collect(JointState, "joint_states")
+    status = probe.collect(String, "driver_status", STATUS_QOS)
+    probe.spin_until(lambda: pub.get_subscription_count() and len(states) > 5, 20, "the driver")
+    probe.spin_for(0.3)
+    future = HOME.copy()
+    future[0] = -0.4
+    pub.publish(_cmd(future, time.time_ns() + 5_000_000_000))  # 5 s ahead: a wrong clock
+    good = HOME.copy()
+    good[0] = 0.3
+    end = time.time() + 2.0
+    while time.time() < end:
+        pub.publish(_cmd(good, time.time_ns()))
+        probe.spin_for(0.02)
+    assert abs(_j1(states) - 0.3) < 0.01, _j1(states)  # the good commands were followed
+    last = json.loads(status[-1].data)
+    if horizon < 5.0:
+        assert last["refused"].get("future") == 1
+    else:  # inside the horizon it is taken, and applied at its time: after the good ones
+        assert "future" not in last["refused"]
+        probe.spin_until(lambda: _j1(states) < -0.39, 10, "the future command, at its time")
+
+
+def _stream_serial(ros, drop_every: int, seconds: float = 5.0) -> tuple[float, float, list]:
+    """joint_states/s and the longest gap (s) of the serial driver, defaults, against the emulator at 115200."""
+    _, procs, probe = ros
+    emu = subprocess.Popen(
+        [sys.executable, "-m", "vs6577_eval.cli", "emulator", "--pty", "--baud", "115200", "--drop-every", str(drop_every)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    name = f"driver_{drop_every}"
+    try:
+        assert emu.stdout is not None
+        port = emu.stdout.readline().strip()
+        assert port.startswith("/dev/"), port
+        procs.start(name, NODES["driver"], mode="serial", port=port, baud=115200, start_enabled=True)
+        pub = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
+        states = probe.collect(JointState, "joint_states")
+        diags = probe.collect(DiagnosticArray, "diagnostics", 50)
+        probe.spin_until(lambda: len(states) > 20 and pub.get_subscription_count() > 0, 30, "the serial driver")
+        t_start, n_start = time.time(), len(states)
+        target = HOME.copy()
+        while time.time() - t_start < seconds:
+            target[0] = 0.2 * math.sin(time.time() - t_start)
+            pub.publish(_cmd(target, time.time_ns()))
+            probe.spin_for(0.02)
+        rate = (len(states) - n_start) / (time.time() - t_start)
+        stamps = np.array([s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec for s in states[n_start:]])
+        procs.stop(name)
+        probe.node.destroy_publisher(pub)
+        return rate, float(np.diff(stamps).max()), [st for m in diags for st in m.status]
+    finally:
+        emu.terminate()
+        emu.wait(10)
+
+
+def test_serial_defaults_survive_one_in_fifty_lost_replies_at_115200(ros):
+    """A lost reply costs one reply time-out (2 round trips + 20 ms: 59 ms), far inside the 0.25 s underrun."""
+    clean, _, _ = _stream_serial(ros, 0)
+    rate, gap, status = _stream_serial(ros, 50)
+    assert rate >= 0.9 * clean, (rate, clean)  # the stream keeps >= 90 % of what this link carries
+    assert rate >= 0.8 * link_rate_hz(115200), rate
+    assert gap < 0.25, gap  # never near the controller's buffer underrun: the session held
+    errors = [st.message for st in status if ord(st.level) >= 2]
+    assert not errors, errors
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [("natural_hz: [6", "not valid YAML"), ("- 1\n- 2\n", "must hold a mapping"), ("natrual_hz: 6\n", "unknown servo parameter"),
+     ("natural_hz: fast\n", "natural_hz")],
+)
+def test_a_malformed_servo_config_exits_2_with_a_message(ros, tmp_path, text, fragment):
+    _, procs, _ = ros
+    f = tmp_path / "servo.yaml"
+    f.write_text(text)
+    p = procs.start("driver", NODES["driver"], servo_config=str(f))
+    assert p.wait(30) == 2
+    log = procs.log("driver")
+    assert fragment in log and str(f) in log and "Traceback" not in log, log

@@ -85,8 +85,8 @@ def test_a_damaged_message_index_is_read_around(bag, tmp_path):
     bad = copy(bag, tmp_path)
     f = mcap_of(bad)
     data = bytearray(f.read_bytes())
-    idx = [(b, e) for op, _, b, e in records(bytes(data)) if op == 0x07]
-    b, e = idx[5]
+    idx = [b for op, _, b, _ in records(bytes(data)) if op == 0x07]
+    b = idx[5]
     data[b + 6 + 8 + 5] ^= 0x40  # the offset of the first message of that index
     data[b + 6 + 16 * 3 + 2] ^= 0x01  # and a log time
     f.write_bytes(bytes(data))
@@ -130,7 +130,7 @@ def test_truncated_and_recovered_bags_are_analysed_with_what_they_hold(bag, tmp_
     assert n["transition"] > 0 and n["circle"] > 0 and n["return"] == 0
     assert rep["phases"]["return"]["rmse_m"]["3d"] is None
     assert not rep["run"]["valid"] and rep["run"]["topics"]["reference_pose"]["lost"] > 0
-    dest, counts, sc = analyze.recover(cut)
+    dest, _, _ = analyze.recover(cut)
     again = analyze.analyse(analyze.load(dest), lag=False)
     assert {p: again["phases"][p]["n"] for p in n} == n
     proc = cli("recover", str(cut), "--out", str(tmp_path / "again"))

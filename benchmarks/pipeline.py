@@ -85,7 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     trans = 5.0
     circle = max(1.0, args.seconds - 2 * trans)
-    tp = {"transition_s": trans, "circle_s": circle, "return_s": trans, "rate_hz": args.rate}
+    # lead_s 0: each sample goes out at its stamp, so receipt - stamp is the transport latency
+    tp = {"transition_s": trans, "circle_s": circle, "return_s": trans, "rate_hz": args.rate, "lead_s": 0.0}
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vs6577_bench_")) / "run"
     rep = experiment.run(
         experiment.Settings(out_dir=out, profile="short", overrides={"trajectory_publisher": tp, "driver": {"rate_hz": args.rate}}, env=env, quiet=True),
@@ -106,6 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     for node, cpu in sorted(rep["runner"]["cpu_s"].items()):
         emit(f"pipeline_cpu_{node}", 100.0 * cpu / wall, "% of one core", **tag)
     emit("pipeline_circle_rmse_3d", 1e3 * rep["phases"]["circle"]["rmse_m"]["3d"], "mm", **tag)
+    run = rep["run"]
+    emit("pipeline_run_valid", int(run["valid"]), "bool", reasons=run["reasons"], **tag)
     return 0
 
 

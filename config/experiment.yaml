@@ -10,11 +10,12 @@ trajectory_publisher:
     autostart: true         # the experiment runner sets false and calls ~/start
     wait_for_subscribers: 2 # ik_solver and rmse_evaluator
     start_delay_s: 2.0       # after the subscribers matched: start-up and discovery of five processes settle first
-    # Publish each reference sample 0.25 s before its stamp: with the driver's command_delay_s
-    # below, a command may be up to 0.28 s late in transport (a busy 2-core machine stalls single
-    # processes for 100-300 ms) without changing the motion. The stamps, and so every figure and
-    # the measured lag, are those of the schedule: the lead costs nothing in tracking.
-    lead_s: 0.25
+    # Publish each reference sample 0.5 s before its stamp: with the driver's command_delay_s
+    # below, a command may be up to 0.53 s late in transport (five processes at 1024 Hz keep a
+    # 2-core machine ~90 % busy, and single processes fall 100-400 ms behind) without changing
+    # the motion. The stamps, and so every figure and the measured lag, are those of the
+    # schedule: the lead costs nothing in tracking.
+    lead_s: 0.5
 
 ik_solver:
   ros__parameters:

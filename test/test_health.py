@@ -38,6 +38,7 @@ def make(delay_s: float = 0.03, lead_ns: int = 200_000_000) -> dict:
         "status": [status, final], "phases": ["transition", "circle", "return", "done"],
         "report_phases": {p: {"n": int(((js >= a) & (js < b)).sum()), "lag_s": 0.08} for p, (a, b) in WINDOWS.items()},
         "problems": [],
+        "lead_ns": lead_ns,
     }
 
 
@@ -49,7 +50,7 @@ def assess(r: dict) -> dict:
             joint_states=health.Stream.of(r["js"], r["js_rx"]),
             fk_pose=health.Stream.of(r["fk"], r["fk_rx"]),
             reference_track=Track.of(make()["ref"], r["pos"]),
-            trajectory={"t0_ns": T0, "rate_hz": RATE, "samples": N, "windows_ns": WINDOWS},
+            trajectory={"t0_ns": T0, "rate_hz": RATE, "samples": N, "windows_ns": WINDOWS, "lead_s": r["lead_ns"] / 1e9},
             phases=r["phases"],
             driver=r["status"],
             report_phases=r["report_phases"],
@@ -137,6 +138,12 @@ def test_a_stalled_stream_is_caught_even_when_nothing_is_lost():
     assert not run["valid"] and run["topics"]["fk_pose"]["lost"] == 0
     assert run["delivery_max_ms"]["fk_pose"] == pytest.approx(500.0, abs=2.0)
     assert any("fk_pose: delivered up to" in reason for reason in run["reasons"])
+    # a 0.5 s stall of the trajectory publisher: its samples go out late, but still ahead of their stamps
+    r = make()
+    m = (r["ref"] > T0 + 1_500_000_000) & (r["ref"] < T0 + 2_000_000_000)
+    r["ref_rx"] = np.where(m, T0 + 1_800_000_000, r["ref_rx"])
+    run = assess(r)
+    assert not run["valid"] and run["delivery_max_ms"]["reference_pose"] == pytest.approx(500.0, abs=2.0)
 
 
 def test_phase_coverage_below_99_percent():

@@ -24,6 +24,8 @@ def test_every_parameter_is_documented_with_its_range():
             row = next((line for line in section.splitlines() if line.startswith(f"| `{p.name}` |")), None)
             assert row is not None, f"{node}.{p.name} missing from the README"
             assert p.allowed() in row, f"{node}.{p.name}: README does not say the allowed values {p.allowed()!r}"
+            when = "settable" if p.dynamic else "read-only"
+            assert f"| {when} |" in row, f"{node}.{p.name}: README must say it is {when} at run time"
 
 
 def test_ci_runs_the_readme_test_command():

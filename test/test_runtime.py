@@ -92,7 +92,6 @@ def test_runtime_parameters_take_effect(ros, tmp_path):
     procs.start("ik_solver", NODES["ik_solver"], seed_joints=seed)
     procs.start("fk_publisher", NODES["fk_publisher"])
     procs.start("rmse_evaluator", NODES["rmse_evaluator"], report_dir=str(tmp_path), record=False)
-    procs.start("driver", NODES["driver"], start_enabled=True, rate_hz=100.0)
     ref = probe.node.create_publisher(PoseStamped, "reference_pose", STREAM_QOS)
     fk_in = probe.node.create_publisher(PoseStamped, "fk_pose", STREAM_QOS)
     js_pub = probe.node.create_publisher(JointState, "joint_states", STREAM_QOS)
@@ -152,12 +151,14 @@ def test_runtime_parameters_take_effect(ros, tmp_path):
     probe.spin_for(0.5)
     assert len(errs) == n
     # driver watchdog_s: with 5 s no trip after 1 s without commands; with 0.2 s it trips
+    # (started only now: its joint_states would give the evaluator a second fk_pose stream)
+    procs.start("driver", NODES["driver"], start_enabled=True, rate_hz=100.0)
     drive = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
     probe.spin_until(lambda: drive.get_subscription_count() >= 1, 10, "the driver")
     def trips() -> int:
         return len(json.loads(status[-1].data)["watchdog_trips_ns"]) if status else -1
 
-    probe.spin_for(1.0)  # the commands the IK sent above have tripped it already: count from here
+    probe.spin_until(lambda: trips() >= 0, 10, "driver_status")
     n0 = trips()
     assert set_param(probe, "driver", "watchdog_s", 5.0).successful
     drive.publish(_cmd(HOME))

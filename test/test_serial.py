@@ -92,6 +92,14 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
             ctrl._fault(ERR_SPEED_LIMIT)
         drive(1.5, 0.2)
         assert abs(states[-1].position[0] - 0.2) < 1e-3  # ClearError on reconnect, resumed
+        # 2b) a well-framed reply with the wrong content (how a worker bug would show): reported
+        # as an ERROR, the session restarts, the stream resumes; the worker never dies
+        faults.malformed_every = 25
+        drive(1.0, 0.3)
+        faults.malformed_every = 0
+        probe.spin_until(lambda: any("b-CAP worker error" in st.message for st in _diag(diags)), 5, "the worker error on diagnostics")
+        drive(1.5, 0.25)
+        assert abs(states[-1].position[0] - 0.25) < 1e-3
         assert _no_jump(states) <= 1.0 + 1e-6  # never faster than the joint limits, all along
         assert procs.alive("driver")
         # 3) e-stop: Robot_Halt on the controller, and nothing moves until enable

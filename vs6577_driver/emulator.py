@@ -52,6 +52,7 @@ class Faults:
     close_after: int = 0  # close the link after this many requests (0: never)
     executing_first: bool = False  # answer S_EXECUTING (0x900) before every real reply
     garbage_every: int = 0  # put line noise (including a stray SOH) before the n-th, 2n-th ... reply
+    malformed_every: int = 0  # answer the n-th, 2n-th ... request S_OK but with a string for its values
 
 
 class Controller:
@@ -273,6 +274,8 @@ class Server:
                     close()
                     return
                 code, ret = self.c.handle(pkt)
+                if self.faults.malformed_every and (self.requests % self.faults.malformed_every) == 0 and ret:
+                    ret = ["not what the client asked for"]  # well framed, wrong content
                 out = bytearray(Packet(serial=pkt.serial, code=code, args=ret, reserved=pkt.reserved).encode(self.crc))
                 n = self.requests
                 if self.faults.drop_every and n % self.faults.drop_every == 0:
@@ -374,9 +377,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--delay", type=float, default=0.0, help="extra reply delay (s)")
     ap.add_argument("--close-after", type=int, default=0)
     ap.add_argument("--garbage-every", type=int, default=0, help="line noise before every n-th reply")
+    ap.add_argument("--malformed-every", type=int, default=0, help="a well-framed reply with the wrong content for every n-th request")
     ap.add_argument("--underrun", type=float, default=0.25, help="slave-mode buffer underrun after this many seconds without slvMove")
     args = ap.parse_args(argv)
-    faults = Faults(args.drop_every, args.corrupt_every, args.delay, args.close_after, garbage_every=args.garbage_every)
+    faults = Faults(args.drop_every, args.corrupt_every, args.delay, args.close_after, garbage_every=args.garbage_every, malformed_every=args.malformed_every)
     ctrl = Controller(underrun_s=args.underrun)
     if args.pty:
         srv = Server(ctrl, crc=True, faults=faults, baud=args.baud)

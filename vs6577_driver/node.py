@@ -215,7 +215,8 @@ class Driver(Node):
         self.accepted += 1
         self._late_stamps.append(stamp)
         self._late_ns.append(now - stamp)
-        self.last_command_ns = now
+        # buffered commands are still to come: the stream has stopped only when the newest is due
+        self.last_command_ns = max(now, stamp + self.delay_ns) if self.delay_ns else now
         if self.watchdog_tripped:
             self.watchdog_tripped = False
             self.get_logger().info("commands resumed")

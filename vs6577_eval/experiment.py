@@ -82,7 +82,7 @@ def check_overrides(overrides: dict[str, dict[str, Any]]) -> dict[str, dict[str,
     return out
 
 
-def _die_with_parent(parent: int) -> None:
+def die_with_parent(parent: int) -> None:
     """In the child before exec: get SIGTERM when the runner dies, however it dies (Linux)."""
     try:
         libc = ctypes.CDLL(None, use_errno=True)
@@ -169,7 +169,7 @@ class Experiment:
 
     def _spawn(self, cmd: list[str], env: dict[str, str], **kw: Any) -> subprocess.Popen:
         parent = os.getpid()
-        p = subprocess.Popen(cmd, env=env, process_group=self.pgid, preexec_fn=lambda: _die_with_parent(parent), **kw)
+        p = subprocess.Popen(cmd, env=env, process_group=self.pgid, preexec_fn=lambda: die_with_parent(parent), **kw)
         if not self.pgid:
             self.pgid = p.pid
         return p

@@ -8,7 +8,9 @@ shaped the figures:
 - a reference sample, command, joint state or fk pose of the trajectory was lost;
 - commands reached the driver later than its buffer (``command_delay_s``; with 0, one servo
   cycle) by enough to move the arm off the path by more than LATE_ERROR_LIMIT_M (below);
-- a stream reached the evaluator more than STALL_LIMIT_S after its stamp (a stalled process);
+- a stream reached the evaluator more than STALL_LIMIT_S after it was published (its stamp,
+  or stamp - lead_s for the reference and the commands): a process stalled or the machine
+  was overloaded, even if nothing was lost;
 - a phase has fewer than MIN_PHASE_COVERAGE of the output samples its window should hold;
 - the driver was not accepting commands when the trajectory started, refused commands during
   it, or its watchdog fired during it;
@@ -36,7 +38,8 @@ import numpy as np
 from .metrics import PHASES, Track, lag_at_limit
 
 LATE_ERROR_LIMIT_M = 20e-6
-STALL_LIMIT_S = 0.25
+# A 0.5 s stop of any process delays what it publishes, or receives, by at least 0.5 s.
+STALL_LIMIT_S = 0.45
 MIN_PHASE_COVERAGE = 0.99
 # Irregular streams (serial mode stamps each joint state when it arrives): a gap counts as
 # lost cycles only beyond this many periods.
@@ -226,17 +229,19 @@ def assess(inp: RunInputs) -> dict[str, Any]:
     else:
         reasons.append("no driver_status recorded: whether the driver accepted the commands in time is unknown")
 
-    # delivery to the evaluator: a stalled process shows as a stream arriving long after its stamps
+    # delivery to the evaluator, after publication: a stalled process shows as a stream arriving late
     delivery: dict[str, float] = {}
-    for name, stream in (("reference_pose", inp.reference), ("joint_command", inp.command), ("joint_states", inp.joint_states), ("fk_pose", inp.fk_pose)):
+    lead_ns = round(float(tr.get("lead_s", 0.0)) * 1e9)
+    streams = (("reference_pose", inp.reference, lead_ns), ("joint_command", inp.command, lead_ns), ("joint_states", inp.joint_states, 0), ("fk_pose", inp.fk_pose, 0))
+    for name, stream, ahead in streams:
         if stream is None or stream.stamps.size == 0:
             continue
         m = (stream.stamps >= t0) & (stream.stamps <= t_end)
         if m.any():
-            worst = float(np.max(stream.received[m] - stream.stamps[m]))
+            worst = float(np.max(stream.received[m] - (stream.stamps[m] - ahead)))
             delivery[name] = _ms(worst)
             if worst > STALL_LIMIT_S * 1e9:
-                reasons.append(f"{name}: delivered up to {worst / 1e6:.0f} ms after its stamps (a process stalled; limit {STALL_LIMIT_S * 1e3:g} ms)")
+                reasons.append(f"{name}: delivered up to {worst / 1e6:.0f} ms after it was published (a process stalled; limit {STALL_LIMIT_S * 1e3:g} ms)")
     run["delivery_max_ms"] = delivery
 
     # each phase's share of the output samples its window should hold

@@ -142,6 +142,7 @@ class TrajectoryPublisher(Node):
                     {
                         "t0_ns": self.t0_ns,
                         "rate_hz": p.rate_hz,
+                        "lead_s": self.cfg["lead_s"],
                         "samples": len(self.traj),
                         "windows_ns": windows,
                         "profile": {"name": p.name, "step": p.step, "transition_s": p.transition_s, "circle_s": p.circle_s, "return_s": p.return_s},

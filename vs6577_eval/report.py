@@ -25,7 +25,7 @@ def run_banner(report: dict[str, Any]) -> str:
     if run["valid"]:
         return "run: valid (no lost samples, commands in time, driver ready, not interrupted)"
     bar = "!" * 78
-    lines = [bar, "INVALID RUN: the computer, not the arm, spoiled these figures. Do not use them:"]
+    lines = [bar, "INVALID RUN: the computer disturbed this run; these figures may not be the arm's. Why:"]
     lines += [f"  - {r}" for r in run["reasons"]]
     return "\n".join([*lines, bar])
 

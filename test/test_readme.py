@@ -7,13 +7,9 @@ import re
 
 from conftest import REPO
 
-NODES = {
-    "trajectory_publisher": "vs6577_kinematics.nodes.trajectory_publisher",
-    "ik_solver": "vs6577_kinematics.nodes.ik_solver",
-    "driver": "vs6577_driver.node",
-    "fk_publisher": "vs6577_kinematics.nodes.fk_publisher",
-    "rmse_evaluator": "vs6577_eval.evaluator_node",
-}
+from vs6577_eval import experiment
+
+NODES = dict(experiment.NODES)  # node name -> module
 
 
 def test_every_parameter_is_documented_with_its_range():

@@ -19,17 +19,12 @@ from std_msgs.msg import String
 
 import vs6577_kinematics as kin
 from vs6577_driver.bcap_arm import link_rate_hz
+from vs6577_eval import experiment
 from vs6577_kinematics.rosutil import STATUS_QOS, STREAM_QOS
 
 HOME = list(kin.VS6577.home)
 NAMES = [f"joint_{i}" for i in range(1, 7)]
-NODES = {
-    "trajectory_publisher": "vs6577_kinematics.nodes.trajectory_publisher",
-    "ik_solver": "vs6577_kinematics.nodes.ik_solver",
-    "driver": "vs6577_driver.node",
-    "fk_publisher": "vs6577_kinematics.nodes.fk_publisher",
-    "rmse_evaluator": "vs6577_eval.evaluator_node",
-}
+NODES = dict(experiment.NODES)  # node name -> module
 
 
 def _value(v: object) -> ParameterValue:

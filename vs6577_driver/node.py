@@ -174,8 +174,7 @@ class Driver(Node):
             self.cycle_hz = self.serial_link.rate_hz
             self.create_timer(0.05, self._serial_watchdog)
         self.create_timer(1.0, self.publish_status)
-        self._update_diag()
-        self.publish_status()
+        self._update_diag()  # publishes the first status too
         how = f"sim at {self.cfg['rate_hz']:g} Hz" if self.mode == "sim" else f"serial on {self.cfg['port']} at {self.cycle_hz:.1f} Hz"
         self.get_logger().info(f"mode {how}; {'enabled' if self.enabled else 'disabled: call the enable service'}")
 

@@ -26,6 +26,7 @@ import sys
 import threading
 from array import array
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import yaml
 from rclpy.node import Node
@@ -37,6 +38,9 @@ import vs6577_kinematics as kin
 from vs6577_driver.servo import ServoConfigError, ServoModel, ServoParams
 from vs6577_kinematics.nodes.fk_publisher import joints_by_name
 from vs6577_kinematics.rosutil import JOINT_NAMES, STATUS_QOS, STREAM_QOS, Diagnostics, Param, ParameterError, declare, run_node
+
+if TYPE_CHECKING:
+    from vs6577_driver.bcap_arm import BcapArm
 
 PARAMS = (
     Param("mode", "sim", "sim: simulated servos; serial: a controller over b-CAP (port)", choices=("sim", "serial")),
@@ -420,7 +424,7 @@ class SerialLink:
             if n.estopped:  # after an e-stop nothing reconnects (or clears errors) until enable
                 self._stop.wait(0.1)
                 continue
-            arm = None
+            arm: BcapArm | None = None
             try:
                 arm = self._open()
                 self._stream(arm)
@@ -441,7 +445,7 @@ class SerialLink:
         n.diag.values["link"] = "lost"
         self._stop.wait(cfg["reconnect_s"])
 
-    def _open(self) -> object:
+    def _open(self) -> BcapArm:
         from vs6577_driver.bcap_arm import BcapArm
         from vs6577_driver.bcap_client import BcapClient
 
@@ -460,12 +464,12 @@ class SerialLink:
         n.get_logger().info(f"b-CAP session open on {cfg['port']}; streaming at {self.rate_hz:.1f} Hz, reply time-out {self.timeout_s * 1e3:.0f} ms")
         return arm
 
-    def _stream(self, arm: object) -> None:
+    def _stream(self, arm: BcapArm) -> None:
         import time as _time
 
-        from vs6577_driver.bcap_arm import BcapArm, StepLimiter
+        from vs6577_driver.bcap_arm import StepLimiter
 
-        assert isinstance(arm, BcapArm) and self.q is not None
+        assert self.q is not None
         n, cfg = self.node, self.node.cfg
         limiter = StepLimiter(self.q, velocity_scale=cfg["velocity_scale"])
         period = 1.0 / self.rate_hz

@@ -135,13 +135,14 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
     else:
         from rosbags.rosbag2 import Reader
 
+        assert src.bag_dir is not None  # locate() gives an SQLite3 bag its directory
         try:
             with Reader(src.bag_dir) as reader:
                 buckets: dict[str, list[bytes]] = {c.topic: [] for c in reader.connections}
                 stamps: dict[str, list[int]] = {c.topic: [] for c in reader.connections}
                 types = {c.topic: c.msgtype for c in reader.connections}
-                for conn, t_ns, data in reader.messages():
-                    buckets[conn.topic].append(bytes(data))
+                for conn, t_ns, payload in reader.messages():
+                    buckets[conn.topic].append(bytes(payload))
                     stamps[conn.topic].append(t_ns)
         except Exception as exc:  # rosbags raises its own error types for damaged databases
             raise AnalysisError(f"{src.bag_dir}: cannot read the SQLite3 bag: {exc}") from None

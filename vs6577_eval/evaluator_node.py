@@ -29,6 +29,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -108,7 +109,7 @@ class Evaluator(Node):
             "driver_status": self._on_driver_status,
             "diagnostics": None,
         }
-        qos_of = {"trajectory_phase": LATCHED_QOS, "trajectory_windows": LATCHED_QOS, "driver_status": STATUS_QOS, "diagnostics": 100}
+        qos_of: dict[str, QoSProfile | int] = {"trajectory_phase": LATCHED_QOS, "trajectory_windows": LATCHED_QOS, "driver_status": STATUS_QOS, "diagnostics": 100}
         for name, fn in handlers.items():
             qos = qos_of.get(name, STREAM_QOS)
             sub = self.create_subscription(MSG_CLASSES[name], name, self._recorder(name, fn), qos, raw=True)

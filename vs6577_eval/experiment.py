@@ -280,7 +280,7 @@ class Experiment:
             executor = SingleThreadedExecutor(context=context)
             executor.add_node(node)
             phases: list[str] = []
-            node.create_subscription(String, "trajectory_phase", lambda m: phases.append(m.data), LATCHED_QOS)
+            node.create_subscription(String, "trajectory_phase", lambda m: phases.append(m.data), LATCHED_QOS)  # type: ignore[attr-defined]
             self._wait_graph(executor, node)
             if not self.interrupted:
                 self._call(executor, node, Trigger, "/driver/enable")

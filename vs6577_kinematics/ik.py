@@ -238,7 +238,7 @@ def _wrist_splits_at_limits(b: Sequence[float], model: RobotModel) -> list[tuple
         return []
     tol = min(1e-13 / max(s5, 1e-300), 1e-3)
     lo, hi = model.lower[3], model.upper[3]
-    out = []
+    out: list[tuple[float, ...]] = []
     for k in (-1, 0, 1):
         v = b[3] + k * TWO_PI
         d = hi - v if hi < v <= hi + tol else (lo - v if lo - tol <= v < lo else 0.0)

@@ -136,3 +136,47 @@ def test_serial_driver_reports_an_unreachable_controller_and_keeps_running(ros, 
     diags = probe.collect(DiagnosticArray, "diagnostics", 50)
     probe.spin_until(lambda: any(st.level == DiagnosticStatus.ERROR and "b-CAP link" in st.message for st in _diag(diags)), 15, "the error")
     assert procs.alive("driver")
+
+
+def test_a_serial_worker_that_ends_is_reported_and_replaced(ros_domain):
+    """The driver's own check: if the b-CAP worker thread ever ends while the driver runs, say so and start another.
+
+    No real fault reaches that path any more (the worker catches every exception, see above),
+    so the thread is ended from outside, in a driver in this process on a real TCP link.
+    """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from vs6577_driver.node import Driver
+
+    srv = Server(Controller(), crc=False, faults=Faults())
+    port = srv.start_tcp("127.0.0.1", 0)
+    rclpy.init(args=["driver", "--ros-args", "-p", "mode:=serial", "-p", f"port:=socket://127.0.0.1:{port}", "-p", "start_enabled:=true"])
+    node = Driver()
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+
+    def spin_until(cond, timeout: float) -> bool:
+        end = time.time() + timeout
+        while not cond() and time.time() < end:
+            ex.spin_once(timeout_sec=0.02)
+        return cond()
+
+    try:
+        link = node.serial_link
+        assert link is not None
+        assert spin_until(lambda: link.connected, 10)
+        first = link.thread
+        errors = node.diag.errors
+        link._stop.set()  # the worker leaves its loop and ends, as a crash would end it
+        first.join(5)
+        assert not first.is_alive()
+        assert spin_until(lambda: link.thread is not first and link.connected, 10)
+        assert node.diag.errors == errors + 1
+        assert "worker thread died" in node.diag.values["last_error"]
+    finally:
+        node.on_shutdown()
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown()
+        srv.close()

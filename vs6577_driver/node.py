@@ -398,6 +398,9 @@ class SerialLink:
         self.start()
 
     def start(self) -> None:
+        if self.closing:
+            return
+        self._stop.clear()  # a thread that ended while the driver runs is replaced, not mourned
         self.thread = threading.Thread(target=self._run, name="bcap-link", daemon=True)
         self.thread.start()
 

@@ -41,6 +41,7 @@ def test_ament_index_and_share(installed):
     assert (share / "package.xml").is_file()
     assert (share / "launch" / "experiment.launch.py").is_file()
     assert (share / "config" / "experiment.yaml").is_file() and (share / "config" / "vs6577_model.yaml").is_file()
+    assert (share / "urdf" / "vs6577.urdf.xacro").is_file()
 
 
 @pytest.mark.parametrize("exe", EXES)

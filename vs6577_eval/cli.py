@@ -165,6 +165,25 @@ def _recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _urdf(args: argparse.Namespace) -> int:
+    from vs6577_kinematics import urdf
+
+    if args.xacro:
+        print(urdf.xacro_file().read_text(), end="")
+        return 0
+    tool = None
+    if args.tool is not None:
+        parts = args.tool.split(",")
+        try:
+            tool = tuple(float(v) for v in parts)
+        except ValueError:
+            tool = ()
+        if len(tool) != 3 or not all(math.isfinite(v) for v in tool):
+            raise ValueError(f"--tool takes X,Y,Z in metres on the flange (e.g. 0,0,0.1), got {args.tool!r}")
+    print(urdf.urdf(tool_xyz=tool, prefix=args.prefix), end="")  # type: ignore[arg-type]
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vs6577", description="Denso VS-6577 kinematics, experiment and analysis")
     sub = p.add_subparsers(dest="command", required=True)
@@ -203,6 +222,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("bag", metavar="BAG", help="the bag directory or its .mcap file")
     sp.add_argument("--out", help="where the rebuilt bag goes (default BAG_recovered)")
     sp.set_defaults(func=_recover)
+
+    sp = sub.add_parser("urdf", help="print the VS-6577's URDF (urdf/vs6577.urdf.xacro processed with xacro)")
+    sp.add_argument("--tool", metavar="X,Y,Z", help="tool0 on the flange, metres in the flange frame (default: the model's tool)")
+    sp.add_argument("--prefix", default="", help="prefix for every link and joint name (several arms in one tree)")
+    sp.add_argument("--xacro", action="store_true", help="print the xacro itself, unprocessed")
+    sp.set_defaults(func=_urdf)
 
     sub.add_parser("emulator", help="a VS-6577 controller emulator serving b-CAP on a pty (--pty) or TCP (--tcp HOST:PORT)")
 

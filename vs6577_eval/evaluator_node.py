@@ -127,38 +127,35 @@ class Evaluator(Node):
             now = self.get_clock().now().nanoseconds
             if self.bag is not None and not self.bag.closed:
                 self.bag.write(self._topic_of[name], now, raw)
-            if rx is not None:
-                try:
-                    rx[0].append(cdr.stamp_ns(raw))
-                    rx[1].append(now)
-                except (cdr.CdrError, ValueError, IndexError) as exc:
-                    self.bad[name] = self.bad.get(name, 0) + 1
-                    self.get_logger().warning(f"unreadable {name} message: {exc}", throttle_duration_sec=1.0)
-                    return
             if fn is not None:
                 try:
-                    fn(raw)
+                    stamp = fn(raw)  # the stream handlers return the header stamp they decoded
                 except (cdr.CdrError, ValueError, IndexError, KeyError) as exc:
                     self.bad[name] = self.bad.get(name, 0) + 1
                     self.get_logger().warning(f"unreadable {name} message: {exc}", throttle_duration_sec=1.0)
+                    return
+                if rx is not None:
+                    rx[0].append(stamp)
+                    rx[1].append(now)
 
         return callback
 
-    def _on_reference(self, raw: bytes) -> None:
+    def _on_reference(self, raw: bytes) -> int:
         t, v = cdr.pose_stamped(raw)
         if self.ref_t and t <= self.ref_t[-1]:
             # out of order or repeated: keep sorted for the online interpolation
             i = bisect.bisect_left(self.ref_t, t)
             if i < len(self.ref_t) and self.ref_t[i] == t:
-                return
+                return t
             self.ref_t.insert(i, t)
             self.ref_v[7 * i : 7 * i] = array("d", v)
-            return
+            return t
         self.ref_t.append(t)
         self.ref_v.extend(v)
         self._flush_errors()
+        return t
 
-    def _on_fk(self, raw: bytes) -> None:
+    def _on_fk(self, raw: bytes) -> int:
         t, v = cdr.pose_stamped(raw)
         self.out_t.append(t)
         self.out_v.extend(v)
@@ -170,6 +167,7 @@ class Evaluator(Node):
                 self.pending.popleft()
                 self.bad["tracking_error_dropped"] = self.bad.get("tracking_error_dropped", 0) + 1
             self._flush_errors()
+        return t
 
     def _flush_errors(self) -> None:
         pending = self.pending
@@ -200,17 +198,19 @@ class Evaluator(Node):
         if self.bag is not None and not self.bag.closed:
             self.bag.write(self.err_topic, self.get_clock().now().nanoseconds, serialize_message(m))
 
-    def _on_command(self, raw: bytes) -> None:
+    def _on_command(self, raw: bytes) -> int:
         t, names, pos, _ = cdr.joint_state(raw)
         if len(pos) == 6:
             self.cmd_t.append(t)
             self.cmd_v.extend(_ordered(names, pos))
+        return t
 
-    def _on_joint_states(self, raw: bytes) -> None:
+    def _on_joint_states(self, raw: bytes) -> int:
         t, names, pos, _ = cdr.joint_state(raw)
         if len(pos) == 6:
             self.js_t.append(t)
             self.js_v.extend(_ordered(names, pos))
+        return t
 
     def _on_phase(self, raw: bytes) -> None:
         self.phase_log.append((self.get_clock().now().nanoseconds, cdr.string(raw)))

@@ -208,3 +208,17 @@ def test_never_started():
         )
     )
     assert not run["valid"] and run["interrupted"] and "never started" in " ".join(run["reasons"])
+
+
+def test_the_banner_says_when_only_the_recording_was_delayed():
+    from vs6577_eval import report
+
+    r = make()
+    m = (r["fk"] > T0 + 1_500_000_000) & (r["fk"] < T0 + 2_000_000_000)
+    r["fk_rx"] = np.where(m, T0 + 2_000_000_000, r["fk_rx"])
+    text = report.run_banner({"run": assess(r)})
+    assert "INVALID RUN" in text and "the stall delayed the recording" in text
+    drop(r, "cmd", slice(100, 101))
+    text = report.run_banner({"run": assess(r)})
+    assert "INVALID RUN" in text and "the stall delayed the recording" not in text
+    assert report.run_banner({"run": assess(make())}).startswith("run: valid")

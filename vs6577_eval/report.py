@@ -27,6 +27,8 @@ def run_banner(report: dict[str, Any]) -> str:
     bar = "!" * 78
     lines = [bar, "INVALID RUN: the computer disturbed this run; these figures may not be the arm's. Why:"]
     lines += [f"  - {r}" for r in run["reasons"]]
+    if all("delivered up to" in r for r in run["reasons"]):
+        lines.append("  (nothing was lost and every command reached the driver in time: the stall delayed the recording)")
     return "\n".join([*lines, bar])
 
 

@@ -127,9 +127,7 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
             raw[t] = (top.channel.msgtype, top.block if top.block is not None and top.block.size else top.raw())
             log_times[t] = top.log_time
             counts[t] = len(top)
-        for line in sc.problems:
-            print(f"warning: {src.mcap}: {line}", file=sys.stderr)
-        problems += [f"bag: {line}" for line in sc.problems if "skipped" in line]
+        problems += [f"bag: {line}" for line in sc.skipped]
         if not sc.complete:
             print(f"note: {src.mcap} ends early (a killed run?); using its {sc.messages} complete messages. `vs6577 recover` rebuilds a full bag.", file=sys.stderr)
     else:
@@ -205,7 +203,8 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
     ph_t = _match(available, "trajectory_phase")
     phases = [(0, cdr.string(r)) for r in rows(raw[ph_t][1])] if ph_t else []
     ds_t = _match(available, health.DRIVER_STATUS_TOPIC)
-    driver = [st for st in (health.parse_status(cdr.string(r)) for r in rows(raw[ds_t][1]))] if ds_t else []
+    statuses = (health.parse_status(cdr.string(r)) for r in rows(raw[ds_t][1])) if ds_t else ()
+    driver = [st for st in statuses if st is not None]
     data = BagData(
         reference=poses(ref_t, "reference_pose"),
         output=poses(out_t, "fk_pose"),
@@ -217,7 +216,7 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
         phases=phases,
         streams=streams,
         trajectory=trajectory,
-        driver=[st for st in driver if st is not None],
+        driver=driver,
         problems=problems,
     )
     if not data.windows_ns and len(data.reference):
@@ -228,12 +227,16 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
 
 
 def _scan(mcap: Path, progress: bool = False) -> mcapscan.Scan:
+    """The MCAP scan, each problem it met printed as a warning; AnalysisError for a file it cannot read."""
     try:
-        return mcapscan.scan(mcap, _progress_bar(f"reading {mcap.name}") if progress else None)
+        sc = mcapscan.scan(mcap, _progress_bar(f"reading {mcap.name}") if progress else None)
     except mcapscan.McapError as exc:
         raise AnalysisError(str(exc)) from None
     except (struct.error, IndexError, ValueError, UnicodeDecodeError) as exc:
         raise AnalysisError(f"{mcap}: damaged MCAP records ({type(exc).__name__}: {exc}); try `vs6577 recover`") from None
+    for line in sc.problems:
+        print(f"warning: {mcap}: {line}", file=sys.stderr)
+    return sc
 
 
 def analyse(data: BagData, lag: bool = True, partial: bool = False) -> dict[str, Any]:
@@ -364,8 +367,6 @@ def recover(path: Path, out: Path | None = None) -> tuple[Path, dict[str, int], 
     if src.mcap is None:
         raise AnalysisError(f"{path}: recovery reads MCAP bags (an SQLite3 bag keeps what it committed)")
     sc = _scan(src.mcap)
-    for line in sc.problems:
-        print(f"warning: {src.mcap}: {line}", file=sys.stderr)
     if sc.messages == 0:
         raise AnalysisError(f"{src.mcap}: no complete chunk on disk: nothing to recover")
     base = src.bag_dir or src.mcap.parent

@@ -61,9 +61,10 @@ class Scan:
     chunks: int = 0
     truncated_at: int | None = None  # byte offset of the first incomplete record
     messages: int = 0
-    # what could not be trusted and was left out or read another way, one line each
+    # what could not be trusted and was read another way or left out, one line each;
+    # `skipped` holds the lines of the chunks left out (their messages are lost)
     problems: list[str] = field(default_factory=list)
-    lost: dict[str, int] = field(default_factory=dict)  # topic -> messages in skipped chunks
+    skipped: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -71,6 +72,7 @@ class _Chunk:
     pos: int  # byte offset of the chunk record in the file
     records: np.ndarray | None  # None: the chunk failed its CRC or could not be decompressed
     index: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    index_damaged: bool = False  # a message index record that cannot be one: walk the records
     why: str = ""
 
 
@@ -122,10 +124,10 @@ def scan(path: Path, progress: Callable[[int, int], None] | None = None) -> Scan
 
     def skip(ch: _Chunk, why: str) -> None:
         lost = {res.channels[c].topic if c in res.channels else f"channel {c}": len(t) for c, (t, _) in ch.index.items()}
-        for topic, k in lost.items():
-            res.lost[topic] = res.lost.get(topic, 0) + k
         detail = ", ".join(f"{t} {k}" for t, k in sorted(lost.items())) or "count unknown"
-        res.problems.append(f"chunk at byte {ch.pos} skipped ({why}): {sum(lost.values())} messages lost ({detail})")
+        line = f"chunk at byte {ch.pos} skipped ({why}): {sum(lost.values())} messages lost ({detail})"
+        res.problems.append(line)
+        res.skipped.append(line)
 
     def finish_chunk() -> None:
         nonlocal chunk
@@ -137,7 +139,7 @@ def scan(path: Path, progress: Callable[[int, int], None] | None = None) -> Scan
             return
         records, index = ch.records, ch.index
         try:
-            if index and not _index_fits(records, index):
+            if ch.index_damaged or (index and not _index_fits(records, index)):
                 res.problems.append(f"chunk at byte {ch.pos}: its message index does not match its records; read by walking the chunk")
                 index = {}
             if not index:  # no (usable) message indexes: walk the records
@@ -164,14 +166,13 @@ def scan(path: Path, progress: Callable[[int, int], None] | None = None) -> Scan
         body = view[body_start:end]
         if op == OP_CHUNK:
             finish_chunk()
-            chunk = _open_chunk(path, pos, body)
+            chunk = _open_chunk(pos, body)
             res.chunks += 1
         elif op == OP_MESSAGE_INDEX and chunk is not None:
             (cid,) = _U16.unpack_from(body, 0)
             (n,) = _U32.unpack_from(body, 2)
             if n % 16 or 6 + n > len(body):
-                chunk.index.clear()  # a damaged index: walk the records instead
-                chunk.index[-1] = (np.zeros(0, np.int64), np.zeros(0, np.int64))
+                chunk.index_damaged = True
             else:
                 pairs = np.frombuffer(body[6 : 6 + n], dtype="<u8").reshape(-1, 2)
                 chunk.index[cid] = (pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64))
@@ -205,7 +206,7 @@ def scan(path: Path, progress: Callable[[int, int], None] | None = None) -> Scan
     return res
 
 
-def _open_chunk(path: Path, pos: int, body: memoryview) -> _Chunk:
+def _open_chunk(pos: int, body: memoryview) -> _Chunk:
     """The chunk's records, decompressed and checked against its CRC (0 = the writer wrote none)."""
     (usize,) = _U64.unpack_from(body, 16)
     (crc,) = _U32.unpack_from(body, 24)
@@ -229,8 +230,6 @@ def _open_chunk(path: Path, pos: int, body: memoryview) -> _Chunk:
 def _index_fits(records: np.ndarray, index: dict[int, tuple[np.ndarray, np.ndarray]]) -> bool:
     """Every indexed offset starts a message record of that channel, with that log time, inside the chunk."""
     for cid, (times, offsets) in index.items():
-        if cid < 0:
-            return False
         if offsets.size == 0:
             continue
         if offsets.min() < 0 or offsets.max() + 31 > records.size:

@@ -1,15 +1,19 @@
 """ament_python package vs6577: colcon installs the console scripts into lib/vs6577 (setup.cfg)."""
 
+import runpy
 from glob import glob
+from pathlib import Path
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 PACKAGE = "vs6577"
+# the node list and the CLI, from the one table (a plain-data module: nothing is imported with it)
+TOPICS = runpy.run_path(str(Path(__file__).resolve().parent / "vs6577_eval" / "topics.py"))
 
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=["vs6577_kinematics", "vs6577_kinematics.nodes", "vs6577_driver", "vs6577_eval"],
+    packages=find_packages(include=["vs6577_kinematics*", "vs6577_driver*", "vs6577_eval*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -28,13 +32,7 @@ setup(
     description="Denso VS-6577 kinematics, experiment, b-CAP driver and evaluator for ROS 2 Jazzy",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [
-            "vs6577 = vs6577_eval.cli:main",
-            "trajectory_publisher = vs6577_kinematics.nodes.trajectory_publisher:main",
-            "ik_solver = vs6577_kinematics.nodes.ik_solver:main",
-            "fk_publisher = vs6577_kinematics.nodes.fk_publisher:main",
-            "driver = vs6577_driver.node:main",
-            "rmse_evaluator = vs6577_eval.evaluator_node:main",
-        ],
+        "console_scripts": [f"{TOPICS['CLI'][0]} = {TOPICS['CLI'][1]}:main"]
+        + [f"{exe} = {module}:main" for exe, module in TOPICS["NODES"].items()],
     },
 )

@@ -84,7 +84,8 @@ def analysis() -> None:
     import tempfile
     from pathlib import Path
 
-    from vs6577_eval import bulk, mcapscan, synth
+    from vs6577_eval.bag import bulk, synth
+    from vs6577_eval.bag import mcap_index as mcapscan
 
     root = Path(os.environ.get("VS6577_BENCH_DIR", tempfile.gettempdir())) / "vs6577_paper_bag"
     bag = root / "bag"
@@ -117,9 +118,9 @@ def analysis() -> None:
 
 def bcap() -> None:
     """slvMove round trips against the emulator: pty at 38400 / 115200 emulated baud, and TCP."""
-    from vs6577_driver.bcap_arm import BcapArm, link_rate_hz
-    from vs6577_driver.bcap_client import BcapClient, open_link
-    from vs6577_driver.emulator import Controller, Server
+    from vs6577_driver.bcap.client import BcapClient, open_link
+    from vs6577_driver.bcap.emulator import Controller, Server
+    from vs6577_driver.bcap.session import BcapArm, link_rate_hz
 
     for label, baud in (("pty_38400", 38400), ("pty_115200", 115200), ("pty_unthrottled", 0), ("tcp", None)):
         ctrl = Controller()

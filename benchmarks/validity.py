@@ -21,9 +21,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from vs6577_eval.experiment import die_with_parent
+from vs6577_eval import topics
+from vs6577_eval.nodes.runner import die_with_parent
 
-NODES = ("trajectory_publisher", "ik_solver", "driver", "fk_publisher", "evaluator_node")
+NODES = topics.NODES  # executable -> module, matched in each process's command line
 
 
 def emit(name: str, value: float, unit: str, **extra: object) -> None:
@@ -57,7 +58,7 @@ def one_run(out: Path, seconds: float, stall: str | None, domain: int) -> dict:
         for line in p.stdout:
             if stall and "phase: circle" in line and stalled is None:
                 time.sleep(1.0)
-                stalled = node_pid(p.pid, random.choice(NODES) if stall == "any" else stall)
+                stalled = node_pid(p.pid, NODES[random.choice(list(NODES)) if stall == "any" else stall])
                 if stalled:
                     os.kill(stalled, signal.SIGSTOP)
                     time.sleep(0.5)

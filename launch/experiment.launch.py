@@ -19,22 +19,25 @@ from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
 from launch import LaunchDescription
+from vs6577_eval.topics import NODES
 
 
 def generate_launch_description():
     config = os.path.join(get_package_share_directory("vs6577"), "config", "experiment.yaml")
-    profile = LaunchConfiguration("profile")
-    report_dir = LaunchConfiguration("report_dir")
-    start_enabled = LaunchConfiguration("start_enabled")
+    overrides = {
+        "rmse_evaluator": {"report_dir": LaunchConfiguration("report_dir")},
+        "driver": {"start_enabled": ParameterValue(LaunchConfiguration("start_enabled"), value_type=bool)},
+        "trajectory_publisher": {"profile": LaunchConfiguration("profile")},
+    }
     return LaunchDescription(
         [
             DeclareLaunchArgument("profile", default_value="short", description="short | paper | paper_sim"),
             DeclareLaunchArgument("report_dir", default_value=".", description="where the bag and the report go"),
             DeclareLaunchArgument("start_enabled", default_value="true", description="enable the (simulated) driver at start"),
-            Node(package="vs6577", executable="rmse_evaluator", parameters=[config, {"report_dir": report_dir}], output="screen"),
-            Node(package="vs6577", executable="fk_publisher", parameters=[config], output="screen"),
-            Node(package="vs6577", executable="driver", parameters=[config, {"start_enabled": ParameterValue(start_enabled, value_type=bool)}], output="screen"),
-            Node(package="vs6577", executable="ik_solver", parameters=[config], output="screen"),
-            Node(package="vs6577", executable="trajectory_publisher", parameters=[config, {"profile": profile}], output="screen"),
+        ]
+        # every node of the package, sinks first (the one node list: vs6577_eval/topics.py)
+        + [
+            Node(package="vs6577", executable=exe, parameters=[config, overrides.get(exe, {})], output="screen")
+            for exe in NODES
         ]
     )

@@ -17,7 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from vs6577_eval.experiment import ros_value
+from vs6577_eval.nodes.runner import ros_value
 
 REPO = Path(__file__).resolve().parents[1]
 _BASE = 1 + (os.getpid() * 7) % 180
@@ -106,7 +106,7 @@ class Probe:
             self.executor.spin_once(timeout_sec=0.01)
 
     def collect(self, msg_type: Any, topic: str, qos: Any = None) -> list:
-        from vs6577_kinematics.rosutil import STREAM_QOS
+        from vs6577_kinematics.nodes.rosutil import STREAM_QOS
 
         got: list = []
         self.node.create_subscription(msg_type, topic, got.append, qos or STREAM_QOS)

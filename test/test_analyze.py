@@ -15,7 +15,9 @@ import pytest
 from conftest import REPO
 from rosbags.rosbag2 import Reader
 
-from vs6577_eval import analyze, cdr, synth
+from vs6577_eval import analyze
+from vs6577_eval import bag as bags
+from vs6577_eval.bag import cdr, synth
 
 NS = 1_000_000_000
 
@@ -42,7 +44,7 @@ def _bag(path: Path, offset=(0.0, 0.0, 0.0), lag=0.0, noise=0.0, out_rate=1024.0
 
 
 def test_known_offsets_per_axis(tmp_path):
-    data = analyze.load(_bag(tmp_path / "b", offset=(0.001, -0.002, 0.0005)))
+    data = bags.load(_bag(tmp_path / "b", offset=(0.001, -0.002, 0.0005)))
     rep = analyze.analyse(data, lag=False)
     for phase in ("transition", "circle", "overall"):
         r = rep["phases"][phase]["rmse_m"]
@@ -54,7 +56,7 @@ def test_known_offsets_per_axis(tmp_path):
 
 def test_known_lag_noise_dropped_samples_other_rate_and_shuffled_receipts(tmp_path):
     bag = _bag(tmp_path / "b", lag=0.0625, noise=2e-5, out_rate=500.0, drop=0.2, shuffle=7)
-    rep = analyze.analyse(analyze.load(bag))
+    rep = analyze.analyse(bags.load(bag))
     c = rep["phases"]["circle"]
     assert c["lag_s"] == pytest.approx(0.0625, abs=2e-4)
     for axis in "xyz":
@@ -65,9 +67,9 @@ def test_known_lag_noise_dropped_samples_other_rate_and_shuffled_receipts(tmp_pa
 
 
 def test_sqlite3_and_single_file_inputs(tmp_path):
-    a = analyze.analyse(analyze.load(_bag(tmp_path / "m", offset=(0.001, 0, 0))), lag=False)
-    b = analyze.analyse(analyze.load(_bag(tmp_path / "s", offset=(0.001, 0, 0), storage="sqlite3")), lag=False)
-    c = analyze.analyse(analyze.load(next((tmp_path / "m").glob("*.mcap"))), lag=False)
+    a = analyze.analyse(bags.load(_bag(tmp_path / "m", offset=(0.001, 0, 0))), lag=False)
+    b = analyze.analyse(bags.load(_bag(tmp_path / "s", offset=(0.001, 0, 0), storage="sqlite3")), lag=False)
+    c = analyze.analyse(bags.load(next((tmp_path / "m").glob("*.mcap"))), lag=False)
     assert a["phases"] == b["phases"] == c["phases"]
 
 
@@ -123,8 +125,8 @@ def test_truncated_bag_is_read_up_to_the_cut_and_recovered(tmp_path):
     cut = tmp_path / "cut"
     cut.mkdir()
     (cut / "cut.mcap").write_bytes(data[: int(len(data) * 0.6)])  # no metadata, no summary, half a chunk
-    partial = analyze.load(cut)
-    full = analyze.load(bag)
+    partial = bags.load(cut)
+    full = bags.load(bag)
     assert 0 < sum(partial.counts.values()) < sum(full.counts.values())
     proc = _cli("recover", str(cut))
     assert proc.returncode == 0, proc.stderr
@@ -136,14 +138,14 @@ def test_truncated_bag_is_read_up_to_the_cut_and_recovered(tmp_path):
     assert f"recovered {sum(counts.values())} messages" in proc.stdout
     # the recovered bag has its windows back in the metadata and analyses like any bag
     assert "vs6577_windows" in (rebuilt / "metadata.yaml").read_text()
-    analyze.analyse(analyze.load(rebuilt), lag=False)
+    analyze.analyse(bags.load(rebuilt), lag=False)
 
 
 def test_bulk_decoding_equals_rosbags_on_every_message(tmp_path):
-    from vs6577_eval.bagio import TYPESTORE
+    from vs6577_eval.bag.write import TYPESTORE
 
     bag = _bag(tmp_path / "b", noise=1e-4)
-    data = analyze.load(bag)
+    data = bags.load(bag)
     with Reader(bag) as r:
         ref = [TYPESTORE.deserialize_cdr(raw, c.msgtype) for c, _, raw in r.messages(connections=[c for c in r.connections if c.topic == "/reference_pose"])]
         js = [TYPESTORE.deserialize_cdr(raw, c.msgtype) for c, _, raw in r.messages(connections=[c for c in r.connections if c.topic == "/joint_states"])]
@@ -161,11 +163,11 @@ def test_recovery_after_sigkill_of_the_evaluator(ros, tmp_path):
     from geometry_msgs.msg import PoseStamped
     from std_msgs.msg import String
 
-    from vs6577_kinematics.rosutil import LATCHED_QOS, STREAM_QOS
+    from vs6577_kinematics.nodes.rosutil import LATCHED_QOS, STREAM_QOS
 
     _, procs, probe = ros
     bag = tmp_path / "bag"
-    procs.start("rmse_evaluator", "vs6577_eval.evaluator_node", bag_path=str(bag), report_dir=str(tmp_path))
+    procs.start("rmse_evaluator", "vs6577_eval.nodes.evaluator", bag_path=str(bag), report_dir=str(tmp_path))
     ref = probe.node.create_publisher(PoseStamped, "reference_pose", STREAM_QOS)
     fk = probe.node.create_publisher(PoseStamped, "fk_pose", STREAM_QOS)
     win = probe.node.create_publisher(String, "trajectory_windows", LATCHED_QOS)
@@ -188,13 +190,13 @@ def test_recovery_after_sigkill_of_the_evaluator(ros, tmp_path):
     probe.spin_for(1.0)
     assert procs.stop("rmse_evaluator", signal.SIGKILL) == -signal.SIGKILL
     assert not (bag / "metadata.yaml").exists()  # killed: no metadata, no index
-    killed = analyze.analyse(analyze.load(bag), lag=False)  # analysable as it is, too
+    killed = analyze.analyse(bags.load(bag), lag=False)  # analysable as it is, too
     assert killed["run"]["interrupted"] and not killed["run"]["valid"]
     assert 0 < killed["phases"]["circle"]["n"] <= sent
-    dest, counts, sc = analyze.recover(bag)
+    dest, counts, sc = bags.recover(bag)
     assert not sc.complete
     assert 0 < counts["/reference_pose"] <= sent and counts["/reference_pose"] > sent / 3
-    data = analyze.load(dest)
+    data = bags.load(dest)
     rep = analyze.analyse(data, lag=False)
     assert rep["phases"]["circle"]["rmse_m"]["x"] == pytest.approx(0.001, abs=1e-9)
     assert rep["phases"]["circle"]["n"] == killed["phases"]["circle"]["n"]

@@ -10,7 +10,9 @@ import zlib
 
 import pytest
 
-from vs6577_eval import analyze, synth
+from vs6577_eval import analyze
+from vs6577_eval import bag as bags
+from vs6577_eval.bag import synth
 
 REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
 
@@ -58,7 +60,7 @@ def test_chunks_carry_a_crc_that_matches(bag):
 
 
 def test_a_flipped_bit_in_message_data_is_caught_never_silently_used(bag, tmp_path):
-    good = analyze.analyse(analyze.load(bag), lag=False)
+    good = analyze.analyse(bags.load(bag), lag=False)
     assert good["run"]["valid"], good["run"]["reasons"]
     bad = copy(bag, tmp_path)
     f = mcap_of(bad)
@@ -67,7 +69,7 @@ def test_a_flipped_bit_in_message_data_is_caught_never_silently_used(bag, tmp_pa
     pos, b, e = chunks[3]
     data[(b + e) // 2] ^= 0x10  # one bit, in the middle of a chunk's messages
     f.write_bytes(bytes(data))
-    rep = analyze.analyse(analyze.load(bad), lag=False)
+    rep = analyze.analyse(bags.load(bad), lag=False)
     run = rep["run"]
     assert not run["valid"]
     assert any(r.startswith(f"bag: chunk at byte {pos} skipped (CRC mismatch") for r in run["reasons"]), run["reasons"]
@@ -81,7 +83,7 @@ def test_a_flipped_bit_in_message_data_is_caught_never_silently_used(bag, tmp_pa
 
 
 def test_a_damaged_message_index_is_read_around(bag, tmp_path):
-    good = analyze.analyse(analyze.load(bag), lag=False)
+    good = analyze.analyse(bags.load(bag), lag=False)
     bad = copy(bag, tmp_path)
     f = mcap_of(bad)
     data = bytearray(f.read_bytes())
@@ -90,7 +92,7 @@ def test_a_damaged_message_index_is_read_around(bag, tmp_path):
     data[b + 6 + 8 + 5] ^= 0x40  # the offset of the first message of that index
     data[b + 6 + 16 * 3 + 2] ^= 0x01  # and a log time
     f.write_bytes(bytes(data))
-    rep = analyze.analyse(analyze.load(bad), lag=False)
+    rep = analyze.analyse(bags.load(bad), lag=False)
     assert rep["phases"] == good["phases"]  # every message found by walking the chunk
     assert rep["run"]["valid"]
     proc = cli("analyze", str(bad), "--no-plots", "--no-lag", "--quiet", "--out", str(tmp_path / "out"))
@@ -98,7 +100,7 @@ def test_a_damaged_message_index_is_read_around(bag, tmp_path):
     # an index whose length field is off
     data[b + 2] ^= 0x08
     f.write_bytes(bytes(data))
-    assert analyze.analyse(analyze.load(bad), lag=False)["phases"] == good["phases"]
+    assert analyze.analyse(bags.load(bad), lag=False)["phases"] == good["phases"]
 
 
 @pytest.mark.parametrize(
@@ -125,13 +127,13 @@ def test_truncated_and_recovered_bags_are_analysed_with_what_they_hold(bag, tmp_
     f = mcap_of(cut)
     data = f.read_bytes()
     f.write_bytes(data[: int(len(data) * 0.6)])  # power lost 60 % into the file
-    rep = analyze.analyse(analyze.load(cut), lag=False)
+    rep = analyze.analyse(bags.load(cut), lag=False)
     n = {p: rep["phases"][p]["n"] for p in ("transition", "circle", "return")}
     assert n["transition"] > 0 and n["circle"] > 0 and n["return"] == 0
     assert rep["phases"]["return"]["rmse_m"]["3d"] is None
     assert not rep["run"]["valid"] and rep["run"]["topics"]["reference_pose"]["lost"] > 0
-    dest, _, _ = analyze.recover(cut)
-    again = analyze.analyse(analyze.load(dest), lag=False)
+    dest, _, _ = bags.recover(cut)
+    again = analyze.analyse(bags.load(dest), lag=False)
     assert {p: again["phases"][p]["n"] for p in n} == n
     proc = cli("recover", str(cut), "--out", str(tmp_path / "again"))
     assert proc.returncode == 0 and "file cut at byte" in proc.stdout and "None" not in proc.stdout, proc.stdout

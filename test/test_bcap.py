@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import random
 import socket
 import struct
 import time
@@ -12,10 +13,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vs6577_driver import bcap_codec as bc
-from vs6577_driver.bcap_arm import BcapArm, StepLimiter, link_rate_hz
-from vs6577_driver.bcap_client import BcapClient, open_link
-from vs6577_driver.emulator import ERR_ESTOP, ERR_SPEED_LIMIT, ERR_UNDERRUN, Controller, Faults, Server
+from vs6577_driver.bcap import codec as bc
+from vs6577_driver.bcap.client import BcapClient, open_link
+from vs6577_driver.bcap.codec import ERR_ESTOP, ERR_SPEED_LIMIT, ERR_UNDERRUN
+from vs6577_driver.bcap.emulator import Controller, Faults, Server
+from vs6577_driver.bcap.session import BcapArm, link_rate_hz
+from vs6577_driver.limits import StepLimiter
 
 # -- codec -------------------------------------------------------------------------------
 
@@ -84,8 +87,25 @@ def test_packet_round_trip_every_type(args, serial, code, crc):
     assert _dates_close([plain(a) for a in args], back.args)
 
 
+def _crc16_by_the_book(data: bytes) -> int:
+    # CRC-16/CCITT-FALSE bit by bit, as the protocol defines it (init 0xFFFF, poly 0x1021)
+    crc = 0xFFFF
+    for b in data:
+        crc ^= b << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+def test_crc16_is_ccitt_false():
+    assert bc.crc16(b"123456789") == 0x29B1  # the catalogue check value
+    rng = random.Random(7)
+    for n in (0, 1, 2, 15, 134, 1000):
+        data = bytes(rng.randrange(256) for _ in range(n))
+        assert bc.crc16(data) == _crc16_by_the_book(data), n
+
+
 def test_known_frames_and_crc():
-    assert bc.crc16(b"123456789") == 0x29B1 == bc.crc16_fast(b"123456789")
     # Service_Start("") over TCP: 30 bytes, every field by hand
     tcp = bc.Packet(serial=1, code=1, args=[""]).encode(crc=False)
     assert tcp == bytes.fromhex("01 1e000000 0100 0000 01000000 0100 0a000000 0800 01000000 00000000 04")

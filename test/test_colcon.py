@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import importlib
 import os
+import runpy
 import shutil
 import subprocess
 import sys
+import types
 from pathlib import Path
 
 import pytest
 from conftest import REPO
+
+from vs6577_eval.topics import NODES
 
 EXES = ("trajectory_publisher", "ik_solver", "fk_publisher", "driver", "rmse_evaluator", "vs6577")
 
@@ -58,8 +63,61 @@ def test_installed_executable_answers_help(installed, exe):
     assert str(site) in probe.stdout
 
 
-def test_launch_file_names_installed_executables():
-    text = (REPO / "launch" / "experiment.launch.py").read_text()
-    compile(text, "experiment.launch.py", "exec")
-    for exe in EXES[:-1]:
-        assert f'executable="{exe}"' in text
+def test_installed_nodes_read_the_installed_robot_model(installed):
+    site = next((installed / "lib").glob("python3*/site-packages"))
+    env = dict(os.environ, PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(installed))
+    code = "from vs6577_kinematics.model import default_model_path; print(default_model_path())"
+    probe = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd="/")
+    assert probe.returncode == 0, probe.stderr
+    assert Path(probe.stdout.strip()) == installed / "share" / "vs6577" / "config" / "vs6577_model.yaml"
+
+
+def _launch_stand_ins(recorded: list[dict], declared: dict[str, str]) -> dict[str, types.ModuleType]:
+    """launch / launch_ros have no wheels here: stand-ins that record what the launch file asks for."""
+
+    class LaunchConfiguration:
+        def __init__(self, name: str) -> None:
+            self.name = name
+
+    class ParameterValue:
+        def __init__(self, value: object, value_type: type | None = None) -> None:
+            self.value, self.value_type = value, value_type
+
+    def declare(name: str, default_value: str = "", description: str = "") -> str:
+        assert description, f"launch argument {name} has no description"
+        declared[name] = default_value
+        return name
+
+    def node(**kw: object) -> dict:
+        recorded.append(kw)
+        return kw
+
+    mods = {n: types.ModuleType(n) for n in ("launch", "launch.actions", "launch.substitutions", "launch_ros", "launch_ros.actions", "launch_ros.parameter_descriptions")}
+    mods["launch"].LaunchDescription = list
+    mods["launch.actions"].DeclareLaunchArgument = declare
+    mods["launch.substitutions"].LaunchConfiguration = LaunchConfiguration
+    mods["launch_ros.actions"].Node = node
+    mods["launch_ros.parameter_descriptions"].ParameterValue = ParameterValue
+    return mods
+
+
+def test_launch_file_starts_every_node_with_parameters_it_declares(installed, monkeypatch):
+    recorded: list[dict] = []
+    declared: dict[str, str] = {}
+    for name, mod in _launch_stand_ins(recorded, declared).items():
+        monkeypatch.setitem(sys.modules, name, mod)
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(installed))
+    launch_file = installed / "share" / "vs6577" / "launch" / "experiment.launch.py"
+    runpy.run_path(str(launch_file))["generate_launch_description"]()
+    started = [n["executable"] for n in recorded]
+    assert sorted(started) == sorted(NODES), started
+    for n in recorded:
+        assert n["package"] == "vs6577"
+        assert (installed / "lib" / "vs6577" / n["executable"]).is_file()
+        config, overrides = n["parameters"]
+        assert Path(config) == installed / "share" / "vs6577" / "config" / "experiment.yaml"
+        params = {p.name for p in importlib.import_module(NODES[n["executable"]]).PARAMS}
+        for key, value in overrides.items():
+            assert key in params, f"the launch file sets {n['executable']}.{key}, which that node does not declare"
+            arg = getattr(value, "value", value)
+            assert arg.name in declared, f"{n['executable']}.{key} reads launch argument {arg.name!r}, never declared"

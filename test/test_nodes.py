@@ -18,7 +18,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 import vs6577_kinematics as kin
-from vs6577_kinematics.rosutil import LATCHED_QOS, STREAM_QOS
+from vs6577_kinematics.nodes.rosutil import LATCHED_QOS, STREAM_QOS
 
 HOME = list(kin.VS6577.home)
 NAMES = [f"joint_{i}" for i in range(1, 7)]
@@ -108,7 +108,7 @@ def test_ik_solver_publishes_valid_poses_with_their_stamps(ros):
 def _driver(procs, **params):
     base = dict(start_enabled=True, watchdog_s=0.3, rate_hz=200.0)
     base.update(params)
-    return procs.start("driver", "vs6577_driver.node", **base)
+    return procs.start("driver", "vs6577_driver.nodes.driver", **base)
 
 
 def _cmd(q, names=NAMES) -> JointState:
@@ -170,7 +170,7 @@ def test_driver_refuses_bad_commands_and_never_jumps(ros):
 
 def test_driver_services_enable_disable_stop(ros):
     _, procs, probe = ros
-    procs.start("driver", "vs6577_driver.node", rate_hz=200.0)  # starts disabled
+    procs.start("driver", "vs6577_driver.nodes.driver", rate_hz=200.0)  # starts disabled
     pub = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
     states = probe.collect(JointState, "joint_states")
     diags = probe.collect(DiagnosticArray, "diagnostics", 50)
@@ -233,7 +233,7 @@ def test_fk_publisher_keeps_stamps_and_refuses_bad_joint_states(ros):
 def test_evaluator_leaves_a_readable_bag_on_signal(ros, tmp_path, sig):
     _, procs, probe = ros
     bag = tmp_path / "bag"
-    procs.start("rmse_evaluator", "vs6577_eval.evaluator_node", bag_path=str(bag), report_dir=str(tmp_path))
+    procs.start("rmse_evaluator", "vs6577_eval.nodes.evaluator", bag_path=str(bag), report_dir=str(tmp_path))
     ref = probe.node.create_publisher(PoseStamped, "reference_pose", STREAM_QOS)
     fk = probe.node.create_publisher(PoseStamped, "fk_pose", STREAM_QOS)
     win = probe.node.create_publisher(String, "trajectory_windows", LATCHED_QOS)
@@ -268,7 +268,7 @@ def _param(name: str, value: float) -> Parameter:
 
 def test_parameters_out_of_range_are_refused(ros):
     _, procs, probe = ros
-    p = procs.start("driver_bad", "vs6577_driver.node", rate_hz=99999.0)
+    p = procs.start("driver_bad", "vs6577_driver.nodes.driver", rate_hz=99999.0)
     assert p.wait(30) == 2
     log = procs.log("driver_bad")
     assert "rate_hz" in log and "[10, 4000]" in log
@@ -276,7 +276,7 @@ def test_parameters_out_of_range_are_refused(ros):
     assert p.wait(30) == 2
     assert "profile" in procs.log("tp_bad") and "paper" in procs.log("tp_bad")
     # at run time too: set_parameters answers with the reason
-    procs.start("driver", "vs6577_driver.node", rate_hz=100.0)
+    procs.start("driver", "vs6577_driver.nodes.driver", rate_hz=100.0)
     req = SetParameters.Request(parameters=[_param("watchdog_s", -1.0)])
     res = probe.call(SetParameters, "/driver/set_parameters", req)
     assert not res.results[0].successful and "watchdog_s" in res.results[0].reason

@@ -9,9 +9,12 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 import vs6577_kinematics as kin
-from vs6577_eval import cdr, experiment, offline
-from vs6577_eval.analyze import load as read_bag
-from vs6577_eval.bagio import TOPIC_TYPES, TYPESTORE
+from vs6577_eval import offline
+from vs6577_eval.bag import cdr
+from vs6577_eval.bag import load as read_bag
+from vs6577_eval.bag.write import TYPESTORE
+from vs6577_eval.nodes import runner as experiment
+from vs6577_eval.topics import TOPIC_TYPES
 
 SHORT = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}
 N_REF = int(8.0 * 1024) + 1
@@ -146,9 +149,10 @@ def test_report_matches_the_offline_pipeline(run):
 
 def test_analysis_of_the_bag_reproduces_the_report(run):
     from vs6577_eval import analyze
+    from vs6577_eval import bag as bags
 
     out, rep = run
-    again = analyze.analyse(analyze.load(out / "bag"))
+    again = analyze.analyse(bags.load(out / "bag"))
     for phase, ph in rep["phases"].items():
         for key in ("rmse_m", "max_abs_m", "mean_m", "p95_m", "rmse_compensated_m"):
             for axis, v in ph[key].items():
@@ -158,7 +162,8 @@ def test_analysis_of_the_bag_reproduces_the_report(run):
 
 
 def test_bulk_decoder_equals_rosbags_on_every_message_of_a_real_bag(run):
-    from vs6577_eval import bulk, mcapscan
+    from vs6577_eval.bag import bulk
+    from vs6577_eval.bag import mcap_index as mcapscan
 
     out, _ = run
     sc = mcapscan.scan(next((out / "bag").glob("*.mcap")))

@@ -7,9 +7,7 @@ import re
 
 from conftest import REPO
 
-from vs6577_eval import experiment
-
-NODES = dict(experiment.NODES)  # node name -> module
+from vs6577_eval.topics import CLI, NODES
 
 
 def test_every_parameter_is_documented_with_its_range():
@@ -32,7 +30,6 @@ def test_ci_runs_the_readme_test_command():
 
 
 def test_executables_are_documented():
-    setup = (REPO / "setup.py").read_text()
     text = (REPO / "README.md").read_text()
-    for name in re.findall(r'"(\w+) = [\w.]+:main"', setup):
+    for name in (*NODES, CLI[0]):
         assert f"`{name}`" in text, name

@@ -18,13 +18,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 import vs6577_kinematics as kin
-from vs6577_driver.bcap_arm import link_rate_hz
-from vs6577_eval import experiment
-from vs6577_kinematics.rosutil import STATUS_QOS, STREAM_QOS
+from vs6577_driver.bcap.session import link_rate_hz
+from vs6577_eval.topics import NODES
+from vs6577_kinematics.nodes.rosutil import STATUS_QOS, STREAM_QOS
 
 HOME = list(kin.VS6577.home)
 NAMES = [f"joint_{i}" for i in range(1, 7)]
-NODES = dict(experiment.NODES)  # node name -> module
 
 
 def _value(v: object) -> ParameterValue:

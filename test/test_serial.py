@@ -12,9 +12,10 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 import vs6577_kinematics as kin
-from vs6577_driver.emulator import ERR_ESTOP, ERR_SPEED_LIMIT, Controller, Faults, Server
-from vs6577_eval import experiment
-from vs6577_kinematics.rosutil import STREAM_QOS
+from vs6577_driver.bcap.codec import ERR_ESTOP, ERR_SPEED_LIMIT
+from vs6577_driver.bcap.emulator import Controller, Faults, Server
+from vs6577_eval.nodes import runner as experiment
+from vs6577_kinematics.nodes.rosutil import STREAM_QOS
 
 NAMES = [f"joint_{i}" for i in range(1, 7)]
 
@@ -56,7 +57,7 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
         # velocity_scale 0.25: moves slow enough (J1 ~1.4 rad/s) that step 4 can disable one mid-way
         procs.start(
             "driver",
-            "vs6577_driver.node",
+            "vs6577_driver.nodes.driver",
             mode="serial",
             port=f"socket://127.0.0.1:{port}",
             start_enabled=True,
@@ -132,7 +133,7 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
 @pytest.mark.parametrize("bad", ["/dev/does-not-exist", "socket://127.0.0.1:1"])
 def test_serial_driver_reports_an_unreachable_controller_and_keeps_running(ros, bad):
     _, procs, probe = ros
-    procs.start("driver", "vs6577_driver.node", mode="serial", port=bad, reconnect_s=0.2)
+    procs.start("driver", "vs6577_driver.nodes.driver", mode="serial", port=bad, reconnect_s=0.2)
     diags = probe.collect(DiagnosticArray, "diagnostics", 50)
     probe.spin_until(lambda: any(st.level == DiagnosticStatus.ERROR and "b-CAP link" in st.message for st in _diag(diags)), 15, "the error")
     assert procs.alive("driver")
@@ -147,7 +148,7 @@ def test_a_serial_worker_that_ends_is_reported_and_replaced(ros_domain):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from vs6577_driver.node import Driver
+    from vs6577_driver.nodes.driver import Driver
 
     srv = Server(Controller(), crc=False, faults=Faults())
     port = srv.start_tcp("127.0.0.1", 0)

@@ -19,7 +19,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from vs6577_eval import analyze
+from vs6577_eval import analyze, topics
+from vs6577_eval import bag as bags
 
 REPO = Path(__file__).resolve().parents[1]
 TIMING = ["--set", "trajectory_publisher.transition_s=1.5", "--set", "trajectory_publisher.circle_s=3", "--set", "trajectory_publisher.return_s=1.5"]
@@ -143,13 +144,13 @@ def test_an_undisturbed_run_is_valid_and_analyze_gives_the_same_verdict(cli, tmp
     assert all(t["lost"] == 0 and t["expected"] > 0 for t in run["topics"].values())
     assert run["driver"]["enabled_before_start"] and not run["interrupted"]
     assert "run: valid" in c.text
-    again = analyze.analyse(analyze.load(c.out / "bag"))["run"]
+    again = analyze.analyse(bags.load(c.out / "bag"))["run"]
     for key in ("valid", "reasons", "topics", "late_commands", "driver", "delivery_max_ms", "phase_coverage"):
         assert again[key] == run[key], key
     wait_empty(c.pgid, 5.0)
 
 
-NODES = ("trajectory_publisher", "ik_solver", "driver", "fk_publisher", "evaluator_node")
+NODES = tuple(topics.NODES.values())  # matched in each process's command line
 
 
 @pytest.mark.parametrize("node", NODES)
@@ -171,7 +172,7 @@ def test_a_half_second_stall_of_any_node_makes_the_run_invalid(cli, node):
     # the figures that say so: a command or a stream at least ~0.2 s behind its stamp
     worst = max([run["late_commands"]["max_ms"], *run["delivery_max_ms"].values()])
     assert worst > 200.0, run
-    assert analyze.analyse(analyze.load(c.out / "bag"))["run"]["valid"] is False
+    assert analyze.analyse(bags.load(c.out / "bag"))["run"]["valid"] is False
     wait_empty(c.pgid, 5.0)
 
 
@@ -192,7 +193,7 @@ def test_a_signal_stops_in_order_and_keeps_the_run(cli, sig):
     assert "vs6577_windows" in meta["custom_data"]
     assert "Traceback" not in c.text and "RCLError" not in c.text
     assert not members(c.pgid)  # the CLI returned only after its nodes had gone
-    part = analyze.analyse(analyze.load(c.out / "bag"))
+    part = analyze.analyse(bags.load(c.out / "bag"))
     assert part["run"]["interrupted"] and part["phases"]["return"]["n"] == 0
 
 
@@ -234,7 +235,7 @@ def test_bad_overrides_are_refused_before_anything_starts(ros_domain, tmp_path):
     r = run("--set", "driver.seed=1.5")
     assert r.returncode == 2 and "whole number" in r.stderr
     assert not (tmp_path / "x").exists()  # nothing started
-    from vs6577_eval.experiment import check_overrides
+    from vs6577_eval.nodes.runner import check_overrides
 
     assert check_overrides({"driver": {"natural_hz": 6}}) == {"driver": {"natural_hz": 6.0}}
 
@@ -245,7 +246,7 @@ def test_the_launch_files_defaults_give_a_valid_run(ros, tmp_path):
 
     from std_msgs.msg import String
 
-    from vs6577_kinematics.rosutil import LATCHED_QOS
+    from vs6577_kinematics.nodes.rosutil import LATCHED_QOS
 
     _, procs, probe = ros
     tree = ast.parse((REPO / "launch" / "experiment.launch.py").read_text())
@@ -259,9 +260,9 @@ def test_the_launch_files_defaults_give_a_valid_run(ros, tmp_path):
     timing = {"transition_s": 1.5, "circle_s": 3.0, "return_s": 1.5, "rate_hz": 256.0}
     phases = probe.collect(String, "trajectory_phase", LATCHED_QOS)
     order = [
-        ("rmse_evaluator", "vs6577_eval.evaluator_node", {"report_dir": str(tmp_path), "bag_path": str(tmp_path / "bag")}),
+        ("rmse_evaluator", "vs6577_eval.nodes.evaluator", {"report_dir": str(tmp_path), "bag_path": str(tmp_path / "bag")}),
         ("fk_publisher", "vs6577_kinematics.nodes.fk_publisher", {}),
-        ("driver", "vs6577_driver.node", {"start_enabled": defaults["start_enabled"] == "true", "rate_hz": 256.0}),
+        ("driver", "vs6577_driver.nodes.driver", {"start_enabled": defaults["start_enabled"] == "true", "rate_hz": 256.0}),
         ("ik_solver", "vs6577_kinematics.nodes.ik_solver", {}),
         ("trajectory_publisher", "vs6577_kinematics.nodes.trajectory_publisher", {"profile": defaults["profile"], **timing}),
     ]

@@ -19,9 +19,12 @@ import random
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import Any
 
 from vs6577_kinematics.model import VS6577, RobotModel
+
+from .limits import stopping_speed
 
 
 class ServoConfigError(ValueError):
@@ -68,6 +71,33 @@ class ServoParams:
         kw["velocity_limit"] = tuple(float(x) for x in kw["velocity_limit"])
         kw["acceleration_limit"] = tuple(float(x) for x in kw["acceleration_limit"])
         return cls(**kw)
+
+
+SERVO_KEYS = ("natural_hz", "damping", "dead_time_s", "backlash_rad", "encoder_counts", "noise_rad", "seed")
+
+
+def load_servo_file(path: str | Path, model: RobotModel = VS6577) -> ServoParams:
+    """ServoParams from a YAML file (a mapping, optionally under a `servo:` key); ServoConfigError saying
+    what is wrong with it. The driver's servo_config and `vs6577 offline --servo` read this."""
+    import yaml
+
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ServoConfigError(f"{path}: {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise ServoConfigError(f"{path} is not valid YAML: {str(exc).splitlines()[0]}") from None
+    if isinstance(data, dict) and isinstance(data.get("servo"), dict):
+        data = data["servo"]
+    if not isinstance(data, dict):
+        raise ServoConfigError(f"{path} must hold a mapping of servo parameters ({', '.join(SERVO_KEYS)}, ...)")
+    try:
+        return ServoParams.from_dict(data, model)
+    except ServoConfigError as exc:
+        raise ServoConfigError(f"{path}: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise ServoConfigError(f"{path}: a value has the wrong type ({exc})") from None
 
 
 def _check_range(name: str, value: float, lo: float, hi: float) -> None:
@@ -171,16 +201,16 @@ class ServoModel:
                 v = -vm
                 a = (v - vel[j]) / dt
             # Never faster than the arm can still stop inside the joint limits: the
-            # largest v with v*dt + v^2 / (2 am) <= room (the discrete braking curve).
+            # largest v from which it stops within the room left (limits.stopping_speed).
             if v > 0.0:
                 room = self._upper[j] - motor[j]
                 if v * dt + v * v / (2.0 * am) > room:
-                    v = max(0.0, -am * dt + math.sqrt((am * dt) ** 2 + 2.0 * am * max(room, 0.0)))
+                    v = stopping_speed(room, am, dt)
                     a = (v - vel[j]) / dt
             elif v < 0.0:
                 room = motor[j] - self._lower[j]
                 if -v * dt + v * v / (2.0 * am) > room:
-                    v = -max(0.0, -am * dt + math.sqrt((am * dt) ** 2 + 2.0 * am * max(room, 0.0)))
+                    v = -stopping_speed(room, am, dt)
                     a = (v - vel[j]) / dt
             vel[j] = v
             acc[j] = a

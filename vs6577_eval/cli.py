@@ -14,6 +14,7 @@ import numpy as np
 import vs6577_kinematics as kin
 
 from . import report
+from .topics import ROLES
 
 
 def _trajectory_summary(args: argparse.Namespace) -> int:
@@ -66,7 +67,7 @@ def _experiment(args: argparse.Namespace) -> int:
     from datetime import datetime
     from pathlib import Path
 
-    from . import experiment
+    from .nodes import runner as experiment
 
     kin.profile(args.profile)  # refuse an unknown profile before starting anything
     out = Path(args.out) if args.out else Path("out") / f"experiment_{args.profile}_{datetime.now():%Y%m%d_%H%M%S}"
@@ -105,13 +106,14 @@ def _analyze(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from . import analyze
+    from .bag.read import AnalysisError, load
 
-    topics = {k: v for k, v in (("reference", args.reference_topic), ("output", args.output_topic), ("command", args.command_topic), ("joints", args.joints_topic)) if v}
+    topics = {role: getattr(args, f"{role}_topic") for role in ROLES if getattr(args, f"{role}_topic")}
     out_root = Path(args.out) if args.out else None
     named, datas = [], []
     for i, bag in enumerate(args.bags):
         t0 = time.perf_counter()
-        data = analyze.load(Path(bag), topics, progress=not args.quiet)
+        data = load(Path(bag), topics, progress=not args.quiet)
         rep = analyze.analyse(data, lag=not args.no_lag)
         rep["bag"] = str(bag)
         name = Path(bag).name or f"run{i + 1}"
@@ -137,7 +139,7 @@ def _analyze(args: argparse.Namespace) -> int:
                 f"repeatability on the circle over {extra['runs']} runs (ISO 9283 style): "
                 f"path accuracy AT {1e3 * extra['path_accuracy_AT_m']:.4f} mm, path repeatability RT {1e3 * extra['path_repeatability_RT_m']:.4f} mm"
             )
-        except analyze.AnalysisError as exc:
+        except AnalysisError as exc:
             print(f"no repeatability figures: {exc}")
         if out_root:
             out_root.mkdir(parents=True, exist_ok=True)
@@ -149,9 +151,9 @@ def _analyze(args: argparse.Namespace) -> int:
 def _recover(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from . import analyze
+    from .bag.recover import recover
 
-    dest, counts, sc = analyze.recover(Path(args.bag), Path(args.out) if args.out else None)
+    dest, counts, sc = recover(Path(args.bag), Path(args.out) if args.out else None)
     total = sum(counts.values())
     if sc.complete:
         state = "complete file"
@@ -211,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("analyze", help="recompute the report from bags; several bags: comparison and repeatability")
     sp.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 directory (MCAP or SQLite3) or a .mcap/.db3 file")
     sp.add_argument("--out", help="output directory (default BAG_analysis next to each bag)")
-    for role, default in (("reference", "reference_pose"), ("output", "fk_pose"), ("command", "joint_command"), ("joints", "joint_states")):
+    for role, default in ROLES.items():
         sp.add_argument(f"--{role}-topic", help=f"topic of the {role} (default {default})")
     sp.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     sp.add_argument("--no-lag", action="store_true", help="skip the lag estimation")
@@ -242,7 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["emulator"]:
-        from vs6577_driver import emulator
+        from vs6577_driver.bcap import emulator
 
         return emulator.main(argv[1:])
     args = build_parser().parse_args(argv)

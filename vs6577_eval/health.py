@@ -35,7 +35,10 @@ from typing import Any
 
 import numpy as np
 
-from .metrics import PHASES, Track, lag_at_limit
+from vs6577_kinematics.trajectory import PHASES
+
+from .metrics import Track, lag_at_limit
+from .topics import FK_POSE, JOINT_COMMAND, JOINT_STATES, REFERENCE_POSE
 
 LATE_ERROR_LIMIT_M = 20e-6
 # A 0.5 s stop of any process delays what it publishes, or receives, by at least 0.5 s.
@@ -44,7 +47,6 @@ MIN_PHASE_COVERAGE = 0.99
 # Irregular streams (serial mode stamps each joint state when it arrives): a gap counts as
 # lost cycles only beyond this many periods.
 IRREGULAR_GAP_PERIODS = 2.5
-DRIVER_STATUS_TOPIC = "driver_status"
 
 
 @dataclass
@@ -158,12 +160,12 @@ def assess(inp: RunInputs) -> dict[str, Any]:
         expected_ref = int(tr["samples"]) if "samples" in tr else round((t_end - t0) / period_ref) + 1
     else:
         expected_ref = int(idx.max()) + 1 if idx.size else 0
-    topics["reference_pose"] = _topic(expected_ref, np.unique(idx[idx < expected_ref]).size)
+    topics[REFERENCE_POSE] = _topic(expected_ref, np.unique(idx[idx < expected_ref]).size)
 
     # joint_command: one per reference sample, with its stamp
     cmd = _unique_in(inp.command.stamps, t0, t_end + int(period_ref)) if inp.command is not None else np.zeros(0, np.int64)
     want = ref if completed or cmd.size == 0 else ref[ref <= cmd.max()]
-    topics["joint_command"] = _topic(want.size, np.intersect1d(want, cmd, assume_unique=True).size)
+    topics[JOINT_COMMAND] = _topic(want.size, np.intersect1d(want, cmd, assume_unique=True).size)
 
     # the driver's own account
     statuses = [st for st in inp.driver if isinstance(st, Mapping)]
@@ -183,15 +185,15 @@ def assess(inp: RunInputs) -> dict[str, Any]:
     if period_js > 0:
         hi = t_end if completed or js.size == 0 else int(js[-1])
         missing = _missing_cycles(js, t0, hi, period_js, 1.5 if regular else IRREGULAR_GAP_PERIODS)
-        topics["joint_states"] = _topic(js.size + missing, js.size)
+        topics[JOINT_STATES] = _topic(js.size + missing, js.size)
     else:
-        topics["joint_states"] = _topic(0, 0)
+        topics[JOINT_STATES] = _topic(0, 0)
         reasons.append("no joint_states during the trajectory: the arm's motion was not recorded")
 
     # fk_pose: one per joint state, with its stamp
     fk = _unique_in(inp.fk_pose.stamps, t0, t_end) if inp.fk_pose is not None else np.zeros(0, np.int64)
     want = js if completed or fk.size == 0 else js[js <= fk.max()]
-    topics["fk_pose"] = _topic(want.size, np.intersect1d(want, fk, assume_unique=True).size)
+    topics[FK_POSE] = _topic(want.size, np.intersect1d(want, fk, assume_unique=True).size)
 
     for name, tp in topics.items():
         if tp["lost"]:
@@ -223,7 +225,7 @@ def assess(inp: RunInputs) -> dict[str, Any]:
                 f"(max {late.max() / 1e6:.0f} ms): they could have moved the arm {1e3 * bound:.3f} mm off the path "
                 f"(limit {1e6 * LATE_ERROR_LIMIT_M:g} um)"
             )
-        accepted = topics["joint_command"]["received"]
+        accepted = topics[JOINT_COMMAND]["received"]
         if late.size < MIN_PHASE_COVERAGE * accepted:
             reasons.append(f"driver_status accounts for {late.size} of {accepted} commands: their timing is unknown")
     else:
@@ -232,7 +234,7 @@ def assess(inp: RunInputs) -> dict[str, Any]:
     # delivery to the evaluator, after publication: a stalled process shows as a stream arriving late
     delivery: dict[str, float] = {}
     lead_ns = round(float(tr.get("lead_s", 0.0)) * 1e9)
-    streams = (("reference_pose", inp.reference, lead_ns), ("joint_command", inp.command, lead_ns), ("joint_states", inp.joint_states, 0), ("fk_pose", inp.fk_pose, 0))
+    streams = ((REFERENCE_POSE, inp.reference, lead_ns), (JOINT_COMMAND, inp.command, lead_ns), (JOINT_STATES, inp.joint_states, 0), (FK_POSE, inp.fk_pose, 0))
     for name, stream, ahead in streams:
         if stream is None or stream.stamps.size == 0:
             continue

@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-PHASES = ("transition", "circle", "return")
+from vs6577_kinematics.trajectory import PHASES
+
 AXES = ("x", "y", "z", "3d")
 
 

@@ -7,8 +7,11 @@ from typing import Any
 
 import numpy as np
 
-from .bagio import BagData
-from .metrics import PHASES, error_series
+from vs6577_kinematics.trajectory import PHASES
+
+from .bag.read import BagData
+from .metrics import error_series
+from .topics import JOINT_COMMAND, JOINT_STATES
 
 COLORS = {"transition": "#f2e1c1", "circle": "#d6ead6", "return": "#d9e2f3"}
 
@@ -119,9 +122,9 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path) -> list[Path]
             _shade(a, data.windows_ns, t0)
             if data.command is not None:
                 ct, cv = _thin(data.command.t, data.command.v[:, j])
-                a.plot((ct - t0) / 1e9, np.degrees(cv), color="tab:red", lw=1.0, label="joint_command")
+                a.plot((ct - t0) / 1e9, np.degrees(cv), color="tab:red", lw=1.0, label=JOINT_COMMAND)
             jt, jv = _thin(data.joints.t, data.joints.v[:, j])
-            a.plot((jt - t0) / 1e9, np.degrees(jv), color="tab:blue", lw=0.8, label="joint_states")
+            a.plot((jt - t0) / 1e9, np.degrees(jv), color="tab:blue", lw=0.8, label=JOINT_STATES)
             a.set_ylabel(f"J{j + 1} (deg)")
         axes[0].legend(loc="upper right", ncol=5, fontsize=8)
         axes[-1].set_xlabel("time (s)")

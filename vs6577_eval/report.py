@@ -6,7 +6,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from .metrics import AXES, PHASES
+from vs6577_kinematics.trajectory import PHASES
+
+from .metrics import AXES
 
 ORDER = (*PHASES, "overall")
 

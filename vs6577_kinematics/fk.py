@@ -53,7 +53,7 @@ def forward_dh(q: Sequence[float], model: RobotModel = VS6577) -> np.ndarray:
     return dh_chain(q, model.dh, model.tool)[-1]
 
 
-def _forward_flat(q: Sequence[float], model: RobotModel) -> list[float]:
+def forward_flat(q: Sequence[float], model: RobotModel) -> list[float]:
     o = model.offsets
     d1, a1, a2, a3, d4, d6 = model.d1, model.a1, model.a2, model.a3, model.d4, model.d6
     t1 = q[0] + o[0]
@@ -118,7 +118,7 @@ def forward(q: Any, model: RobotModel = VS6577) -> np.ndarray:
     if not finite:
         as_joint_vector(ql)  # raises with the detail
         ql = [float(v) for v in ql]
-    T = np.array(_forward_flat(ql, model)).reshape(4, 4)
+    T = np.array(forward_flat(ql, model)).reshape(4, 4)
     if model.has_tool:
         T = T @ model.tool
     return T

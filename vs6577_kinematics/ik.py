@@ -85,15 +85,7 @@ def geometry(model: RobotModel) -> _Geo:
     )
 
 
-def _wrap(x: float) -> float:
-    """Wrap to (-pi, pi]."""
-    y = math.fmod(x + math.pi, TWO_PI)
-    if y <= 0.0:
-        y += TWO_PI
-    return y - math.pi
-
-
-def _rows_checked(T: Any) -> list[list[float]]:
+def rows_checked(T: Any) -> list[list[float]]:
     """T as nested float lists, validated in pure Python (numpy checks cost ~20 us)."""
     try:
         rows = T.tolist() if isinstance(T, np.ndarray) else [list(map(float, r)) for r in T]
@@ -136,13 +128,13 @@ def branches(
     singularity does not jump).
     """
     g = geometry(model)
-    rows = _rows_checked(T)
+    rows = rows_checked(T)
     if g.tool_inv is not None:
         rows = (np.array(rows) @ g.tool_inv).tolist()
-    return _branches_rows(rows, g, hint)
+    return branches_rows(rows, g, hint)
 
 
-def _branches_rows(rows: list[list[float]], g: _Geo, hint: Sequence[float] | None) -> list[tuple[float, ...] | None]:
+def branches_rows(rows: list[list[float]], g: _Geo, hint: Sequence[float] | None) -> list[tuple[float, ...] | None]:
     (r00, _, r02, px), (r10, _, r12, py), (r20, _, r22, pz) = rows[0], rows[1], rows[2]
     off = g.off
     pi = math.pi

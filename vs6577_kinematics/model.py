@@ -9,12 +9,14 @@ that the closed-form solver is never handed an arm it cannot solve.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .share import share_file
 
 # The twists and zero entries that make a standard-DH arm ortho-parallel with a
 # spherical wrist, in the orientation the closed-form solver is written for.
@@ -167,31 +169,6 @@ def _wrap(x: float) -> float:
     return (x + math.pi) % (2 * math.pi) - math.pi
 
 
-def _deg(values: tuple[float, ...]) -> tuple[float, ...]:
-    return tuple(math.radians(v) for v in values)
-
-
-VS6577 = RobotModel(
-    name="denso_vs6577",
-    dh=(
-        DHRow(d=0.335, a=0.075, alpha=-math.pi / 2, offset=0.0),
-        DHRow(d=0.0, a=0.365, alpha=0.0, offset=-math.pi / 2),
-        DHRow(d=0.0, a=0.090, alpha=-math.pi / 2, offset=-math.pi / 2),
-        DHRow(d=0.405, a=0.0, alpha=math.pi / 2, offset=0.0),
-        DHRow(d=0.0, a=0.0, alpha=-math.pi / 2, offset=0.0),
-        DHRow(d=0.118, a=0.0, alpha=0.0, offset=math.pi),
-    ),
-    lower=_deg((-170, -100, -119, -190, -120, -360)),
-    upper=_deg((170, 135, 169, 190, 120, 360)),
-    # Nominal joint speed and acceleration bounds used by the driver's safety
-    # checks. They are conservative defaults, not catalogue data: set your
-    # controller's values in config/vs6577_model.yaml.
-    velocity=_deg((328, 300, 375, 375, 375, 600)),
-    acceleration=_deg((1200, 1200, 1500, 1800, 1800, 2400)),
-    home=(0.0, 0.0, math.pi / 2, 0.0, 0.0, 0.0),
-)
-
-
 def model_from_dict(data: dict[str, Any]) -> RobotModel:
     """Build a model from a mapping (as loaded from YAML).
 
@@ -209,13 +186,13 @@ def model_from_dict(data: dict[str, Any]) -> RobotModel:
             raise ModelError(f"robot model: missing {key!r} (or {key + '_deg'!r}) in {entry}")
         return default
 
-    def six(key: str, default: tuple[float, ...] | None = None) -> tuple[float, ...]:
+    def six(key: str, default: Callable[[], tuple[float, ...]] | None = None) -> tuple[float, ...]:
         if key + "_deg" in data:
             vals = [math.radians(float(v)) for v in data[key + "_deg"]]
         elif key in data:
             vals = [float(v) for v in data[key]]
         elif default is not None:
-            return default
+            return default()
         else:
             raise ModelError(f"robot model: missing {key!r} (or {key + '_deg'!r})")
         if len(vals) != 6:
@@ -252,9 +229,10 @@ def model_from_dict(data: dict[str, Any]) -> RobotModel:
         dh=dh,
         lower=lower,
         upper=upper,
-        velocity=six("velocity", VS6577.velocity),
-        acceleration=six("acceleration", VS6577.acceleration),
-        home=six("home", tuple(0.0 for _ in range(6))),
+        # another arm without speed bounds gets the VS-6577's (conservative for its class)
+        velocity=six("velocity", lambda: VS6577.velocity),
+        acceleration=six("acceleration", lambda: VS6577.acceleration),
+        home=six("home", lambda: (0.0,) * 6),
         tool=tool,
     )
 
@@ -270,3 +248,16 @@ def load_model(path: str | Path) -> RobotModel:
     if "robot" in data and isinstance(data["robot"], dict):
         data = data["robot"]
     return model_from_dict(data)
+
+
+MODEL_FILE = ("config", "vs6577_model.yaml")
+
+
+def default_model_path() -> Path:
+    """config/vs6577_model.yaml of the installed package (or this checkout): the VS-6577's one definition."""
+    return share_file(*MODEL_FILE)
+
+
+# The built-in arm is the shipped model file, so its numbers (DH, limits, speed bounds) are
+# written once; the nodes' robot_model parameter loads the same file unless told otherwise.
+VS6577 = load_model(default_model_path())

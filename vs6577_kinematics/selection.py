@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .ik import TWO_PI, _branches_rows, _rows_checked, geometry, inverse_batch
+from .ik import TWO_PI, branches_rows, geometry, inverse_batch, rows_checked
 from .model import VS6577, RobotModel
 from .pose import PoseError, as_joint_vector, check_transform
 
@@ -46,7 +46,7 @@ def solve_nearest(
     Raises NoSolutionError saying why when there is none.
     """
     g = geometry(model)
-    rows = _rows_checked(T)
+    rows = rows_checked(T)
     if g.tool_inv is not None:
         rows = (np.array(rows) @ g.tool_inv).tolist()
     if q_prev is not None:
@@ -109,7 +109,7 @@ def solve_nearest(
     best_cost = math.inf
     best_key: tuple[float, ...] = (math.inf,)
     reachable = False
-    sols = _branches_rows(rows, g, hint)
+    sols = branches_rows(rows, g, hint)
     # Branches come in wrist pairs that share J1-J3: score the arm once per pair.
     for pair in range(4):
         b = sols[2 * pair]

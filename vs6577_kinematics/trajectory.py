@@ -9,7 +9,7 @@ whole phase, as the paper's reference did (its ~0.2 m transition "errors").
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -44,7 +44,6 @@ class ExperimentProfile:
     step: bool = False
     circle_law: str = "trapezoid"
     ramp_fraction: float = 0.05
-    extra: dict[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         for key in ("transition_s", "circle_s", "return_s"):
@@ -69,9 +68,6 @@ class ExperimentProfile:
         # The start point sits at angle 0 of the circle.
         x, y, z = self.start_xyz
         return (x - self.radius_m, y, z)
-
-    def with_(self, **changes: Any) -> ExperimentProfile:
-        return replace(self, **changes)
 
 
 PROFILES: dict[str, ExperimentProfile] = {
@@ -107,9 +103,6 @@ class Trajectory:
     @property
     def positions(self) -> np.ndarray:
         return self.poses[:, :3, 3]
-
-    def phase_name(self, i: int) -> str:
-        return PHASES[int(self.phase[i])]
 
 
 def quintic(tau: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ import numpy as np
 
 from .model import VS6577, RobotModel
 from .pose import matrix_to_rpy
+from .share import share_file
 
 XACRO_NAME = "vs6577.urdf.xacro"
 
@@ -124,19 +125,8 @@ def xacro_text(model: RobotModel = VS6577) -> str:
 
 
 def xacro_file() -> Path:
-    """urdf/vs6577.urdf.xacro: from the installed package share if there is one, else this checkout."""
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-
-        try:
-            p = Path(get_package_share_directory("vs6577")) / "urdf" / XACRO_NAME
-            if p.exists():
-                return p
-        except (PackageNotFoundError, ValueError, OSError):
-            pass
-    except ImportError:
-        pass
-    return Path(__file__).resolve().parents[1] / "urdf" / XACRO_NAME
+    """urdf/vs6577.urdf.xacro of the installed package, or of this checkout."""
+    return share_file("urdf", XACRO_NAME)
 
 
 def urdf(tool_xyz: tuple[float, float, float] | None = None, prefix: str = "") -> str:

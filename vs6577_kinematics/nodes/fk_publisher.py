@@ -8,7 +8,6 @@ Topics
 
 from __future__ import annotations
 
-import math
 import sys
 
 import numpy as np
@@ -16,30 +15,31 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-import vs6577_kinematics as kin
-from vs6577_kinematics.fk import _forward_flat
-from vs6577_kinematics.model import order_joints
+from vs6577_eval.topics import FK_POSE, JOINT_STATES
+from vs6577_kinematics.fk import forward_flat
+from vs6577_kinematics.nodes.rosutil import (
+    ROBOT_MODEL,
+    STREAM_QOS,
+    Diagnostics,
+    Param,
+    declare,
+    joints_by_name,
+    robot_model,
+    run_node,
+)
 from vs6577_kinematics.pose import quaternion_of_flat
-from vs6577_kinematics.rosutil import STREAM_QOS, Diagnostics, Param, declare, run_node
 
-PARAMS = (Param("frame_id", "base_link", "frame_id of the published poses", dynamic=True),)
-
-
-def joints_by_name(msg: JointState) -> tuple[list[float] | None, str]:
-    """The six positions in joint_1..joint_6 order, or None and why not."""
-    out, why = order_joints(msg.name, msg.position)
-    if out is not None and not all(math.isfinite(v) for v in out):
-        return None, "positions contain NaN/Inf"
-    return out, why
+PARAMS = (Param("frame_id", "base_link", "frame_id of the published poses", dynamic=True), ROBOT_MODEL)
 
 
 class FkPublisher(Node):
     def __init__(self) -> None:
         super().__init__("fk_publisher")
         self.cfg = declare(self, PARAMS)
+        self.model = robot_model(self.cfg)
         self.diag = Diagnostics(self, "fk")
-        self.pub = self.create_publisher(PoseStamped, "fk_pose", STREAM_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_joints, STREAM_QOS)
+        self.pub = self.create_publisher(PoseStamped, FK_POSE, STREAM_QOS)
+        self.create_subscription(JointState, JOINT_STATES, self._on_joints, STREAM_QOS)
         self.out = PoseStamped()
         self.out.header.frame_id = self.cfg["frame_id"]
 
@@ -52,9 +52,9 @@ class FkPublisher(Node):
         if q is None:
             self.diag.refuse("joints", why)
             return
-        m = _forward_flat(q, kin.VS6577)
-        if kin.VS6577.has_tool:
-            m = (np.array(m).reshape(4, 4) @ kin.VS6577.tool).ravel().tolist()
+        m = forward_flat(q, self.model)
+        if self.model.has_tool:
+            m = (np.array(m).reshape(4, 4) @ self.model.tool).ravel().tolist()
         out = self.out
         out.header.stamp = msg.header.stamp
         pos = out.pose.position

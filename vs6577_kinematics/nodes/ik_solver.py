@@ -19,14 +19,26 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 import vs6577_kinematics as kin
+from vs6577_eval.topics import JOINT_COMMAND, REFERENCE_POSE
+from vs6577_kinematics.model import JOINT_NAMES
+from vs6577_kinematics.nodes.rosutil import (
+    ROBOT_MODEL,
+    STREAM_QOS,
+    Diagnostics,
+    Param,
+    ParameterError,
+    declare,
+    robot_model,
+    run_node,
+)
 from vs6577_kinematics.pose import rows_of_pose
-from vs6577_kinematics.rosutil import JOINT_NAMES, STREAM_QOS, Diagnostics, Param, ParameterError, declare, run_node
 
 PARAMS = (
     Param("max_step_rad", 0.5, "largest joint change allowed between consecutive commands (rad); 0 = no limit", 0.0, 7.0, dynamic=True),
     Param("quaternion_tolerance", 1e-3, "allowed | |q| - 1 | of the reference orientation", 1e-9, 0.1, dynamic=True),
     Param("frame_id", "base_link", "frame the reference must be in ('' accepts any)", dynamic=True),
     Param("seed_joints", list(kin.VS6577.home), "configuration the first solution is chosen near (rad)"),
+    ROBOT_MODEL,
 )
 
 
@@ -34,13 +46,14 @@ class IkSolver(Node):
     def __init__(self) -> None:
         super().__init__("ik_solver")
         self.cfg = declare(self, PARAMS)
+        self.model = robot_model(self.cfg)
         seed = [float(v) for v in self.cfg["seed_joints"]]
-        if len(seed) != 6 or not kin.VS6577.within_limits(seed):
+        if len(seed) != 6 or not self.model.within_limits(seed):
             raise ParameterError(f"seed_joints must be 6 joint angles (rad) within the joint limits, got {seed}")
         self.q_prev = seed
         self.diag = Diagnostics(self, "ik")
-        self.pub = self.create_publisher(JointState, "joint_command", STREAM_QOS)
-        self.create_subscription(PoseStamped, "reference_pose", self._on_pose, STREAM_QOS)
+        self.pub = self.create_publisher(JointState, JOINT_COMMAND, STREAM_QOS)
+        self.create_subscription(PoseStamped, REFERENCE_POSE, self._on_pose, STREAM_QOS)
         self.out = JointState()
         self.out.name = list(JOINT_NAMES)
         self.solved = 0
@@ -60,7 +73,7 @@ class IkSolver(Node):
             return
         T = rows_of_pose((p.x, p.y, p.z), (o.x / norm, o.y / norm, o.z / norm, o.w / norm))
         try:
-            q = kin.solve_nearest(T, self.q_prev)
+            q = kin.solve_nearest(T, self.q_prev, model=self.model)
         except kin.NoSolutionError as exc:
             self.diag.refuse("unreachable", f"({p.x:.4f}, {p.y:.4f}, {p.z:.4f}): {exc}")
             return

@@ -24,7 +24,17 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 import vs6577_kinematics as kin
-from vs6577_kinematics.rosutil import LATCHED_QOS, STREAM_QOS, Param, ParameterError, declare, run_node
+from vs6577_eval.topics import DRIVER_STATUS, REFERENCE_POSE, TRAJECTORY_PHASE, TRAJECTORY_WINDOWS
+from vs6577_kinematics.nodes.rosutil import (
+    LATCHED_QOS,
+    ROBOT_MODEL,
+    STREAM_QOS,
+    Param,
+    ParameterError,
+    declare,
+    robot_model,
+    run_node,
+)
 
 PARAMS = (
     Param("profile", "short", "timing profile", choices=tuple(sorted(kin.PROFILES))),
@@ -54,6 +64,7 @@ PARAMS = (
         "start only once the driver reports on driver_status that it accepts commands and publishes joint_states "
         "(false: for a driver that has no driver_status)",
     ),
+    ROBOT_MODEL,
 )
 
 
@@ -61,6 +72,7 @@ class TrajectoryPublisher(Node):
     def __init__(self) -> None:
         super().__init__("trajectory_publisher")
         self.cfg = declare(self, PARAMS)
+        model = robot_model(self.cfg)
         overrides = {k: self.cfg[k] for k in ("transition_s", "circle_s", "return_s") if self.cfg[k] > 0.0}
         try:
             prof = kin.profile(
@@ -71,7 +83,7 @@ class TrajectoryPublisher(Node):
                 circle_law=self.cfg["circle_law"],
                 **overrides,
             )
-            self.traj = kin.generate(prof)
+            self.traj = kin.generate(prof, model)
         except (kin.ProfileError, kin.NoSolutionError) as exc:
             raise ParameterError(str(exc)) from None
         quat = kin.matrix_to_quaternion(self.traj.poses)
@@ -79,14 +91,14 @@ class TrajectoryPublisher(Node):
         self._quat = quat.tolist()
         self._period_ns = 1e9 / prof.rate_hz
         self._lead_ns = round(self.cfg["lead_s"] * 1e9)
-        self.pub = self.create_publisher(PoseStamped, "reference_pose", STREAM_QOS)
-        self.phase_pub = self.create_publisher(String, "trajectory_phase", LATCHED_QOS)
-        self.windows_pub = self.create_publisher(String, "trajectory_windows", LATCHED_QOS)
+        self.pub = self.create_publisher(PoseStamped, REFERENCE_POSE, STREAM_QOS)
+        self.phase_pub = self.create_publisher(String, TRAJECTORY_PHASE, LATCHED_QOS)
+        self.windows_pub = self.create_publisher(String, TRAJECTORY_WINDOWS, LATCHED_QOS)
         self.create_service(Trigger, "~/start", self._on_start)
         self.driver_ready = False
         self.driver_state = "no driver_status received yet"
         self._waiting_logged = -1e9
-        self.create_subscription(String, "driver_status", self._on_driver_status, LATCHED_QOS)
+        self.create_subscription(String, DRIVER_STATUS, self._on_driver_status, LATCHED_QOS)
         self.t0_ns: int | None = None
         self.next_index = 0
         self.phase = -1

@@ -30,15 +30,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-NODES = (
-    ("rmse_evaluator", "vs6577_eval.evaluator_node"),
-    ("fk_publisher", "vs6577_kinematics.nodes.fk_publisher"),
-    ("driver", "vs6577_driver.node"),
-    ("ik_solver", "vs6577_kinematics.nodes.ik_solver"),
-    ("trajectory_publisher", "vs6577_kinematics.nodes.trajectory_publisher"),
-)
+from vs6577_eval.topics import FK_POSE, JOINT_COMMAND, JOINT_STATES, NODES, REFERENCE_POSE, TRAJECTORY_PHASE
+from vs6577_kinematics.share import share_file
+
 # topic -> subscribers that must have matched before the trajectory starts
-REQUIRED = {"reference_pose": 2, "joint_command": 2, "joint_states": 2, "fk_pose": 1}
+REQUIRED = {REFERENCE_POSE: 2, JOINT_COMMAND: 2, JOINT_STATES: 2, FK_POSE: 1}
 
 
 class ExperimentError(RuntimeError):
@@ -55,7 +51,7 @@ class KilledError(ExperimentError):
 
 def check_overrides(overrides: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """The overrides with each value as its parameter declares it, or SettingsError before anything starts."""
-    modules = dict(NODES)
+    modules = NODES
     out: dict[str, dict[str, Any]] = {}
     for node, params in overrides.items():
         if node not in modules:
@@ -94,19 +90,8 @@ def die_with_parent(parent: int) -> None:
 
 
 def config_file() -> Path:
-    """config/experiment.yaml: from the installed package share if there is one, else this checkout."""
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-
-        try:
-            p = Path(get_package_share_directory("vs6577")) / "config" / "experiment.yaml"
-            if p.exists():
-                return p
-        except (PackageNotFoundError, ValueError, OSError):  # OSError: no AMENT_PREFIX_PATH (not a ROS install)
-            pass
-    except ImportError:
-        pass
-    return Path(__file__).resolve().parents[1] / "config" / "experiment.yaml"
+    """config/experiment.yaml of the installed package, or of this checkout."""
+    return share_file("config", "experiment.yaml")
 
 
 @dataclass
@@ -204,7 +189,7 @@ class Experiment:
             self.emulator_port = self.emulator.stdout.readline().strip()
             if not self.emulator_port.startswith("/dev/"):
                 raise ExperimentError(f"the emulator did not start: {self.emulator_port}")
-        for name, module in NODES:
+        for name, module in NODES.items():
             cmd = [self.s.python, "-m", module, "--ros-args", "--params-file", str(cfg)]
             for k, v in self.params(name).items():
                 cmd += ["-p", f"{k}:={ros_value(v)}"]
@@ -266,7 +251,7 @@ class Experiment:
         from std_msgs.msg import String
         from std_srvs.srv import Trigger
 
-        from vs6577_kinematics.rosutil import LATCHED_QOS
+        from vs6577_kinematics.nodes.rosutil import LATCHED_QOS
 
         context = None
         executor = None
@@ -280,7 +265,7 @@ class Experiment:
             executor = SingleThreadedExecutor(context=context)
             executor.add_node(node)
             phases: list[str] = []
-            node.create_subscription(String, "trajectory_phase", lambda m: phases.append(m.data), LATCHED_QOS)  # type: ignore[attr-defined]
+            node.create_subscription(String, TRAJECTORY_PHASE, lambda m: phases.append(m.data), LATCHED_QOS)  # type: ignore[attr-defined]
             self._wait_graph(executor, node)
             if not self.interrupted:
                 self._call(executor, node, Trigger, "/driver/enable")
@@ -380,8 +365,8 @@ class Experiment:
 
 def run(s: Settings, plots_too: bool = True) -> dict[str, Any]:
     """Run the experiment; returns report.json's content. Plots go next to it."""
-    from . import plots, report
-    from .analyze import load
+    from vs6577_eval import plots, report
+    from vs6577_eval.bag import load
 
     exp = Experiment(s)
     rep = exp.run()

@@ -26,22 +26,42 @@ import tty
 from dataclasses import dataclass
 from typing import Any
 
+from vs6577_driver.servo import ServoModel, ServoParams
 from vs6577_kinematics.model import VS6577
 
-from .bcap_codec import S_OK, VT_R8, FrameReader, Packet, Variant, decode_packet  # noqa: F401 - decode_packet for callers
-from .servo import ServoModel, ServoParams
-
-E_NOT_STARTED = 0x80000001
-E_HANDLE_BAD = 0x80070006
-E_NOT_IMPL = 0x80004001
-E_ARM_NOT_TAKEN = 0x83201483
-E_MOTOR_OFF = 0x83204071
-E_NOT_SLAVE = 0x83500121
-ERR_SPEED_LIMIT = 0x84201482  # joint speed limit over
-ERR_JOINT_LIMIT = 0x84204051  # joint range over
-ERR_UNDERRUN = 0x83500171  # slave-mode command buffer underrun
-ERR_ESTOP = 0x81501004  # emergency stop
-ERR_IN_ERROR = 0x83500178  # command refused: the controller is in an error state
+from .codec import (
+    E_ARM_NOT_TAKEN,
+    E_HANDLE,
+    E_MOTOR_OFF,
+    E_NOT_SLAVE,
+    E_NOT_STARTED,
+    E_NOTIMPL,
+    ERR_ESTOP,
+    ERR_IN_ERROR,
+    ERR_JOINT_LIMIT,
+    ERR_SPEED_LIMIT,
+    ERR_UNDERRUN,
+    ID_CONTROLLER_CONNECT,
+    ID_CONTROLLER_DISCONNECT,
+    ID_CONTROLLER_EXECUTE,
+    ID_CONTROLLER_GETROBOT,
+    ID_CONTROLLER_GETVARIABLE,
+    ID_ROBOT_EXECUTE,
+    ID_ROBOT_HALT,
+    ID_ROBOT_MOVE,
+    ID_ROBOT_RELEASE,
+    ID_SERVICE_START,
+    ID_SERVICE_STOP,
+    ID_VARIABLE_GETVALUE,
+    ID_VARIABLE_PUTVALUE,
+    ID_VARIABLE_RELEASE,
+    S_OK,
+    VT_ARRAY,
+    VT_R8,
+    FrameReader,
+    Packet,
+    Variant,
+)
 
 
 @dataclass
@@ -121,49 +141,49 @@ class Controller:
             self.advance()
             fid, a = pkt.code, pkt.args
             self.counts[str(fid)] = self.counts.get(str(fid), 0) + 1
-            if fid == 1:
+            if fid == ID_SERVICE_START:
                 self.started = True
                 return S_OK, []
-            if fid == 2:
+            if fid == ID_SERVICE_STOP:
                 self.started = False
                 return S_OK, []
             if not self.started:
                 return E_NOT_STARTED, []
-            if fid == 3:
+            if fid == ID_CONTROLLER_CONNECT:
                 return S_OK, [self._new_handle("controller")]
-            if fid in (7, 9):
+            if fid in (ID_CONTROLLER_GETROBOT, ID_CONTROLLER_GETVARIABLE):
                 if self.handles.get(_int(a, 0)) != "controller":
-                    return E_HANDLE_BAD, []
+                    return E_HANDLE, []
                 name = str(a[1]) if len(a) > 1 else ""
-                return S_OK, [self._new_handle("robot" if fid == 7 else f"var:{name}")]
-            if fid in (4, 84, 111):
+                return S_OK, [self._new_handle("robot" if fid == ID_CONTROLLER_GETROBOT else f"var:{name}")]
+            if fid in (ID_CONTROLLER_DISCONNECT, ID_ROBOT_RELEASE, ID_VARIABLE_RELEASE):
                 self.handles.pop(_int(a, 0), None)
                 return S_OK, []
-            if fid == 17:
+            if fid == ID_CONTROLLER_EXECUTE:
                 cmd = str(a[1]) if len(a) > 1 else ""
                 if cmd == "ClearError":
                     self.error = 0
                     return S_OK, []
-                return E_NOT_IMPL, []
-            if fid == 101:
+                return E_NOTIMPL, []
+            if fid == ID_VARIABLE_GETVALUE:
                 kind = self.handles.get(_int(a, 0), "")
                 if kind == "var:@ERROR_CODE":
                     return S_OK, [self.error]
                 if kind == "var:@CURRENT_TIME":
                     return S_OK, [time.monotonic() - self.t0]
-                return (E_HANDLE_BAD, []) if not kind.startswith("var:") else (S_OK, [0])
-            if fid == 102:
+                return (E_HANDLE, []) if not kind.startswith("var:") else (S_OK, [0])
+            if fid == ID_VARIABLE_PUTVALUE:
                 return S_OK, []
-            if fid == 70:  # Robot_Halt: e-stop
+            if fid == ID_ROBOT_HALT:  # Robot_Halt: e-stop
                 self.estop()
                 return S_OK, []
-            if fid == 64:
+            if fid == ID_ROBOT_EXECUTE:
                 if self.handles.get(_int(a, 0)) != "robot":
-                    return E_HANDLE_BAD, []
+                    return E_HANDLE, []
                 return self._robot_execute(str(a[1]) if len(a) > 1 else "", a[2] if len(a) > 2 else None)
-            if fid == 72:
-                return E_NOT_IMPL, []
-            return E_NOT_IMPL, []
+            if fid == ID_ROBOT_MOVE:
+                return E_NOTIMPL, []
+            return E_NOTIMPL, []
 
     def _robot_execute(self, cmd: str, param: Any) -> tuple[int, list[Any]]:
         if cmd == "TakeArm":
@@ -184,7 +204,7 @@ class Controller:
             return S_OK, [0]
         if cmd in ("HighCurJntEx", "CurJnt"):
             q = self.joints_deg()
-            return S_OK, [Variant(VT_R8 | 0x2000, [1000.0 * (time.monotonic() - self.t0), *q] if cmd == "HighCurJntEx" else q)]
+            return S_OK, [Variant(VT_R8 | VT_ARRAY, [1000.0 * (time.monotonic() - self.t0), *q] if cmd == "HighCurJntEx" else q)]
         if cmd == "slvChangeMode":
             mode = int(_first(param) or 0)
             if mode and self.error:
@@ -222,8 +242,8 @@ class Controller:
             self.last_move = now
             self.servo.release()
             self.target = [math.radians(d) for d in deg]
-            return S_OK, [Variant(VT_R8 | 0x2000, self.joints_deg())]
-        return E_NOT_IMPL, []
+            return S_OK, [Variant(VT_R8 | VT_ARRAY, self.joints_deg())]
+        return E_NOTIMPL, []
 
 
 def _int(a: list, i: int) -> int:

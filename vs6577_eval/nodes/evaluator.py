@@ -26,18 +26,27 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, Vector3Stamped
+from geometry_msgs.msg import Vector3Stamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
-from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 
-from vs6577_eval import analyze, cdr, health, metrics, report
-from vs6577_eval.bagio import TOPIC_TYPES, BagData, BagRecorder
+from vs6577_eval import analyze, health, metrics, report
+from vs6577_eval.bag import cdr
+from vs6577_eval.bag.read import BagData
+from vs6577_eval.bag.write import BagRecorder
+from vs6577_eval.topics import DIAGNOSTICS, DRIVER_STATUS, FK_POSE, JOINT_COMMAND, JOINT_STATES, REFERENCE_POSE, TOPIC_TYPES, TRACKING_ERROR, TRAJECTORY_PHASE, TRAJECTORY_WINDOWS
 from vs6577_kinematics.model import order_joints
-from vs6577_kinematics.rosutil import LATCHED_QOS, STATUS_QOS, STREAM_QOS, Param, ParameterError, declare, run_node
+from vs6577_kinematics.nodes.rosutil import (
+    LATCHED_QOS,
+    STATUS_QOS,
+    STREAM_QOS,
+    Param,
+    ParameterError,
+    declare,
+    message_class,
+    run_node,
+)
 
 PARAMS = (
     Param("bag_path", "", "bag directory to create ('' = vs6577_<date-time> in report_dir)"),
@@ -47,16 +56,7 @@ PARAMS = (
     Param("publish_error", True, "publish tracking_error", dynamic=True),
 )
 
-MSG_CLASSES = {
-    "reference_pose": PoseStamped,
-    "fk_pose": PoseStamped,
-    "joint_command": JointState,
-    "joint_states": JointState,
-    "trajectory_phase": String,
-    "trajectory_windows": String,
-    "diagnostics": DiagnosticArray,
-    "driver_status": String,
-}
+MSG_CLASSES = {name: message_class(kind) for name, kind in TOPIC_TYPES.items()}
 
 
 class Evaluator(Node):
@@ -86,30 +86,30 @@ class Evaluator(Node):
         self.js_t = array("q")
         self.js_v = array("d")
         # header stamp and receipt time of every stream message, for the run's health
-        self.rx = {name: (array("q"), array("q")) for name in ("reference_pose", "fk_pose", "joint_command", "joint_states")}
+        self.rx = {name: (array("q"), array("q")) for name in (REFERENCE_POSE, FK_POSE, JOINT_COMMAND, JOINT_STATES)}
         self.driver_status: list[dict[str, Any]] = []
         self.windows: dict[str, Any] | None = None
         self.phase_log: list[tuple[int, str]] = []
         self.bad: dict[str, int] = {}
         self.pending: deque[tuple[int, tuple[float, ...]]] = deque()
-        self.err_pub = self.create_publisher(Vector3Stamped, "tracking_error", STREAM_QOS)
+        self.err_pub = self.create_publisher(Vector3Stamped, TRACKING_ERROR, STREAM_QOS)
         self.err_topic = self.err_pub.topic_name
         if self.bag is not None:
-            self.bag.add_topic(self.err_topic, TOPIC_TYPES["tracking_error"])
+            self.bag.add_topic(self.err_topic, TOPIC_TYPES[TRACKING_ERROR])
         self.err_msg = Vector3Stamped()
         self.err_msg.header.frame_id = "base_link"
         self._subs = []
         handlers = {
-            "reference_pose": self._on_reference,
-            "fk_pose": self._on_fk,
-            "joint_command": self._on_command,
-            "joint_states": self._on_joint_states,
-            "trajectory_phase": self._on_phase,
-            "trajectory_windows": self._on_windows,
-            "driver_status": self._on_driver_status,
-            "diagnostics": None,
+            REFERENCE_POSE: self._on_reference,
+            FK_POSE: self._on_fk,
+            JOINT_COMMAND: self._on_command,
+            JOINT_STATES: self._on_joint_states,
+            TRAJECTORY_PHASE: self._on_phase,
+            TRAJECTORY_WINDOWS: self._on_windows,
+            DRIVER_STATUS: self._on_driver_status,
+            DIAGNOSTICS: None,
         }
-        qos_of: dict[str, QoSProfile | int] = {"trajectory_phase": LATCHED_QOS, "trajectory_windows": LATCHED_QOS, "driver_status": STATUS_QOS, "diagnostics": 100}
+        qos_of: dict[str, QoSProfile | int] = {TRAJECTORY_PHASE: LATCHED_QOS, TRAJECTORY_WINDOWS: LATCHED_QOS, DRIVER_STATUS: STATUS_QOS, DIAGNOSTICS: 100}
         for name, fn in handlers.items():
             qos = qos_of.get(name, STREAM_QOS)
             sub = self.create_subscription(MSG_CLASSES[name], name, self._recorder(name, fn), qos, raw=True)
@@ -245,10 +245,10 @@ class Evaluator(Node):
         )
         rep = analyze.analyse(data, partial=True)
         rep["counts"] = {
-            "reference_pose": len(self.ref_t),
-            "fk_pose": len(self.out_t),
-            "joint_command": len(self.cmd_t),
-            "joint_states": len(self.js_t),
+            REFERENCE_POSE: len(self.ref_t),
+            FK_POSE: len(self.out_t),
+            JOINT_COMMAND: len(self.cmd_t),
+            JOINT_STATES: len(self.js_t),
         }
         if self.windows:
             rep["trajectory"] = {k: v for k, v in self.windows.items() if k != "windows_ns"}

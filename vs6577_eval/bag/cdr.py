@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import struct
 
-_U32 = struct.Struct("<I")
+U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
 _POSE = struct.Struct("<7d")
 _VEC3 = struct.Struct("<3d")
@@ -24,17 +24,17 @@ def _check_header(buf: bytes | memoryview, min_len: int = 16) -> None:
         raise CdrError("not a little-endian CDR message (bad encapsulation header or too short)")
 
 
-def _after_header(buf: bytes | memoryview) -> tuple[int, int]:
+def header_end(buf: bytes | memoryview) -> tuple[int, int]:
     """(stamp in ns, offset just past the frame_id string)."""
     sec, nsec = _STAMP.unpack_from(buf, 4)
-    (n,) = _U32.unpack_from(buf, 12)
+    (n,) = U32.unpack_from(buf, 12)
     end = 16 + n
     if n == 0 or end > len(buf):
         raise CdrError("frame_id string runs past the end of the message")
     return sec * 1_000_000_000 + nsec, end
 
 
-def _align(off: int, n: int) -> int:
+def align(off: int, n: int) -> int:
     # alignment counts from the end of the 4-byte encapsulation header
     return 4 + ((off - 4 + n - 1) & ~(n - 1))
 
@@ -48,8 +48,8 @@ def stamp_ns(buf: bytes | memoryview) -> int:
 def pose_stamped(buf: bytes | memoryview) -> tuple[int, tuple[float, ...]]:
     """geometry_msgs/PoseStamped -> (stamp ns, (px, py, pz, qx, qy, qz, qw))."""
     _check_header(buf)
-    t, off = _after_header(buf)
-    off = _align(off, 8)
+    t, off = header_end(buf)
+    off = align(off, 8)
     if off + 56 > len(buf):
         raise CdrError("PoseStamped too short")
     return t, _POSE.unpack_from(buf, off)
@@ -57,8 +57,8 @@ def pose_stamped(buf: bytes | memoryview) -> tuple[int, tuple[float, ...]]:
 
 def vector3_stamped(buf: bytes | memoryview) -> tuple[int, tuple[float, float, float]]:
     _check_header(buf)
-    t, off = _after_header(buf)
-    off = _align(off, 8)
+    t, off = header_end(buf)
+    off = align(off, 8)
     if off + 24 > len(buf):
         raise CdrError("Vector3Stamped too short")
     return t, _VEC3.unpack_from(buf, off)
@@ -67,23 +67,23 @@ def vector3_stamped(buf: bytes | memoryview) -> tuple[int, tuple[float, float, f
 def joint_state(buf: bytes | memoryview) -> tuple[int, list[str], tuple[float, ...], tuple[float, ...]]:
     """sensor_msgs/JointState -> (stamp ns, names, positions, velocities)."""
     _check_header(buf)
-    t, off = _after_header(buf)
-    off = _align(off, 4)
-    (count,) = _U32.unpack_from(buf, off)
+    t, off = header_end(buf)
+    off = align(off, 4)
+    (count,) = U32.unpack_from(buf, off)
     off += 4
     names = []
     for _ in range(count):
-        off = _align(off, 4)
-        (n,) = _U32.unpack_from(buf, off)
+        off = align(off, 4)
+        (n,) = U32.unpack_from(buf, off)
         names.append(bytes(buf[off + 4 : off + 3 + n]).decode("utf-8"))
         off += 4 + n
     arrays = []
     for _ in range(2):
-        off = _align(off, 4)
-        (m,) = _U32.unpack_from(buf, off)
+        off = align(off, 4)
+        (m,) = U32.unpack_from(buf, off)
         off += 4
         if m:
-            off = _align(off, 8)
+            off = align(off, 8)
         if off + 8 * m > len(buf):
             raise CdrError("JointState array runs past the end of the message")
         arrays.append(struct.unpack_from(f"<{m}d", buf, off))
@@ -93,7 +93,7 @@ def joint_state(buf: bytes | memoryview) -> tuple[int, list[str], tuple[float, .
 
 def string(buf: bytes | memoryview) -> str:
     _check_header(buf, 9)
-    (n,) = _U32.unpack_from(buf, 4)
+    (n,) = U32.unpack_from(buf, 4)
     if 8 + n > len(buf) + 1 or n == 0:
         raise CdrError("String runs past the end of the message")
     return bytes(buf[8 : 8 + n - 1]).decode("utf-8")
@@ -105,11 +105,11 @@ def string(buf: bytes | memoryview) -> str:
 def _header_bytes(stamp_ns: int, frame_id: str) -> bytearray:
     sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
     f = frame_id.encode("utf-8") + b"\x00"
-    return bytearray(b"\x00\x01\x00\x00" + _STAMP.pack(sec, nsec) + _U32.pack(len(f)) + f)
+    return bytearray(b"\x00\x01\x00\x00" + _STAMP.pack(sec, nsec) + U32.pack(len(f)) + f)
 
 
 def _pad(buf: bytearray, n: int) -> None:
-    buf.extend(b"\x00" * (_align(len(buf), n) - len(buf)))
+    buf.extend(b"\x00" * (align(len(buf), n) - len(buf)))
 
 
 def pack_pose_stamped(stamp_ns: int, pose: tuple[float, ...], frame_id: str = "base_link") -> bytes:
@@ -130,14 +130,14 @@ def pack_vector3_stamped(stamp_ns: int, v: tuple[float, float, float], frame_id:
 def pack_joint_state(stamp_ns: int, names: list[str], position: tuple[float, ...], velocity: tuple[float, ...] = (), frame_id: str = "") -> bytes:
     b = _header_bytes(stamp_ns, frame_id)
     _pad(b, 4)
-    b.extend(_U32.pack(len(names)))
+    b.extend(U32.pack(len(names)))
     for n in names:
         _pad(b, 4)
         e = n.encode("utf-8") + b"\x00"
-        b.extend(_U32.pack(len(e)) + e)
+        b.extend(U32.pack(len(e)) + e)
     for arr in (position, velocity, ()):
         _pad(b, 4)
-        b.extend(_U32.pack(len(arr)))
+        b.extend(U32.pack(len(arr)))
         if arr:
             _pad(b, 8)
             b.extend(struct.pack(f"<{len(arr)}d", *arr))
@@ -146,4 +146,4 @@ def pack_joint_state(stamp_ns: int, names: list[str], position: tuple[float, ...
 
 def pack_string(text: str) -> bytes:
     e = text.encode("utf-8") + b"\x00"
-    return b"\x00\x01\x00\x00" + _U32.pack(len(e)) + e
+    return b"\x00\x01\x00\x00" + U32.pack(len(e)) + e

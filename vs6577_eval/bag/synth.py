@@ -7,10 +7,23 @@ from pathlib import Path
 
 import numpy as np
 
-from . import cdr
-from .bagio import TOPIC_TYPES, BagRecorder
+from vs6577_eval.topics import (
+    DRIVER_STATUS,
+    FK_POSE,
+    JOINT_COMMAND,
+    JOINT_STATES,
+    REFERENCE_POSE,
+    TOPIC_TYPES,
+    TRACKING_ERROR,
+    TRAJECTORY_PHASE,
+    TRAJECTORY_WINDOWS,
+)
+from vs6577_kinematics.model import JOINT_NAMES
 
-NAMES = [f"joint_{i}" for i in range(1, 7)]
+from . import cdr
+from .write import BagRecorder
+
+NAMES = list(JOINT_NAMES)
 
 
 def write_bag(
@@ -38,18 +51,18 @@ def write_bag(
     receive_delay_ns after its stamp, 30 ms inside its buffer.
     """
     rec = BagRecorder(Path(path), storage, threaded=False)
-    names = ("reference_pose", "fk_pose", "joint_command", "joint_states", "trajectory_windows", "tracking_error")
-    for name in (*names, "trajectory_phase", "driver_status") if healthy else names:
+    names = (REFERENCE_POSE, FK_POSE, JOINT_COMMAND, JOINT_STATES, TRAJECTORY_WINDOWS, TRACKING_ERROR)
+    for name in (*names, TRAJECTORY_PHASE, DRIVER_STATUS) if healthy else names:
         rec.add_topic("/" + name, TOPIC_TYPES[name])
     items: list[tuple[str, int, bytes]] = []
     t_first = int(min(ref_t[0], out_t[0]))
     rate = 1e9 / float(np.median(np.diff(ref_t)))
     info = {"t0_ns": int(ref_t[0]), "rate_hz": rate, "samples": len(ref_t), "windows_ns": {k: [int(a), int(b)] for k, (a, b) in windows_ns.items()}}
-    items.append(("/trajectory_windows", t_first, cdr.pack_string(json.dumps(info))))
+    items.append(("/" + TRAJECTORY_WINDOWS, t_first, cdr.pack_string(json.dumps(info))))
     if healthy:
         t_last = int(max(ref_t[-1], out_t[-1]))
         for k, name in enumerate((*sorted(windows_ns, key=lambda n: windows_ns[n][0]), "done")):
-            items.append(("/trajectory_phase", t_first + k, cdr.pack_string(name)))
+            items.append(("/" + TRAJECTORY_PHASE, t_first + k, cdr.pack_string(name)))
         cycle = 1e9 / float(np.median(np.diff(js_t if js_t is not None and len(js_t) > 1 else out_t)))
         base = {"mode": "sim", "accepting": True, "enabled": True, "estop": False, "publishing": True, "cycle_hz": cycle,
                 "regular_stamps": True, "command_delay_s": 0.03, "refused": {}, "watchdog_trips_ns": []}
@@ -57,24 +70,24 @@ def write_bag(
                 "late_us": [receive_delay_ns // 1000] * (len(ref_t) if cmd_q is not None else 0)}
         empty = {"stamp0_ns": 0, "stamps_us": [], "late_us": []}
         for t, st in ((t_first - 10**8, dict(base, stamp_ns=t_first - 10**8, lateness=empty)), (t_last + 10**8, dict(base, stamp_ns=t_last + 10**8, lateness=late))):
-            items.append(("/driver_status", t, cdr.pack_string(json.dumps(st))))
+            items.append(("/" + DRIVER_STATUS, t, cdr.pack_string(json.dumps(st))))
     rp, op = ref_pose.tolist(), out_pose.tolist()
     for t, p in zip(ref_t.tolist(), rp):
-        items.append(("/reference_pose", t + receive_delay_ns, cdr.pack_pose_stamped(t, p)))
+        items.append(("/" + REFERENCE_POSE, t + receive_delay_ns, cdr.pack_pose_stamped(t, p)))
     for t, p in zip(out_t.tolist(), op):
-        items.append(("/fk_pose", t + receive_delay_ns, cdr.pack_pose_stamped(t, p)))
+        items.append(("/" + FK_POSE, t + receive_delay_ns, cdr.pack_pose_stamped(t, p)))
     if cmd_q is not None:
         for t, q in zip(ref_t.tolist(), cmd_q.tolist()):
-            items.append(("/joint_command", t + receive_delay_ns, cdr.pack_joint_state(t, NAMES, q)))
+            items.append(("/" + JOINT_COMMAND, t + receive_delay_ns, cdr.pack_joint_state(t, NAMES, q)))
     if js_q is not None and js_t is not None:
         for t, q in zip(js_t.tolist(), js_q.tolist()):
-            items.append(("/joint_states", t + receive_delay_ns, cdr.pack_joint_state(t, NAMES, q, [0.0] * 6)))
+            items.append(("/" + JOINT_STATES, t + receive_delay_ns, cdr.pack_joint_state(t, NAMES, q, [0.0] * 6)))
     if tracking_error:
-        from .metrics import Track, error_series
+        from vs6577_eval.metrics import Track, error_series
 
         te_t, te = error_series(Track.of(ref_t, ref_pose), Track.of(out_t, out_pose))
         for t, v in zip(te_t.tolist(), te.tolist()):
-            items.append(("/tracking_error", t + receive_delay_ns, cdr.pack_vector3_stamped(t, v)))
+            items.append(("/" + TRACKING_ERROR, t + receive_delay_ns, cdr.pack_vector3_stamped(t, v)))
     if shuffle_seed is not None:
         order = np.random.default_rng(shuffle_seed).permutation(len(items))
         items = [items[i] for i in order]
@@ -90,8 +103,7 @@ def write_bag(
 def paper_bag(path: Path, profile: str = "paper") -> Path:
     """The offline paper experiment written as a bag (~2.2 M messages for 'paper')."""
     import vs6577_kinematics as kin
-
-    from . import offline
+    from vs6577_eval import offline
 
     res = offline.run(kin.profile(profile), latency_s=0.03, estimate_lags=False)
     traj = res.trajectory

@@ -1,4 +1,4 @@
-"""The b-CAP session the driver runs on a real controller, and the set-point limiter.
+"""The b-CAP session the driver runs on a real controller.
 
 Session: Service_Start, Controller_Connect, Controller_GetRobot, ClearError, TakeArm,
 Motor on, HighCurJntEx (the measured joints seed the command: no jump at start),
@@ -18,9 +18,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from vs6577_kinematics.model import VS6577, RobotModel
-
-from .bcap_client import BcapClient
+from .client import BcapClient
 
 SLVMOVE_REQUEST_BYTES = 134
 SLVMOVE_REPLY_BYTES = 92
@@ -29,42 +27,6 @@ SLVMOVE_REPLY_BYTES = 92
 def link_rate_hz(baud: int) -> float:
     """slvMove round trips per second a serial line of ``baud`` can carry (8N1: 10 bits a byte)."""
     return baud / (10.0 * (SLVMOVE_REQUEST_BYTES + SLVMOVE_REPLY_BYTES))
-
-
-class StepLimiter:
-    """Turns targets into set-points that respect joint, velocity and acceleration limits.
-
-    Each step moves toward the target as fast as allowed: speed at most vmax, speed change
-    at most amax * dt, and never faster than it can still stop inside the joint limits or
-    at the target (so it does not overshoot a command that jumped).
-    """
-
-    def __init__(self, q0: Sequence[float], model: RobotModel = VS6577, velocity_scale: float = 1.0) -> None:
-        self.scale = velocity_scale
-        self.q = [float(v) for v in q0]
-        self.v = [0.0] * 6
-        self.lower, self.upper = model.lower, model.upper
-        self.vmax, self.amax = model.velocity, model.acceleration
-
-    def reset(self, q: Sequence[float]) -> None:
-        self.q = [float(v) for v in q]
-        self.v = [0.0] * 6
-
-    def step(self, target: Sequence[float], dt: float) -> list[float]:
-        for j in range(6):
-            t = min(max(float(target[j]), self.lower[j]), self.upper[j])
-            a, vmax = self.amax[j], self.vmax[j] * self.scale
-            d = t - self.q[j]
-            # the fastest speed toward the target from which the joint can still stop there
-            v = math.copysign(max(0.0, -a * dt + math.sqrt((a * dt) ** 2 + 2.0 * a * abs(d))), d)
-            v = max(-vmax, min(vmax, v))
-            if abs(v) * dt > abs(d):  # arrives within this step
-                v = d / dt
-            v = min(max(v, self.v[j] - a * dt), self.v[j] + a * dt)
-            q = min(max(self.q[j] + v * dt, self.lower[j]), self.upper[j])
-            self.v[j] = (q - self.q[j]) / dt
-            self.q[j] = q
-        return self.q[:]
 
 
 @dataclass

@@ -6,6 +6,7 @@ Only node modules import this (it imports rclpy); the kinematics core does not.
 from __future__ import annotations
 
 import gc
+import importlib
 import math
 import os
 import signal
@@ -20,7 +21,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from vs6577_kinematics.model import JOINT_NAMES  # noqa: F401 - the nodes import it from here
+from vs6577_eval.topics import DIAGNOSTICS
+from vs6577_kinematics.model import ModelError, RobotModel, default_model_path, load_model, order_joints
 
 # Reliable, keep-last 2048: two seconds of a 1024 Hz stream may queue while a
 # subscriber is busy (start-up, a bag flush) before anything is dropped.
@@ -237,7 +239,7 @@ class Diagnostics:
         self._error_since_report: str | None = None
         self.errors = 0
         self._logged: dict[str, float] = {}
-        self.pub = node.create_publisher(DiagnosticArray, "diagnostics", 10)
+        self.pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
         node.create_timer(period_s, self.publish)
 
     def refuse(self, reason_key: str, detail: str) -> None:
@@ -284,3 +286,33 @@ class Diagnostics:
         arr.header.stamp = self.node.get_clock().now().to_msg()
         arr.status = [st]
         self.pub.publish(arr)
+
+
+def message_class(type_name: str) -> Any:
+    """The rclpy message class of a ROS type name such as "geometry_msgs/msg/PoseStamped"."""
+    package, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+def joints_by_name(msg: Any) -> tuple[list[float] | None, str]:
+    """The six positions in joint_1..joint_6 order, or None and why not."""
+    out, why = order_joints(msg.name, msg.position)
+    if out is not None and not all(math.isfinite(v) for v in out):
+        return None, "positions contain NaN/Inf"
+    return out, why
+
+
+# Every node that computes with the arm takes it from this file (read-only: the arm does not
+# change while a node runs); the default is the installed config/vs6577_model.yaml.
+ROBOT_MODEL = Param("robot_model", str(default_model_path()), "robot model YAML (DH, joint limits, speed bounds)")
+
+
+def robot_model(cfg: dict[str, Any]) -> RobotModel:
+    """The arm named by the robot_model parameter, or ParameterError saying what is wrong with the file."""
+    path = cfg["robot_model"]
+    try:
+        return load_model(path)
+    except OSError as exc:
+        raise ParameterError(f"robot_model {path}: {exc.strerror or exc}") from None
+    except (ModelError, ValueError, TypeError, KeyError) as exc:
+        raise ParameterError(f"robot_model {path}: {exc}") from None

@@ -13,18 +13,33 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from .bcap_codec import E_TIMEOUT, S_EXECUTING, VT_I4, VT_UI4, BcapError, FrameReader, Packet, Variant, failed, r8_array
-
-ID_SERVICE_START, ID_SERVICE_STOP = 1, 2
-ID_CONTROLLER_CONNECT, ID_CONTROLLER_DISCONNECT, ID_CONTROLLER_GETROBOT, ID_CONTROLLER_GETVARIABLE = 3, 4, 7, 9
-ID_CONTROLLER_EXECUTE = 17
-ID_ROBOT_GETVARIABLE, ID_ROBOT_EXECUTE, ID_ROBOT_HALT, ID_ROBOT_MOVE, ID_ROBOT_RELEASE = 62, 64, 70, 72, 84
-ID_VARIABLE_GETVALUE, ID_VARIABLE_PUTVALUE, ID_VARIABLE_RELEASE = 101, 102, 111
-NAMES = {
-    1: "Service_Start", 2: "Service_Stop", 3: "Controller_Connect", 4: "Controller_Disconnect", 7: "Controller_GetRobot",
-    9: "Controller_GetVariable", 17: "Controller_Execute", 62: "Robot_GetVariable", 64: "Robot_Execute", 70: "Robot_Halt",
-    72: "Robot_Move", 84: "Robot_Release", 101: "Variable_GetValue", 102: "Variable_PutValue", 111: "Variable_Release",
-}  # fmt: skip
+from .codec import (
+    E_TIMEOUT,
+    FUNCTION_NAMES,
+    ID_CONTROLLER_CONNECT,
+    ID_CONTROLLER_DISCONNECT,
+    ID_CONTROLLER_EXECUTE,
+    ID_CONTROLLER_GETROBOT,
+    ID_CONTROLLER_GETVARIABLE,
+    ID_ROBOT_EXECUTE,
+    ID_ROBOT_HALT,
+    ID_ROBOT_MOVE,
+    ID_ROBOT_RELEASE,
+    ID_SERVICE_START,
+    ID_SERVICE_STOP,
+    ID_VARIABLE_GETVALUE,
+    ID_VARIABLE_PUTVALUE,
+    ID_VARIABLE_RELEASE,
+    S_EXECUTING,
+    VT_I4,
+    VT_UI4,
+    BcapError,
+    FrameReader,
+    Packet,
+    Variant,
+    failed,
+    r8_array,
+)
 
 
 def open_link(port: str, baudrate: int = 38400, parity: str = "N", stopbits: float = 1, timeout: float = 0.02, exclusive: bool = True) -> Any:
@@ -69,7 +84,7 @@ class BcapClient:
         return s
 
     def call(self, fid: int, *args: Any) -> list[Any]:
-        name = NAMES.get(fid, f"function {fid}")
+        name = FUNCTION_NAMES.get(fid, f"function {fid}")
         first = self._serial
         attempts = self.retries if self.crc else 1
         for attempt in range(attempts):

@@ -1,4 +1,4 @@
-"""rosbag2 bags via rosbags: a recorder for serialized messages, and a reader into Tracks."""
+"""Writing rosbag2 bags via rosbags: already-serialized messages, MCAP chunks with their CRC."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import struct
 import threading
 import types
 import zlib
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -16,23 +15,7 @@ from rosbags.rosbag2 import Writer
 from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.typesys import Stores, get_typestore
 
-from .health import Stream
-from .metrics import Track
-
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
-
-# topic (relative) -> message type, for the experiment's topics (DESIGN section 4)
-TOPIC_TYPES = {
-    "reference_pose": "geometry_msgs/msg/PoseStamped",
-    "fk_pose": "geometry_msgs/msg/PoseStamped",
-    "joint_command": "sensor_msgs/msg/JointState",
-    "joint_states": "sensor_msgs/msg/JointState",
-    "trajectory_phase": "std_msgs/msg/String",
-    "trajectory_windows": "std_msgs/msg/String",
-    "tracking_error": "geometry_msgs/msg/Vector3Stamped",
-    "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-    "driver_status": "std_msgs/msg/String",
-}
 
 # A chunk record: opcode u8, length u64, start/end time u64, uncompressed size u64, then the CRC.
 _CHUNK_CRC_AT = 1 + 8 + 8 + 8 + 8
@@ -130,47 +113,3 @@ class BagRecorder:
                 raise OSError(f"bag {self.path}: a write failed: {self.error}")
 
 
-@dataclass
-class BagData:
-    """The experiment's topics from one bag, as stamped tracks."""
-
-    reference: Track
-    output: Track
-    command: Track | None
-    joints: Track | None
-    windows_ns: dict[str, tuple[int, int]]
-    counts: dict[str, int]
-    custom: dict[str, str] = field(default_factory=dict)
-    phases: list[tuple[int, str]] = field(default_factory=list)
-    # for the run's health: header stamps with receipt times, the trajectory_windows content,
-    # the driver's status messages, and what the bag reader could not trust
-    streams: dict[str, Stream] = field(default_factory=dict)
-    trajectory: dict[str, Any] | None = None
-    driver: list[dict[str, Any]] = field(default_factory=list)
-    problems: list[str] = field(default_factory=list)
-
-
-def read_custom_data(path: Path) -> dict[str, str]:
-    """The bag's metadata custom_data (rosbags' Reader does not expose it)."""
-
-    meta = Path(path) / "metadata.yaml"
-    if not meta.exists():
-        return {}
-    custom = read_metadata(meta).get("custom_data") or {}
-    if not isinstance(custom, dict):
-        raise ValueError(f"{meta}: custom_data must be a mapping")
-    return {str(k): str(v) for k, v in custom.items()}
-
-
-def read_metadata(meta: Path) -> dict[str, Any]:
-    """rosbag2_bagfile_information of a metadata.yaml; ValueError saying what is wrong with it."""
-    import yaml
-
-    try:
-        doc = yaml.safe_load(meta.read_text())
-    except yaml.YAMLError as exc:
-        raise ValueError(f"{meta}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
-    if not isinstance(info, dict):
-        raise ValueError(f"{meta}: no rosbag2_bagfile_information mapping: not a rosbag2 metadata file")
-    return info

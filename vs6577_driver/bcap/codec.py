@@ -11,6 +11,7 @@ total length counts it; over TCP there is no CRC.
 
 from __future__ import annotations
 
+import binascii
 import math
 import struct
 from collections.abc import Iterator, Sequence
@@ -34,13 +35,39 @@ _FMT = {
 }  # fmt: skip
 _OLE_EPOCH = datetime(1899, 12, 30)
 
+# -- function ids: the one table (client calls them, the emulator dispatches on them) ----
+ID_SERVICE_START, ID_SERVICE_STOP = 1, 2
+ID_CONTROLLER_CONNECT, ID_CONTROLLER_DISCONNECT, ID_CONTROLLER_GETROBOT, ID_CONTROLLER_GETVARIABLE = 3, 4, 7, 9
+ID_CONTROLLER_EXECUTE = 17
+ID_ROBOT_GETVARIABLE, ID_ROBOT_EXECUTE, ID_ROBOT_HALT, ID_ROBOT_MOVE, ID_ROBOT_RELEASE = 62, 64, 70, 72, 84
+ID_VARIABLE_GETVALUE, ID_VARIABLE_PUTVALUE, ID_VARIABLE_RELEASE = 101, 102, 111
+FUNCTION_NAMES = {
+    ID_SERVICE_START: "Service_Start", ID_SERVICE_STOP: "Service_Stop",
+    ID_CONTROLLER_CONNECT: "Controller_Connect", ID_CONTROLLER_DISCONNECT: "Controller_Disconnect",
+    ID_CONTROLLER_GETROBOT: "Controller_GetRobot", ID_CONTROLLER_GETVARIABLE: "Controller_GetVariable",
+    ID_CONTROLLER_EXECUTE: "Controller_Execute", ID_ROBOT_GETVARIABLE: "Robot_GetVariable",
+    ID_ROBOT_EXECUTE: "Robot_Execute", ID_ROBOT_HALT: "Robot_Halt", ID_ROBOT_MOVE: "Robot_Move",
+    ID_ROBOT_RELEASE: "Robot_Release", ID_VARIABLE_GETVALUE: "Variable_GetValue",
+    ID_VARIABLE_PUTVALUE: "Variable_PutValue", ID_VARIABLE_RELEASE: "Variable_Release",
+}  # fmt: skip
+
+# -- HRESULTs: b-CAP's own, then the controller errors the emulator raises as an RC8 does ----
 S_OK = 0
 S_EXECUTING = 0x00000900
 E_TIMEOUT = 0x80000900
+E_NOT_STARTED = 0x80000001
 E_FAIL = 0x80004005
 E_INVALIDARG = 0x80070057
 E_HANDLE = 0x80070006
 E_NOTIMPL = 0x80004001
+E_ARM_NOT_TAKEN = 0x83201483
+E_MOTOR_OFF = 0x83204071
+E_NOT_SLAVE = 0x83500121
+ERR_SPEED_LIMIT = 0x84201482  # joint speed limit over
+ERR_JOINT_LIMIT = 0x84204051  # joint range over
+ERR_UNDERRUN = 0x83500171  # slave-mode command buffer underrun
+ERR_ESTOP = 0x81501004  # emergency stop
+ERR_IN_ERROR = 0x83500178  # command refused: the controller is in an error state
 
 
 class BcapError(Exception):
@@ -69,35 +96,8 @@ def failed(hresult: int) -> bool:
 
 
 def crc16(data: bytes | bytearray | memoryview) -> int:
-    """CRC-16/CCITT-FALSE: init 0xFFFF, poly 0x1021, no reflection, no final xor."""
-    crc = 0xFFFF
-    for b in bytes(data):
-        crc ^= b << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
-    return crc
-
-
-def _crc_table() -> list[int]:
-    table = []
-    for i in range(256):
-        crc = i << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
-        table.append(crc)
-    return table
-
-
-_TABLE = _crc_table()
-
-
-def crc16_fast(data: bytes | bytearray | memoryview) -> int:
-    """The same CRC with a 256-entry table (what the link code uses; crc16 is the readable one)."""
-    crc = 0xFFFF
-    t = _TABLE
-    for b in bytes(data):
-        crc = ((crc << 8) & 0xFFFF) ^ t[((crc >> 8) ^ b) & 0xFF]
-    return crc
+    """CRC-16/CCITT-FALSE: init 0xFFFF, poly 0x1021, no reflection, no final xor (stdlib, in C)."""
+    return binascii.crc_hqx(data, 0xFFFF)
 
 
 # -- values ------------------------------------------------------------------------------
@@ -262,7 +262,7 @@ class Packet:
         out = bytearray(HEADER.pack(SOH, total, self.serial & 0xFFFF, self.reserved & 0xFFFF, self.code & 0xFFFFFFFF, len(self.args)))
         out += body
         if crc:
-            out += struct.pack("<H", crc16_fast(out[1:]))
+            out += struct.pack("<H", crc16(out[1:]))
         out.append(EOT)
         return bytes(out)
 
@@ -278,7 +278,7 @@ def decode_packet(frame: bytes | memoryview, crc: bool) -> Packet:
     if crc:
         end -= 2
         (got,) = struct.unpack_from("<H", buf, end)
-        want = crc16_fast(buf[1:end])
+        want = crc16(buf[1:end])
         if got != want:
             raise CodecError(f"CRC mismatch: 0x{got:04X} received, 0x{want:04X} computed")
     body = buf[:end]

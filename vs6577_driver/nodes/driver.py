@@ -25,22 +25,30 @@ import json
 import sys
 import threading
 from array import array
-from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any
 
-import yaml
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 import vs6577_kinematics as kin
-from vs6577_driver.servo import ServoConfigError, ServoModel, ServoParams
-from vs6577_kinematics.nodes.fk_publisher import joints_by_name
-from vs6577_kinematics.rosutil import JOINT_NAMES, STATUS_QOS, STREAM_QOS, Diagnostics, Param, ParameterError, declare, run_node
-
-if TYPE_CHECKING:
-    from vs6577_driver.bcap_arm import BcapArm
+from vs6577_driver.nodes.serial_link import SerialLink
+from vs6577_driver.servo import SERVO_KEYS, ServoConfigError, ServoModel, ServoParams, load_servo_file
+from vs6577_eval.topics import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES
+from vs6577_kinematics.model import JOINT_NAMES, RobotModel
+from vs6577_kinematics.nodes.rosutil import (
+    ROBOT_MODEL,
+    STATUS_QOS,
+    STREAM_QOS,
+    Diagnostics,
+    Param,
+    ParameterError,
+    declare,
+    joints_by_name,
+    robot_model,
+    run_node,
+)
 
 PARAMS = (
     Param("mode", "sim", "sim: simulated servos; serial: a controller over b-CAP (port)", choices=("sim", "serial")),
@@ -81,6 +89,7 @@ PARAMS = (
         1.0,
     ),
     Param("initial_joints", list(kin.VS6577.home), "where the simulated arm starts (rad)"),
+    ROBOT_MODEL,
     Param("servo_config", "", "YAML file with servo parameters (keys of ServoParams); '' = the parameters below"),
     Param("natural_hz", 4.0, "servo position-loop bandwidth (Hz)", 0.1, 200.0),
     Param("damping", 1.0, "servo damping ratio", 0.1, 10.0),
@@ -91,55 +100,30 @@ PARAMS = (
     Param("seed", 0, "noise seed", 0, 2**31 - 1),
 )
 
-SERVO_KEYS = ("natural_hz", "damping", "dead_time_s", "backlash_rad", "encoder_counts", "noise_rad", "seed")
-
-
-def servo_params_from(cfg: dict) -> ServoParams:
-    """The servo from servo_config (a YAML mapping, optionally under a `servo:` key) or the parameters."""
-    if not cfg.get("servo_config"):
-        return ServoParams(**{k: cfg[k] for k in SERVO_KEYS})
-    path = Path(cfg["servo_config"])
+def servo_params_from(cfg: dict[str, Any], model: RobotModel) -> ServoParams:
+    """The servo from servo_config (a servo YAML) or, when that is '', from the parameters."""
     try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ParameterError(f"servo_config {path}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise ParameterError(f"servo_config {path} is not valid YAML: {str(exc).splitlines()[0]}") from None
-    if isinstance(data, dict) and isinstance(data.get("servo"), dict):
-        data = data["servo"]
-    if not isinstance(data, dict):
-        raise ParameterError(f"servo_config {path} must hold a mapping of servo parameters ({', '.join(SERVO_KEYS)}, ...)")
-    try:
-        return ServoParams.from_dict(data)
+        if cfg["servo_config"]:
+            return load_servo_file(cfg["servo_config"], model)
+        return ServoParams(**{k: cfg[k] for k in SERVO_KEYS}, velocity_limit=model.velocity, acceleration_limit=model.acceleration)
     except ServoConfigError as exc:
-        raise ParameterError(f"servo_config {path}: {exc}") from None
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"servo_config {path}: a value has the wrong type ({exc})") from None
-
-
-def link_timeout(cfg: dict) -> float:
-    """The reply time-out: as set, or (0) twice the slvMove round trip at the baud rate + 20 ms."""
-    from vs6577_driver.bcap_arm import link_rate_hz
-
-    if cfg["link_timeout_s"] > 0:
-        return float(cfg["link_timeout_s"])
-    if str(cfg["port"]).startswith("socket://"):
-        return 0.05
-    return 2.0 / link_rate_hz(cfg["baud"]) + 0.02
+        raise ParameterError(f"servo_config {exc}" if cfg["servo_config"] else str(exc)) from None
 
 
 class Driver(Node):
     def __init__(self) -> None:
         super().__init__("driver")
         self.cfg = declare(self, PARAMS)
+        self.model = robot_model(self.cfg)
         q0 = [float(v) for v in self.cfg["initial_joints"]]
-        if len(q0) != 6 or not kin.VS6577.within_limits(q0):
+        if len(q0) != 6 or not self.model.within_limits(q0):
             raise ParameterError(f"initial_joints must be 6 joint angles (rad) within the joint limits, got {q0}")
         try:
-            self.servo = ServoModel(servo_params_from(self.cfg), 1.0 / self.cfg["rate_hz"], q0)
+            params = servo_params_from(self.cfg, self.model)
+            self.servo = ServoModel(params, 1.0 / self.cfg["rate_hz"], q0, self.model.lower, self.model.upper)
         except ServoConfigError as exc:
             raise ParameterError(str(exc)) from None
-        self.lower, self.upper = kin.VS6577.lower, kin.VS6577.upper
+        self.lower, self.upper = self.model.lower, self.model.upper
         self.diag = Diagnostics(self, "driver")
         self.enabled = bool(self.cfg["start_enabled"])
         self.estopped = False
@@ -157,9 +141,9 @@ class Driver(Node):
         self._late_ns = array("q")
         self.accepted = 0
         self.published_any = False
-        self.pub = self.create_publisher(JointState, "joint_states", STREAM_QOS)
-        self.status_pub = self.create_publisher(String, "driver_status", STATUS_QOS)
-        self.create_subscription(JointState, "joint_command", self._on_command, STREAM_QOS)
+        self.pub = self.create_publisher(JointState, JOINT_STATES, STREAM_QOS)
+        self.status_pub = self.create_publisher(String, DRIVER_STATUS, STATUS_QOS)
+        self.create_subscription(JointState, JOINT_COMMAND, self._on_command, STREAM_QOS)
         self.create_service(Trigger, "~/enable", self._srv_enable)
         self.create_service(Trigger, "~/disable", self._srv_disable)
         self.create_service(Trigger, "~/stop", self._srv_stop)
@@ -191,7 +175,7 @@ class Driver(Node):
             return
         for j, v in enumerate(q):
             if not (self.lower[j] - 1e-9 <= v <= self.upper[j] + 1e-9):
-                lo, hi = kin.VS6577.lower[j], kin.VS6577.upper[j]
+                lo, hi = self.lower[j], self.upper[j]
                 self.diag.refuse("limits", f"joint_{j + 1} = {v:.4f} rad outside [{lo:.4f}, {hi:.4f}]")
                 return
         if not self.enabled:
@@ -366,139 +350,6 @@ class Driver(Node):
         v["watchdog_tripped"] = str(self.watchdog_tripped)
         if hasattr(self, "status_pub"):
             self.publish_status()  # a change of state goes out at once, not at the next second
-
-
-class SerialLink:
-    """The serial-mode worker: a thread that owns the b-CAP link and streams set-points.
-
-    The executor thread only hands it commands (Driver.command and Driver.queue under
-    Driver.lock, enabled, estop); the thread limits each set-point (StepLimiter), sends
-    slvMove, publishes the joints the controller reports, and on a lost link or a controller
-    error reports it, holds (sends nothing), reconnects and re-seeds from the measured joints
-    so nothing jumps. Any other exception is reported the same way and the session restarts;
-    should the thread die regardless, the driver's 20 Hz check reports it and starts another.
-    """
-
-    def __init__(self, node: Driver) -> None:
-        from vs6577_driver.bcap_arm import link_rate_hz
-
-        self.node = node
-        cfg = node.cfg
-        link = link_rate_hz(cfg["baud"]) if not str(cfg["port"]).startswith("socket://") else 125.0
-        self.rate_hz = min(link, cfg["stream_hz"]) if cfg["stream_hz"] > 0 else link
-        self.timeout_s = link_timeout(cfg)
-        self.estop = False
-        self.connected = False
-        self.reconnects = 0
-        self.crash: str | None = None
-        self.closing = False
-        self.q: list[float] | None = None  # the newest set-point sent (rad)
-        self._stop = threading.Event()
-        self.thread = threading.Thread()
-        self.start()
-
-    def start(self) -> None:
-        if self.closing:
-            return
-        self._stop.clear()  # a thread that ended while the driver runs is replaced, not mourned
-        self.thread = threading.Thread(target=self._run, name="bcap-link", daemon=True)
-        self.thread.start()
-
-    def close(self) -> None:
-        self.closing = True
-        self._stop.set()
-        self.thread.join(timeout=10.0)
-
-    def _run(self) -> None:
-        try:
-            self._sessions()
-        except BaseException as exc:  # reported by the driver's check, which starts a new thread
-            self.connected = False
-            self.crash = f"{type(exc).__name__}: {exc}"
-            raise
-
-    def _sessions(self) -> None:
-        import serial
-
-        from vs6577_driver.bcap_codec import BcapError
-
-        n = self.node
-        while not self._stop.is_set():
-            if n.estopped:  # after an e-stop nothing reconnects (or clears errors) until enable
-                self._stop.wait(0.1)
-                continue
-            arm: BcapArm | None = None
-            try:
-                arm = self._open()
-                self._stream(arm)
-            except (BcapError, serial.SerialException, OSError) as exc:
-                self._lost(f"b-CAP link: {exc}")
-            except Exception as exc:  # a bug must not end the session for good: report, hold, retry
-                self._lost(f"b-CAP worker error {type(exc).__name__}: {exc}")
-            finally:
-                if arm is not None:
-                    arm.close()
-                    arm.c.close()
-
-    def _lost(self, why: str) -> None:
-        n, cfg = self.node, self.node.cfg
-        self.connected = False
-        self.reconnects += 1
-        n.diag.error(f"{why}; holding, reconnecting in {cfg['reconnect_s']:g} s")
-        n.diag.values["link"] = "lost"
-        self._stop.wait(cfg["reconnect_s"])
-
-    def _open(self) -> BcapArm:
-        from vs6577_driver.bcap_arm import BcapArm
-        from vs6577_driver.bcap_client import BcapClient
-
-        n, cfg = self.node, self.node.cfg
-        client = BcapClient.connect(cfg["port"], cfg["baud"], cfg["parity"], cfg["stopbits"], self.timeout_s, cfg["retries"])
-        arm = BcapArm(client)
-        q = arm.start()
-        with n.lock:
-            n.command = q[:]  # hold where the arm is until the next command: never jump to a stale one
-            n.queue.clear()
-        n.servo.reset(q)
-        self.q = q[:]
-        self.connected = True
-        n.diag.clear_error()
-        n.diag.values["link"] = f"connected ({self.reconnects} reconnects)"
-        n.get_logger().info(f"b-CAP session open on {cfg['port']}; streaming at {self.rate_hz:.1f} Hz, reply time-out {self.timeout_s * 1e3:.0f} ms")
-        return arm
-
-    def _stream(self, arm: BcapArm) -> None:
-        import time as _time
-
-        from vs6577_driver.bcap_arm import StepLimiter
-
-        assert self.q is not None
-        n, cfg = self.node, self.node.cfg
-        limiter = StepLimiter(self.q, velocity_scale=cfg["velocity_scale"])
-        period = 1.0 / self.rate_hz
-        msg = JointState()
-        msg.name = list(JOINT_NAMES)
-        last = _time.monotonic()
-        while not self._stop.is_set():
-            if self.estop:
-                self.estop = False
-                arm.stop()
-                n.diag.values["link"] = "e-stopped: closed until enable"
-                return
-            now = _time.monotonic()
-            dt = max(now - last, 1e-3)
-            last = now
-            if n.delay_ns:  # command_delay_s: apply each queued command at its stamp + delay
-                n.take_due(n.get_clock().now().nanoseconds)
-            with n.lock:
-                target = n.command if n.enabled else limiter.q
-            self.q = limiter.step(target, dt)
-            q_meas = arm.move(self.q)
-            msg.header.stamp = n.get_clock().now().to_msg()
-            msg.position = q_meas
-            msg.velocity = limiter.v[:]
-            n.pub.publish(msg)
-            _time.sleep(max(0.0, period - (_time.monotonic() - now)))
 
 
 def main(argv: list[str] | None = None) -> int:

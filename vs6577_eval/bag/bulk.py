@@ -48,8 +48,8 @@ def pose_block(block: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """PoseStamped messages given as an (N, size) uint8 block (one message a row)."""
     if block.shape[0] and not np.all(block[:, 12:16] == block[0, 12:16]):  # frame_id lengths differ
         return pose_stamped([r.tobytes() for r in block])
-    _, off = cdr._after_header(block[0].tobytes())
-    off = cdr._align(off, 8)
+    _, off = cdr.header_end(block[0].tobytes())
+    off = cdr.align(off, 8)
     return _stamps(block), np.ascontiguousarray(block[:, off : off + 56]).view("<f8")
 
 
@@ -86,15 +86,15 @@ def _joint_slow(raws: Sequence[bytes], width: int) -> tuple[np.ndarray, np.ndarr
 
 
 def _position_offset(buf: bytes) -> int:
-    _, off = cdr._after_header(buf)
-    off = cdr._align(off, 4)
-    (count,) = cdr._U32.unpack_from(buf, off)
+    _, off = cdr.header_end(buf)
+    off = cdr.align(off, 4)
+    (count,) = cdr.U32.unpack_from(buf, off)
     off += 4
     for _ in range(count):
-        off = cdr._align(off, 4)
-        (n,) = cdr._U32.unpack_from(buf, off)
+        off = cdr.align(off, 4)
+        (n,) = cdr.U32.unpack_from(buf, off)
         off += 4 + n
-    off = cdr._align(off, 4)
-    (m,) = cdr._U32.unpack_from(buf, off)
+    off = cdr.align(off, 4)
+    (m,) = cdr.U32.unpack_from(buf, off)
     off += 4
-    return cdr._align(off, 8) if m else off
+    return cdr.align(off, 8) if m else off

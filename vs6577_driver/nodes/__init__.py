@@ -1,0 +1,1 @@
+"""The driver node (rclpy) and its serial-mode worker."""

@@ -1,0 +1,292 @@
+"""Reading bags: a rosbag2 directory (MCAP or SQLite3) or a single .mcap/.db3 file, into tracks.
+
+From this package or from `ros2 bag record` with the same topics. MCAP goes through the
+chunk index reader (mcap_index), SQLite3 through rosbags; both decode in bulk (bulk.py).
+What could not be trusted is printed as a warning and kept in BagData.problems.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vs6577_eval import health
+from vs6577_eval.health import Stream
+from vs6577_eval.metrics import Track
+from vs6577_eval.topics import (
+    DRIVER_STATUS,
+    FK_POSE,
+    JOINT_COMMAND,
+    JOINT_STATE,
+    JOINT_STATES,
+    POSE_STAMPED,
+    REFERENCE_POSE,
+    ROLES,
+    TRAJECTORY_PHASE,
+    TRAJECTORY_WINDOWS,
+)
+from vs6577_kinematics.model import JOINT_NAMES
+
+from . import bulk, cdr, mcap_index
+
+
+class AnalysisError(ValueError):
+    """A bag that cannot be analysed: the message says what is missing or wrong."""
+
+
+@dataclass
+class BagData:
+    """The experiment's topics from one bag, as stamped tracks."""
+
+    reference: Track
+    output: Track
+    command: Track | None
+    joints: Track | None
+    windows_ns: dict[str, tuple[int, int]]
+    counts: dict[str, int]
+    custom: dict[str, str] = field(default_factory=dict)
+    phases: list[tuple[int, str]] = field(default_factory=list)
+    # for the run's health: header stamps with receipt times, the trajectory_windows content,
+    # the driver's status messages, and what the bag reader could not trust
+    streams: dict[str, Stream] = field(default_factory=dict)
+    trajectory: dict[str, Any] | None = None
+    driver: list[dict[str, Any]] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+
+
+def read_custom_data(path: Path) -> dict[str, str]:
+    """The bag's metadata custom_data (rosbags' Reader does not expose it)."""
+
+    meta = Path(path) / "metadata.yaml"
+    if not meta.exists():
+        return {}
+    custom = read_metadata(meta).get("custom_data") or {}
+    if not isinstance(custom, dict):
+        raise ValueError(f"{meta}: custom_data must be a mapping")
+    return {str(k): str(v) for k, v in custom.items()}
+
+
+def read_metadata(meta: Path) -> dict[str, Any]:
+    """rosbag2_bagfile_information of a metadata.yaml; ValueError saying what is wrong with it."""
+    import yaml
+
+    try:
+        doc = yaml.safe_load(meta.read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{meta}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
+    if not isinstance(info, dict):
+        raise ValueError(f"{meta}: no rosbag2_bagfile_information mapping: not a rosbag2 metadata file")
+    return info
+
+
+@dataclass
+class Source:
+    path: Path  # what the user named
+    mcap: Path | None  # the MCAP file, if the storage is MCAP
+    bag_dir: Path | None  # the rosbag2 directory, if there is one
+    storage: str
+
+
+def locate(path: Path) -> Source:
+    p = Path(path)
+    if not p.exists():
+        raise AnalysisError(f"{p}: no such bag (give a rosbag2 directory or a .mcap / .db3 file)")
+    if p.is_file():
+        if p.suffix == ".mcap":
+            return Source(p, p, p.parent if (p.parent / "metadata.yaml").exists() else None, "mcap")
+        if p.suffix == ".db3":
+            if not (p.parent / "metadata.yaml").exists():
+                raise AnalysisError(f"{p}: an SQLite3 bag needs its metadata.yaml beside it")
+            return Source(p, None, p.parent, "sqlite3")
+        raise AnalysisError(f"{p}: not a bag file (expected .mcap or .db3, or a bag directory)")
+    mcaps = sorted(p.glob("*.mcap"))
+    if (p / "metadata.yaml").exists():
+        try:
+            info = read_metadata(p / "metadata.yaml")
+        except ValueError as exc:
+            raise AnalysisError(f"{exc}; `vs6577 recover {p}` rebuilds it from the MCAP data") from None
+        storage = info.get("storage_identifier", "")
+        if storage == "mcap":
+            rel = info.get("relative_file_paths") or []
+            if not isinstance(rel, list):
+                raise AnalysisError(f"{p}/metadata.yaml: relative_file_paths must be a list of file names")
+            files = [p / str(f) for f in rel] or mcaps
+            if len(files) == 1 and not files[0].exists():
+                raise AnalysisError(f"{p}/metadata.yaml names {files[0].name}, which is not there")
+            if len(files) != 1:
+                raise AnalysisError(f"{p}: split bags ({len(files)} files) are not supported; merge them first")
+            return Source(p, files[0], p, "mcap")
+        if storage == "sqlite3":
+            return Source(p, None, p, "sqlite3")
+        raise AnalysisError(f"{p}: storage_identifier {storage!r} in metadata.yaml is not supported (mcap, sqlite3 are)")
+    if len(mcaps) == 1:  # a killed run: data without metadata
+        return Source(p, mcaps[0], None, "mcap")
+    raise AnalysisError(f"{p}: no metadata.yaml and no single .mcap file: not a rosbag2 bag")
+
+
+def joint_order(names: Sequence[str]) -> list[int] | None:
+    """Column indices that put ``names`` in joint_1..joint_6 order; None when already in order or not those six."""
+    if list(names) == list(JOINT_NAMES) or sorted(names) != sorted(JOINT_NAMES):
+        return None
+    return [list(names).index(n) for n in JOINT_NAMES]
+
+
+def match_topic(topics: Sequence[str], name: str) -> str | None:
+    want = "/" + name.strip("/")
+    for t in topics:
+        if t == want:
+            return t
+    for t in topics:
+        if t.endswith(want):
+            return t
+    return None
+
+
+def _progress_bar(label: str) -> Callable[[int, int], None]:
+    state = {"last": -1}
+
+    def show(done: int, total: int) -> None:
+        pct = int(100 * done / max(total, 1))
+        if pct != state["last"] and sys.stderr.isatty():
+            state["last"] = pct
+            bar = "#" * (pct // 4)
+            sys.stderr.write(f"\r{label} [{bar:<25}] {pct:3d}%")
+            if pct == 100:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+
+    return show
+
+
+def load(path: Path, topics: dict[str, str] | None = None, progress: bool = False) -> BagData:
+    """The experiment's topics of one bag as stamped tracks (bulk-decoded), with what run health needs."""
+    names = dict(ROLES, **(topics or {}))
+    src = locate(Path(path))
+    raw: dict[str, tuple[str, list[bytes] | np.ndarray]] = {}  # topic -> (msgtype, messages)
+    log_times: dict[str, np.ndarray] = {}  # topic -> receipt (log) time of each message
+    counts: dict[str, int] = {}
+    problems: list[str] = []
+    if src.mcap is not None:
+        sc = scan_mcap(src.mcap, progress)
+        for t, top in sc.topics.items():
+            raw[t] = (top.channel.msgtype, top.block if top.block is not None and top.block.size else top.raw())
+            log_times[t] = top.log_time
+            counts[t] = len(top)
+        problems += [f"bag: {line}" for line in sc.skipped]
+        if not sc.complete:
+            print(f"note: {src.mcap} ends early (a killed run?); using its {sc.messages} complete messages. `vs6577 recover` rebuilds a full bag.", file=sys.stderr)
+    else:
+        from rosbags.rosbag2 import Reader
+
+        assert src.bag_dir is not None  # locate() gives an SQLite3 bag its directory
+        try:
+            with Reader(src.bag_dir) as reader:
+                buckets: dict[str, list[bytes]] = {c.topic: [] for c in reader.connections}
+                stamps: dict[str, list[int]] = {c.topic: [] for c in reader.connections}
+                types = {c.topic: c.msgtype for c in reader.connections}
+                for conn, t_ns, payload in reader.messages():
+                    buckets[conn.topic].append(bytes(payload))
+                    stamps[conn.topic].append(t_ns)
+        except Exception as exc:  # rosbags raises its own error types for damaged databases
+            raise AnalysisError(f"{src.bag_dir}: cannot read the SQLite3 bag: {exc}") from None
+        raw = {t: (types[t], b) for t, b in buckets.items()}
+        log_times = {t: np.asarray(v, dtype=np.int64) for t, v in stamps.items()}
+        counts = {t: len(b) for t, b in buckets.items()}
+    available = sorted(raw)
+
+    def pick(role: str, msgtype: str, required: bool) -> str | None:
+        t = match_topic(available, names[role])
+        if t is None:
+            if required:
+                raise AnalysisError(f"{path}: no topic {names[role]!r} ({role}); the bag has {available}. Choose it with --{role}-topic")
+            return None
+        if raw[t][0] != msgtype:
+            raise AnalysisError(f"{path}: topic {t} is {raw[t][0]}, expected {msgtype} for the {role}")
+        return t
+
+    def rows(msgs: list[bytes] | np.ndarray) -> list[bytes]:
+        return [r.tobytes() for r in msgs] if isinstance(msgs, np.ndarray) else msgs
+
+    streams: dict[str, health.Stream] = {}
+
+    def poses(t: str, role: str) -> Track:
+        msgs = raw[t][1]
+        ts, vals = bulk.pose_block(msgs) if isinstance(msgs, np.ndarray) else bulk.pose_stamped(msgs)
+        streams[role] = health.Stream.of(ts, log_times[t])
+        return Track.of(ts, vals)
+
+    def joints(t: str | None, role: str) -> Track | None:
+        if t is None or counts.get(t, 0) == 0:
+            return None
+        msgs = raw[t][1]
+        ts, vals, names_ = bulk.joint_block(msgs) if isinstance(msgs, np.ndarray) else bulk.joint_state(msgs)
+        streams[role] = health.Stream.of(ts, log_times[t])
+        order = joint_order(names_)
+        if order is not None:
+            vals = vals[:, order]
+        return Track.of(ts, vals)
+
+    ref_t = pick("reference", POSE_STAMPED, True)
+    out_t = pick("output", POSE_STAMPED, True)
+    cmd_t = pick("command", JOINT_STATE, False)
+    js_t = pick("joints", JOINT_STATE, False)
+    assert ref_t is not None and out_t is not None
+    try:
+        custom = read_custom_data(src.bag_dir) if src.bag_dir is not None else {}
+    except ValueError as exc:
+        raise AnalysisError(str(exc)) from None
+    trajectory: dict[str, Any] | None = None
+    wt = match_topic(available, TRAJECTORY_WINDOWS)
+    try:
+        if "vs6577_windows" in custom:
+            trajectory = json.loads(custom["vs6577_windows"])
+        elif wt is not None and counts.get(wt):
+            trajectory = json.loads(cdr.string(rows(raw[wt][1])[-1]))
+        windows = {k: (int(a), int(b)) for k, (a, b) in trajectory["windows_ns"].items()} if trajectory else {}
+    except (ValueError, KeyError, TypeError, cdr.CdrError) as exc:
+        raise AnalysisError(f"{path}: unreadable phase windows (vs6577_windows / trajectory_windows): {exc}") from None
+    ph_t = match_topic(available, TRAJECTORY_PHASE)
+    phases = [(0, cdr.string(r)) for r in rows(raw[ph_t][1])] if ph_t else []
+    ds_t = match_topic(available, DRIVER_STATUS)
+    statuses = (health.parse_status(cdr.string(r)) for r in rows(raw[ds_t][1])) if ds_t else ()
+    driver = [st for st in statuses if st is not None]
+    data = BagData(
+        reference=poses(ref_t, REFERENCE_POSE),
+        output=poses(out_t, FK_POSE),
+        command=joints(cmd_t, JOINT_COMMAND),
+        joints=joints(js_t, JOINT_STATES),
+        windows_ns=windows,
+        counts=counts,
+        custom=custom,
+        phases=phases,
+        streams=streams,
+        trajectory=trajectory,
+        driver=driver,
+        problems=problems,
+    )
+    if not data.windows_ns and len(data.reference):
+        # a bag from elsewhere: the whole reference span is one window
+        data.windows_ns = {"circle": (int(data.reference.t[0]), int(data.reference.t[-1]))}
+        print(f"note: {path} has no phase windows (trajectory_windows); analysing it as one phase", file=sys.stderr)
+    return data
+
+
+def scan_mcap(mcap: Path, progress: bool = False) -> mcap_index.Scan:
+    """The MCAP scan, each problem it met printed as a warning; AnalysisError for a file it cannot read."""
+    try:
+        sc = mcap_index.scan(mcap, _progress_bar(f"reading {mcap.name}") if progress else None)
+    except mcap_index.McapError as exc:
+        raise AnalysisError(str(exc)) from None
+    except (struct.error, IndexError, ValueError, UnicodeDecodeError) as exc:
+        raise AnalysisError(f"{mcap}: damaged MCAP records ({type(exc).__name__}: {exc}); try `vs6577 recover`") from None
+    for line in sc.problems:
+        print(f"warning: {mcap}: {line}", file=sys.stderr)
+    return sc

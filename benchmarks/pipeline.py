@@ -60,7 +60,11 @@ def analyse(bag: Path, rate_hz: float) -> dict:
         if t == "/joint_states" or t == "/fk_pose":
             m = (a[t][:, 1] >= t_first) & (a[t][:, 1] <= t_last)
             lat = lat[m]
-        res["latency_ms"][t.strip("/")] = {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)), "max": float(lat.max())}
+        res["latency_ms"][t.strip("/")] = {
+            "p50": float(np.percentile(lat, 50)),
+            "p99": float(np.percentile(lat, 99)),
+            "max": float(lat.max()),
+        }
     # reference -> fk_pose: for each fk_pose (stamp = servo cycle t), the newest reference
     # sample whose command had arrived by t; latency = fk_pose receipt - that reference's stamp.
     cmd = a["/joint_command"][np.argsort(a["/joint_command"][:, 0])]
@@ -69,7 +73,11 @@ def analyse(bag: Path, rate_hz: float) -> dict:
     ok = idx >= 0
     newest_ref_stamp = np.maximum.accumulate(cmd[:, 1])[idx[ok]]
     e2e = (fk_in[ok, 0] - newest_ref_stamp) / 1e6
-    res["ref_to_fk_ms"] = {"p50": float(np.percentile(e2e, 50)), "p99": float(np.percentile(e2e, 99)), "max": float(e2e.max())}
+    res["ref_to_fk_ms"] = {
+        "p50": float(np.percentile(e2e, 50)),
+        "p99": float(np.percentile(e2e, 99)),
+        "max": float(e2e.max()),
+    }
     return res
 
 
@@ -90,7 +98,13 @@ def main(argv: list[str] | None = None) -> int:
     tp = {"transition_s": trans, "circle_s": circle, "return_s": trans, "rate_hz": args.rate, "lead_s": 0.0}
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vs6577_bench_")) / "run"
     rep = experiment.run(
-        experiment.Settings(out_dir=out, profile="short", overrides={"trajectory_publisher": tp, "driver": {"rate_hz": args.rate}}, env=env, quiet=True),
+        experiment.Settings(
+            out_dir=out,
+            profile="short",
+            overrides={"trajectory_publisher": tp, "driver": {"rate_hz": args.rate}},
+            env=env,
+            quiet=True,
+        ),
         plots_too=False,
     )
     expected = round((2 * trans + circle) * args.rate) + 1
@@ -103,7 +117,13 @@ def main(argv: list[str] | None = None) -> int:
         emit(f"pipeline_latency_{hop}_p50", q["p50"], "ms", **tag)
         emit(f"pipeline_latency_{hop}_p99", q["p99"], "ms", **tag)
     emit("pipeline_ref_to_fk_latency_p50", res["ref_to_fk_ms"]["p50"], "ms", **tag)
-    emit("pipeline_ref_to_fk_latency_p99", res["ref_to_fk_ms"]["p99"], "ms", max=round(res["ref_to_fk_ms"]["max"], 2), **tag)
+    emit(
+        "pipeline_ref_to_fk_latency_p99",
+        res["ref_to_fk_ms"]["p99"],
+        "ms",
+        max=round(res["ref_to_fk_ms"]["max"], 2),
+        **tag,
+    )
     wall = rep["runner"]["wall_s"]
     for node, cpu in sorted(rep["runner"]["cpu_s"].items()):
         emit(f"pipeline_cpu_{node}", 100.0 * cpu / wall, "% of one core", **tag)

@@ -61,15 +61,29 @@ def kinematics() -> None:
     med, p90 = per_call_us(lambda i: kin.branches(Tl[i]), len(Tl))
     emit("ik_single_all_branches", med, "us/pose", p90=round(p90, 3), note="all 8 branches, validated input")
     med, p90 = per_call_us(lambda i: kin.solve_nearest(Tl[i], prev[i]), len(Tl))
-    emit("ik_single_solve_nearest", med, "us/pose", p90=round(p90, 3), note="all branches + 2pi copies + nearest selection")
+    emit(
+        "ik_single_solve_nearest",
+        med,
+        "us/pose",
+        p90=round(p90, 3),
+        note="all branches + 2pi copies + nearest selection",
+    )
     med, p90 = per_call_us(lambda i: kin.inverse(Tl[i]), len(Tl), reps=10, inner=100)
-    emit("ik_single_inverse_all_copies", med, "us/pose", p90=round(p90, 3), note="every in-limit solution with J4/J6 copies, deduplicated")
+    emit(
+        "ik_single_inverse_all_copies",
+        med,
+        "us/pose",
+        p90=round(p90, 3),
+        note="every in-limit solution with J4/J6 copies, deduplicated",
+    )
 
     n = 1_000_000
     Qb = rng.uniform(lo, hi, (n, 6))
     emit("fk_batch", best_rate(lambda: kin.forward_batch(Qb), n), "poses/s", n=n)
     Tb = kin.forward_batch(Qb)
-    emit("ik_batch", best_rate(lambda: kin.inverse_batch(Tb), n), "poses/s", n=n, note="all 8 branches, validated input")
+    emit(
+        "ik_batch", best_rate(lambda: kin.inverse_batch(Tb), n), "poses/s", n=n, note="all 8 branches, validated input"
+    )
 
     prof = kin.profile("paper")
     t0 = time.perf_counter()
@@ -79,19 +93,14 @@ def kinematics() -> None:
 
 def analysis() -> None:
     """`vs6577 analyze` on a paper-length bag (~2.2 M messages), written once into a temp dir."""
-    import os
     import subprocess
-    import tempfile
-    from pathlib import Path
 
-    from vs6577_eval.bag import bulk, synth
+    from common import paper_bag
+
+    from vs6577_eval.bag import bulk
     from vs6577_eval.bag import mcap_index as mcapscan
 
-    root = Path(os.environ.get("VS6577_BENCH_DIR", tempfile.gettempdir())) / "vs6577_paper_bag"
-    bag = root / "bag"
-    if not (bag / "metadata.yaml").exists():
-        root.mkdir(parents=True, exist_ok=True)
-        synth.paper_bag(bag)
+    bag = paper_bag()
     t0 = time.perf_counter()
     sc = mcapscan.scan(next(bag.glob("*.mcap")))
     t_scan = time.perf_counter() - t0
@@ -103,16 +112,46 @@ def analysis() -> None:
             n_dec += len(top)
     t_dec = time.perf_counter() - t0
     emit("bag_read_scan", sc.messages / t_scan, "messages/s", messages=sc.messages, seconds=round(t_scan, 3))
-    emit("bag_decode_bulk_pose", n_dec / t_dec, "messages/s", messages=n_dec, note="from per-message bytes; analyze decodes the scanned blocks directly")
-    out = root / "analysis"
+    emit(
+        "bag_decode_bulk_pose",
+        n_dec / t_dec,
+        "messages/s",
+        messages=n_dec,
+        note="from per-message bytes; analyze decodes the scanned blocks directly",
+    )
+    out = bag.parent / "analysis"
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "vs6577_eval.cli", "analyze", str(bag), "--out", str(out), "--quiet"], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "vs6577_eval.cli", "analyze", str(bag), "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+    )
     elapsed = time.perf_counter() - t0
     if proc.returncode != 0:
         raise SystemExit(proc.stderr)
-    emit("analyze_paper_bag", elapsed, "s", messages=sc.messages, note="whole command: read, metrics with lag, CSV, plots")
+    emit(
+        "analyze_paper_bag",
+        elapsed,
+        "s",
+        messages=sc.messages,
+        note="whole command: read, metrics with lag, CSV, plots",
+    )
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "vs6577_eval.cli", "analyze", str(bag), "--out", str(out) + "_np", "--quiet", "--no-plots"], check=True, capture_output=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "vs6577_eval.cli",
+            "analyze",
+            str(bag),
+            "--out",
+            str(out) + "_np",
+            "--quiet",
+            "--no-plots",
+        ],
+        check=True,
+        capture_output=True,
+    )
     emit("analyze_paper_bag_no_plots", time.perf_counter() - t0, "s", messages=sc.messages)
 
 
@@ -126,7 +165,9 @@ def bcap() -> None:
         ctrl = Controller()
         if baud is None:
             srv = Server(ctrl, crc=False)
-            client = BcapClient(open_link(f"socket://127.0.0.1:{srv.start_tcp('127.0.0.1', 0)}"), crc=False, timeout=1.0)
+            client = BcapClient(
+                open_link(f"socket://127.0.0.1:{srv.start_tcp('127.0.0.1', 0)}"), crc=False, timeout=1.0
+            )
         else:
             srv = Server(ctrl, crc=True, baud=baud)
             client = BcapClient(open_link(srv.start_pty(), baud or 115200), crc=True, timeout=1.0)
@@ -144,7 +185,12 @@ def bcap() -> None:
         rtt.sort()
         extra = {"link_budget_hz": round(link_rate_hz(baud), 2)} if baud else {}
         emit(f"bcap_slvmove_rate_{label}", len(rtt) / sum(rtt), "frames/s", **extra)
-        emit(f"bcap_slvmove_rtt_{label}_p50", 1e3 * rtt[len(rtt) // 2], "ms", p99=round(1e3 * rtt[int(0.99 * (len(rtt) - 1))], 3))
+        emit(
+            f"bcap_slvmove_rtt_{label}_p50",
+            1e3 * rtt[len(rtt) // 2],
+            "ms",
+            p99=round(1e3 * rtt[int(0.99 * (len(rtt) - 1))], 3),
+        )
 
 
 GROUPS: dict[str, Callable[[], None]] = {"kinematics": kinematics, "analysis": analysis, "bcap": bcap}
@@ -154,7 +200,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("groups", nargs="*", choices=[*sorted(GROUPS), []], help="groups to run (default: all)")
     args = ap.parse_args(argv)
-    emit("machine", float(__import__("os").cpu_count() or 0), "cpus", python=platform.python_version(), numpy=np.__version__)
+    emit(
+        "machine",
+        float(__import__("os").cpu_count() or 0),
+        "cpus",
+        python=platform.python_version(),
+        numpy=np.__version__,
+    )
     for name in args.groups or list(GROUPS):
         GROUPS[name]()
     return 0

@@ -47,11 +47,30 @@ def node_pid(cli_pid: int, module: str) -> int | None:
 def one_run(out: Path, seconds: float, stall: str | None, domain: int) -> dict:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     trans = min(5.0, seconds / 6)
-    cmd = [sys.executable, "-m", "vs6577_eval.cli", "experiment", "--out", str(out), "--no-plots",
-           "--set", f"trajectory_publisher.transition_s={trans}", "--set", f"trajectory_publisher.return_s={trans}",
-           "--set", f"trajectory_publisher.circle_s={seconds - 2 * trans}"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "vs6577_eval.cli",
+        "experiment",
+        "--out",
+        str(out),
+        "--no-plots",
+        "--set",
+        f"trajectory_publisher.transition_s={trans}",
+        "--set",
+        f"trajectory_publisher.return_s={trans}",
+        "--set",
+        f"trajectory_publisher.circle_s={seconds - 2 * trans}",
+    ]
     me = os.getpid()
-    p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=lambda: die_with_parent(me))
+    p = subprocess.Popen(
+        cmd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        preexec_fn=lambda: die_with_parent(me),
+    )
     assert p.stdout is not None
     stalled = None
     try:
@@ -70,9 +89,15 @@ def one_run(out: Path, seconds: float, stall: str | None, domain: int) -> dict:
     rep = json.loads((out / "report.json").read_text()) if (out / "report.json").exists() else {}
     run = rep.get("run", {})
     late = run.get("late_commands") or {}
-    return {"exit": code, "valid": run.get("valid"), "reasons": run.get("reasons"), "late_count": late.get("count"),
-            "late_max_ms": late.get("max_ms"), "delivery_max_ms": run.get("delivery_max_ms"),
-            "circle_rmse_3d_mm": round(1e3 * rep["phases"]["circle"]["rmse_m"]["3d"], 4) if rep.get("phases") else None}
+    return {
+        "exit": code,
+        "valid": run.get("valid"),
+        "reasons": run.get("reasons"),
+        "late_count": late.get("count"),
+        "late_max_ms": late.get("max_ms"),
+        "delivery_max_ms": run.get("delivery_max_ms"),
+        "circle_rmse_3d_mm": round(1e3 * rep["phases"]["circle"]["rmse_m"]["3d"], 4) if rep.get("phases") else None,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,7 +108,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stall", choices=(*NODES, "any"), help="SIGSTOP this node for 0.5 s mid-circle")
     args = ap.parse_args(argv)
     me = os.getpid()
-    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"], preexec_fn=lambda: die_with_parent(me)) for _ in range(args.load)]
+    hogs = [
+        subprocess.Popen([sys.executable, "-c", "while True: pass"], preexec_fn=lambda: die_with_parent(me))
+        for _ in range(args.load)
+    ]
     tag = {"seconds": args.seconds, "load": args.load, "stall": args.stall}
     valid = 0
     try:

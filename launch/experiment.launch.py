@@ -33,7 +33,9 @@ def generate_launch_description():
         [
             DeclareLaunchArgument("profile", default_value="short", description="short | paper | paper_sim"),
             DeclareLaunchArgument("report_dir", default_value=".", description="where the bag and the report go"),
-            DeclareLaunchArgument("start_enabled", default_value="true", description="enable the (simulated) driver at start"),
+            DeclareLaunchArgument(
+                "start_enabled", default_value="true", description="enable the (simulated) driver at start"
+            ),
         ]
         # every node of the package, sinks first (the one node list: vs6577_eval/topics.py)
         + [

@@ -17,7 +17,7 @@ from rosbags.rosbag2 import Reader
 
 from vs6577_eval import analyze
 from vs6577_eval import bag as bags
-from vs6577_eval.bag import cdr, synth
+from vs6577_eval.bag import synth
 
 NS = 1_000_000_000
 
@@ -27,7 +27,17 @@ def _circle(t: np.ndarray) -> np.ndarray:
     return np.hstack([xyz, np.tile([0.0, 1.0, 0.0, 0.0], (len(t), 1))])
 
 
-def _bag(path: Path, offset=(0.0, 0.0, 0.0), lag=0.0, noise=0.0, out_rate=1024.0, drop=0.0, seed=1, storage="mcap", shuffle=None) -> Path:
+def _bag(
+    path: Path,
+    offset=(0.0, 0.0, 0.0),
+    lag=0.0,
+    noise=0.0,
+    out_rate=1024.0,
+    drop=0.0,
+    seed=1,
+    storage="mcap",
+    shuffle=None,
+) -> Path:
     rng = np.random.default_rng(seed)
     t_ref = np.arange(0, 6 * 1024 + 1) / 1024
     t_out = np.arange(0, int(6 * out_rate) + 1) / out_rate
@@ -40,7 +50,19 @@ def _bag(path: Path, offset=(0.0, 0.0, 0.0), lag=0.0, noise=0.0, out_rate=1024.0
     windows = {"transition": (5 * NS, 7 * NS), "circle": (7 * NS, 11 * NS)}
     q = np.zeros((len(t_ref), 6))
     js = np.zeros((len(t_out), 6)) + 0.01  # joint error 0.01 rad on every joint
-    return synth.write_bag(path, ref_t, _circle(t_ref), out_t, out, windows, cmd_q=q, js_t=out_t, js_q=js, storage=storage, shuffle_seed=shuffle)
+    return synth.write_bag(
+        path,
+        ref_t,
+        _circle(t_ref),
+        out_t,
+        out,
+        windows,
+        cmd_q=q,
+        js_t=out_t,
+        js_q=js,
+        storage=storage,
+        shuffle_seed=shuffle,
+    )
 
 
 def test_known_offsets_per_axis(tmp_path):
@@ -48,7 +70,11 @@ def test_known_offsets_per_axis(tmp_path):
     rep = analyze.analyse(data, lag=False)
     for phase in ("transition", "circle", "overall"):
         r = rep["phases"][phase]["rmse_m"]
-        assert r["x"] == pytest.approx(0.001, abs=1e-12) and r["y"] == pytest.approx(0.002, abs=1e-12) and r["z"] == pytest.approx(0.0005, abs=1e-12)
+        assert (
+            r["x"] == pytest.approx(0.001, abs=1e-12)
+            and r["y"] == pytest.approx(0.002, abs=1e-12)
+            and r["z"] == pytest.approx(0.0005, abs=1e-12)
+        )
         assert rep["phases"][phase]["mean_m"]["y"] == pytest.approx(-0.002, abs=1e-12)
     np.testing.assert_allclose(rep["phases"]["overall"]["joint_rmse_rad"], 0.01, atol=1e-12)
     assert rep["phases"]["circle"]["n"] == 4 * 1024 + 1  # the last window includes its end stamp
@@ -74,7 +100,9 @@ def test_sqlite3_and_single_file_inputs(tmp_path):
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "vs6577_eval.cli", *args], capture_output=True, text=True, cwd=REPO, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "vs6577_eval.cli", *args], capture_output=True, text=True, cwd=REPO, timeout=300
+    )
 
 
 def test_cli_outputs_comparison_and_repeatability(tmp_path):
@@ -86,7 +114,16 @@ def test_cli_outputs_comparison_and_repeatability(tmp_path):
         run = tmp_path / "out" / f"run{i}"
         rep = json.loads((run / "report.json").read_text())
         assert rep["phases"]["circle"]["rmse_m"]["x"] == pytest.approx(abs((d, 0.0, -d)[i]), abs=1e-12)
-        for name in ("report.md", "samples.csv", "phases.csv", "path_3d.png", "xyz_reference_vs_output.png", "error_over_time.png", "rmse_per_phase.png", "joint_angles.png"):
+        for name in (
+            "report.md",
+            "samples.csv",
+            "phases.csv",
+            "path_3d.png",
+            "xyz_reference_vs_output.png",
+            "error_over_time.png",
+            "rmse_per_phase.png",
+            "joint_angles.png",
+        ):
             assert (run / name).stat().st_size > 0
         rows = (run / "samples.csv").read_text().splitlines()
         assert rows[0].startswith("stamp_ns,phase") and len(rows) == 1 + 6 * 1024 + 1
@@ -113,7 +150,14 @@ def test_bad_bags_are_explained(tmp_path):
     assert proc.returncode == 2 and "not an MCAP file" in proc.stderr
     # reference and output that never overlap in time
     t = 5 * NS + np.arange(1000, dtype=np.int64) * 1_000_000
-    synth.write_bag(tmp_path / "apart", t, _circle(np.zeros(1000)), t + 10 * NS, _circle(np.zeros(1000)), {"circle": (int(t[0]), int(t[-1]))})
+    synth.write_bag(
+        tmp_path / "apart",
+        t,
+        _circle(np.zeros(1000)),
+        t + 10 * NS,
+        _circle(np.zeros(1000)),
+        {"circle": (int(t[0]), int(t[-1]))},
+    )
     proc = _cli("analyze", str(tmp_path / "apart"), "--no-plots")
     assert proc.returncode == 2 and "do not overlap" in proc.stderr
 
@@ -147,8 +191,14 @@ def test_bulk_decoding_equals_rosbags_on_every_message(tmp_path):
     bag = _bag(tmp_path / "b", noise=1e-4)
     data = bags.load(bag)
     with Reader(bag) as r:
-        ref = [TYPESTORE.deserialize_cdr(raw, c.msgtype) for c, _, raw in r.messages(connections=[c for c in r.connections if c.topic == "/reference_pose"])]
-        js = [TYPESTORE.deserialize_cdr(raw, c.msgtype) for c, _, raw in r.messages(connections=[c for c in r.connections if c.topic == "/joint_states"])]
+        ref = [
+            TYPESTORE.deserialize_cdr(raw, c.msgtype)
+            for c, _, raw in r.messages(connections=[c for c in r.connections if c.topic == "/reference_pose"])
+        ]
+        js = [
+            TYPESTORE.deserialize_cdr(raw, c.msgtype)
+            for c, _, raw in r.messages(connections=[c for c in r.connections if c.topic == "/joint_states"])
+        ]
     ref.sort(key=lambda m: (m.header.stamp.sec, m.header.stamp.nanosec))
     assert len(ref) == len(data.reference)
     for k, m in enumerate(ref):
@@ -200,4 +250,5 @@ def test_recovery_after_sigkill_of_the_evaluator(ros, tmp_path):
     rep = analyze.analyse(data, lag=False)
     assert rep["phases"]["circle"]["rmse_m"]["x"] == pytest.approx(0.001, abs=1e-9)
     assert rep["phases"]["circle"]["n"] == killed["phases"]["circle"]["n"]
-    assert len(cdr.pack_string("x")) == 10  # (the packer the test bags use)
+    # the phase windows the evaluator recorded before it was killed come back with the data
+    assert data.windows_ns["circle"] == (t0, t0 + 60 * NS)

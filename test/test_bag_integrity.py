@@ -43,7 +43,9 @@ def copy(bag, tmp_path, name="copy"):
 
 
 def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "vs6577_eval.cli", *args], cwd=REPO, capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "vs6577_eval.cli", *args], cwd=REPO, capture_output=True, text=True, timeout=120
+    )
 
 
 def test_chunks_carry_a_crc_that_matches(bag):

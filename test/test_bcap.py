@@ -22,8 +22,9 @@ from vs6577_driver.limits import StepLimiter
 
 # -- codec -------------------------------------------------------------------------------
 
-INT_RANGES = {bc.VT_I1: (-128, 127), bc.VT_UI1: (0, 255), bc.VT_I2: (-(2**15), 2**15 - 1), bc.VT_UI2: (0, 2**16 - 1),
-              bc.VT_I4: (-(2**31), 2**31 - 1), bc.VT_UI4: (0, 2**32 - 1), bc.VT_I8: (-(2**63), 2**63 - 1), bc.VT_UI8: (0, 2**64 - 1),
+INT_RANGES = {bc.VT_I1: (-128, 127), bc.VT_UI1: (0, 255), bc.VT_I2: (-(2**15), 2**15 - 1),
+              bc.VT_UI2: (0, 2**16 - 1), bc.VT_I4: (-(2**31), 2**31 - 1), bc.VT_UI4: (0, 2**32 - 1),
+              bc.VT_I8: (-(2**63), 2**63 - 1), bc.VT_UI8: (0, 2**64 - 1),
               bc.VT_ERROR: (-(2**31), 2**31 - 1), bc.VT_CY: (-(2**63), 2**63 - 1)}  # fmt: skip
 finite = st.floats(allow_nan=False, allow_infinity=False)
 r4 = st.floats(width=32, allow_nan=False, allow_infinity=False)
@@ -42,7 +43,9 @@ ALL_VT = [*INT_RANGES, bc.VT_R8, bc.VT_R4, bc.VT_BSTR, bc.VT_BOOL, bc.VT_DATE]
 
 @st.composite
 def variants(draw, depth: int = 2):
-    kind = draw(st.sampled_from(["scalar", "array", "variant_array", "empty"] if depth else ["scalar", "array", "empty"]))
+    kind = draw(
+        st.sampled_from(["scalar", "array", "variant_array", "empty"] if depth else ["scalar", "array", "empty"])
+    )
     if kind == "empty":
         return bc.Variant(bc.VT_EMPTY, None)
     vt = draw(st.sampled_from(ALL_VT))
@@ -113,7 +116,9 @@ def test_known_frames_and_crc():
     assert ser[1:5] == (32).to_bytes(4, "little") and ser[-1] == bc.EOT
     assert int.from_bytes(ser[-3:-1], "little") == bc.crc16(ser[1:-3])
     # handles as I4 or UI4 decode alike; angles as an R8 array
-    a = bc.decode_packet(bc.Packet(2, 64, [bc.Variant(bc.VT_UI4, 3000000000), bc.r8_array([1.5, -2.0])]).encode(True), True)
+    a = bc.decode_packet(
+        bc.Packet(2, 64, [bc.Variant(bc.VT_UI4, 3000000000), bc.r8_array([1.5, -2.0])]).encode(True), True
+    )
     assert a.args == [3000000000, [1.5, -2.0]]
 
 
@@ -128,10 +133,15 @@ def test_frame_reader_resynchronises_and_never_hangs():
     for i in range(len(stream)):  # one byte at a time: partial frames wait, nothing blocks
         got += list(r.feed(stream[i : i + 1]))
     assert [p.serial for p in got] == [5]
-    assert (r.rejected >= 2 and "CRC" in r.last_error) or "length" in r.last_error
+    assert r.rejected >= 2
     assert bytes(r.buf) == good[:7]  # the partial frame is kept for the rest
     got += list(r.feed(good[7:]))
     assert [p.serial for p in got] == [5, 5]
+    # each damage is named for what it is
+    for damaged, why in ((bytes(bad_crc), "CRC"), (bad_len, "impossible length")):
+        one = bc.FrameReader(crc=True)
+        assert list(one.feed(damaged)) == []
+        assert why in one.errors[0], list(one.errors)
 
 
 def test_codec_refuses_what_it_cannot_send():
@@ -183,7 +193,12 @@ def test_session_slave_mode_and_errors(emu):
 
 
 def test_client_retries_dropped_and_corrupt_replies_and_waits_on_executing(emu):
-    for faults in (Faults(drop_every=3), Faults(corrupt_every=2), Faults(executing_first=True), Faults(garbage_every=2)):
+    for faults in (
+        Faults(drop_every=3),
+        Faults(corrupt_every=2),
+        Faults(executing_first=True),
+        Faults(garbage_every=2),
+    ):
         _, _, client = emu(faults=faults)
         client.service_start()
         h = client.controller_connect()

@@ -10,7 +10,9 @@ from conftest import REPO
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "vs6577_eval.cli", *args], capture_output=True, text=True, cwd=REPO, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "vs6577_eval.cli", *args], capture_output=True, text=True, cwd=REPO, timeout=120
+    )
 
 
 def test_trajectory_summary_short():

@@ -24,11 +24,16 @@ def installed(tmp_path_factory) -> Path:
     colcon = shutil.which("colcon") or str(Path(sys.executable).parent / "colcon")
     ws = tmp_path_factory.mktemp("ws")
     src = ws / "src" / "vs6577"
-    ignore = shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "out", "__pycache__", ".pytest_cache", ".ruff_cache")
+    ignore = shutil.ignore_patterns(
+        ".venv", ".git", "build", "install", "log", "out", "__pycache__", ".pytest_cache", ".ruff_cache"
+    )
     shutil.copytree(REPO, src, ignore=ignore)
     proc = subprocess.run(
         [colcon, "build", "--base-paths", "src", "--build-base", "build", "--install-base", "install"],
-        cwd=ws, capture_output=True, text=True, timeout=600,
+        cwd=ws,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return ws / "install" / "vs6577"
@@ -53,12 +58,22 @@ def test_ament_index_and_share(installed):
 def test_installed_executable_answers_help(installed, exe):
     site = next((installed / "lib").glob("python3*/site-packages"))
     env = dict(os.environ, PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(installed))
-    proc = subprocess.run([sys.executable, str(installed / "lib" / "vs6577" / exe), "--help"], capture_output=True, text=True, env=env, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, str(installed / "lib" / "vs6577" / exe), "--help"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
     assert proc.returncode == 0, proc.stderr
     assert ("Topics" in proc.stdout) or ("usage: vs6577" in proc.stdout)
     # and it runs the installed copy, not this checkout
     probe = subprocess.run(
-        [sys.executable, "-c", "import vs6577_kinematics, sys; print(vs6577_kinematics.__file__)"], capture_output=True, text=True, env=env, cwd="/"
+        [sys.executable, "-c", "import vs6577_kinematics, sys; print(vs6577_kinematics.__file__)"],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd="/",
     )
     assert str(site) in probe.stdout
 
@@ -92,7 +107,17 @@ def _launch_stand_ins(recorded: list[dict], declared: dict[str, str]) -> dict[st
         recorded.append(kw)
         return kw
 
-    mods = {n: types.ModuleType(n) for n in ("launch", "launch.actions", "launch.substitutions", "launch_ros", "launch_ros.actions", "launch_ros.parameter_descriptions")}
+    mods = {
+        n: types.ModuleType(n)
+        for n in (
+            "launch",
+            "launch.actions",
+            "launch.substitutions",
+            "launch_ros",
+            "launch_ros.actions",
+            "launch_ros.parameter_descriptions",
+        )
+    }
     mods["launch"].LaunchDescription = list
     mods["launch.actions"].DeclareLaunchArgument = declare
     mods["launch.substitutions"].LaunchConfiguration = LaunchConfiguration

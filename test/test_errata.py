@@ -16,7 +16,9 @@ H = math.pi / 2
 
 
 def _rows(alphas) -> list[DHRow]:
-    return [DHRow(d=d, a=a, alpha=al, offset=0.0) for d, a, al in zip((D1, 0, 0, D4, 0, D6), (A1, A2, A3, 0, 0, 0), alphas)]
+    return [
+        DHRow(d=d, a=a, alpha=al, offset=0.0) for d, a, al in zip((D1, 0, 0, D4, 0, D6), (A1, A2, A3, 0, 0, 0), alphas)
+    ]
 
 
 TABLE1 = _rows((H, 0.0, -H, H, -H, 0.0))  # as printed: alpha1 = +pi/2, theta_i = q_i
@@ -32,7 +34,12 @@ def _upright_tcps(rows, offsets=(0.0,) * 6) -> list[np.ndarray]:
         upper = F[2][:3, 3] - F[1][:3, 3]
         j4_axis = F[3][:3, 2]
         flange_axis = F[6][:3, 2]
-        if upper[2] > 0.3 and abs(upper[0]) < 1e-12 and abs(j4_axis[2]) < 1e-12 and np.allclose(flange_axis, j4_axis, atol=1e-12):
+        if (
+            upper[2] > 0.3
+            and abs(upper[0]) < 1e-12
+            and abs(j4_axis[2]) < 1e-12
+            and np.allclose(flange_axis, j4_axis, atol=1e-12)
+        ):
             out.append(F[6][:3, 3])
     return out
 
@@ -71,12 +78,22 @@ def test_eq2_first_matrix_drops_the_a1_terms():
 def _eq8(q):
     c1, c2, c3, c4, c5, _ = (math.cos(x) for x in q)
     s1, s2, s3, s4, s5, _ = (math.sin(x) for x in q)
-    px = A1 * c1 + D6 * (c5 * (c1 * c2 * s3 + c1 * c3 * s2) + s5 * (s1 * s4 - c4 * (c1 * c2 * c3 - c1 * s2 * s3))) + D4 * (
-        c1 * c2 * s3 + c1 * c3 * s2
-    ) + A2 * c1 * c2 - A3 * c1 * s2 * s3 + A3 * c1 * c2 * c3
-    py = A1 * s1 + D6 * (c5 * (c2 * s1 * s3 + c3 * s1 * s2) - s5 * (c1 * s4 + c4 * (c2 * c3 * s1 - s1 * s2 * s3))) + D4 * (
-        c2 * s1 * s3 + c3 * s1 * s2
-    ) + A2 * c2 * s1 - A3 * s1 * s2 * s3 + A3 * c2 * c3 * s1
+    px = (
+        A1 * c1
+        + D6 * (c5 * (c1 * c2 * s3 + c1 * c3 * s2) + s5 * (s1 * s4 - c4 * (c1 * c2 * c3 - c1 * s2 * s3)))
+        + D4 * (c1 * c2 * s3 + c1 * c3 * s2)
+        + A2 * c1 * c2
+        - A3 * c1 * s2 * s3
+        + A3 * c1 * c2 * c3
+    )
+    py = (
+        A1 * s1
+        + D6 * (c5 * (c2 * s1 * s3 + c3 * s1 * s2) - s5 * (c1 * s4 + c4 * (c2 * c3 * s1 - s1 * s2 * s3)))
+        + D4 * (c2 * s1 * s3 + c3 * s1 * s2)
+        + A2 * c2 * s1
+        - A3 * s1 * s2 * s3
+        + A3 * c2 * c3 * s1
+    )
     pz = D1 - A2 * s2 + D4 * (c2 * c3 - s2 * s3) + D6 * (c5 * (c2 * c3 - s2 * s3) + c4 * s5 * (c2 * s3 + c3 * s2))
     pz += -A3 * c2 * s3 - A3 * c3 * s2
     return np.array([px, py, pz])

@@ -14,7 +14,11 @@ RATE = 1024.0
 PERIOD = round(1e9 / RATE)
 T0 = 1_800_000_000_000_000_000
 N = 3 * 1024 + 1  # 3 s: transition 1 s, circle 1 s, return 1 s
-WINDOWS = {"transition": [T0, T0 + 10**9], "circle": [T0 + 10**9, T0 + 2 * 10**9], "return": [T0 + 2 * 10**9, T0 + 3 * 10**9]}
+WINDOWS = {
+    "transition": [T0, T0 + 10**9],
+    "circle": [T0 + 10**9, T0 + 2 * 10**9],
+    "return": [T0 + 2 * 10**9, T0 + 3 * 10**9],
+}
 SPEED = 0.02  # m/s along x
 
 
@@ -27,15 +31,39 @@ def make(delay_s: float = 0.03, lead_ns: int = 200_000_000) -> dict:
     pos[:, 6] = 1.0
     late_ns = np.full(N, -lead_ns + 2_000_000, dtype=np.int64)
     status = {
-        "stamp_ns": T0 - 10**8, "mode": "sim", "accepting": True, "enabled": True, "publishing": True, "cycle_hz": RATE,
-        "regular_stamps": True, "command_delay_s": delay_s, "refused": {}, "watchdog_trips_ns": [],
+        "stamp_ns": T0 - 10**8,
+        "mode": "sim",
+        "accepting": True,
+        "enabled": True,
+        "publishing": True,
+        "cycle_hz": RATE,
+        "regular_stamps": True,
+        "command_delay_s": delay_s,
+        "refused": {},
+        "watchdog_trips_ns": [],
         "lateness": {"stamp0_ns": 0, "stamps_us": [], "late_us": []},
     }
-    final = dict(status, stamp_ns=T0 + 4 * 10**9, lateness={"stamp0_ns": int(ref[0]), "stamps_us": ((ref - ref[0]) // 1000).tolist(), "late_us": (late_ns // 1000).tolist()})
+    final = dict(
+        status,
+        stamp_ns=T0 + 4 * 10**9,
+        lateness={
+            "stamp0_ns": int(ref[0]),
+            "stamps_us": ((ref - ref[0]) // 1000).tolist(),
+            "late_us": (late_ns // 1000).tolist(),
+        },
+    )
     return {
-        "ref": ref, "ref_rx": ref - lead_ns + 1_000_000, "cmd": ref.copy(), "cmd_rx": ref - lead_ns + 2_000_000,
-        "js": js, "js_rx": js + 1_000_000, "fk": js.copy(), "fk_rx": js + 2_000_000, "pos": pos,
-        "status": [status, final], "phases": ["transition", "circle", "return", "done"],
+        "ref": ref,
+        "ref_rx": ref - lead_ns + 1_000_000,
+        "cmd": ref.copy(),
+        "cmd_rx": ref - lead_ns + 2_000_000,
+        "js": js,
+        "js_rx": js + 1_000_000,
+        "fk": js.copy(),
+        "fk_rx": js + 2_000_000,
+        "pos": pos,
+        "status": [status, final],
+        "phases": ["transition", "circle", "return", "done"],
         "report_phases": {p: {"n": int(((js >= a) & (js < b)).sum()), "lag_s": 0.08} for p, (a, b) in WINDOWS.items()},
         "problems": [],
         "lead_ns": lead_ns,
@@ -50,7 +78,13 @@ def assess(r: dict) -> dict:
             joint_states=health.Stream.of(r["js"], r["js_rx"]),
             fk_pose=health.Stream.of(r["fk"], r["fk_rx"]),
             reference_track=Track.of(make()["ref"], r["pos"]),
-            trajectory={"t0_ns": T0, "rate_hz": RATE, "samples": N, "windows_ns": WINDOWS, "lead_s": r["lead_ns"] / 1e9},
+            trajectory={
+                "t0_ns": T0,
+                "rate_hz": RATE,
+                "samples": N,
+                "windows_ns": WINDOWS,
+                "lead_s": r["lead_ns"] / 1e9,
+            },
             phases=r["phases"],
             driver=r["status"],
             report_phases=r["report_phases"],
@@ -77,7 +111,9 @@ def drop(r: dict, key: str, idx: slice) -> None:
     r[key + "_rx"] = r[key + "_rx"][keep]
 
 
-@pytest.mark.parametrize(("key", "topic"), [("ref", "reference_pose"), ("cmd", "joint_command"), ("js", "joint_states"), ("fk", "fk_pose")])
+@pytest.mark.parametrize(
+    ("key", "topic"), [("ref", "reference_pose"), ("cmd", "joint_command"), ("js", "joint_states"), ("fk", "fk_pose")]
+)
 def test_lost_messages_of_each_stream_are_counted(key, topic):
     r = make()
     drop(r, key, slice(1500, 1507))
@@ -160,7 +196,9 @@ def test_driver_not_ready_watchdog_and_refusals():
     run = assess(r)
     assert not run["valid"] and run["driver"]["enabled_before_start"] is False
     r = make()
-    r["status"][1] = dict(r["status"][1], watchdog_trips_ns=[T0 + 1_200_000_000, T0 + 3_500_000_000], refused={"disabled": 5})
+    r["status"][1] = dict(
+        r["status"][1], watchdog_trips_ns=[T0 + 1_200_000_000, T0 + 3_500_000_000], refused={"disabled": 5}
+    )
     run = assess(r)
     assert run["driver"]["watchdog_trips"] == 1  # the one after the end does not count
     assert run["driver"]["refused"] == {"disabled": 5}
@@ -203,8 +241,14 @@ def test_never_started():
     r = make()
     run = health.assess(
         health.RunInputs(
-            reference=health.Stream.of([], []), command=None, joint_states=None, fk_pose=None, reference_track=None,
-            trajectory=None, phases=[], driver=copy.deepcopy(r["status"]),
+            reference=health.Stream.of([], []),
+            command=None,
+            joint_states=None,
+            fk_pose=None,
+            reference_track=None,
+            trajectory=None,
+            phases=[],
+            driver=copy.deepcopy(r["status"]),
         )
     )
     assert not run["valid"] and run["interrupted"] and "never started" in " ".join(run["reasons"])

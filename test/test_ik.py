@@ -78,7 +78,9 @@ def test_inverse_returns_2pi_copies_of_j4_and_j6():
     # a q4 near the limit does have two copies
     q2 = np.array([0.2, 0.1, 1.2, math.radians(175), 0.7, 0.4])
     sols2 = kin.inverse(kin.forward(q2))
-    q4s = {round(s[3], 6) for s in sols2 if abs(s[4] - 0.7) < 1e-9 and abs(s[0] - 0.2) < 1e-9 and abs(s[1] - 0.1) < 1e-9}
+    q4s = {
+        round(s[3], 6) for s in sols2 if abs(s[4] - 0.7) < 1e-9 and abs(s[0] - 0.2) < 1e-9 and abs(s[1] - 0.1) < 1e-9
+    }
     assert q4s == {round(math.radians(175), 6), round(math.radians(175) - TWO_PI, 6)}
 
 
@@ -180,7 +182,9 @@ def test_reach_boundary_folded_elbow_branches():
     for b in found:
         pos, rot = _pose_error(kin.forward(list(b)), T)
         assert pos <= 1e-9 and rot <= 1e-9
-    assert len(kin.inverse(T)) == len([s for s in kin.inverse(T) if kin.VS6577.within_limits(s)])
+    # the folded configuration itself is outside J3's limits, so inverse() must not return it
+    assert not kin.VS6577.within_limits(q)
+    assert all(_angdiff(s, q).max() > 1e-3 for s in kin.inverse(T))
 
 
 @pytest.mark.parametrize("xyz", [(2.0, 0.0, 0.5), (0.0, 0.0, 2.0), (0.0, 0.0, -1.5)])
@@ -194,15 +198,14 @@ def test_unreachable_poses_give_no_solution(xyz):
 
 
 def test_reachable_only_outside_limits_says_which_joint():
-    # Straight behind the robot, low: J1 would need +-180 deg (limit 170) or the back shoulder.
-    q = np.array([math.pi, -0.3, 1.9, 0.0, 0.8, 0.0])
+    # Every branch of this pose needs J2 or J3 past its limits (found by a random search):
+    # the closed form still finds the branches, inverse() keeps none, and the error names them.
+    q = np.array([1.23, -1.3, -3.13, 2.97, -1.27, -1.17])
     T = kin.forward(q)
-    sols = kin.inverse(T)
-    for s in sols:
-        assert kin.VS6577.within_limits(s)
-    if len(sols) == 0:
-        with pytest.raises(kin.NoSolutionError, match="joint"):
-            kin.solve_nearest(T)
+    assert any(b is not None for b in kin.branches(T))
+    assert kin.inverse(T).shape == (0, 6)
+    with pytest.raises(kin.NoSolutionError, match=r"only outside the joint limits: joint [23] = "):
+        kin.solve_nearest(T)
 
 
 def test_solve_nearest_prefers_elbow_up_front_without_previous():

@@ -12,7 +12,9 @@ import vs6577_kinematics as kin
 
 LO, HI = kin.VS6577.limits_array()
 
-joints = st.tuples(*[st.floats(min_value=float(lo), max_value=float(hi), allow_nan=False) for lo, hi in zip(LO, HI)]).map(np.array)
+joints = st.tuples(
+    *[st.floats(min_value=float(lo), max_value=float(hi), allow_nan=False) for lo, hi in zip(LO, HI)]
+).map(np.array)
 
 
 @settings(max_examples=400, deadline=None)

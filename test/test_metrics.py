@@ -56,7 +56,12 @@ def test_noise_dropped_samples_other_rates_and_unsorted_stamps():
     t_out = np.sort(rng.uniform(0.01, 5.99, 2500))  # different, irregular rate, dropped samples
     out = _circle(t_out) + rng.normal(0, 1e-4, (2500, 3))
     perm = rng.permutation(2500)  # received out of order
-    rep = evaluate(Track.of((t_ref * NS).astype(np.int64), ref), Track.of((t_out[perm] * NS).astype(np.int64), out[perm]), {"circle": (0, 6 * NS)}, estimate_lags=False)
+    rep = evaluate(
+        Track.of((t_ref * NS).astype(np.int64), ref),
+        Track.of((t_out[perm] * NS).astype(np.int64), out[perm]),
+        {"circle": (0, 6 * NS)},
+        estimate_lags=False,
+    )
     c = rep["phases"]["circle"]
     assert c["n"] == 2500
     for axis in "xyz":
@@ -99,7 +104,8 @@ def test_cdr_readers_equal_rosbags_deserialiser():
     for frame in ("", "a", "base_link", "x" * 13):
         hdr = Header(stamp=Time(sec=17, nanosec=123456789), frame_id=frame)
         pose = T["geometry_msgs/msg/Pose"](
-            position=T["geometry_msgs/msg/Point"](x=0.1, y=-0.2, z=0.3), orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=1.0, z=0.0, w=0.0)
+            position=T["geometry_msgs/msg/Point"](x=0.1, y=-0.2, z=0.3),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=1.0, z=0.0, w=0.0),
         )
         raw = _ser("geometry_msgs/msg/PoseStamped", header=hdr, pose=pose)
         t, v = cdr.pose_stamped(raw)
@@ -114,7 +120,9 @@ def test_cdr_readers_equal_rosbags_deserialiser():
         )
         t, names, pos, vel = cdr.joint_state(js)
         assert names == ["joint_1", "j2", "joint_three"] and pos == (1.0, 2.0, 3.0) and vel == ()
-        vec = _ser("geometry_msgs/msg/Vector3Stamped", header=hdr, vector=T["geometry_msgs/msg/Vector3"](x=1.5, y=2.5, z=-3.5))
+        vec = _ser(
+            "geometry_msgs/msg/Vector3Stamped", header=hdr, vector=T["geometry_msgs/msg/Vector3"](x=1.5, y=2.5, z=-3.5)
+        )
         assert cdr.vector3_stamped(vec) == (17 * NS + 123456789, (1.5, 2.5, -3.5))
     s = _ser("std_msgs/msg/String", data="circle")
     assert cdr.string(s) == "circle"

@@ -117,6 +117,8 @@ def test_pose_helpers():
     R = kin.rpy_to_matrix((0.4, math.pi / 2, 0.1))
     np.testing.assert_allclose(kin.rpy_to_matrix(kin.matrix_to_rpy(R)), R, atol=1e-12)
     # quaternion of many rotations at once, all four formula cases
-    Rs = np.stack([kin.rpy_to_matrix(r) for r in [(0, 0, 0), (math.pi, 0, 0), (0, math.pi, 0), (0, 0, math.pi), (1, 2, 3)]])
+    Rs = np.stack(
+        [kin.rpy_to_matrix(r) for r in [(0, 0, 0), (math.pi, 0, 0), (0, math.pi, 0), (0, 0, math.pi), (1, 2, 3)]]
+    )
     for R1, q in zip(Rs, kin.matrix_to_quaternion(Rs)):
         np.testing.assert_allclose(kin.quaternion_to_matrix(q), R1, atol=1e-12)

@@ -196,11 +196,17 @@ def test_driver_services_enable_disable_stop(ros):
     probe.spin_for(0.3)
     after = states[n + 5 :]  # a few may have been in flight when the stop was served
     assert after and all(s.velocity[1] == 0.0 for s in after)  # stopped at once
-    assert len({s.position[1] for s in after}) == 1 and after[0].position[1] > -0.9 + 0.05  # and stays short of the target
+    assert (
+        len({s.position[1] for s in after}) == 1 and after[0].position[1] > -0.9 + 0.05
+    )  # and stays short of the target
     pub.publish(_cmd(target))
     probe.spin_for(0.5)
     assert all(abs(s.velocity[1]) == 0.0 for s in states[n + 1 :])  # commands ignored after e-stop
-    probe.spin_until(lambda: any(st.level == DiagnosticStatus.ERROR and "e-stop" in st.message for m in diags for st in m.status), 5, "ERROR on diagnostics")
+    probe.spin_until(
+        lambda: any(st.level == DiagnosticStatus.ERROR and "e-stop" in st.message for m in diags for st in m.status),
+        5,
+        "ERROR on diagnostics",
+    )
     assert probe.call(Trigger, "/driver/enable").success and probe.call(Trigger, "/driver/disable").success
 
 
@@ -242,7 +248,9 @@ def test_evaluator_leaves_a_readable_bag_on_signal(ros, tmp_path, sig):
     t0 = time.time_ns()
     import json
 
-    win.publish(String(data=json.dumps({"windows_ns": {"transition": [t0, t0 + 10**9], "circle": [t0 + 10**9, t0 + 10**10]}})))
+    win.publish(
+        String(data=json.dumps({"windows_ns": {"transition": [t0, t0 + 10**9], "circle": [t0 + 10**9, t0 + 10**10]}}))
+    )
     n = 1500
     for i in range(n):
         t = t0 + i * 1_000_000

@@ -9,12 +9,14 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 import vs6577_kinematics as kin
+from vs6577_eval import bag as bags
 from vs6577_eval import offline
-from vs6577_eval.bag import cdr
+from vs6577_eval.bag import bulk, cdr, mcap_index
 from vs6577_eval.bag import load as read_bag
+from vs6577_eval.bag.read import read_metadata
 from vs6577_eval.bag.write import TYPESTORE
 from vs6577_eval.nodes import runner as experiment
-from vs6577_eval.topics import TOPIC_TYPES
+from vs6577_eval.topics import JOINT_STATE, POSE_STAMPED, TOPIC_TYPES
 
 SHORT = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}
 N_REF = int(8.0 * 1024) + 1
@@ -36,7 +38,9 @@ def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("experiment")
     try:
         overrides = {"trajectory_publisher": dict(SHORT), "driver": {"command_delay_s": DELAY}}
-        rep = experiment.run(experiment.Settings(out_dir=out, profile="short", overrides=overrides, env=env, quiet=True))
+        rep = experiment.run(
+            experiment.Settings(out_dir=out, profile="short", overrides=overrides, env=env, quiet=True)
+        )
     finally:
         for k, v in saved.items():
             if v is None:
@@ -53,7 +57,15 @@ def test_outputs_exist(run):
     meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
     assert "vs6577_windows" in meta["custom_data"]
-    for name in ("report.json", "report.md", "path_3d.png", "xyz_reference_vs_output.png", "error_over_time.png", "rmse_per_phase.png", "joint_angles.png"):
+    for name in (
+        "report.json",
+        "report.md",
+        "path_3d.png",
+        "xyz_reference_vs_output.png",
+        "error_over_time.png",
+        "rmse_per_phase.png",
+        "joint_angles.png",
+    ):
         assert (out / name).stat().st_size > 0, name
     assert (out / "bag" / "metadata.yaml").exists()
     assert list((out / "bag").glob("*.mcap"))
@@ -76,29 +88,32 @@ def test_report_schema(run):
 
 
 def test_bag_topics_types_counts_and_stamps(run):
+    # read with the package's own chunk reader; rosbags' deserialiser checks a sample of messages
     out, _ = run
-    with Reader(out / "bag") as reader:
-        conns = {c.topic: c for c in reader.connections}
-        for name, msgtype in TOPIC_TYPES.items():
-            assert f"/{name}" in conns, name
-            assert conns[f"/{name}"].msgtype == msgtype
-        counts = {t: c.msgcount for t, c in conns.items()}
-        # zero loss at the first two hops: every reference sample became a command
-        assert counts["/reference_pose"] == N_REF
-        assert counts["/joint_command"] == N_REF
-        assert counts["/tracking_error"] > 0.9 * N_REF
-        stamps = {t: [] for t in ("/reference_pose", "/joint_command", "/joint_states", "/fk_pose")}
-        names = set()
-        frames = set()
-        typed = []
-        for conn, _t, raw in reader.messages(connections=[conns[t] for t in stamps]):
-            stamps[conn.topic].append(cdr.stamp_ns(raw))
-            if conn.topic == "/joint_command" and len(typed) < 5:
-                typed.append(TYPESTORE.deserialize_cdr(raw, conn.msgtype))
-            if conn.topic in ("/joint_command", "/joint_states"):
-                names.add(tuple(cdr.joint_state(raw)[1]))
-            elif len(stamps[conn.topic]) % 500 == 1:
-                frames.add(TYPESTORE.deserialize_cdr(raw, conn.msgtype).header.frame_id)
+    src = bags.locate(out / "bag")
+    sc = mcap_index.scan(src.mcap)
+    assert sc.complete and not sc.problems
+    for name, msgtype in TOPIC_TYPES.items():
+        assert f"/{name}" in sc.topics, name
+        assert sc.topics[f"/{name}"].channel.msgtype == msgtype
+    counts = {t: len(top) for t, top in sc.topics.items()}
+    meta = read_metadata(out / "bag" / "metadata.yaml")
+    assert {m["topic_metadata"]["name"]: m["message_count"] for m in meta["topics_with_message_count"]} == counts
+    # zero loss at the first two hops: every reference sample became a command
+    assert counts["/reference_pose"] == N_REF
+    assert counts["/joint_command"] == N_REF
+    assert counts["/tracking_error"] > 0.9 * N_REF
+    stamps, names, frames = {}, set(), set()
+    for topic in ("/reference_pose", "/fk_pose"):
+        raws = sc.topics[topic].raw()
+        stamps[topic] = bulk.pose_stamped(raws)[0].tolist()
+        frames |= {TYPESTORE.deserialize_cdr(r, POSE_STAMPED).header.frame_id for r in raws[::500]}
+    for topic in ("/joint_command", "/joint_states"):
+        raws = sc.topics[topic].raw()
+        stamps[topic] = bulk.joint_state(raws)[0].tolist()
+        names |= {tuple(cdr.joint_state(r)[1]) for r in raws}
+    typed = [TYPESTORE.deserialize_cdr(r, JOINT_STATE) for r in sc.topics["/joint_command"].raw()[:5]]
+    assert [cdr.stamp_ns(r) for r in sc.topics["/joint_command"].raw()[:5]] == stamps["/joint_command"][:5]
     assert names == {tuple(f"joint_{i}" for i in range(1, 7))}
     assert frames == {"base_link"}
     # reference stamps are t0 + i / 1024 s exactly (to the rounding of a nanosecond)
@@ -114,7 +129,7 @@ def test_bag_topics_types_counts_and_stamps(run):
     ref = stamps["/reference_pose"]
     during = {t for t in js if min(ref) <= t <= max(ref)}
     assert len(during) > 8000 and during <= fk
-    assert len(typed[0].position) == 6
+    assert all(len(m.position) == 6 and list(m.name) == [f"joint_{i}" for i in range(1, 7)] for m in typed)
 
 
 def test_phases_recoverable_from_the_bag(run):
@@ -178,7 +193,15 @@ def test_bulk_decoder_equals_rosbags_on_every_message_of_a_real_bag(run):
                 t, v = bulk.pose_stamped(top.raw())
                 ref = np.array(
                     [
-                        [m.pose.position.x, m.pose.position.y, m.pose.position.z, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w]
+                        [
+                            m.pose.position.x,
+                            m.pose.position.y,
+                            m.pose.position.z,
+                            m.pose.orientation.x,
+                            m.pose.orientation.y,
+                            m.pose.orientation.z,
+                            m.pose.orientation.w,
+                        ]
                         for m in msgs
                     ]
                 )

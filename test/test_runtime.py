@@ -93,7 +93,9 @@ def test_runtime_parameters_take_effect(ros, tmp_path):
     fks = probe.collect(PoseStamped, "fk_pose")
     errs = probe.collect(Vector3Stamped, "tracking_error")
     status = probe.collect(String, "driver_status", STATUS_QOS)
-    probe.spin_until(lambda: ref.get_subscription_count() >= 2 and js_pub.get_subscription_count() >= 1, 30, "the nodes")
+    probe.spin_until(
+        lambda: ref.get_subscription_count() >= 2 and js_pub.get_subscription_count() >= 1, 30, "the nodes"
+    )
     probe.spin_for(0.5)
     t = time.time_ns()
 
@@ -128,6 +130,7 @@ def test_runtime_parameters_take_effect(ros, tmp_path):
     assert set_param(probe, "fk_publisher", "frame_id", "world").successful
     js_pub.publish(js)
     probe.spin_until(lambda: fks[-1].header.frame_id == "world", 10, "an fk_pose in world")
+
     # evaluator publish_error: tracking_error stops when it is set false
     def pair(k: int) -> None:
         s = t + 10_000_000 * (10 + k)
@@ -149,6 +152,7 @@ def test_runtime_parameters_take_effect(ros, tmp_path):
     procs.start("driver", NODES["driver"], start_enabled=True, rate_hz=100.0)
     drive = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
     probe.spin_until(lambda: drive.get_subscription_count() >= 1, 10, "the driver")
+
     def trips() -> int:
         return len(json.loads(status[-1].data)["watchdog_trips_ns"]) if status else -1
 
@@ -169,7 +173,9 @@ def _j1(states: list) -> float:
 @pytest.mark.parametrize("horizon", [1.0, 10.0])
 def test_a_command_stamped_in_the_future_never_blocks_later_ones(ros, horizon):
     _, procs, probe = ros
-    procs.start("driver", NODES["driver"], start_enabled=True, rate_hz=200.0, command_delay_s=0.03, command_horizon_s=horizon)
+    procs.start(
+        "driver", NODES["driver"], start_enabled=True, rate_hz=200.0, command_delay_s=0.03, command_horizon_s=horizon
+    )
     pub = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
     states = probe.collect(JointState, "joint_states")
     status = probe.collect(String, "driver_status", STATUS_QOS)
@@ -197,8 +203,20 @@ def _stream_serial(ros, drop_every: int, seconds: float = 5.0) -> tuple[float, f
     """joint_states/s and the longest gap (s) of the serial driver, defaults, against the emulator at 115200."""
     _, procs, probe = ros
     emu = subprocess.Popen(
-        [sys.executable, "-m", "vs6577_eval.cli", "emulator", "--pty", "--baud", "115200", "--drop-every", str(drop_every)],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            sys.executable,
+            "-m",
+            "vs6577_eval.cli",
+            "emulator",
+            "--pty",
+            "--baud",
+            "115200",
+            "--drop-every",
+            str(drop_every),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     name = f"driver_{drop_every}"
     try:
@@ -239,8 +257,12 @@ def test_serial_defaults_survive_one_in_fifty_lost_replies_at_115200(ros):
 
 @pytest.mark.parametrize(
     ("text", "fragment"),
-    [("natural_hz: [6", "not valid YAML"), ("- 1\n- 2\n", "must hold a mapping"), ("natrual_hz: 6\n", "unknown servo parameter"),
-     ("natural_hz: fast\n", "natural_hz")],
+    [
+        ("natural_hz: [6", "not valid YAML"),
+        ("- 1\n- 2\n", "must hold a mapping"),
+        ("natrual_hz: 6\n", "unknown servo parameter"),
+        ("natural_hz: fast\n", "natural_hz"),
+    ],
 )
 def test_a_malformed_servo_config_exits_2_with_a_message(ros, tmp_path, text, fragment):
     _, procs, _ = ros

@@ -23,7 +23,13 @@ NAMES = [f"joint_{i}" for i in range(1, 7)]
 def test_experiment_in_serial_mode_against_the_emulator(tmp_path, ros_domain):
     short = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}
     rep = experiment.run(
-        experiment.Settings(out_dir=tmp_path / "run", overrides={"trajectory_publisher": short}, env=ros_domain, quiet=True, emulator_baud=115200),
+        experiment.Settings(
+            out_dir=tmp_path / "run",
+            overrides={"trajectory_publisher": short},
+            env=ros_domain,
+            quiet=True,
+            emulator_baud=115200,
+        ),
         plots_too=False,
     )
     c = rep["phases"]["circle"]
@@ -85,7 +91,9 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
         faults.close_after = srv.requests + 10
         n0 = len(states)
         drive(2.5, 0.5)
-        probe.spin_until(lambda: any("b-CAP link" in st.message for st in _diag(diags)), 5, "the lost link on diagnostics")
+        probe.spin_until(
+            lambda: any("b-CAP link" in st.message for st in _diag(diags)), 5, "the lost link on diagnostics"
+        )
         drive(1.0, 0.5)
         assert len(states) > n0 + 20 and abs(states[-1].position[0] - 0.5) < 1e-3  # resumed
         # 2) a controller error (speed-limit-over, as if a set-point were too fast)
@@ -98,7 +106,9 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
         faults.malformed_every = 25
         drive(1.0, 0.3)
         faults.malformed_every = 0
-        probe.spin_until(lambda: any("b-CAP worker error" in st.message for st in _diag(diags)), 5, "the worker error on diagnostics")
+        probe.spin_until(
+            lambda: any("b-CAP worker error" in st.message for st in _diag(diags)), 5, "the worker error on diagnostics"
+        )
         drive(1.5, 0.25)
         assert abs(states[-1].position[0] - 0.25) < 1e-3
         assert _no_jump(states) <= 1.0 + 1e-6  # never faster than the joint limits, all along
@@ -124,7 +134,9 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
         assert -1.1 < stopped < 0.3
         assert probe.call(Trigger, "/driver/enable").success
         probe.spin_for(1.0)
-        assert abs(states[-1].position[0] - stopped) < 0.01  # (the servo settling onto the held set-point; the old code moved on by 0.45 rad)
+        assert (
+            abs(states[-1].position[0] - stopped) < 0.01
+        )  # (the servo settling onto the held set-point; the old code moved on by 0.45 rad)
     finally:
         procs.stop_all()
         srv.close()
@@ -135,7 +147,11 @@ def test_serial_driver_reports_an_unreachable_controller_and_keeps_running(ros, 
     _, procs, probe = ros
     procs.start("driver", "vs6577_driver.nodes.driver", mode="serial", port=bad, reconnect_s=0.2)
     diags = probe.collect(DiagnosticArray, "diagnostics", 50)
-    probe.spin_until(lambda: any(st.level == DiagnosticStatus.ERROR and "b-CAP link" in st.message for st in _diag(diags)), 15, "the error")
+    probe.spin_until(
+        lambda: any(st.level == DiagnosticStatus.ERROR and "b-CAP link" in st.message for st in _diag(diags)),
+        15,
+        "the error",
+    )
     assert procs.alive("driver")
 
 
@@ -152,7 +168,18 @@ def test_a_serial_worker_that_ends_is_reported_and_replaced(ros_domain):
 
     srv = Server(Controller(), crc=False, faults=Faults())
     port = srv.start_tcp("127.0.0.1", 0)
-    rclpy.init(args=["driver", "--ros-args", "-p", "mode:=serial", "-p", f"port:=socket://127.0.0.1:{port}", "-p", "start_enabled:=true"])
+    rclpy.init(
+        args=[
+            "driver",
+            "--ros-args",
+            "-p",
+            "mode:=serial",
+            "-p",
+            f"port:=socket://127.0.0.1:{port}",
+            "-p",
+            "start_enabled:=true",
+        ]
+    )
     node = Driver()
     ex = SingleThreadedExecutor()
     ex.add_node(node)

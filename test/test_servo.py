@@ -53,7 +53,9 @@ def test_dead_time_backlash_quantisation_and_seeded_noise():
     # a 50 ms dead time shifts the response by 51 samples (0.05 * 1024 rounded)
     np.testing.assert_allclose(np.array(delayed)[1000:, 0], np.array(ref)[1000 - 51 : -51, 0], atol=1e-12)
     play, _ = simulate(ServoParams(backlash_rad=0.01), DT, base, HOME)
-    assert np.array(play)[-1, 0] == pytest.approx(np.array(ref)[-1, 0] - 0.005, abs=1e-9)  # link trails by half the play
+    assert np.array(play)[-1, 0] == pytest.approx(
+        np.array(ref)[-1, 0] - 0.005, abs=1e-9
+    )  # link trails by half the play
     q, _ = simulate(ServoParams(encoder_counts=2**16), DT, base, HOME)
     step = 2 * math.pi / 2**16
     r = np.array(q) / step
@@ -92,7 +94,12 @@ def test_halt_and_brake():
 
 @pytest.mark.parametrize(
     "kw, fragment",
-    [({"natural_hz": 0.0}, "natural_hz"), ({"damping": float("nan")}, "damping"), ({"encoder_counts": -1}, "encoder_counts"), ({"velocity_limit": (1.0,) * 5}, "velocity_limit")],
+    [
+        ({"natural_hz": 0.0}, "natural_hz"),
+        ({"damping": float("nan")}, "damping"),
+        ({"encoder_counts": -1}, "encoder_counts"),
+        ({"velocity_limit": (1.0,) * 5}, "velocity_limit"),
+    ],
 )
 def test_bad_servo_parameters(kw, fragment):
     with pytest.raises(ServoConfigError, match=fragment):
@@ -109,7 +116,11 @@ def test_linear_fast_path_equals_the_step_by_step_model():
     from vs6577_driver.servo import simulate_linear
 
     traj = kin.generate(kin.profile("short", transition_s=2.0, circle_s=3.0, return_s=2.0))
-    for p in (ServoParams(), ServoParams(dead_time_s=0.02, encoder_counts=2**20), ServoParams(natural_hz=30.0, damping=0.7)):
+    for p in (
+        ServoParams(),
+        ServoParams(dead_time_s=0.02, encoder_counts=2**20),
+        ServoParams(natural_hz=30.0, damping=0.7),
+    ):
         loop, _ = simulate(p, DT, traj.q.tolist(), traj.q[0])
         fast = simulate_linear(p, DT, traj.q, traj.q[0])
         assert fast is not None

@@ -34,10 +34,19 @@ def test_sampling_and_phases(traj):
 
 
 def test_paper_profile_timing():
-    p = kin.profile("paper")
-    assert p.transition_s == pytest.approx(22.465)
-    assert p.transition_s + p.circle_s == pytest.approx(391.331)
-    assert p.duration_s == pytest.approx(430.645)
+    # the generated reference follows the paper's real-robot run: phases change at 22.465 s and
+    # 391.331 s, the last sample is at 430.645 s, 1024 samples a second (440,981 in all)
+    traj = kin.generate(kin.profile("paper"))
+    assert len(traj) == 440_981
+    assert traj.t[-1] == pytest.approx(430.645, abs=1 / 1024)
+    names = np.array(kin.PHASES)[traj.phase]
+    for boundary, before, after in ((22.465, "transition", "circle"), (391.331, "circle", "return")):
+        assert set(names[(traj.t > boundary - 0.01) & (traj.t < boundary - 1 / 1024)]) == {before}
+        assert set(names[(traj.t > boundary + 1 / 1024) & (traj.t < boundary + 0.01)]) == {after}
+    # and the circle phase is the circle: radius 5 cm about (0.30, 0, 0.60) for its whole window
+    circle = traj.positions[names == "circle"]
+    np.testing.assert_allclose(np.linalg.norm(circle[:, :2] - (0.30, 0.0), axis=1), 0.05, atol=1e-12)
+    np.testing.assert_allclose(circle[:, 2], 0.60, atol=1e-12)
 
 
 def test_within_joint_limits(traj):
@@ -80,7 +89,7 @@ def test_no_joint_jump_beyond_the_time_law(traj):
         qd = np.linalg.solve(kin.jacobian(traj.q[i]), np.concatenate([v, np.zeros(3)]))
         np.testing.assert_allclose((traj.q[i + 1] - traj.q[i - 1]) / (2 * dt), qd, atol=1e-6 + 1e-3 * np.abs(qd).max())
     # and the largest step on the circle is as small as a smooth 5 cm circle allows
-    assert steps[i1:i2 - 1].max() < 1e-3
+    assert steps[i1 : i2 - 1].max() < 1e-3
 
 
 def test_step_reference_jumps_to_the_target():

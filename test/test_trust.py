@@ -23,7 +23,14 @@ from vs6577_eval import analyze, topics
 from vs6577_eval import bag as bags
 
 REPO = Path(__file__).resolve().parents[1]
-TIMING = ["--set", "trajectory_publisher.transition_s=1.5", "--set", "trajectory_publisher.circle_s=3", "--set", "trajectory_publisher.return_s=1.5"]
+TIMING = [
+    "--set",
+    "trajectory_publisher.transition_s=1.5",
+    "--set",
+    "trajectory_publisher.circle_s=3",
+    "--set",
+    "trajectory_publisher.return_s=1.5",
+]
 RATE = ["--set", "trajectory_publisher.rate_hz=256", "--set", "driver.rate_hz=256"]
 
 
@@ -68,7 +75,18 @@ class Cli:
     """`vs6577 experiment` in a subprocess; stdout is read line by line."""
 
     def __init__(self, env: dict[str, str], out: Path, *extra: str) -> None:
-        cmd = [sys.executable, "-m", "vs6577_eval.cli", "experiment", "--out", str(out), "--no-plots", *TIMING, *RATE, *extra]
+        cmd = [
+            sys.executable,
+            "-m",
+            "vs6577_eval.cli",
+            "experiment",
+            "--out",
+            str(out),
+            "--no-plots",
+            *TIMING,
+            *RATE,
+            *extra,
+        ]
         self.out = out
         self.p = subprocess.Popen(cmd, env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         self.lines: list[str] = []
@@ -260,11 +278,23 @@ def test_the_launch_files_defaults_give_a_valid_run(ros, tmp_path):
     timing = {"transition_s": 1.5, "circle_s": 3.0, "return_s": 1.5, "rate_hz": 256.0}
     phases = probe.collect(String, "trajectory_phase", LATCHED_QOS)
     order = [
-        ("rmse_evaluator", "vs6577_eval.nodes.evaluator", {"report_dir": str(tmp_path), "bag_path": str(tmp_path / "bag")}),
+        (
+            "rmse_evaluator",
+            "vs6577_eval.nodes.evaluator",
+            {"report_dir": str(tmp_path), "bag_path": str(tmp_path / "bag")},
+        ),
         ("fk_publisher", "vs6577_kinematics.nodes.fk_publisher", {}),
-        ("driver", "vs6577_driver.nodes.driver", {"start_enabled": defaults["start_enabled"] == "true", "rate_hz": 256.0}),
+        (
+            "driver",
+            "vs6577_driver.nodes.driver",
+            {"start_enabled": defaults["start_enabled"] == "true", "rate_hz": 256.0},
+        ),
         ("ik_solver", "vs6577_kinematics.nodes.ik_solver", {}),
-        ("trajectory_publisher", "vs6577_kinematics.nodes.trajectory_publisher", {"profile": defaults["profile"], **timing}),
+        (
+            "trajectory_publisher",
+            "vs6577_kinematics.nodes.trajectory_publisher",
+            {"profile": defaults["profile"], **timing},
+        ),
     ]
     for name, module, params in order:
         procs.start(name, module, params_file=cfg, **params)
@@ -273,5 +303,5 @@ def test_the_launch_files_defaults_give_a_valid_run(ros, tmp_path):
     for name, *_ in order[::-1]:
         procs.stop(name)
     rep = json.loads((tmp_path / "report.json").read_text())
-    assert rep["run"]["valid"], rep["run"]
+    assert rep["run"]["valid"], (rep["run"]["reasons"], rep["run"])
     assert rep["run"]["driver"]["enabled_before_start"]

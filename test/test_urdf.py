@@ -19,7 +19,9 @@ REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
 
 
 def load(text: str):
-    return yourdfpy.URDF.load(io.StringIO(text), build_scene_graph=True, load_meshes=False, build_collision_scene_graph=False)
+    return yourdfpy.URDF.load(
+        io.StringIO(text), build_scene_graph=True, load_meshes=False, build_collision_scene_graph=False
+    )
 
 
 def test_the_xacro_is_the_models():
@@ -56,7 +58,13 @@ def test_limits_are_the_models():
 
 
 def test_the_tool_option_moves_tool0(rng):
-    out = subprocess.run([sys.executable, "-m", "vs6577_eval.cli", "urdf", "--tool", "0,0,0.1"], cwd=REPO, capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "vs6577_eval.cli", "urdf", "--tool", "0,0,0.1"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 0, out.stderr
     robot = load(out.stdout)
     tool = np.eye(4)
@@ -65,5 +73,11 @@ def test_the_tool_option_moves_tool0(rng):
     for q in rng.uniform(*kin.VS6577.limits_array(), size=(50, 6)):
         robot.update_cfg(q)
         assert np.abs(robot.get_transform("tool0", "base_link") - kin.forward(q, model)).max() <= 1e-9
-    bad = subprocess.run([sys.executable, "-m", "vs6577_eval.cli", "urdf", "--tool", "0,0"], cwd=REPO, capture_output=True, text=True, timeout=60)
+    bad = subprocess.run(
+        [sys.executable, "-m", "vs6577_eval.cli", "urdf", "--tool", "0,0"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert bad.returncode == 2 and "X,Y,Z" in bad.stderr

@@ -52,7 +52,9 @@ class ServoParams:
         _check_range("backlash_rad", self.backlash_rad, 0.0, 0.1)
         _check_range("noise_rad", self.noise_rad, 0.0, 0.1)
         if not (isinstance(self.encoder_counts, int) and 0 <= self.encoder_counts <= 1 << 31):
-            raise ServoConfigError(f"encoder_counts must be an integer in [0, 2^31] (0 = off), got {self.encoder_counts!r}")
+            raise ServoConfigError(
+                f"encoder_counts must be an integer in [0, 2^31] (0 = off), got {self.encoder_counts!r}"
+            )
         for name in ("velocity_limit", "acceleration_limit"):
             v = getattr(self, name)
             if len(v) != 6 or not all(math.isfinite(x) and x > 0 for x in v):
@@ -175,11 +177,10 @@ class ServoModel:
         if self.braking:
             self._brake_step()
             return
+        target: Sequence[float] = command
         if self._delay:
             self._pipe.append([float(c) for c in command])
             target = self._pipe.popleft()
-        else:
-            target = command
         self._target = list(target)
         dt = self.dt
         kp, kd = self._kp, self._kd
@@ -255,7 +256,9 @@ class ServoModel:
         return out
 
 
-def simulate(params: ServoParams, dt: float, commands: Sequence[Sequence[float]], q0: Sequence[float]) -> tuple[list, list]:
+def simulate(
+    params: ServoParams, dt: float, commands: Sequence[Sequence[float]], q0: Sequence[float]
+) -> tuple[list, list]:
     """Offline: step through a command sequence; returns (measured positions, velocities) per step."""
     servo = ServoModel(params, dt, q0)
     pos, vel = [], []
@@ -266,7 +269,14 @@ def simulate(params: ServoParams, dt: float, commands: Sequence[Sequence[float]]
     return pos, vel
 
 
-def simulate_linear(params: ServoParams, dt: float, commands: Any, q0: Sequence[float], lower: Sequence[float] = VS6577.lower, upper: Sequence[float] = VS6577.upper) -> Any:
+def simulate_linear(
+    params: ServoParams,
+    dt: float,
+    commands: Any,
+    q0: Sequence[float],
+    lower: Sequence[float] = VS6577.lower,
+    upper: Sequence[float] = VS6577.upper,
+) -> Any:
     """``simulate``'s positions for a whole command sequence at once, or None when it cannot be exact.
 
     Away from its limits the servo is a linear recursion, x_{k+1} = A x_k + B u_k, so the

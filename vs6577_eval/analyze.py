@@ -28,7 +28,9 @@ def analyse(data: BagData, lag: bool = True, partial: bool = False) -> dict[str,
     a run stopped before the arm moved) give a report with no phase figures instead of an error.
     """
     try:
-        rep = metrics.evaluate(data.reference, data.output, data.windows_ns, data.command, data.joints, estimate_lags=lag)
+        rep = metrics.evaluate(
+            data.reference, data.output, data.windows_ns, data.command, data.joints, estimate_lags=lag
+        )
     except metrics.MetricsError as exc:
         if not partial:
             raise AnalysisError(str(exc)) from None
@@ -75,7 +77,11 @@ def write_outputs(data: BagData, rep: dict[str, Any], out: Path, plots_too: bool
         f.write("\n")
     with (out / "phases.csv").open("w", newline="") as f:
         w = csv.writer(f)
-        keys = ["n"] + [f"{k}_{a}" for k in ("rmse_m", "max_abs_m", "mean_m", "p95_m") for a in metrics.AXES] + ["lag_s", "rmse_compensated_3d_m"]
+        keys = (
+            ["n"]
+            + [f"{k}_{a}" for k in ("rmse_m", "max_abs_m", "mean_m", "p95_m") for a in metrics.AXES]
+            + ["lag_s", "rmse_compensated_3d_m"]
+        )
         w.writerow(["phase", *keys])
         for name, ph in rep["phases"].items():
             vals = [ph["n"]] + [ph[k][a] for k in ("rmse_m", "max_abs_m", "mean_m", "p95_m") for a in metrics.AXES]
@@ -91,7 +97,10 @@ def write_outputs(data: BagData, rep: dict[str, Any], out: Path, plots_too: bool
 
 def compare(named: Sequence[tuple[str, dict[str, Any]]]) -> tuple[str, dict[str, Any]]:
     """A table of several runs' RMSE (mm) per phase: markdown text and a JSON-able dict."""
-    lines = ["| run | phase | n | RMSE x | RMSE y | RMSE z | RMSE 3d | max 3d | lag ms |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| run | phase | n | RMSE x | RMSE y | RMSE z | RMSE 3d | max 3d | lag ms |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     table: dict[str, Any] = {}
     for name, rep in named:
         table[name] = {}
@@ -107,7 +116,7 @@ def compare(named: Sequence[tuple[str, dict[str, Any]]]) -> tuple[str, dict[str,
     return "\n".join(lines) + "\n", table
 
 
-def repeatability(datas: Sequence[BagData], phase: str = "circle", points: int = 720) -> dict[str, float]:
+def repeatability(datas: Sequence[BagData], phase: str = "circle", points: int = 720) -> dict[str, Any]:
     """Path accuracy AT and path repeatability RT on one phase, in the spirit of ISO 9283 (m).
 
     Each run's phase is resampled at the same fractions of its window; the mean of the
@@ -135,6 +144,10 @@ def repeatability(datas: Sequence[BagData], phase: str = "circle", points: int =
     at = np.linalg.norm(bary - ref_path, axis=1)
     dist = np.linalg.norm(P - bary, axis=2)
     rt = dist.mean(axis=0) + 3.0 * dist.std(axis=0, ddof=1)
-    return {"runs": len(datas), "phase": phase, "path_accuracy_AT_m": float(at.max()), "path_repeatability_RT_m": float(rt.max())}
-
-
+    figures: dict[str, Any] = {
+        "runs": len(datas),
+        "phase": phase,
+        "path_accuracy_AT_m": float(at.max()),
+        "path_repeatability_RT_m": float(rt.max()),
+    }
+    return figures

@@ -8,6 +8,7 @@ import math
 import sys
 import time
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -15,6 +16,9 @@ import vs6577_kinematics as kin
 
 from . import report
 from .topics import ROLES
+
+if TYPE_CHECKING:
+    from .bag.read import BagData
 
 
 def _trajectory_summary(args: argparse.Namespace) -> int:
@@ -32,14 +36,19 @@ def _trajectory_summary(args: argparse.Namespace) -> int:
         m = traj.phase == i
         start, end = traj.windows[name]
         rows.append((name, start, end, int(m.sum())))
-    print(f"profile {prof.name}: {len(traj)} samples at {prof.rate_hz:g} Hz, {prof.duration_s:.3f} s"
-          f"{' (step reference)' if prof.step else ''}; generated and solved in {elapsed:.3f} s")
+    print(
+        f"profile {prof.name}: {len(traj)} samples at {prof.rate_hz:g} Hz, {prof.duration_s:.3f} s"
+        f"{' (step reference)' if prof.step else ''}; generated and solved in {elapsed:.3f} s"
+    )
     print(f"{'phase':<11} {'start s':>9} {'end s':>9} {'samples':>8}")
     for name, start, end, n in rows:
         print(f"{name:<11} {start:9.3f} {end:9.3f} {n:8d}")
     print("joint  min deg   max deg   peak |dq/dt| deg/s")
     for j in range(6):
-        print(f"J{j + 1}   {math.degrees(q[:, j].min()):8.2f}  {math.degrees(q[:, j].max()):8.2f}  {math.degrees(vel[:, j].max()):10.3f}")
+        print(
+            f"J{j + 1}   {math.degrees(q[:, j].min()):8.2f}  {math.degrees(q[:, j].max()):8.2f}  "
+            f"{math.degrees(vel[:, j].max()):10.3f}"
+        )
     print(f"within joint limits: {kin.VS6577.within_limits(q.min(axis=0)) and kin.VS6577.within_limits(q.max(axis=0))}")
     if not prof.step:
         print(f"max |FK(q) - reference| = {fk_err:.3e} m")
@@ -76,7 +85,14 @@ def _experiment(args: argparse.Namespace) -> int:
     except experiment.SettingsError as exc:
         print(f"vs6577 experiment: {exc}", file=sys.stderr)
         return 2
-    settings = experiment.Settings(out_dir=out, profile=args.profile, step=args.step, overrides=overrides, settle_s=args.settle, emulator_baud=args.emulator)
+    settings = experiment.Settings(
+        out_dir=out,
+        profile=args.profile,
+        step=args.step,
+        overrides=overrides,
+        settle_s=args.settle,
+        emulator_baud=args.emulator,
+    )
     try:
         rep = experiment.run(settings, plots_too=not args.no_plots)
     except experiment.KilledError as exc:
@@ -96,7 +112,10 @@ def _offline(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     res = offline.run(prof, latency_s=args.latency, estimate_lags=not args.no_lag)
     print(report.table(res.report))
-    print(f"offline pipeline: {len(res.trajectory)} reference samples, {len(res.out_t)} servo cycles in {time.perf_counter() - t0:.2f} s")
+    print(
+        f"offline pipeline: {len(res.trajectory)} reference samples, {len(res.out_t)} servo cycles in "
+        f"{time.perf_counter() - t0:.2f} s"
+    )
     if args.json:
         print(json.dumps(res.report["phases"]))
     return 0
@@ -110,7 +129,8 @@ def _analyze(args: argparse.Namespace) -> int:
 
     topics = {role: getattr(args, f"{role}_topic") for role in ROLES if getattr(args, f"{role}_topic")}
     out_root = Path(args.out) if args.out else None
-    named, datas = [], []
+    named: list[tuple[str, dict[str, Any]]] = []
+    datas: list[BagData] = []
     for i, bag in enumerate(args.bags):
         t0 = time.perf_counter()
         data = load(Path(bag), topics, progress=not args.quiet)
@@ -121,7 +141,11 @@ def _analyze(args: argparse.Namespace) -> int:
             name = f"{name}_{i + 1}"
         named.append((name, rep))
         datas.append(data)
-        out = (out_root / name if len(args.bags) > 1 else out_root) if out_root else Path(bag).with_name(Path(bag).name + "_analysis")
+        out = (
+            (out_root / name if len(args.bags) > 1 else out_root)
+            if out_root
+            else Path(bag).with_name(Path(bag).name + "_analysis")
+        )
         written = analyze.write_outputs(data, rep, out, plots_too=not args.no_plots)
         n_msgs = sum(data.counts.values())
         print(f"== {bag}: {n_msgs} messages analysed in {time.perf_counter() - t0:.2f} s -> {out}")
@@ -137,7 +161,8 @@ def _analyze(args: argparse.Namespace) -> int:
             extra = analyze.repeatability(datas)
             print(
                 f"repeatability on the circle over {extra['runs']} runs (ISO 9283 style): "
-                f"path accuracy AT {1e3 * extra['path_accuracy_AT_m']:.4f} mm, path repeatability RT {1e3 * extra['path_repeatability_RT_m']:.4f} mm"
+                f"path accuracy AT {1e3 * extra['path_accuracy_AT_m']:.4f} mm, path repeatability RT "
+                f"{1e3 * extra['path_repeatability_RT_m']:.4f} mm"
             )
         except AnalysisError as exc:
             print(f"no repeatability figures: {exc}")
@@ -191,22 +216,39 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     def common(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--profile", default="short", choices=sorted(kin.PROFILES), help="timing profile (default: short)")
+        sp.add_argument(
+            "--profile", default="short", choices=sorted(kin.PROFILES), help="timing profile (default: short)"
+        )
         sp.add_argument("--step", action="store_true", help="paper-style step reference in the point-to-point phases")
 
     sp = sub.add_parser("experiment", help="run the paper's experiment: five nodes over DDS, bag + report + plots")
     common(sp)
     sp.add_argument("--out", help="output directory (default out/experiment_<profile>_<time>)")
-    sp.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override a node parameter (repeatable)")
-    sp.add_argument("--settle", type=float, default=1.0, help="seconds to keep recording after the trajectory ends (default 1)")
-    sp.add_argument("--emulator", type=int, default=0, metavar="BAUD", help="drive the controller emulator over a pty at BAUD (driver mode serial)")
+    sp.add_argument(
+        "--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override a node parameter (repeatable)"
+    )
+    sp.add_argument(
+        "--settle", type=float, default=1.0, help="seconds to keep recording after the trajectory ends (default 1)"
+    )
+    sp.add_argument(
+        "--emulator",
+        type=int,
+        default=0,
+        metavar="BAUD",
+        help="drive the controller emulator over a pty at BAUD (driver mode serial)",
+    )
     sp.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     sp.set_defaults(func=_experiment)
 
     sp = sub.add_parser("offline", help="the same experiment without ROS (numpy pipeline), printing the RMSE table")
     common(sp)
     sp.add_argument("--no-lag", action="store_true", help="skip the lag estimation (faster)")
-    sp.add_argument("--latency", type=float, default=0.03, help="command delay in s, as the driver's command_delay_s (default 0.03, as config/experiment.yaml)")
+    sp.add_argument(
+        "--latency",
+        type=float,
+        default=0.03,
+        help="command delay in s, as the driver's command_delay_s (default 0.03, as config/experiment.yaml)",
+    )
     sp.add_argument("--json", action="store_true", help="also print the per-phase figures as JSON")
     sp.set_defaults(func=_offline)
 
@@ -226,12 +268,16 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=_recover)
 
     sp = sub.add_parser("urdf", help="print the VS-6577's URDF (urdf/vs6577.urdf.xacro processed with xacro)")
-    sp.add_argument("--tool", metavar="X,Y,Z", help="tool0 on the flange, metres in the flange frame (default: the model's tool)")
+    sp.add_argument(
+        "--tool", metavar="X,Y,Z", help="tool0 on the flange, metres in the flange frame (default: the model's tool)"
+    )
     sp.add_argument("--prefix", default="", help="prefix for every link and joint name (several arms in one tree)")
     sp.add_argument("--xacro", action="store_true", help="print the xacro itself, unprocessed")
     sp.set_defaults(func=_urdf)
 
-    sub.add_parser("emulator", help="a VS-6577 controller emulator serving b-CAP on a pty (--pty) or TCP (--tcp HOST:PORT)")
+    sub.add_parser(
+        "emulator", help="a VS-6577 controller emulator serving b-CAP on a pty (--pty) or TCP (--tcp HOST:PORT)"
+    )
 
     sp = sub.add_parser("trajectory", help="generate the experiment's reference and joint path and print a summary")
     common(sp)

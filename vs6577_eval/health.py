@@ -163,7 +163,11 @@ def assess(inp: RunInputs) -> dict[str, Any]:
     topics[REFERENCE_POSE] = _topic(expected_ref, np.unique(idx[idx < expected_ref]).size)
 
     # joint_command: one per reference sample, with its stamp
-    cmd = _unique_in(inp.command.stamps, t0, t_end + int(period_ref)) if inp.command is not None else np.zeros(0, np.int64)
+    cmd = (
+        _unique_in(inp.command.stamps, t0, t_end + int(period_ref))
+        if inp.command is not None
+        else np.zeros(0, np.int64)
+    )
     want = ref if completed or cmd.size == 0 else ref[ref <= cmd.max()]
     topics[JOINT_COMMAND] = _topic(want.size, np.intersect1d(want, cmd, assume_unique=True).size)
 
@@ -234,7 +238,12 @@ def assess(inp: RunInputs) -> dict[str, Any]:
     # delivery to the evaluator, after publication: a stalled process shows as a stream arriving late
     delivery: dict[str, float] = {}
     lead_ns = round(float(tr.get("lead_s", 0.0)) * 1e9)
-    streams = ((REFERENCE_POSE, inp.reference, lead_ns), (JOINT_COMMAND, inp.command, lead_ns), (JOINT_STATES, inp.joint_states, 0), (FK_POSE, inp.fk_pose, 0))
+    streams = (
+        (REFERENCE_POSE, inp.reference, lead_ns),
+        (JOINT_COMMAND, inp.command, lead_ns),
+        (JOINT_STATES, inp.joint_states, 0),
+        (FK_POSE, inp.fk_pose, 0),
+    )
     for name, stream, ahead in streams:
         if stream is None or stream.stamps.size == 0:
             continue
@@ -243,7 +252,10 @@ def assess(inp: RunInputs) -> dict[str, Any]:
             worst = float(np.max(stream.received[m] - (stream.stamps[m] - ahead)))
             delivery[name] = _ms(worst)
             if worst > STALL_LIMIT_S * 1e9:
-                reasons.append(f"{name}: delivered up to {worst / 1e6:.0f} ms after it was published (a process stalled; limit {STALL_LIMIT_S * 1e3:g} ms)")
+                reasons.append(
+                    f"{name}: delivered up to {worst / 1e6:.0f} ms after it was published (a process stalled; "
+                    f"limit {STALL_LIMIT_S * 1e3:g} ms)"
+                )
     run["delivery_max_ms"] = delivery
 
     # each phase's share of the output samples its window should hold
@@ -257,7 +269,10 @@ def assess(inp: RunInputs) -> dict[str, Any]:
             n = int(inp.report_phases[name]["n"])
             coverage[name] = round(n / expected, 4)
             if n < MIN_PHASE_COVERAGE * expected:
-                reasons.append(f"{name}: {n} of ~{expected} output samples ({100 * n / expected:.1f} %; at least {100 * MIN_PHASE_COVERAGE:g} % needed)")
+                reasons.append(
+                    f"{name}: {n} of ~{expected} output samples ({100 * n / expected:.1f} %; at least "
+                    f"{100 * MIN_PHASE_COVERAGE:g} % needed)"
+                )
     run["phase_coverage"] = coverage
 
     driver: dict[str, Any] | None = None
@@ -265,20 +280,36 @@ def assess(inp: RunInputs) -> dict[str, Any]:
         ready = bool(before[-1].get("accepting")) if before else False
         trips = [int(t) for t in final.get("watchdog_trips_ns", []) if t0 <= int(t) <= t_end]
         base = before[-1].get("refused", {}) if before else {}
-        refused = {k: int(v) - int(base.get(k, 0)) for k, v in final.get("refused", {}).items() if int(v) - int(base.get(k, 0)) > 0}
-        driver = {"enabled_before_start": ready, "watchdog_trips": len(trips), "refused": refused, "mode": final.get("mode")}
+        refused = {
+            k: int(v) - int(base.get(k, 0))
+            for k, v in final.get("refused", {}).items()
+            if int(v) - int(base.get(k, 0)) > 0
+        }
+        driver = {
+            "enabled_before_start": ready,
+            "watchdog_trips": len(trips),
+            "refused": refused,
+            "mode": final.get("mode"),
+        }
         if not ready:
             reasons.append("driver: not accepting commands when the trajectory started (call its enable service first)")
         if trips:
-            reasons.append(f"driver: the watchdog fired {len(trips)} time(s) during the trajectory (commands stopped for watchdog_s)")
+            reasons.append(
+                f"driver: the watchdog fired {len(trips)} time(s) during the trajectory (commands stopped for "
+                f"watchdog_s)"
+            )
         if refused:
-            reasons.append("driver: refused commands during the run: " + ", ".join(f"{k} {v}" for k, v in sorted(refused.items())))
+            reasons.append(
+                "driver: refused commands during the run: " + ", ".join(f"{k} {v}" for k, v in sorted(refused.items()))
+            )
     run["late_commands"] = late_section
     run["driver"] = driver
 
     at_limit = [name for name, ph in inp.report_phases.items() if lag_at_limit(ph.get("lag_s"))]
     run["lag_at_search_limit"] = bool(at_limit)
     if at_limit:
-        reasons.append("lag estimate at its search limit in " + ", ".join(at_limit) + ": output and reference do not match in time")
+        reasons.append(
+            "lag estimate at its search limit in " + ", ".join(at_limit) + ": output and reference do not match in time"
+        )
     run["valid"] = not reasons
     return run

@@ -49,8 +49,11 @@ class Track:
         return int(self.t.shape[0])
 
 
-def interpolate(ref: Track, t: np.ndarray, shift_ns: float = 0.0, cols: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Reference values (the first ``cols`` columns) at stamps t - shift (linear), and the mask of stamps inside its span."""
+def interpolate(
+    ref: Track, t: np.ndarray, shift_ns: float = 0.0, cols: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Reference values (the first ``cols`` columns) at stamps t - shift (linear), and the mask of
+    stamps inside its span."""
     # Subtract in int64 first: epoch stamps (~1.8e18 ns) as float64 are only good to 256 ns.
     rt = (ref.t - ref.t[0]).astype(float)
     tq = (np.asarray(t, dtype=np.int64) - ref.t[0]).astype(float) - shift_ns
@@ -198,7 +201,11 @@ def evaluate(
         res = axis_stats(e[mask])
         if ang is not None:
             a = ang[mask]
-            res["orientation_deg"] = {"rmse": float(np.sqrt(np.mean(a * a))), "max": float(a.max()), "mean": float(a.mean())}
+            res["orientation_deg"] = {
+                "rmse": float(np.sqrt(np.mean(a * a))),
+                "max": float(a.max()),
+                "mean": float(a.mean()),
+            }
         if joint_err is not None and jmask is not None and jmask.any():
             je = joint_err[jmask]
             res["joint_rmse_rad"] = [float(v) for v in np.sqrt(np.mean(je * je, axis=0))]

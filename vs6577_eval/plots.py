@@ -13,7 +13,8 @@ from .bag.read import BagData
 from .metrics import error_series
 from .topics import JOINT_COMMAND, JOINT_STATES
 
-COLORS = {"transition": "#f2e1c1", "circle": "#d6ead6", "return": "#d9e2f3"}
+# shading of the phases, in PHASES order
+COLORS = dict(zip(PHASES, ("#f2e1c1", "#d6ead6", "#d9e2f3")))
 
 
 def _plt() -> Any:
@@ -130,4 +131,3 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path) -> list[Path]
         axes[-1].set_xlabel("time (s)")
         save(fig, "joint_angles.png")
     return paths
-

@@ -30,13 +30,20 @@ def run_banner(report: dict[str, Any]) -> str:
     lines = [bar, "INVALID RUN: the computer disturbed this run; these figures may not be the arm's. Why:"]
     lines += [f"  - {r}" for r in run["reasons"]]
     if all("delivered up to" in r for r in run["reasons"]):
-        lines.append("  (nothing was lost and every command reached the driver in time: the stall delayed the recording)")
+        lines.append(
+            "  (nothing was lost and every command reached the driver in time: the stall delayed the recording)"
+        )
     return "\n".join([*lines, bar])
 
 
 def table(report: dict[str, Any]) -> str:
     """Per phase, per axis RMSE and max |e| in mm: the paper's Table 2, per phase."""
-    head = f"{'phase':<11} {'n':>7} " + " ".join(f"{'RMSE ' + a:>9}" for a in AXES) + " " + " ".join(f"{'max ' + a:>9}" for a in AXES)
+    head = (
+        f"{'phase':<11} {'n':>7} "
+        + " ".join(f"{'RMSE ' + a:>9}" for a in AXES)
+        + " "
+        + " ".join(f"{'max ' + a:>9}" for a in AXES)
+    )
     lines = [head + "   (mm)"]
     for name in ORDER:
         ph = report["phases"].get(name)
@@ -49,14 +56,23 @@ def table(report: dict[str, Any]) -> str:
     for name in ORDER:
         ph = report["phases"].get(name)
         if ph and "lag_s" in ph:
-            extra.append(f"{name}: lag {1e3 * ph['lag_s']:.1f} ms, RMSE 3d after compensating {1e3 * ph['rmse_compensated_m']['3d']:.4f} mm")
+            extra.append(
+                f"{name}: lag {1e3 * ph['lag_s']:.1f} ms, RMSE 3d after compensating "
+                f"{1e3 * ph['rmse_compensated_m']['3d']:.4f} mm"
+            )
     banner = run_banner(report)
     return "\n".join(lines + extra + ([banner] if banner else []))
 
 
 def markdown(report: dict[str, Any], title: str = "vs6577 tracking report") -> str:
     out = [f"# {title}", "", "Error = output (FK of joint_states) − reference, base_link, millimetres.", ""]
-    out.append("| phase | n | " + " | ".join(f"RMSE {a}" for a in AXES) + " | " + " | ".join(f"max {a}" for a in AXES) + " | lag ms | RMSE 3d lag-comp. | orient. RMSE ° |")
+    out.append(
+        "| phase | n | "
+        + " | ".join(f"RMSE {a}" for a in AXES)
+        + " | "
+        + " | ".join(f"max {a}" for a in AXES)
+        + " | lag ms | RMSE 3d lag-comp. | orient. RMSE ° |"
+    )
     out.append("|---" * (2 + 2 * len(AXES) + 3) + "|")
     for name in ORDER:
         ph = report["phases"].get(name)
@@ -71,7 +87,11 @@ def markdown(report: dict[str, Any], title: str = "vs6577 tracking report") -> s
         out.append("| " + " | ".join(cells) + " |")
     jr = report["phases"].get("overall", {}).get("joint_rmse_rad")
     if jr:
-        out += ["", "Joint tracking RMSE (joint_states − joint_command), degrees: " + ", ".join(f"J{i + 1} {v * 57.29577951308232:.4f}" for i, v in enumerate(jr))]
+        out += [
+            "",
+            "Joint tracking RMSE (joint_states − joint_command), degrees: "
+            + ", ".join(f"J{i + 1} {v * 57.29577951308232:.4f}" for i, v in enumerate(jr)),
+        ]
     run = report.get("run")
     if run:
         out += ["", "## Run health", "", "**valid**" if run["valid"] else "**INVALID**: " + "; ".join(run["reasons"])]
@@ -79,8 +99,11 @@ def markdown(report: dict[str, Any], title: str = "vs6577 tracking report") -> s
         out += [f"| `{k}` | {v['expected']} | {v['received']} | {v['lost']} |" for k, v in run["topics"].items()]
         late = run.get("late_commands")
         if late:
-            out += ["", f"Commands later than the {late['buffer_ms']:g} ms buffer: {late['count']} (p50 {late['p50_ms']} ms, "
-                    f"p99 {late['p99_ms']} ms, max {late['max_ms']} ms after their stamps)"]
+            out += [
+                "",
+                f"Commands later than the {late['buffer_ms']:g} ms buffer: {late['count']} (p50 {late['p50_ms']} ms, "
+                f"p99 {late['p99_ms']} ms, max {late['max_ms']} ms after their stamps)",
+            ]
     if "counts" in report:
         out += ["", "Messages: " + ", ".join(f"`{k}` {v}" for k, v in sorted(report["counts"].items()))]
     return "\n".join(out) + "\n"

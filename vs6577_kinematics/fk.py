@@ -38,7 +38,9 @@ def dh_matrix(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
     )
 
 
-def dh_chain(q: Sequence[float], rows: Sequence[DHRow], tool: np.ndarray | None = None) -> list[np.ndarray]:
+def dh_chain(
+    q: Sequence[float] | np.ndarray, rows: Sequence[DHRow], tool: np.ndarray | None = None
+) -> list[np.ndarray]:
     """Frames 0..6 (and the TCP if a tool is given) of a generic DH chain, in the base frame."""
     frames = [np.eye(4)]
     for qi, row in zip(q, rows):

@@ -42,9 +42,7 @@ WRIST_EPS = 1e-12
 # Below this hypot(wx, wy) (m) the wrist centre is on the J1 axis: theta1 is free.
 SHOULDER_EPS = 1e-12
 
-BRANCH_NAMES = tuple(
-    f"{s}/{e}/{w}" for s in ("front", "back") for e in ("up", "down") for w in ("noflip", "flip")
-)
+BRANCH_NAMES = tuple(f"{s}/{e}/{w}" for s in ("front", "back") for e in ("up", "down") for w in ("noflip", "flip"))
 
 
 @dataclass(frozen=True)
@@ -116,9 +114,7 @@ def rows_checked(T: Any) -> list[list[float]]:
     return rows
 
 
-def branches(
-    T: Any, model: RobotModel = VS6577, hint: Sequence[float] | None = None
-) -> list[tuple[float, ...] | None]:
+def branches(T: Any, model: RobotModel = VS6577, hint: Sequence[float] | None = None) -> list[tuple[float, ...] | None]:
     """All 8 closed-form branches for one pose, principal values, no limit check.
 
     Each entry is a joint tuple (rad) or None where the branch cannot reach the
@@ -207,7 +203,14 @@ def branches_rows(rows: list[list[float]], g: _Geo, hint: Sequence[float] | None
             # The flipped wrist is (theta4 + pi, -theta5, theta6 + pi).
             b = sh * 4 + el * 2
             out[b] = (q1, q2, q3, wrap(t4 - off[3], TWO_PI), wrap(t5 - off[4], TWO_PI), wrap(t6 - off[5], TWO_PI))
-            out[b + 1] = (q1, q2, q3, wrap(t4 + pi - off[3], TWO_PI), wrap(-t5 - off[4], TWO_PI), wrap(t6 + pi - off[5], TWO_PI))
+            out[b + 1] = (
+                q1,
+                q2,
+                q3,
+                wrap(t4 + pi - off[3], TWO_PI),
+                wrap(-t5 - off[4], TWO_PI),
+                wrap(t6 + pi - off[5], TWO_PI),
+            )
     return out
 
 
@@ -392,9 +395,13 @@ def _into_limits(q: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, np.nd
 pi_ = math.pi
 
 
-def _check_chunk(Ta: np.ndarray, c0: tuple, c1: tuple, c2: tuple, first_index: int) -> None:
-    def dot(a: tuple, b: tuple) -> np.ndarray:
-        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+Column = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _check_chunk(Ta: np.ndarray, c0: Column, c1: Column, c2: Column, first_index: int) -> None:
+    def dot(a: Column, b: Column) -> np.ndarray:
+        d: np.ndarray = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+        return d
 
     err = np.maximum.reduce(
         [
@@ -412,7 +419,11 @@ def _check_chunk(Ta: np.ndarray, c0: tuple, c1: tuple, c2: tuple, first_index: i
     if np.any(bad):
         i = int(np.argmax(bad))
         check_transform(Ta[i], name=f"T[{first_index + i}]")
-    det = (c0[1] * c1[2] - c0[2] * c1[1]) * c2[0] + (c0[2] * c1[0] - c0[0] * c1[2]) * c2[1] + (c0[0] * c1[1] - c0[1] * c1[0]) * c2[2]
+    det = (
+        (c0[1] * c1[2] - c0[2] * c1[1]) * c2[0]
+        + (c0[2] * c1[0] - c0[0] * c1[2]) * c2[1]
+        + (c0[0] * c1[1] - c0[1] * c1[0]) * c2[2]
+    )
     if np.any(det < 0):
         i = int(np.argmax(det < 0))
         raise PoseError(f"T[{first_index + i}]: rotation has determinant -1 (a reflection, not a rotation)")

@@ -107,7 +107,9 @@ class RobotModel:
         for i in range(6):
             lo, hi = self.lower[i], self.upper[i]
             if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-                raise ModelError(f"model {self.name!r}: joint {i + 1} limits must be finite with lower < upper, got [{lo}, {hi}]")
+                raise ModelError(
+                    f"model {self.name!r}: joint {i + 1} limits must be finite with lower < upper, got [{lo}, {hi}]"
+                )
             if not (lo <= self.home[i] <= hi):
                 raise ModelError(f"model {self.name!r}: home of joint {i + 1} ({self.home[i]}) is outside [{lo}, {hi}]")
             for label, seq in (("velocity", self.velocity), ("acceleration", self.acceleration)):
@@ -118,7 +120,9 @@ class RobotModel:
             raise ModelError(f"model {self.name!r}: tool must be a finite 4x4 matrix")
         rot = tool[:3, :3]
         if np.abs(rot @ rot.T - np.eye(3)).max() > 1e-9 or np.linalg.det(rot) < 0 or np.any(tool[3] != (0, 0, 0, 1)):
-            raise ModelError(f"model {self.name!r}: tool must be a rigid transform (orthonormal rotation, last row 0 0 0 1)")
+            raise ModelError(
+                f"model {self.name!r}: tool must be a rigid transform (orthonormal rotation, last row 0 0 0 1)"
+            )
         object.__setattr__(self, "tool", tool)
         # Derived once: these are read on every scalar FK/IK call.
         object.__setattr__(self, "_has_tool", not np.array_equal(tool, np.eye(4)))
@@ -206,11 +210,16 @@ def model_from_dict(data: dict[str, Any]) -> RobotModel:
     if not isinstance(rows, list) or len(rows) != 6:
         raise ModelError("robot model: 'dh' must be a list of 6 rows")
     dh = tuple(
-        DHRow(d=float(r.get("d", 0.0)), a=float(r.get("a", 0.0)), alpha=angles(r, "alpha"), offset=angles(r, "offset", 0.0))
+        DHRow(
+            d=float(r.get("d", 0.0)),
+            a=float(r.get("a", 0.0)),
+            alpha=angles(r, "alpha"),
+            offset=angles(r, "offset", 0.0),
+        )
         for r in rows
     )
     if "limits_deg" in data or "limits" in data:
-        lim = data.get("limits_deg", data.get("limits"))
+        lim = data["limits_deg"] if "limits_deg" in data else data["limits"]
         scale = math.radians(1.0) if "limits_deg" in data else 1.0
         if len(lim) != 6 or any(len(pair) != 2 for pair in lim):
             raise ModelError("robot model: limits need 6 [lower, upper] pairs")

@@ -27,7 +27,9 @@ def as_joint_vector(q: Any, name: str = "q") -> np.ndarray:
         raise PoseError(f"{name}: expected 6 joint angles (shape (6,) or (N, 6)), got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
-        raise PoseError(f"{name}: joint values must be finite (rad); found {arr[tuple(bad)]} at index {tuple(int(i) for i in bad)}")
+        raise PoseError(
+            f"{name}: joint values must be finite (rad); found {arr[tuple(bad)]} at index {tuple(int(i) for i in bad)}"
+        )
     return arr
 
 
@@ -74,7 +76,8 @@ def rot_z(a: float) -> np.ndarray:
 
 def rpy_to_matrix(rpy: Sequence[float]) -> np.ndarray:
     roll, pitch, yaw = (float(v) for v in rpy)
-    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
+    R: np.ndarray = rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
+    return R
 
 
 def matrix_to_rpy(R: Any) -> np.ndarray:
@@ -128,7 +131,8 @@ def matrix_to_quaternion(R: Any) -> np.ndarray:
     table = np.stack([qx, qy, qz, qw], axis=1)  # (N, 4 cases, 4 comps)
     q = table[np.arange(len(k)), k]
     q *= np.where(q[:, 3:4] < 0, -1.0, 1.0)
-    return q[0] if single else q
+    out: np.ndarray = q[0] if single else q
+    return out
 
 
 def pose_matrix(
@@ -159,7 +163,8 @@ def rotation_angle(Ra: Any, Rb: Any) -> np.ndarray:
     # arccos loses precision near 0; use the atan2 form on the skew part.
     D = np.swapaxes(A, -1, -2) @ B
     v = np.stack([D[..., 2, 1] - D[..., 1, 2], D[..., 0, 2] - D[..., 2, 0], D[..., 1, 0] - D[..., 0, 1]], axis=-1)
-    return np.arctan2(np.linalg.norm(v, axis=-1), tr - 1.0)
+    angle: np.ndarray = np.arctan2(np.linalg.norm(v, axis=-1), tr - 1.0)
+    return angle
 
 
 def quaternion_of_flat(m: Sequence[float]) -> tuple[float, float, float, float]:

@@ -33,7 +33,7 @@ def _nearest_copy(v: float, ref: float, lo: float, hi: float) -> float | None:
 
 def solve_nearest(
     T: Any,
-    q_prev: Sequence[float] | None = None,
+    q_prev: Sequence[float] | np.ndarray | None = None,
     weights: Sequence[float] | None = None,
     model: RobotModel = VS6577,
 ) -> np.ndarray:
@@ -73,20 +73,20 @@ def solve_nearest(
         dx, dy, dz = x - ref[j], y - ref[j + 1], z - ref[j + 2]
         # Common case first: each already the nearest copy and inside its limits.
         if not (-pi <= dx <= pi and lower[j] <= x <= upper[j]):
-            x = _fit_slow(x, j)
-            if x is None:
+            fx = _fit_slow(x, j)
+            if fx is None:
                 return None
-            dx = x - ref[j]
+            x, dx = fx, fx - ref[j]
         if not (-pi <= dy <= pi and lower[j + 1] <= y <= upper[j + 1]):
-            y = _fit_slow(y, j + 1)
-            if y is None:
+            fy = _fit_slow(y, j + 1)
+            if fy is None:
                 return None
-            dy = y - ref[j + 1]
+            y, dy = fy, fy - ref[j + 1]
         if not (-pi <= dz <= pi and lower[j + 2] <= z <= upper[j + 2]):
-            z = _fit_slow(z, j + 2)
-            if z is None:
+            fz = _fit_slow(z, j + 2)
+            if fz is None:
                 return None
-            dz = z - ref[j + 2]
+            z, dz = fz, fz - ref[j + 2]
         return x, y, z, w[j] * dx * dx + w[j + 1] * dy * dy + w[j + 2] * dz * dz
 
     def _fit_slow(x: float, k: int) -> float | None:
@@ -100,10 +100,10 @@ def solve_nearest(
                 return min(max(x, lo), hi)
             blocked.append((k, x))
             return None
-        y = _nearest_copy(x, ref[k], lower[k], upper[k])
-        if y is None:
+        near = _nearest_copy(x, ref[k], lower[k], upper[k])
+        if near is None:
             blocked.append((k, x))  # formatted only if no branch fits
-        return y
+        return near
 
     best: tuple[float, ...] | None = None
     best_cost = math.inf
@@ -137,7 +137,8 @@ def solve_nearest(
             raise NoSolutionError("pose is out of reach: no arm configuration puts the wrist centre there")
         why = sorted(
             {
-                f"joint {k + 1} = {math.degrees(x):.2f} deg outside [{math.degrees(lower[k]):.0f}, {math.degrees(upper[k]):.0f}]"
+                f"joint {k + 1} = {math.degrees(x):.2f} deg outside [{math.degrees(lower[k]):.0f}, "
+                f"{math.degrees(upper[k]):.0f}]"
                 for k, x in blocked
             }
         )
@@ -147,7 +148,7 @@ def solve_nearest(
 
 def solve_path(
     T: Any,
-    q_start: Sequence[float] | None = None,
+    q_start: Sequence[float] | np.ndarray | None = None,
     weights: Sequence[float] | None = None,
     model: RobotModel = VS6577,
     max_step: float = 0.05,
@@ -193,7 +194,9 @@ def _path_by_branch(Ta: np.ndarray, first: np.ndarray, model: RobotModel, max_st
     steps = np.diff(path, axis=0)
     wrapped = np.abs(steps) > math.pi
     if np.any(wrapped):  # a principal value crossed +-pi: undo the 2 pi jumps
-        path = path[0] + np.concatenate([np.zeros((1, 6)), np.cumsum(steps - TWO_PI * np.round(steps / TWO_PI), axis=0)])
+        path = path[0] + np.concatenate(
+            [np.zeros((1, 6)), np.cumsum(steps - TWO_PI * np.round(steps / TWO_PI), axis=0)]
+        )
     path += np.round((first - path[0]) / TWO_PI) * TWO_PI
     lower, upper = model.limits_array()
     if np.any(path < lower - LIMIT_TOL) or np.any(path > upper + LIMIT_TOL):
@@ -202,7 +205,8 @@ def _path_by_branch(Ta: np.ndarray, first: np.ndarray, model: RobotModel, max_st
         return None
     if not _clear_of_singularities(path, model):
         return None
-    return np.clip(path, lower, upper)
+    clipped: np.ndarray = np.clip(path, lower, upper)
+    return clipped
 
 
 def _clear_of_singularities(q: np.ndarray, model: RobotModel, margin: float = 1e-3) -> bool:

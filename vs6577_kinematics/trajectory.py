@@ -55,7 +55,9 @@ class ExperimentProfile:
         if not (math.isfinite(self.radius_m) and 0.0 < self.radius_m <= 0.5):
             raise ProfileError(f"profile {self.name!r}: radius_m must be in (0, 0.5] m, got {self.radius_m}")
         if self.circle_law not in CIRCLE_LAWS:
-            raise ProfileError(f"profile {self.name!r}: circle_law must be one of {CIRCLE_LAWS}, got {self.circle_law!r}")
+            raise ProfileError(
+                f"profile {self.name!r}: circle_law must be one of {CIRCLE_LAWS}, got {self.circle_law!r}"
+            )
         if not (0.0 <= self.ramp_fraction <= 0.5):
             raise ProfileError(f"profile {self.name!r}: ramp_fraction must be in [0, 0.5], got {self.ramp_fraction}")
 
@@ -73,7 +75,9 @@ class ExperimentProfile:
 PROFILES: dict[str, ExperimentProfile] = {
     "short": ExperimentProfile(),
     # The paper's real-robot run: 0-22.465 s, 22.465-391.331 s, 391.331-430.645 s.
-    "paper": ExperimentProfile(name="paper", transition_s=22.465, circle_s=391.331 - 22.465, return_s=430.645 - 391.331),
+    "paper": ExperimentProfile(
+        name="paper", transition_s=22.465, circle_s=391.331 - 22.465, return_s=430.645 - 391.331
+    ),
     # The paper's simulation: 0-50 s, 50-410 s, 410-500 s.
     "paper_sim": ExperimentProfile(name="paper_sim", transition_s=50.0, circle_s=360.0, return_s=90.0),
 }
@@ -108,7 +112,8 @@ class Trajectory:
 def quintic(tau: np.ndarray) -> np.ndarray:
     """Rest-to-rest time law s(tau), tau in [0, 1]: zero velocity and acceleration at both ends."""
     t = np.clip(tau, 0.0, 1.0)
-    return t * t * t * (10.0 + t * (-15.0 + 6.0 * t))
+    s: np.ndarray = t * t * t * (10.0 + t * (-15.0 + 6.0 * t))
+    return s
 
 
 QUINTIC_PEAK_SPEED = 1.875  # max ds/dtau of the quintic
@@ -116,7 +121,7 @@ QUINTIC_PEAK_SPEED = 1.875  # max ds/dtau of the quintic
 
 def smooth_trapezoid(tau: np.ndarray, ramp: float) -> np.ndarray:
     """Constant speed with (1 - cos) velocity ramps of length ``ramp`` (fraction of the duration)."""
-    t = np.clip(tau, 0.0, 1.0)
+    t: np.ndarray = np.clip(tau, 0.0, 1.0)
     if ramp <= 0.0:
         return t
     v = 1.0 / (1.0 - ramp)
@@ -171,7 +176,9 @@ def generate(prof: ExperimentProfile | str = "short", model: RobotModel = VS6577
     ang = circle_angle((t[i1:i2] - t1) / prof.circle_s, prof)
     poses[i1:i2] = circle_poses(ang, prof)
     q[i1:i2] = solve_path(poses[i1:i2], q_start, model=model)
-    q_circle_end = solve_nearest(circle_poses(np.array([2.0 * math.pi]), prof)[0], q[i2 - 1] if i2 > i1 else q_start, model=model)
+    q_circle_end = solve_nearest(
+        circle_poses(np.array([2.0 * math.pi]), prof)[0], q[i2 - 1] if i2 > i1 else q_start, model=model
+    )
 
     if prof.step:
         q[:i1] = q_start

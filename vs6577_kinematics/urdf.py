@@ -63,7 +63,7 @@ def _origin(T: np.ndarray, xyz: str | None = None) -> str:
 def _box(size: tuple[float, float, float], at: tuple[float, float, float]) -> str:
     geo = f'<geometry><box size="{" ".join(_num(v) for v in size)}"/></geometry>'
     org = f'<origin xyz="{" ".join(_num(v) for v in at)}" rpy="0 0 0"/>'
-    return f"      <visual>{org}{geo}<material name=\"denso_white\"/></visual>\n      <collision>{org}{geo}</collision>\n"
+    return f'      <visual>{org}{geo}<material name="denso_white"/></visual>\n      <collision>{org}{geo}</collision>\n'
 
 
 def _link(name: str, shapes: list[str]) -> str:
@@ -107,7 +107,8 @@ def xacro_text(model: RobotModel = VS6577) -> str:
             f'    <parent link="${{prefix}}{parents[i]}"/>\n    <child link="${{prefix}}link_{i + 1}"/>\n'
             f"    {_origin(origins[i])}\n"
             '    <axis xyz="0 0 1"/>\n'
-            f'    <limit lower="{_num(model.lower[i])}" upper="{_num(model.upper[i])}" velocity="{_num(model.velocity[i])}" effort="0"/>\n'
+            f'    <limit lower="{_num(model.lower[i])}" upper="{_num(model.upper[i])}" '
+            f'velocity="{_num(model.velocity[i])}" effort="0"/>\n'
             "  </joint>\n"
         )
     parts.append(
@@ -118,7 +119,7 @@ def xacro_text(model: RobotModel = VS6577) -> str:
     parts.append(
         '  <joint name="${prefix}tool0_joint" type="fixed">\n'
         '    <parent link="${prefix}flange"/>\n    <child link="${prefix}tool0"/>\n'
-        f'    {_origin(model.tool, xyz="$(arg tool_xyz)")}\n  </joint>\n'
+        f"    {_origin(model.tool, xyz='$(arg tool_xyz)')}\n  </joint>\n"
     )
     parts.append("</robot>\n")
     return "".join(parts)

@@ -42,11 +42,24 @@ from .codec import (
 )
 
 
-def open_link(port: str, baudrate: int = 38400, parity: str = "N", stopbits: float = 1, timeout: float = 0.02, exclusive: bool = True) -> Any:
+def open_link(
+    port: str,
+    baudrate: int = 38400,
+    parity: str = "N",
+    stopbits: float = 1,
+    timeout: float = 0.02,
+    exclusive: bool = True,
+) -> Any:
     """A pyserial port for a device path or URL; exclusive locks a real device against a second user."""
     import serial
 
-    kw: dict[str, Any] = {"baudrate": baudrate, "parity": parity, "stopbits": stopbits, "bytesize": 8, "timeout": timeout}
+    kw: dict[str, Any] = {
+        "baudrate": baudrate,
+        "parity": parity,
+        "stopbits": stopbits,
+        "bytesize": 8,
+        "timeout": timeout,
+    }
     if not port.startswith(("socket://", "loop://", "rfc2217://", "spy://")):
         kw["exclusive"] = exclusive
     return serial.serial_for_url(port, **kw)
@@ -68,7 +81,15 @@ class BcapClient:
         self.retried = 0
 
     @classmethod
-    def connect(cls, port: str, baudrate: int = 38400, parity: str = "N", stopbits: float = 1, timeout: float = 0.5, retries: int = 3) -> BcapClient:
+    def connect(
+        cls,
+        port: str,
+        baudrate: int = 38400,
+        parity: str = "N",
+        stopbits: float = 1,
+        timeout: float = 0.5,
+        retries: int = 3,
+    ) -> BcapClient:
         link = open_link(port, baudrate, parity, stopbits)
         return cls(link, crc=not port.startswith("socket://"), timeout=timeout, retries=retries)
 
@@ -116,7 +137,9 @@ class BcapClient:
     def service_stop(self) -> None:
         self.call(ID_SERVICE_STOP)
 
-    def controller_connect(self, name: str = "", provider: str = "CaoProv.DENSO.VRC", machine: str = "localhost", option: str = "") -> int:
+    def controller_connect(
+        self, name: str = "", provider: str = "CaoProv.DENSO.VRC", machine: str = "localhost", option: str = ""
+    ) -> int:
         return int(self.call(ID_CONTROLLER_CONNECT, name, provider, machine, option)[0])
 
     def controller_disconnect(self, h: int) -> None:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import binascii
 import math
 import struct
+from collections import deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
@@ -259,7 +260,11 @@ class Packet:
             v = encode_variant(a)
             body += struct.pack("<I", len(v)) + v
         total = HEADER.size + len(body) + (2 if crc else 0) + 1
-        out = bytearray(HEADER.pack(SOH, total, self.serial & 0xFFFF, self.reserved & 0xFFFF, self.code & 0xFFFFFFFF, len(self.args)))
+        out = bytearray(
+            HEADER.pack(
+                SOH, total, self.serial & 0xFFFF, self.reserved & 0xFFFF, self.code & 0xFFFFFFFF, len(self.args)
+            )
+        )
         out += body
         if crc:
             out += struct.pack("<H", crc16(out[1:]))
@@ -316,6 +321,7 @@ class FrameReader:
         self.rejected = 0
         self.skipped_bytes = 0
         self.last_error = ""
+        self.errors: deque[str] = deque(maxlen=32)  # the most recent rejections, oldest first
         self.last_len = 0  # bytes of the frame most recently yielded
 
     def feed(self, data: bytes) -> Iterator[Packet]:
@@ -342,8 +348,7 @@ class FrameReader:
                 k = self._later_frame()
                 if k is None:
                     return  # wait for the rest
-                self.rejected += 1
-                self.last_error = f"false frame start (length {total}) before a valid frame"
+                self._note(f"false frame start (length {total}) before a valid frame")
                 self.skipped_bytes += k
                 del self.buf[:k]
                 continue
@@ -371,9 +376,13 @@ class FrameReader:
             k = self.buf.find(SOH, k + 1)
         return None
 
-    def _reject(self, why: str) -> None:
+    def _note(self, why: str) -> None:
         self.rejected += 1
         self.last_error = why
+        self.errors.append(why)
+
+    def _reject(self, why: str) -> None:
+        self._note(why)
         del self.buf[:1]  # this SOH was not a frame start; look for the next one
 
 

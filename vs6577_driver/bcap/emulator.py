@@ -32,6 +32,7 @@ from vs6577_kinematics.model import VS6577
 from .codec import (
     E_ARM_NOT_TAKEN,
     E_HANDLE,
+    E_INVALIDARG,
     E_MOTOR_OFF,
     E_NOT_SLAVE,
     E_NOT_STARTED,
@@ -78,7 +79,9 @@ class Faults:
 class Controller:
     """The controller's state machine; ``handle(packet)`` -> (HRESULT, return values)."""
 
-    def __init__(self, servo: ServoParams | None = None, speed_margin: float = 1.05, underrun_s: float = 0.25, q0: Any = None) -> None:
+    def __init__(
+        self, servo: ServoParams | None = None, speed_margin: float = 1.05, underrun_s: float = 0.25, q0: Any = None
+    ) -> None:
         self.lock = threading.RLock()
         self.servo = ServoModel(servo or ServoParams(), 0.001, list(q0 if q0 is not None else VS6577.home))
         self.t0 = time.monotonic()
@@ -204,7 +207,9 @@ class Controller:
             return S_OK, [0]
         if cmd in ("HighCurJntEx", "CurJnt"):
             q = self.joints_deg()
-            return S_OK, [Variant(VT_R8 | VT_ARRAY, [1000.0 * (time.monotonic() - self.t0), *q] if cmd == "HighCurJntEx" else q)]
+            return S_OK, [
+                Variant(VT_R8 | VT_ARRAY, [1000.0 * (time.monotonic() - self.t0), *q] if cmd == "HighCurJntEx" else q)
+            ]
         if cmd == "slvChangeMode":
             mode = int(_first(param) or 0)
             if mode and self.error:
@@ -226,7 +231,7 @@ class Controller:
                 return E_NOT_SLAVE, []
             vals = _floats(param)
             if len(vals) < 6:
-                return 0x80070057, []
+                return E_INVALIDARG, []
             deg = vals[:6]
             now = time.monotonic()
             assert self.last_target is not None and self.last_move is not None
@@ -387,9 +392,13 @@ class Server:
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
-    ap = argparse.ArgumentParser(prog="vs6577 emulator", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="vs6577 emulator", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     g = ap.add_mutually_exclusive_group(required=True)
-    g.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (serial framing, CRC); prints its path")
+    g.add_argument(
+        "--pty", action="store_true", help="serve on a new pseudo-terminal (serial framing, CRC); prints its path"
+    )
     g.add_argument("--tcp", metavar="HOST:PORT", help="serve b-CAP over TCP like an RC8 (port 5007 by default)")
     ap.add_argument("--baud", type=int, default=0, help="emulate a serial line of this speed (reply delay), e.g. 38400")
     ap.add_argument("--drop-every", type=int, default=0)
@@ -397,10 +406,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--delay", type=float, default=0.0, help="extra reply delay (s)")
     ap.add_argument("--close-after", type=int, default=0)
     ap.add_argument("--garbage-every", type=int, default=0, help="line noise before every n-th reply")
-    ap.add_argument("--malformed-every", type=int, default=0, help="a well-framed reply with the wrong content for every n-th request")
-    ap.add_argument("--underrun", type=float, default=0.25, help="slave-mode buffer underrun after this many seconds without slvMove")
+    ap.add_argument(
+        "--malformed-every",
+        type=int,
+        default=0,
+        help="a well-framed reply with the wrong content for every n-th request",
+    )
+    ap.add_argument(
+        "--underrun",
+        type=float,
+        default=0.25,
+        help="slave-mode buffer underrun after this many seconds without slvMove",
+    )
     args = ap.parse_args(argv)
-    faults = Faults(args.drop_every, args.corrupt_every, args.delay, args.close_after, garbage_every=args.garbage_every, malformed_every=args.malformed_every)
+    faults = Faults(
+        args.drop_every,
+        args.corrupt_every,
+        args.delay,
+        args.close_after,
+        garbage_every=args.garbage_every,
+        malformed_every=args.malformed_every,
+    )
     ctrl = Controller(underrun_s=args.underrun)
     if args.pty:
         srv = Server(ctrl, crc=True, faults=faults, baud=args.baud)

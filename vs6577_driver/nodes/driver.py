@@ -67,7 +67,9 @@ PARAMS = (
     Param("retries", 3, "serial mode: attempts per call on a serial link", 1, 7),
     Param("stream_hz", 0.0, "serial mode: slvMove rate; 0 = what the link sustains (baud / 2260)", 0.0, 125.0),
     Param("velocity_scale", 0.9, "serial mode: fraction of the joint speed limits the set-points may use", 0.05, 1.0),
-    Param("reconnect_s", 1.0, "serial mode: wait before reconnecting after a lost link or a controller error", 0.05, 60.0),
+    Param(
+        "reconnect_s", 1.0, "serial mode: wait before reconnecting after a lost link or a controller error", 0.05, 60.0
+    ),
     Param("rate_hz", 1024.0, "servo cycle and joint_states rate (Hz)", 10.0, 4000.0),
     Param("start_enabled", False, "accept commands from the start (else call the enable service)"),
     Param("watchdog_s", 0.5, "hold position when no command arrived for this long (s)", 0.01, 60.0, dynamic=True),
@@ -100,12 +102,15 @@ PARAMS = (
     Param("seed", 0, "noise seed", 0, 2**31 - 1),
 )
 
+
 def servo_params_from(cfg: dict[str, Any], model: RobotModel) -> ServoParams:
     """The servo from servo_config (a servo YAML) or, when that is '', from the parameters."""
     try:
         if cfg["servo_config"]:
             return load_servo_file(cfg["servo_config"], model)
-        return ServoParams(**{k: cfg[k] for k in SERVO_KEYS}, velocity_limit=model.velocity, acceleration_limit=model.acceleration)
+        return ServoParams(
+            **{k: cfg[k] for k in SERVO_KEYS}, velocity_limit=model.velocity, acceleration_limit=model.acceleration
+        )
     except ServoConfigError as exc:
         raise ParameterError(f"servo_config {exc}" if cfg["servo_config"] else str(exc)) from None
 
@@ -163,7 +168,11 @@ class Driver(Node):
             self.create_timer(0.05, self._serial_watchdog)
         self.create_timer(1.0, self.publish_status)
         self._update_diag()  # publishes the first status too
-        how = f"sim at {self.cfg['rate_hz']:g} Hz" if self.mode == "sim" else f"serial on {self.cfg['port']} at {self.cycle_hz:.1f} Hz"
+        how = (
+            f"sim at {self.cfg['rate_hz']:g} Hz"
+            if self.mode == "sim"
+            else f"serial on {self.cfg['port']} at {self.cycle_hz:.1f} Hz"
+        )
         self.get_logger().info(f"mode {how}; {'enabled' if self.enabled else 'disabled: call the enable service'}")
 
     # -- commands -----------------------------------------------------------
@@ -176,7 +185,7 @@ class Driver(Node):
         for j, v in enumerate(q):
             if not (self.lower[j] - 1e-9 <= v <= self.upper[j] + 1e-9):
                 lo, hi = self.lower[j], self.upper[j]
-                self.diag.refuse("limits", f"joint_{j + 1} = {v:.4f} rad outside [{lo:.4f}, {hi:.4f}]")
+                self.diag.refuse("limits", f"{JOINT_NAMES[j]} = {v:.4f} rad outside [{lo:.4f}, {hi:.4f}]")
                 return
         if not self.enabled:
             self.diag.refuse("disabled", "command while disabled (call the enable service)")
@@ -185,7 +194,9 @@ class Driver(Node):
         ahead = stamp - now
         if ahead > self.cfg["command_horizon_s"] * 1e9:
             self.diag.refuse(
-                "future", f"command stamped {ahead / 1e9:.3f} s ahead of this node's clock (command_horizon_s {self.cfg['command_horizon_s']:g})"
+                "future",
+                f"command stamped {ahead / 1e9:.3f} s ahead of this node's clock (command_horizon_s "
+                f"{self.cfg['command_horizon_s']:g})",
             )
             return
         q = [min(max(v, lo), hi) for v, lo, hi in zip(q, self.lower, self.upper)]
@@ -305,7 +316,9 @@ class Driver(Node):
         ):
             self.watchdog_tripped = True
             self.watchdog_trips_ns.append(now)
-            self.diag.refuse("watchdog", f"no command for {self.cfg['watchdog_s']:g} s: holding the last commanded position")
+            self.diag.refuse(
+                "watchdog", f"no command for {self.cfg['watchdog_s']:g} s: holding the last commanded position"
+            )
             self._update_diag()
 
     @property
@@ -333,7 +346,11 @@ class Driver(Node):
             "refused": {k: v for k, v in self.diag.counts.items() if k not in ("watchdog", "overrun")},
             "watchdog_trips_ns": self.watchdog_trips_ns[-100:],
             # microseconds keep the JSON small: ~1024 pairs a second at the experiment's rate
-            "lateness": {"stamp0_ns": s0, "stamps_us": [(t - s0) // 1000 for t in stamps], "late_us": [v // 1000 for v in late]},
+            "lateness": {
+                "stamp0_ns": s0,
+                "stamps_us": [(t - s0) // 1000 for t in stamps],
+                "late_us": [v // 1000 for v in late],
+            },
         }
         self.status_pub.publish(String(data=json.dumps(status, separators=(",", ":"))))
 

@@ -113,7 +113,9 @@ class SerialLink:
 
     def _open(self) -> BcapArm:
         n, cfg = self.node, self.node.cfg
-        client = BcapClient.connect(cfg["port"], cfg["baud"], cfg["parity"], cfg["stopbits"], self.timeout_s, cfg["retries"])
+        client = BcapClient.connect(
+            cfg["port"], cfg["baud"], cfg["parity"], cfg["stopbits"], self.timeout_s, cfg["retries"]
+        )
         arm = BcapArm(client)
         q = arm.start()
         with n.lock:
@@ -124,7 +126,10 @@ class SerialLink:
         self.connected = True
         n.diag.clear_error()
         n.diag.values["link"] = f"connected ({self.reconnects} reconnects)"
-        n.get_logger().info(f"b-CAP session open on {cfg['port']}; streaming at {self.rate_hz:.1f} Hz, reply time-out {self.timeout_s * 1e3:.0f} ms")
+        n.get_logger().info(
+            f"b-CAP session open on {cfg['port']}; streaming at {self.rate_hz:.1f} Hz, reply time-out "
+            f"{self.timeout_s * 1e3:.0f} ms"
+        )
         return arm
 
     def _stream(self, arm: BcapArm) -> None:

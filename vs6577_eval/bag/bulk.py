@@ -40,7 +40,9 @@ def pose_stamped(raws: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray]:
     block = _uniform(raws)
     if block is None:
         rows = [cdr.pose_stamped(r) for r in raws]
-        return np.array([r[0] for r in rows], dtype=np.int64), np.array([r[1] for r in rows], dtype=float).reshape(-1, 7)
+        return np.array([r[0] for r in rows], dtype=np.int64), np.array([r[1] for r in rows], dtype=float).reshape(
+            -1, 7
+        )
     return pose_block(block)
 
 
@@ -82,7 +84,11 @@ def _joint_fast(block: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray, 
 def _joint_slow(raws: Sequence[bytes], width: int) -> tuple[np.ndarray, np.ndarray, list[str]]:
     rows = [cdr.joint_state(r) for r in raws]
     names = rows[0][1] if rows else []
-    return np.array([r[0] for r in rows], dtype=np.int64), np.array([r[2][:width] for r in rows], dtype=float).reshape(-1, width), names
+    return (
+        np.array([r[0] for r in rows], dtype=np.int64),
+        np.array([r[2][:width] for r in rows], dtype=float).reshape(-1, width),
+        names,
+    )
 
 
 def _position_offset(buf: bytes) -> int:

@@ -8,6 +8,7 @@ Checked against rosbags' deserialiser in the tests.
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
 
 U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
@@ -127,7 +128,9 @@ def pack_vector3_stamped(stamp_ns: int, v: tuple[float, float, float], frame_id:
     return bytes(b)
 
 
-def pack_joint_state(stamp_ns: int, names: list[str], position: tuple[float, ...], velocity: tuple[float, ...] = (), frame_id: str = "") -> bytes:
+def pack_joint_state(
+    stamp_ns: int, names: Sequence[str], position: Sequence[float], velocity: Sequence[float] = (), frame_id: str = ""
+) -> bytes:
     b = _header_bytes(stamp_ns, frame_id)
     _pad(b, 4)
     b.extend(U32.pack(len(names)))

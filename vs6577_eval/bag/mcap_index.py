@@ -9,6 +9,8 @@ cleanly at the first incomplete one, which is what recovery after SIGKILL needs.
 
 from __future__ import annotations
 
+import mmap
+import os
 import struct
 import zlib
 from collections.abc import Callable
@@ -18,7 +20,16 @@ from pathlib import Path
 import numpy as np
 
 MAGIC = b"\x89MCAP0\r\n"
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x07, 0x0F
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = (
+    0x01,
+    0x02,
+    0x03,
+    0x04,
+    0x05,
+    0x06,
+    0x07,
+    0x0F,
+)
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
 
 
@@ -94,14 +105,14 @@ def _schema_or_channel(op: int, body: memoryview, schemas: dict[int, str], chann
         channels[cid] = Channel(cid, topic, schemas.get(sid, ""), enc)
 
 
-def _decompress(kind: str, data: bytes, size: int) -> bytes:
+def _decompress(kind: str, data: bytes) -> bytes:
     if kind == "":
         return data
     if kind == "zstd":
         try:
-            from compression import zstd  # type: ignore[import-not-found]
+            from compression import zstd
         except ImportError:
-            from backports import zstd  # type: ignore[no-redef]
+            from backports import zstd
         return zstd.decompress(data)
     if kind == "lz4":
         import lz4.frame
@@ -111,19 +122,39 @@ def _decompress(kind: str, data: bytes, size: int) -> bytes:
 
 
 def scan(path: Path, progress: Callable[[int, int], None] | None = None) -> Scan:
-    """Read every complete chunk of an MCAP file (one written by any MCAP writer with message indexes)."""
-    data = Path(path).read_bytes()
+    """Read every complete chunk of an MCAP file (one written by any MCAP writer with message indexes).
+
+    The file is mapped, not read: only one chunk's records at a time are copied out (and the
+    gathered messages kept), so a bag larger than the memory left still reads.
+    """
+    with open(path, "rb") as f:
+        if os.fstat(f.fileno()).st_size < len(MAGIC):
+            raise McapError(f"{path}: not an MCAP file (shorter than its magic)")
+        data = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     view = memoryview(data)
-    if not data.startswith(MAGIC):
+    try:
+        return _scan(path, data, view, progress)
+    finally:
+        try:
+            view.release()
+            data.close()
+        except BufferError:  # a traceback still holds a slice of the map: it closes when that goes
+            pass
+
+
+def _scan(path: Path, data: mmap.mmap, view: memoryview, progress: Callable[[int, int], None] | None) -> Scan:
+    if not data[: len(MAGIC)] == MAGIC:
         raise McapError(f"{path}: not an MCAP file (bad magic)")
     res = Scan()
     schemas: dict[int, str] = {}
-    per_channel: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+    per_channel: dict[int, list[tuple[np.ndarray, np.ndarray | list[bytes]]]] = {}
     pos = len(MAGIC)
     chunk: _Chunk | None = None
 
     def skip(ch: _Chunk, why: str) -> None:
-        lost = {res.channels[c].topic if c in res.channels else f"channel {c}": len(t) for c, (t, _) in ch.index.items()}
+        lost = {
+            res.channels[c].topic if c in res.channels else f"channel {c}": len(t) for c, (t, _) in ch.index.items()
+        }
         detail = ", ".join(f"{t} {k}" for t, k in sorted(lost.items())) or "count unknown"
         line = f"chunk at byte {ch.pos} skipped ({why}): {sum(lost.values())} messages lost ({detail})"
         res.problems.append(line)
@@ -140,14 +171,16 @@ def scan(path: Path, progress: Callable[[int, int], None] | None = None) -> Scan
         records, index = ch.records, ch.index
         try:
             if ch.index_damaged or (index and not _index_fits(records, index)):
-                res.problems.append(f"chunk at byte {ch.pos}: its message index does not match its records; read by walking the chunk")
+                res.problems.append(
+                    f"chunk at byte {ch.pos}: its message index does not match its records; read by walking the chunk"
+                )
                 index = {}
             if not index:  # no (usable) message indexes: walk the records
                 index = _index_by_walking(records, schemas, res.channels)
             elif any(cid not in res.channels for cid in index):
                 # a channel defined in this chunk: its record sits between the messages
                 _schemas_in_gaps(records, index, schemas, res.channels)
-            gathered = [(cid, times, _gather(records, offsets)) for cid, (times, offsets) in index.items()]
+            gathered = [(cid, times, gather(records, offsets)) for cid, (times, offsets) in index.items()]
         except (struct.error, IndexError, ValueError) as exc:
             skip(ch, f"unreadable records: {exc}")
             return
@@ -194,8 +227,9 @@ def scan(path: Path, progress: Callable[[int, int], None] | None = None) -> Scan
             continue
         times = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, np.int64)
         blocks = [p[1] for p in parts]
-        if all(isinstance(b, np.ndarray) for b in blocks) and len({b.shape[1] for b in blocks}) == 1:
-            top = Topic(ch, times, block=np.concatenate(blocks))
+        arrays = [b for b in blocks if isinstance(b, np.ndarray)]
+        if len(arrays) == len(blocks) and len({b.shape[1] for b in arrays}) == 1:
+            top = Topic(ch, times, block=np.concatenate(arrays))
         else:
             items: list[bytes] = []
             for b in blocks:
@@ -215,7 +249,7 @@ def _open_chunk(pos: int, body: memoryview) -> _Chunk:
     if off + 8 + rlen > len(body):
         return _Chunk(pos, None, why=f"it claims {rlen} bytes of records but holds fewer")
     try:
-        raw = _decompress(kind, bytes(body[off + 8 : off + 8 + rlen]), usize)
+        raw = _decompress(kind, bytes(body[off + 8 : off + 8 + rlen]))
     except McapError:
         raise
     except Exception as exc:  # zstd/lz4 raise their own types for damaged data
@@ -247,7 +281,7 @@ def _index_fits(records: np.ndarray, index: dict[int, tuple[np.ndarray, np.ndarr
     return True
 
 
-def _gather(records: np.ndarray, offsets: np.ndarray) -> np.ndarray | list[bytes]:
+def gather(records: np.ndarray, offsets: np.ndarray) -> np.ndarray | list[bytes]:
     """The data of the message records at ``offsets``: an (N, size) block when all sizes are equal."""
     if offsets.size == 0:
         return np.zeros((0, 0), np.uint8)
@@ -265,7 +299,12 @@ def _u64_at(records: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return records[idx].copy().view("<u8")[:, 0].astype(np.int64)
 
 
-def _schemas_in_gaps(records: np.ndarray, index: dict[int, tuple[np.ndarray, np.ndarray]], schemas: dict[int, str], channels: dict[int, Channel]) -> None:
+def _schemas_in_gaps(
+    records: np.ndarray,
+    index: dict[int, tuple[np.ndarray, np.ndarray]],
+    schemas: dict[int, str],
+    channels: dict[int, Channel],
+) -> None:
     """Schema and channel records live between the message records: read just the gaps."""
     offs = np.sort(np.concatenate([o for _, o in index.values()])) if index else np.zeros(0, np.int64)
     ends = offs + 9 + _u64_at(records, offs) if offs.size else offs
@@ -278,7 +317,9 @@ def _schemas_in_gaps(records: np.ndarray, index: dict[int, tuple[np.ndarray, np.
         gaps += [(int(ends[i]), int(offs[i + 1])) for i in k]
     if offs.size and int(ends[-1]) < records.size:
         gaps.append((int(ends[-1]), records.size))
-    buf = memoryview(records.tobytes()) if gaps else None
+    if not gaps:
+        return
+    buf = memoryview(records.tobytes())
     for a, b in gaps:
         pos = a
         while pos + 9 <= b:
@@ -288,7 +329,9 @@ def _schemas_in_gaps(records: np.ndarray, index: dict[int, tuple[np.ndarray, np.
             pos += 9 + length
 
 
-def _index_by_walking(records: np.ndarray, schemas: dict[int, str], channels: dict[int, Channel]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+def _index_by_walking(
+    records: np.ndarray, schemas: dict[int, str], channels: dict[int, Channel]
+) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     buf = memoryview(records.tobytes())
     found: dict[int, tuple[list[int], list[int]]] = {}
     pos = 0

@@ -126,7 +126,9 @@ def locate(path: Path) -> Source:
             return Source(p, files[0], p, "mcap")
         if storage == "sqlite3":
             return Source(p, None, p, "sqlite3")
-        raise AnalysisError(f"{p}: storage_identifier {storage!r} in metadata.yaml is not supported (mcap, sqlite3 are)")
+        raise AnalysisError(
+            f"{p}: storage_identifier {storage!r} in metadata.yaml is not supported (mcap, sqlite3 are)"
+        )
     if len(mcaps) == 1:  # a killed run: data without metadata
         return Source(p, mcaps[0], None, "mcap")
     raise AnalysisError(f"{p}: no metadata.yaml and no single .mcap file: not a rosbag2 bag")
@@ -182,7 +184,11 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
             counts[t] = len(top)
         problems += [f"bag: {line}" for line in sc.skipped]
         if not sc.complete:
-            print(f"note: {src.mcap} ends early (a killed run?); using its {sc.messages} complete messages. `vs6577 recover` rebuilds a full bag.", file=sys.stderr)
+            print(
+                f"note: {src.mcap} ends early (a killed run?); using its {sc.messages} complete messages. "
+                f"`vs6577 recover` rebuilds a full bag.",
+                file=sys.stderr,
+            )
     else:
         from rosbags.rosbag2 import Reader
 
@@ -206,7 +212,9 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
         t = match_topic(available, names[role])
         if t is None:
             if required:
-                raise AnalysisError(f"{path}: no topic {names[role]!r} ({role}); the bag has {available}. Choose it with --{role}-topic")
+                raise AnalysisError(
+                    f"{path}: no topic {names[role]!r} ({role}); the bag has {available}. Choose it with --{role}-topic"
+                )
             return None
         if raw[t][0] != msgtype:
             raise AnalysisError(f"{path}: topic {t} is {raw[t][0]}, expected {msgtype} for the {role}")
@@ -286,7 +294,9 @@ def scan_mcap(mcap: Path, progress: bool = False) -> mcap_index.Scan:
     except mcap_index.McapError as exc:
         raise AnalysisError(str(exc)) from None
     except (struct.error, IndexError, ValueError, UnicodeDecodeError) as exc:
-        raise AnalysisError(f"{mcap}: damaged MCAP records ({type(exc).__name__}: {exc}); try `vs6577 recover`") from None
+        raise AnalysisError(
+            f"{mcap}: damaged MCAP records ({type(exc).__name__}: {exc}); try `vs6577 recover`"
+        ) from None
     for line in sc.problems:
         print(f"warning: {mcap}: {line}", file=sys.stderr)
     return sc

@@ -40,7 +40,7 @@ def recover(path: Path, out: Path | None = None) -> tuple[Path, dict[str, int], 
             continue
         conns[topic] = writer.add_connection(topic, top.channel.msgtype, typestore=TYPESTORE)
     # write in time order across topics, as a recorder would have
-    order = []
+    order: list[tuple[np.ndarray, np.ndarray]] = []
     for topic, top in sc.topics.items():
         if topic in conns:
             order.append((top.log_time, np.full(len(top), len(order))))

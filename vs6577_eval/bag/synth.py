@@ -57,19 +57,40 @@ def write_bag(
     items: list[tuple[str, int, bytes]] = []
     t_first = int(min(ref_t[0], out_t[0]))
     rate = 1e9 / float(np.median(np.diff(ref_t)))
-    info = {"t0_ns": int(ref_t[0]), "rate_hz": rate, "samples": len(ref_t), "windows_ns": {k: [int(a), int(b)] for k, (a, b) in windows_ns.items()}}
+    info = {
+        "t0_ns": int(ref_t[0]),
+        "rate_hz": rate,
+        "samples": len(ref_t),
+        "windows_ns": {k: [int(a), int(b)] for k, (a, b) in windows_ns.items()},
+    }
     items.append(("/" + TRAJECTORY_WINDOWS, t_first, cdr.pack_string(json.dumps(info))))
     if healthy:
         t_last = int(max(ref_t[-1], out_t[-1]))
         for k, name in enumerate((*sorted(windows_ns, key=lambda n: windows_ns[n][0]), "done")):
             items.append(("/" + TRAJECTORY_PHASE, t_first + k, cdr.pack_string(name)))
         cycle = 1e9 / float(np.median(np.diff(js_t if js_t is not None and len(js_t) > 1 else out_t)))
-        base = {"mode": "sim", "accepting": True, "enabled": True, "estop": False, "publishing": True, "cycle_hz": cycle,
-                "regular_stamps": True, "command_delay_s": 0.03, "refused": {}, "watchdog_trips_ns": []}
-        late = {"stamp0_ns": int(ref_t[0]), "stamps_us": ((ref_t - ref_t[0]) // 1000).tolist() if cmd_q is not None else [],
-                "late_us": [receive_delay_ns // 1000] * (len(ref_t) if cmd_q is not None else 0)}
+        base = {
+            "mode": "sim",
+            "accepting": True,
+            "enabled": True,
+            "estop": False,
+            "publishing": True,
+            "cycle_hz": cycle,
+            "regular_stamps": True,
+            "command_delay_s": 0.03,
+            "refused": {},
+            "watchdog_trips_ns": [],
+        }
+        late = {
+            "stamp0_ns": int(ref_t[0]),
+            "stamps_us": ((ref_t - ref_t[0]) // 1000).tolist() if cmd_q is not None else [],
+            "late_us": [receive_delay_ns // 1000] * (len(ref_t) if cmd_q is not None else 0),
+        }
         empty = {"stamp0_ns": 0, "stamps_us": [], "late_us": []}
-        for t, st in ((t_first - 10**8, dict(base, stamp_ns=t_first - 10**8, lateness=empty)), (t_last + 10**8, dict(base, stamp_ns=t_last + 10**8, lateness=late))):
+        for t, st in (
+            (t_first - 10**8, dict(base, stamp_ns=t_first - 10**8, lateness=empty)),
+            (t_last + 10**8, dict(base, stamp_ns=t_last + 10**8, lateness=late)),
+        ):
             items.append(("/" + DRIVER_STATUS, t, cdr.pack_string(json.dumps(st))))
     rp, op = ref_pose.tolist(), out_pose.tolist()
     for t, p in zip(ref_t.tolist(), rp):
@@ -112,4 +133,15 @@ def paper_bag(path: Path, profile: str = "paper") -> Path:
     ref_pose = np.hstack([traj.positions, kin.matrix_to_quaternion(traj.poses)])
     out_pose = np.hstack([res.out_pose[:, :3, 3], kin.matrix_to_quaternion(res.out_pose)])
     windows = {k: tuple(v) for k, v in res.report["windows_ns"].items()}
-    return write_bag(path, ref_t, ref_pose, res.out_t, out_pose, windows, cmd_q=traj.q, js_t=res.out_t, js_q=res.out_q, tracking_error=True)
+    return write_bag(
+        path,
+        ref_t,
+        ref_pose,
+        res.out_t,
+        out_pose,
+        windows,
+        cmd_q=traj.q,
+        js_t=res.out_t,
+        js_q=res.out_q,
+        tracking_error=True,
+    )

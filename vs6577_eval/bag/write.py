@@ -42,7 +42,7 @@ def open_writer(path: Path, plugin: StoragePlugin) -> Writer:
     writer.open()
     storage = writer.storage
     if plugin == StoragePlugin.MCAP and storage is not None and hasattr(storage, "close_chunk"):
-        storage.close_chunk = types.MethodType(_close_chunk_with_crc, storage)  # type: ignore[method-assign]
+        storage.close_chunk = types.MethodType(_close_chunk_with_crc, storage)
     return writer
 
 
@@ -111,5 +111,3 @@ class BagRecorder:
             self.writer.close()
             if self.error is not None:
                 raise OSError(f"bag {self.path}: a write failed: {self.error}")
-
-

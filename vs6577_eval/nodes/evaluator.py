@@ -21,6 +21,7 @@ import sys
 import time
 from array import array
 from collections import deque
+from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -35,7 +36,18 @@ from vs6577_eval import analyze, health, metrics, report
 from vs6577_eval.bag import cdr
 from vs6577_eval.bag.read import BagData
 from vs6577_eval.bag.write import BagRecorder
-from vs6577_eval.topics import DIAGNOSTICS, DRIVER_STATUS, FK_POSE, JOINT_COMMAND, JOINT_STATES, REFERENCE_POSE, TOPIC_TYPES, TRACKING_ERROR, TRAJECTORY_PHASE, TRAJECTORY_WINDOWS
+from vs6577_eval.topics import (
+    DIAGNOSTICS,
+    DRIVER_STATUS,
+    FK_POSE,
+    JOINT_COMMAND,
+    JOINT_STATES,
+    REFERENCE_POSE,
+    TOPIC_TYPES,
+    TRACKING_ERROR,
+    TRAJECTORY_PHASE,
+    TRAJECTORY_WINDOWS,
+)
 from vs6577_kinematics.model import order_joints
 from vs6577_kinematics.nodes.rosutil import (
     LATCHED_QOS,
@@ -109,7 +121,12 @@ class Evaluator(Node):
             DRIVER_STATUS: self._on_driver_status,
             DIAGNOSTICS: None,
         }
-        qos_of: dict[str, QoSProfile | int] = {TRAJECTORY_PHASE: LATCHED_QOS, TRAJECTORY_WINDOWS: LATCHED_QOS, DRIVER_STATUS: STATUS_QOS, DIAGNOSTICS: 100}
+        qos_of: dict[str, QoSProfile | int] = {
+            TRAJECTORY_PHASE: LATCHED_QOS,
+            TRAJECTORY_WINDOWS: LATCHED_QOS,
+            DRIVER_STATUS: STATUS_QOS,
+            DIAGNOSTICS: 100,
+        }
         for name, fn in handlers.items():
             qos = qos_of.get(name, STREAM_QOS)
             sub = self.create_subscription(MSG_CLASSES[name], name, self._recorder(name, fn), qos, raw=True)
@@ -185,9 +202,8 @@ class Evaluator(Node):
     def _publish_error(self, t: int, v: tuple[float, ...]) -> None:
         i = bisect.bisect_left(self.ref_t, t)
         t1, v1 = self.ref_t[i], self.ref_v[7 * i : 7 * i + 3]
-        if t1 == t:
-            r = v1
-        else:
+        r: Sequence[float] = v1
+        if t1 != t:
             t0, v0 = self.ref_t[i - 1], self.ref_v[7 * i - 7 : 7 * i - 4]
             w = (t - t0) / (t1 - t0)
             r = [a + w * (b - a) for a, b in zip(v0, v1)]
@@ -227,6 +243,7 @@ class Evaluator(Node):
 
     def compute_report(self) -> dict[str, Any]:
         """The report of what was recorded: analyze.analyse() on the same data the bag holds."""
+
         def track(t: array, v: array, width: int) -> metrics.Track:
             return metrics.Track.of(np.frombuffer(t, dtype=np.int64), np.frombuffer(v, dtype=float).reshape(-1, width))
 
@@ -239,7 +256,10 @@ class Evaluator(Node):
             windows_ns=windows,
             counts={},
             phases=self.phase_log,
-            streams={k: health.Stream.of(np.frombuffer(a, np.int64), np.frombuffer(b, np.int64)) for k, (a, b) in self.rx.items()},
+            streams={
+                k: health.Stream.of(np.frombuffer(a, np.int64), np.frombuffer(b, np.int64))
+                for k, (a, b) in self.rx.items()
+            },
             trajectory=self.windows,
             driver=self.driver_status,
         )
@@ -275,7 +295,10 @@ class Evaluator(Node):
         finally:
             if self.bag is not None:
                 self.bag.close()
-                self.get_logger().info(f"bag closed: {self.bag.path} ({sum(self.bag.counts.values())} messages) in {time.perf_counter() - t0:.2f} s")
+                self.get_logger().info(
+                    f"bag closed: {self.bag.path} ({sum(self.bag.counts.values())} messages) in "
+                    f"{time.perf_counter() - t0:.2f} s"
+                )
 
 
 def _ordered(names: list[str], pos: tuple[float, ...]) -> list[float]:

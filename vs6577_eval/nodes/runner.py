@@ -60,7 +60,9 @@ def check_overrides(overrides: dict[str, dict[str, Any]]) -> dict[str, dict[str,
         for name, value in params.items():
             spec = specs.get(name)
             if spec is None:
-                raise SettingsError(f"--set {node}.{name}: {node} has no parameter {name!r}; it has {', '.join(sorted(specs))}")
+                raise SettingsError(
+                    f"--set {node}.{name}: {node} has no parameter {name!r}; it has {', '.join(sorted(specs))}"
+                )
             if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
                 value = float(value)  # 6 where 6.0 is meant
             elif isinstance(spec.default, str) and not isinstance(value, str):
@@ -70,7 +72,12 @@ def check_overrides(overrides: dict[str, dict[str, Any]]) -> dict[str, dict[str,
             why = spec.check(value)
             if why is None and isinstance(spec.default, list) and not isinstance(value, list):
                 why = f"{name} takes a list of {len(spec.default)} numbers, e.g. [0,0,1.5708,0,0,0]"
-            if why is None and isinstance(spec.default, int) and not isinstance(spec.default, bool) and not isinstance(value, int):
+            if (
+                why is None
+                and isinstance(spec.default, int)
+                and not isinstance(spec.default, bool)
+                and not isinstance(value, int)
+            ):
                 why = f"{name} takes a whole number {spec.allowed()}, got {value!r}"
             if why:
                 raise SettingsError(f"--set {node}.{name}={value!r}: {why}")
@@ -163,7 +170,9 @@ class Experiment:
         self.signals += 1
         if self.signals == 1:
             self.interrupted = True
-            self.say(f"\n{signal.Signals(signum).name}: stopping the trajectory and the nodes in order (again: kill at once)")
+            self.say(
+                f"\n{signal.Signals(signum).name}: stopping the trajectory and the nodes in order (again: kill at once)"
+            )
             return
         self.killed = True
         self.kill_all()
@@ -265,7 +274,11 @@ class Experiment:
             executor = SingleThreadedExecutor(context=context)
             executor.add_node(node)
             phases: list[str] = []
-            node.create_subscription(String, TRAJECTORY_PHASE, lambda m: phases.append(m.data), LATCHED_QOS)  # type: ignore[attr-defined]
+
+            def on_phase(msg: Any) -> None:
+                phases.append(msg.data)
+
+            node.create_subscription(String, TRAJECTORY_PHASE, on_phase, LATCHED_QOS)
             self._wait_graph(executor, node)
             if not self.interrupted:
                 self._call(executor, node, Trigger, "/driver/enable")
@@ -294,11 +307,16 @@ class Experiment:
                 rclpy.shutdown(context=context)
             self.stop_all()
         if self.killed:
-            raise KilledError("interrupted twice: every node was killed at once; the bag may lack metadata.yaml (`vs6577 recover` rebuilds it)")
+            raise KilledError(
+                "interrupted twice: every node was killed at once; the bag may lack metadata.yaml (`vs6577 "
+                "recover` rebuilds it)"
+            )
         rep_path = self.out / "report.json"
         if not rep_path.exists():
             err = self.out / "report_error.txt"
-            raise ExperimentError("the evaluator wrote no report" + (f": {err.read_text().strip()}" if err.exists() else ""))
+            raise ExperimentError(
+                "the evaluator wrote no report" + (f": {err.read_text().strip()}" if err.exists() else "")
+            )
         return json.loads(rep_path.read_text())
 
     def _start_trajectory(self, executor: Any, node: Any, srv: Any) -> None:
@@ -336,7 +354,10 @@ class Experiment:
             if not missing and not need:
                 break
             if time.time() > deadline:
-                raise ExperimentError(f"nodes did not come up within {self.s.startup_timeout_s:g} s: waiting for subscribers {missing}, services {sorted(need)}")
+                raise ExperimentError(
+                    f"nodes did not come up within {self.s.startup_timeout_s:g} s: waiting for subscribers "
+                    f"{missing}, services {sorted(need)}"
+                )
             executor.spin_once(timeout_sec=0.1)
         # let the publishers' side of discovery catch up too
         end = time.time() + 1.0

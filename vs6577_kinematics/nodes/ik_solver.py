@@ -34,7 +34,14 @@ from vs6577_kinematics.nodes.rosutil import (
 from vs6577_kinematics.pose import rows_of_pose
 
 PARAMS = (
-    Param("max_step_rad", 0.5, "largest joint change allowed between consecutive commands (rad); 0 = no limit", 0.0, 7.0, dynamic=True),
+    Param(
+        "max_step_rad",
+        0.5,
+        "largest joint change allowed between consecutive commands (rad); 0 = no limit",
+        0.0,
+        7.0,
+        dynamic=True,
+    ),
     Param("quaternion_tolerance", 1e-3, "allowed | |q| - 1 | of the reference orientation", 1e-9, 0.1, dynamic=True),
     Param("frame_id", "base_link", "frame the reference must be in ('' accepts any)", dynamic=True),
     Param("seed_joints", list(kin.VS6577.home), "configuration the first solution is chosen near (rad)"),
@@ -69,7 +76,9 @@ class IkSolver(Node):
             return
         norm = math.sqrt(o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w)
         if abs(norm - 1.0) > self.cfg["quaternion_tolerance"]:
-            self.diag.refuse("quaternion", f"orientation |q| = {norm:.6g}; must be 1 +- {self.cfg['quaternion_tolerance']:g}")
+            self.diag.refuse(
+                "quaternion", f"orientation |q| = {norm:.6g}; must be 1 +- {self.cfg['quaternion_tolerance']:g}"
+            )
             return
         T = rows_of_pose((p.x, p.y, p.z), (o.x / norm, o.y / norm, o.z / norm, o.w / norm))
         try:
@@ -84,7 +93,10 @@ class IkSolver(Node):
             jump = max(steps)
             if jump > limit:
                 j = steps.index(jump)
-                self.diag.refuse("jump", f"solution would move joint {j + 1} by {math.degrees(jump):.2f} deg > max_step_rad {limit:g} rad")
+                self.diag.refuse(
+                    "jump",
+                    f"solution would move joint {j + 1} by {math.degrees(jump):.2f} deg > max_step_rad {limit:g} rad",
+                )
                 return
         self.q_prev = ql
         out = self.out

@@ -103,7 +103,9 @@ def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
     values: dict[str, Any] = {}
     for p in params:
         when = "settable at run time" if p.dynamic else "read-only: set it at start-up"
-        desc = ParameterDescriptor(description=f"{p.description} (allowed: {p.allowed()}; {when})", read_only=not p.dynamic)
+        desc = ParameterDescriptor(
+            description=f"{p.description} (allowed: {p.allowed()}; {when})", read_only=not p.dynamic
+        )
         if p.lo is not None and p.hi is not None:
             if isinstance(p.default, int) and not isinstance(p.default, bool):
                 desc.integer_range = [IntegerRange(from_value=int(p.lo), to_value=int(p.hi), step=0)]
@@ -120,7 +122,7 @@ def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
             raise ParameterError(reason)
         values[p.name] = value
 
-    def on_set(changes: list) -> SetParametersResult:
+    def on_set(changes: list[Any]) -> SetParametersResult:
         accepted = []
         for c in changes:
             spec = by_name.get(c.name)
@@ -275,7 +277,10 @@ class Diagnostics:
         elif self._error_since_report:
             st.level, st.message = DiagnosticStatus.ERROR, f"recovered from: {self._error_since_report}"
         elif self._recent:
-            st.level, st.message = DiagnosticStatus.WARN, f"{self._recent} refused in the last period; last: {self.last_reason}"
+            st.level, st.message = (
+                DiagnosticStatus.WARN,
+                f"{self._recent} refused in the last period; last: {self.last_reason}",
+            )
         else:
             st.level, st.message = DiagnosticStatus.OK, "ok"
         self._recent = 0

@@ -108,14 +108,22 @@ class TrajectoryPublisher(Node):
         self.timer = self.create_timer(0.001, self._tick)
         self.get_logger().info(
             f"profile {prof.name}: {len(self.traj)} samples at {prof.rate_hz:g} Hz over {prof.duration_s:.3f} s; "
-            + ("waiting for the start service" if not self.cfg["autostart"] else f"autostart after {self.cfg['wait_for_subscribers']} subscriber(s)")
+            + (
+                "waiting for the start service"
+                if not self.cfg["autostart"]
+                else f"autostart after {self.cfg['wait_for_subscribers']} subscriber(s)"
+            )
         )
 
     def _on_driver_status(self, msg: String) -> None:
         try:
             st = json.loads(msg.data)
             self.driver_ready = bool(st["accepting"]) and bool(st["publishing"])
-            self.driver_state = "ready" if self.driver_ready else ("disabled: call its enable service" if not st["enabled"] else "not streaming joint_states")
+            self.driver_state = (
+                "ready"
+                if self.driver_ready
+                else ("disabled: call its enable service" if not st["enabled"] else "not streaming joint_states")
+            )
         except (ValueError, KeyError, TypeError):
             self.driver_ready = False
             self.driver_state = "unreadable driver_status"
@@ -145,7 +153,8 @@ class TrajectoryPublisher(Node):
         # Sample 0 goes out now, stamped lead_s + one period ahead, so every stamp is in the future of its publication.
         self.t0_ns = self.get_clock().now().nanoseconds + int(self._period_ns) + round(self.cfg["lead_s"] * 1e9)
         windows = {
-            name: [self.t0_ns + round(a * 1e9), self.t0_ns + round(b * 1e9)] for name, (a, b) in self.traj.windows.items()
+            name: [self.t0_ns + round(a * 1e9), self.t0_ns + round(b * 1e9)]
+            for name, (a, b) in self.traj.windows.items()
         }
         p = self.traj.profile
         self.windows_pub.publish(
@@ -157,7 +166,13 @@ class TrajectoryPublisher(Node):
                         "lead_s": self.cfg["lead_s"],
                         "samples": len(self.traj),
                         "windows_ns": windows,
-                        "profile": {"name": p.name, "step": p.step, "transition_s": p.transition_s, "circle_s": p.circle_s, "return_s": p.return_s},
+                        "profile": {
+                            "name": p.name,
+                            "step": p.step,
+                            "transition_s": p.transition_s,
+                            "circle_s": p.circle_s,
+                            "return_s": p.return_s,
+                        },
                     }
                 )
             )

@@ -139,3 +139,29 @@ def test_truncated_and_recovered_bags_are_analysed_with_what_they_hold(bag, tmp_
     assert {p: again["phases"][p]["n"] for p in n} == n
     proc = cli("recover", str(cut), "--out", str(tmp_path / "again"))
     assert proc.returncode == 0 and "file cut at byte" in proc.stdout and "None" not in proc.stdout, proc.stdout
+
+
+def test_metadata_names_jazzy_and_each_topics_offered_qos(bag):
+    from rosbags.interfaces import QosDurability, QosReliability
+    from rosbags.rosbag2 import Reader
+
+    from vs6577_eval.bag.read import read_metadata
+
+    info = read_metadata(bag / "metadata.yaml")
+    assert info["ros_distro"] == "jazzy"
+    qos = {
+        t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+        for t in info["topics_with_message_count"]
+    }
+    assert [(q["reliability"], q["durability"], q["depth"]) for q in qos["/trajectory_phase"]] == [
+        ("reliable", "transient_local", 1)
+    ]
+    assert [(q["reliability"], q["durability"], q["depth"]) for q in qos["/reference_pose"]] == [
+        ("reliable", "volatile", 2048)
+    ]
+    # and rosbags reads them back as the profiles ros2 bag play would offer
+    with Reader(bag) as r:
+        by_topic = {c.topic: c.ext.offered_qos_profiles for c in r.connections}
+    assert by_topic["/driver_status"][0].durability == QosDurability.TRANSIENT_LOCAL
+    assert by_topic["/driver_status"][0].depth == 100
+    assert by_topic["/joint_states"][0].reliability == QosReliability.RELIABLE

@@ -146,3 +146,40 @@ def test_launch_file_starts_every_node_with_parameters_it_declares(installed, mo
             assert key in params, f"the launch file sets {n['executable']}.{key}, which that node does not declare"
             arg = getattr(value, "value", value)
             assert arg.name in declared, f"{n['executable']}.{key} reads launch argument {arg.name!r}, never declared"
+
+
+# import name -> rosdep key, where they differ
+ROSDEP_KEYS = {
+    "numpy": "python3-numpy",
+    "serial": "python3-serial",
+    "yaml": "python3-yaml",
+    "matplotlib": "python3-matplotlib",
+    "rosbags": "python3-rosbags-pip",
+}
+# decompressors for chunks other writers compress: a bag that needs one and lacks it is
+# read with that chunk reported as skipped, so they are not dependencies
+OPTIONAL = {"lz4", "backports", "compression"}
+
+
+def test_package_xml_names_every_module_the_code_imports():
+    import ast
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(REPO / "package.xml").getroot()
+    exec_deps = {e.text for e in root.iter("exec_depend")}
+    test_deps = {e.text for e in root.iter("test_depend")}
+    assert {"python3-pytest", "python3-hypothesis"} <= test_deps
+    ours = {"vs6577_kinematics", "vs6577_driver", "vs6577_eval"}
+    files = [p for pkg in ours for p in (REPO / pkg).rglob("*.py")] + list((REPO / "launch").glob("*.py"))
+    imported = set()
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                imported |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                imported.add(node.module.split(".")[0])
+    third_party = imported - set(sys.stdlib_module_names) - ours - OPTIONAL
+    missing = sorted(m for m in third_party if ROSDEP_KEYS.get(m, m) not in exec_deps)
+    assert not missing, f"package.xml has no exec_depend for {missing}"
+    assert (REPO / "LICENSE").read_text().lstrip().startswith("Apache License")
+    assert root.findtext("license") == "Apache-2.0"

@@ -94,8 +94,9 @@ def test_bag_topics_types_counts_and_stamps(run):
     sc = mcap_index.scan(src.mcap)
     assert sc.complete and not sc.problems
     for name, msgtype in TOPIC_TYPES.items():
-        assert f"/{name}" in sc.topics, name
-        assert sc.topics[f"/{name}"].channel.msgtype == msgtype
+        topic = "/" + name.lstrip("/")
+        assert topic in sc.topics, name
+        assert sc.topics[topic].channel.msgtype == msgtype
     counts = {t: len(top) for t, top in sc.topics.items()}
     meta = read_metadata(out / "bag" / "metadata.yaml")
     assert {m["topic_metadata"]["name"]: m["message_count"] for m in meta["topics_with_message_count"]} == counts
@@ -210,3 +211,45 @@ def test_bulk_decoder_equals_rosbags_on_every_message_of_a_real_bag(run):
                 ref = np.array([m.position for m in msgs])
                 assert names == list(msgs[0].name)
             assert np.array_equal(t, stamps) and np.array_equal(v, ref), topic
+
+
+def test_tf_in_the_bag_composes_to_the_fk_pose(run):
+    # what RViz or Foxglove does on replay: /tf_static + /tf up to tool0 at each stamp, decoded by
+    # rosbags (not the package's packer), equals the fk_pose of that joint state to 1e-9
+    out, _ = run
+    sc = mcap_index.scan(bags.locate(out / "bag").mcap)
+    tf_type = TOPIC_TYPES["/tf"]
+    static = [TYPESTORE.deserialize_cdr(r, tf_type) for r in sc.topics["/tf_static"].raw()]
+    moving = [TYPESTORE.deserialize_cdr(r, tf_type) for r in sc.topics["/tf"].raw()]
+    assert len(moving) == len(sc.topics["/joint_states"])
+
+    def matrix(tf) -> np.ndarray:
+        t, q = tf.transform.translation, tf.transform.rotation
+        T = np.eye(4)
+        T[:3, :3] = kin.quaternion_to_matrix((q.x, q.y, q.z, q.w))
+        T[:3, 3] = (t.x, t.y, t.z)
+        return T
+
+    edges = {tf.child_frame_id: (tf.header.frame_id, matrix(tf)) for m in static for tf in m.transforms}
+    fk_t, fk_v = bulk.pose_stamped(sc.topics["/fk_pose"].raw())
+    fk = dict(zip(fk_t.tolist(), fk_v))
+    worst, checked = 0.0, 0
+    for m in moving:
+        stamp = m.transforms[0].header.stamp.sec * 1_000_000_000 + m.transforms[0].header.stamp.nanosec
+        if stamp not in fk:
+            continue
+        tree = dict(edges, **{tf.child_frame_id: (tf.header.frame_id, matrix(tf)) for tf in m.transforms})
+        T, frame = np.eye(4), "tool0"
+        while frame != "base_link":
+            parent, M = tree[frame]
+            T, frame = M @ T, parent
+        p = fk[stamp]
+        want = np.eye(4)
+        want[:3, :3] = kin.quaternion_to_matrix(p[3:])
+        want[:3, 3] = p[:3]
+        worst = max(worst, float(np.abs(T - want).max()))
+        checked += 1
+    assert checked > 8000
+    assert worst < 1e-9, worst
+    description = cdr.string(sc.topics["/robot_description"].raw()[0])
+    assert '<robot name="denso_vs6577"' in description and 'name="tool0"' in description

@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import REPO
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -272,3 +273,34 @@ def test_a_malformed_servo_config_exits_2_with_a_message(ros, tmp_path, text, fr
     assert p.wait(30) == 2
     log = procs.log("driver")
     assert fragment in log and str(f) in log and "Traceback" not in log, log
+
+
+def test_robot_model_is_the_arm_the_nodes_compute_with(ros, tmp_path):
+    # fk_publisher with a model file whose tool sits 0.1 m out along the flange's z axis
+    _, procs, probe = ros
+    text = (REPO / "config" / "vs6577_model.yaml").read_text()
+    assert "tool: {xyz: [0, 0, 0]" in text
+    f = tmp_path / "with_tool.yaml"
+    f.write_text(text.replace("tool: {xyz: [0, 0, 0]", "tool: {xyz: [0, 0, 0.1]"))
+    procs.start("fk_publisher", NODES["fk_publisher"], robot_model=str(f))
+    poses = probe.collect(PoseStamped, "fk_pose", STREAM_QOS)
+    pub = probe.node.create_publisher(JointState, "joint_states", STREAM_QOS)
+    probe.spin_until(lambda: pub.get_subscription_count() > 0, 20, "fk_publisher")
+    q = [0.1, -0.2, 1.8, 0.3, 0.7, -0.4]
+    probe.spin_until(lambda: pub.publish(JointState(name=NAMES, position=q)) or poses, 20, "an fk_pose")
+    p = poses[-1].pose.position
+    want = kin.forward(q, kin.load_model(f))[:3, 3]
+    assert np.allclose((p.x, p.y, p.z), want, atol=1e-12)
+    assert np.linalg.norm(want - kin.forward(q)[:3, 3]) == pytest.approx(0.1, abs=1e-12)
+
+
+def test_a_bad_robot_model_exits_2_with_a_message(ros, tmp_path):
+    _, procs, _ = ros
+    f = tmp_path / "arm.yaml"
+    f.write_text("robot:\n  name: x\n  dh: []\n")
+    for name in ("ik_solver", "driver"):
+        p = procs.start(name, NODES[name], robot_model=str(f))
+        assert p.wait(30) == 2
+        log = procs.log(name)
+        assert "robot_model" in log and str(f) in log and "'dh' must be a list of 6 rows" in log, log
+        assert "Traceback" not in log, log

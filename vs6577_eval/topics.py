@@ -14,7 +14,14 @@ JOINT_STATES = "joint_states"
 DRIVER_STATUS = "driver_status"
 FK_POSE = "fk_pose"
 TRACKING_ERROR = "tracking_error"
-DIAGNOSTICS = "diagnostics"
+# absolute, as diagnostic_aggregator and rqt_robot_monitor expect: every node reports on /diagnostics,
+# namespaced or not (its status names carry the namespace)
+DIAGNOSTICS = "/diagnostics"
+# written into the bag by the evaluator (not subscribed): the arm's description and its frames,
+# so a bag replay shows the arm in RViz or Foxglove; absolute, as robot_state_publisher has them
+ROBOT_DESCRIPTION = "/robot_description"
+TF = "/tf"
+TF_STATIC = "/tf_static"
 
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -31,6 +38,37 @@ TOPIC_TYPES = {
     TRACKING_ERROR: "geometry_msgs/msg/Vector3Stamped",
     DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
     DRIVER_STATUS: STRING,
+    ROBOT_DESCRIPTION: STRING,
+    TF: "tf2_msgs/msg/TFMessage",
+    TF_STATIC: "tf2_msgs/msg/TFMessage",
+}
+
+# QoS classes as (reliability, durability, keep-last depth); the nodes build their profiles from
+# these and the bag records each topic's as its offered profile, so `ros2 bag play` offers a
+# latched topic transient-local again.
+#   stream: two seconds of a 1024 Hz stream may queue while a subscriber is busy
+#   latched: a late subscriber still gets the current phase, windows, description
+#   status: latched and deep enough that the evaluator records every driver status while busy
+QOS_CLASSES = {
+    "stream": ("reliable", "volatile", 2048),
+    "latched": ("reliable", "transient_local", 1),
+    "status": ("reliable", "transient_local", 100),
+    "diagnostics": ("reliable", "volatile", 10),
+    "tf": ("reliable", "volatile", 100),
+}
+TOPIC_QOS = {
+    REFERENCE_POSE: "stream",
+    FK_POSE: "stream",
+    JOINT_COMMAND: "stream",
+    JOINT_STATES: "stream",
+    TRACKING_ERROR: "stream",
+    TRAJECTORY_PHASE: "latched",
+    TRAJECTORY_WINDOWS: "latched",
+    DRIVER_STATUS: "status",
+    DIAGNOSTICS: "diagnostics",
+    ROBOT_DESCRIPTION: "latched",
+    TF: "tf",
+    TF_STATIC: "latched",
 }
 
 # the four 1024 Hz streams, in pipeline order

@@ -130,12 +130,23 @@ def xacro_file() -> Path:
     return share_file("urdf", XACRO_NAME)
 
 
-def urdf(tool_xyz: tuple[float, float, float] | None = None, prefix: str = "") -> str:
-    """The processed URDF (real xacro), tool0 at ``tool_xyz`` on the flange (default: the model's tool)."""
+def urdf(tool_xyz: tuple[float, float, float] | None = None, prefix: str = "", model: RobotModel | None = None) -> str:
+    """The processed URDF (real xacro), tool0 at ``tool_xyz`` on the flange (default: the model's tool).
+
+    Without ``model`` the shipped xacro; with one, the xacro of that arm (a robot_model file).
+    """
+    import tempfile
+
     import xacro
 
     mappings = {"prefix": prefix}
     if tool_xyz is not None:
         mappings["tool_xyz"] = " ".join(_num(v) for v in tool_xyz)
-    doc = xacro.process_file(str(xacro_file()), mappings=mappings)
+    if model is None:
+        doc = xacro.process_file(str(xacro_file()), mappings=mappings)
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / XACRO_NAME
+            path.write_text(xacro_text(model))
+            doc = xacro.process_file(str(path), mappings=mappings)
     return str(doc.toprettyxml(indent="  "))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
+from typing import Any
 
 U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
@@ -150,3 +151,49 @@ def pack_joint_state(
 def pack_string(text: str) -> bytes:
     e = text.encode("utf-8") + b"\x00"
     return b"\x00\x01\x00\x00" + U32.pack(len(e)) + e
+
+
+def _string_bytes(buf: bytearray, text: str) -> None:
+    _pad(buf, 4)
+    e = text.encode("utf-8") + b"\x00"
+    buf.extend(U32.pack(len(e)) + e)
+
+
+def pack_tf_messages(stamps_ns: Any, frames: Sequence[tuple[str, str]], transforms: Any) -> Any:
+    """tf2_msgs/TFMessage CDR for N messages of K transforms each, in bulk: an (N, size) uint8 array.
+
+    frames: the K (parent, child) pairs, the same in every message; transforms: (N, K, 4, 4).
+    One message is laid out once; the stamps and the 7 numbers of each transform are then
+    written into every row at their offsets (all rows share the layout).
+    """
+    import numpy as np
+
+    from vs6577_kinematics.pose import matrix_to_quaternion
+
+    T = np.asarray(transforms, dtype=float)
+    n, k = T.shape[0], len(frames)
+    if T.shape[1:] != (k, 4, 4):
+        raise ValueError(f"transforms must be (N, {k}, 4, 4), got {T.shape}")
+    b = bytearray(b"\x00\x01\x00\x00" + U32.pack(k))
+    stamp_at, value_at = [], []
+    for parent, child in frames:
+        _pad(b, 4)
+        stamp_at.append(len(b))
+        b.extend(_STAMP.pack(0, 0))
+        _string_bytes(b, parent)
+        _string_bytes(b, child)
+        _pad(b, 8)
+        value_at.append(len(b))
+        b.extend(b"\x00" * 56)
+    block = np.tile(np.frombuffer(bytes(b), dtype=np.uint8), (n, 1))
+    ns = np.asarray(stamps_ns, dtype=np.int64)
+    stamp = np.empty((n, 2), dtype="<u4")
+    stamp[:, 0] = (ns // 1_000_000_000).astype(np.int64).astype("<i4").view("<u4")
+    stamp[:, 1] = ns % 1_000_000_000
+    values = np.empty((n, k, 7), dtype="<f8")
+    values[..., :3] = T[..., :3, 3]
+    values[..., 3:] = matrix_to_quaternion(T.reshape(-1, 4, 4)).reshape(n, k, 4)
+    for j in range(k):
+        block[:, stamp_at[j] : stamp_at[j] + 8] = stamp.view(np.uint8).reshape(n, 8)
+        block[:, value_at[j] : value_at[j] + 56] = np.ascontiguousarray(values[:, j]).view(np.uint8).reshape(n, 56)
+    return block

@@ -12,7 +12,7 @@ from vs6577_eval.topics import TRAJECTORY_WINDOWS
 
 from . import cdr, mcap_index
 from .read import AnalysisError, Source, locate, match_topic, scan_mcap
-from .write import TYPESTORE, open_writer
+from .write import TYPESTORE, close_writer, offered_qos, open_writer
 
 
 def recover(path: Path, out: Path | None = None) -> tuple[Path, dict[str, int], mcap_index.Scan]:
@@ -38,7 +38,9 @@ def recover(path: Path, out: Path | None = None) -> tuple[Path, dict[str, int], 
         if top.channel.msgtype not in TYPESTORE.types:
             skipped.append(f"{topic} ({top.channel.msgtype})")
             continue
-        conns[topic] = writer.add_connection(topic, top.channel.msgtype, typestore=TYPESTORE)
+        conns[topic] = writer.add_connection(
+            topic, top.channel.msgtype, typestore=TYPESTORE, offered_qos_profiles=offered_qos(topic)
+        )
     # write in time order across topics, as a recorder would have
     order: list[tuple[np.ndarray, np.ndarray]] = []
     for topic, top in sc.topics.items():
@@ -59,7 +61,7 @@ def recover(path: Path, out: Path | None = None) -> tuple[Path, dict[str, int], 
     if wt is not None:
         writer.set_custom_data("vs6577_windows", cdr.string(raws[wt].raw()[-1]))
     writer.set_custom_data("vs6577_recovered_from", str(src.mcap))
-    writer.close()
+    close_writer(writer)
     if skipped:
         print(f"note: skipped topics of unknown types: {skipped}", file=sys.stderr)
     return dest, counts, sc

@@ -11,9 +11,12 @@ import zlib
 from pathlib import Path
 from typing import Any
 
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import Writer
 from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.typesys import Stores, get_typestore
+
+from vs6577_eval.topics import QOS_CLASSES, TOPIC_QOS
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
@@ -34,6 +37,43 @@ def _close_chunk_with_crc(storage: Any) -> None:
     storage.bio.seek(start + _CHUNK_CRC_AT)
     storage.bio.write(struct.pack("<I", crc))
     storage.bio.seek(end)
+
+
+ROS_DISTRO = "jazzy"
+# rosbag2's spelling of an infinite duration in offered_qos_profiles
+_INFINITE = QosTime(sec=9223372036, nsec=854775807)
+
+
+def offered_qos(topic: str) -> list[Qos]:
+    """The QoS the package's publishers offer on ``topic`` (relative or absolute name), for metadata.yaml."""
+    kind = TOPIC_QOS.get(topic.lstrip("/"), TOPIC_QOS.get(topic))
+    if kind is None:
+        return []
+    reliability, durability, depth = QOS_CLASSES[kind]
+    return [
+        Qos(
+            history=QosHistory.KEEP_LAST,
+            depth=depth,
+            reliability=QosReliability.RELIABLE if reliability == "reliable" else QosReliability.BEST_EFFORT,
+            durability=QosDurability.TRANSIENT_LOCAL if durability == "transient_local" else QosDurability.VOLATILE,
+            deadline=_INFINITE,
+            lifespan=_INFINITE,
+            liveliness=QosLiveliness.AUTOMATIC,
+            liveliness_lease_duration=_INFINITE,
+            avoid_ros_namespace_conventions=False,
+        )
+    ]
+
+
+def close_writer(writer: Writer) -> None:
+    """Close a writer from open_writer; metadata.yaml then names the ROS distribution the bag is for.
+
+    (rosbags writes ``ros_distro: rosbags``; ros2 bag and its tools expect a distribution.)
+    """
+    writer.close()
+    meta = Path(writer.path) / "metadata.yaml"
+    text = meta.read_text()
+    meta.write_text(text.replace("ros_distro: rosbags\n", f"ros_distro: {ROS_DISTRO}\n"))
 
 
 def open_writer(path: Path, plugin: StoragePlugin) -> Writer:
@@ -76,7 +116,9 @@ class BagRecorder:
     def add_topic(self, topic: str, msgtype: str) -> None:
         # Connections are added before any write (the writer thread only writes).
         if topic not in self.connections:
-            self.connections[topic] = self.writer.add_connection(topic, msgtype, typestore=TYPESTORE)
+            self.connections[topic] = self.writer.add_connection(
+                topic, msgtype, typestore=TYPESTORE, offered_qos_profiles=offered_qos(topic)
+            )
             self.counts[topic] = 0
 
     def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
@@ -108,6 +150,6 @@ class BagRecorder:
             if self._thread is not None and self._queue is not None:
                 self._queue.put(None)
                 self._thread.join()
-            self.writer.close()
+            close_writer(self.writer)
             if self.error is not None:
                 raise OSError(f"bag {self.path}: a write failed: {self.error}")

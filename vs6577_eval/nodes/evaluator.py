@@ -43,20 +43,26 @@ from vs6577_eval.topics import (
     JOINT_COMMAND,
     JOINT_STATES,
     REFERENCE_POSE,
+    ROBOT_DESCRIPTION,
+    TF,
+    TF_STATIC,
     TOPIC_TYPES,
     TRACKING_ERROR,
     TRAJECTORY_PHASE,
     TRAJECTORY_WINDOWS,
 )
+from vs6577_kinematics import frames, urdf
 from vs6577_kinematics.model import order_joints
 from vs6577_kinematics.nodes.rosutil import (
     LATCHED_QOS,
+    ROBOT_MODEL,
     STATUS_QOS,
     STREAM_QOS,
     Param,
     ParameterError,
     declare,
     message_class,
+    robot_model,
     run_node,
 )
 
@@ -66,15 +72,15 @@ PARAMS = (
     Param("storage", "mcap", "bag storage", choices=("mcap", "sqlite3")),
     Param("record", True, "write the bag (false: report only)"),
     Param("publish_error", True, "publish tracking_error", dynamic=True),
+    ROBOT_MODEL,
 )
-
-MSG_CLASSES = {name: message_class(kind) for name, kind in TOPIC_TYPES.items()}
 
 
 class Evaluator(Node):
     def __init__(self) -> None:
         super().__init__("rmse_evaluator")
         self.cfg = declare(self, PARAMS)
+        self.model = robot_model(self.cfg)
         self.report_dir = Path(self.cfg["report_dir"]).expanduser()
         try:
             self.report_dir.mkdir(parents=True, exist_ok=True)
@@ -129,11 +135,14 @@ class Evaluator(Node):
         }
         for name, fn in handlers.items():
             qos = qos_of.get(name, STREAM_QOS)
-            sub = self.create_subscription(MSG_CLASSES[name], name, self._recorder(name, fn), qos, raw=True)
+            kind = message_class(TOPIC_TYPES[name])
+            sub = self.create_subscription(kind, name, self._recorder(name, fn), qos, raw=True)
             self._subs.append(sub)
             if self.bag is not None:
                 self.bag.add_topic(sub.topic_name, TOPIC_TYPES[name])
         self._topic_of = {name: sub.topic_name for name, sub in zip(handlers, self._subs)}
+        if self.bag is not None:
+            self._record_description()
         self.finished = False
         self.get_logger().info(f"recording to {self.bag.path if self.bag else '(no bag)'}; report in {self.report_dir}")
 
@@ -276,6 +285,34 @@ class Evaluator(Node):
             rep["unreadable_messages"] = self.bad
         return rep
 
+    def _record_description(self) -> None:
+        """/robot_description and /tf_static at the start of the bag, so a replay shows the arm."""
+        assert self.bag is not None
+        now = self.get_clock().now().nanoseconds
+        for topic in (ROBOT_DESCRIPTION, TF_STATIC, TF):
+            self.bag.add_topic(topic, TOPIC_TYPES[topic])
+        try:
+            text = urdf.urdf(model=self.model)
+        except ImportError:  # xacro is an exec_depend; without it the bag still has the frames
+            self.get_logger().warning("xacro is not installed: the bag gets no /robot_description")
+        else:
+            self.bag.write(ROBOT_DESCRIPTION, now, cdr.pack_string(text))
+        static = frames.static_transforms(self.model)[None]
+        self.bag.write(TF_STATIC, now, cdr.pack_tf_messages([now], frames.STATIC, static)[0].tobytes())
+
+    def _record_tf(self) -> None:
+        """/tf of every link at every joint state, computed in bulk when the run ends."""
+        assert self.bag is not None
+        if not self.js_t:
+            return
+        stamps = np.frombuffer(self.js_t, np.int64)
+        q = np.frombuffer(self.js_v, float).reshape(-1, 6)
+        received = np.frombuffer(self.rx[JOINT_STATES][1], np.int64)
+        log_times = received if received.shape == stamps.shape else stamps
+        block = cdr.pack_tf_messages(stamps, frames.MOVING, frames.moving_transforms(q, self.model))
+        for t, row in zip(log_times.tolist(), block):
+            self.bag.write(TF, t, row.tobytes())
+
     def on_shutdown(self) -> None:
         """Write the report, then close the bag; the bag is closed even if the report fails."""
         if self.finished:
@@ -294,7 +331,10 @@ class Evaluator(Node):
             (self.report_dir / "report_error.txt").write_text(str(exc) + "\n")
         finally:
             if self.bag is not None:
-                self.bag.close()
+                try:
+                    self._record_tf()
+                finally:
+                    self.bag.close()
                 self.get_logger().info(
                     f"bag closed: {self.bag.path} ({sum(self.bag.counts.values())} messages) in "
                     f"{time.perf_counter() - t0:.2f} s"

@@ -21,28 +21,26 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from vs6577_eval.topics import DIAGNOSTICS
+from vs6577_eval.topics import DIAGNOSTICS, QOS_CLASSES
 from vs6577_kinematics.model import ModelError, RobotModel, default_model_path, load_model, order_joints
 
-# Reliable, keep-last 2048: two seconds of a 1024 Hz stream may queue while a
-# subscriber is busy (start-up, a bag flush) before anything is dropped.
-STREAM_DEPTH = 2048
-STREAM_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH)
-# Latched: a late subscriber still gets the current phase / phase windows.
-LATCHED_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-# driver_status: latched, and deep enough that the evaluator records every status (one a
-# second) even while busy; a late subscriber gets the recent ones, the newest last.
-STATUS_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=100,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+
+def qos_profile(kind: str) -> QoSProfile:
+    """The rclpy profile of a QoS class of vs6577_eval.topics (the one place the QoS is written)."""
+    reliability, durability, depth = QOS_CLASSES[kind]
+    return QoSProfile(
+        reliability=ReliabilityPolicy.RELIABLE if reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT,
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if durability == "transient_local" else DurabilityPolicy.VOLATILE,
+    )
+
+
+STREAM_QOS = qos_profile("stream")
+STREAM_DEPTH = STREAM_QOS.depth
+LATCHED_QOS = qos_profile("latched")
+STATUS_QOS = qos_profile("status")
+DIAGNOSTICS_QOS = qos_profile("diagnostics")
 
 
 class ParameterError(ValueError):
@@ -221,7 +219,7 @@ def run_node(factory: Callable[[], Node], argv: Sequence[str] | None = None) -> 
 
 
 class Diagnostics:
-    """Counts refusals by reason and publishes a DiagnosticArray on ``diagnostics`` once a second.
+    """Counts refusals by reason and publishes a DiagnosticArray on ``/diagnostics`` once a second.
 
     Level is WARN while refusals happened in the last period, OK otherwise;
     ``error(...)`` latches ERROR until ``clear_error()``.
@@ -241,7 +239,7 @@ class Diagnostics:
         self._error_since_report: str | None = None
         self.errors = 0
         self._logged: dict[str, float] = {}
-        self.pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
+        self.pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS, DIAGNOSTICS_QOS)
         node.create_timer(period_s, self.publish)
 
     def refuse(self, reason_key: str, detail: str) -> None:
@@ -270,7 +268,7 @@ class Diagnostics:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
         st = DiagnosticStatus()
-        st.name = f"{self.node.get_name()}: {self.name}"
+        st.name = f"{self.node.get_fully_qualified_name().lstrip('/')}: {self.name}"
         st.hardware_id = "vs6577"
         if self._error:
             st.level, st.message = DiagnosticStatus.ERROR, self._error

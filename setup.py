@@ -20,6 +20,7 @@ setup(
         (f"share/{PACKAGE}/launch", glob("launch/*.py")),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/urdf", glob("urdf/*.xacro")),
+        (f"share/{PACKAGE}/rviz", glob("rviz/*.rviz")),
     ],
     package_data={"vs6577_kinematics": ["py.typed"], "vs6577_driver": ["py.typed"], "vs6577_eval": ["py.typed"]},
     # ROS (rclpy, messages) is deliberately absent: on a ROS install it comes

@@ -1,19 +1,25 @@
-"""Launch the five vs6577 nodes with config/experiment.yaml (on a real ROS 2 Jazzy install).
+"""Launch the five vs6577 nodes (on a real ROS 2 Jazzy install), with the arm's description.
 
     ros2 launch vs6577 experiment.launch.py [profile:=paper] [report_dir:=/tmp/run]
+    ros2 launch vs6577 experiment.launch.py mode:=serial port:=/dev/ttyUSB0 baud:=115200 \\
+        start_enabled:=false namespace:=arm1 rviz:=true
 
-The simulated driver starts enabled (start_enabled:=false keeps it disabled until
-ros2 service call /driver/enable std_srvs/srv/Trigger); the trajectory starts by
-itself once ik_solver and rmse_evaluator subscribed and the driver reports on
-driver_status that it accepts commands, so a run never drives nothing. Stop with
-Ctrl-C: the evaluator writes its report (marked interrupted before the end) and
-closes the bag.
+Arguments (`ros2 launch vs6577 experiment.launch.py --show-args` lists them): mode, port, baud
+(the driver: sim, or a controller over b-CAP), namespace (every node and topic but /diagnostics
+and /tf), params_file (default: the installed config/experiment.yaml), use_sim_time,
+start_enabled, rviz, profile, report_dir. The simulated driver starts enabled by default; with
+start_enabled:=false it waits for `ros2 service call <ns>/driver/enable std_srvs/srv/Trigger`,
+and the trajectory starts only once the driver accepts commands. robot_state_publisher (with
+the URDF of vs6577_kinematics.urdf) and RViz (rviz:=true, share/vs6577/rviz/vs6577.rviz) start
+when those packages are installed. Stop with Ctrl-C: the evaluator writes its report (marked
+interrupted before the end) and closes the bag.
 """
 
 import os
 
-from ament_index_python.packages import get_package_share_directory
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
@@ -21,25 +27,82 @@ from launch_ros.parameter_descriptions import ParameterValue
 from launch import LaunchDescription
 from vs6577_eval.topics import NODES
 
+ARGUMENTS = (
+    ("mode", "sim", "driver: sim (simulated servos) or serial (a controller over b-CAP on port)"),
+    ("port", "/dev/ttyUSB0", "serial mode: device path or pyserial URL (socket://host:5007 = b-CAP over TCP)"),
+    ("baud", "38400", "serial mode: baud rate"),
+    ("namespace", "", "namespace of every node and topic (not /diagnostics, /tf)"),
+    ("params_file", "", "parameter file for all nodes ('' = the installed config/experiment.yaml)"),
+    ("use_sim_time", "false", "every node on /clock time"),
+    ("start_enabled", "true", "enable the driver at start (false: call <ns>/driver/enable)"),
+    ("rviz", "false", "open RViz with share/vs6577/rviz/vs6577.rviz"),
+    ("profile", "short", "trajectory timing: short | paper | paper_sim"),
+    ("report_dir", ".", "where the bag and the report go"),
+)
+
+
+def _installed(package: str) -> bool:
+    try:
+        get_package_share_directory(package)
+    except PackageNotFoundError:
+        return False
+    return True
+
 
 def generate_launch_description():
-    config = os.path.join(get_package_share_directory("vs6577"), "config", "experiment.yaml")
+    share = get_package_share_directory("vs6577")
+    arg = {name: LaunchConfiguration(name) for name, _, _ in ARGUMENTS}
+    default_params = os.path.join(share, "config", "experiment.yaml")
+    declared = [
+        DeclareLaunchArgument(
+            name, default_value=default_params if name == "params_file" else default, description=text
+        )
+        for name, default, text in ARGUMENTS
+    ]
+    sim_time = {"use_sim_time": ParameterValue(arg["use_sim_time"], value_type=bool)}
     overrides = {
-        "rmse_evaluator": {"report_dir": LaunchConfiguration("report_dir")},
-        "driver": {"start_enabled": ParameterValue(LaunchConfiguration("start_enabled"), value_type=bool)},
-        "trajectory_publisher": {"profile": LaunchConfiguration("profile")},
+        "rmse_evaluator": {"report_dir": arg["report_dir"]},
+        "driver": {
+            "mode": arg["mode"],
+            "port": arg["port"],
+            "baud": ParameterValue(arg["baud"], value_type=int),
+            "start_enabled": ParameterValue(arg["start_enabled"], value_type=bool),
+        },
+        "trajectory_publisher": {"profile": arg["profile"]},
     }
-    return LaunchDescription(
-        [
-            DeclareLaunchArgument("profile", default_value="short", description="short | paper | paper_sim"),
-            DeclareLaunchArgument("report_dir", default_value=".", description="where the bag and the report go"),
-            DeclareLaunchArgument(
-                "start_enabled", default_value="true", description="enable the (simulated) driver at start"
-            ),
-        ]
-        # every node of the package, sinks first (the one node list: vs6577_eval/topics.py)
-        + [
-            Node(package="vs6577", executable=exe, parameters=[config, overrides.get(exe, {})], output="screen")
-            for exe in NODES
-        ]
-    )
+    # every node of the package, sinks first (the one node list: vs6577_eval/topics.py)
+    nodes = [
+        Node(
+            package="vs6577",
+            executable=exe,
+            namespace=arg["namespace"],
+            parameters=[arg["params_file"], overrides.get(exe, {}), sim_time],
+            output="screen",
+        )
+        for exe in NODES
+    ]
+    if _installed("robot_state_publisher"):
+        from vs6577_kinematics.urdf import urdf
+
+        description = {"robot_description": ParameterValue(urdf(), value_type=str)}
+        nodes.append(
+            Node(
+                package="robot_state_publisher",
+                executable="robot_state_publisher",
+                namespace=arg["namespace"],
+                parameters=[description, sim_time],
+                output="screen",
+            )
+        )
+    if _installed("rviz2"):
+        nodes.append(
+            Node(
+                package="rviz2",
+                executable="rviz2",
+                namespace=arg["namespace"],
+                arguments=["-d", os.path.join(share, "rviz", "vs6577.rviz")],
+                parameters=[sim_time],
+                condition=IfCondition(arg["rviz"]),
+            )
+        )
+    return LaunchDescription(declared + nodes)

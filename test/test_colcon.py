@@ -98,6 +98,10 @@ def _launch_stand_ins(recorded: list[dict], declared: dict[str, str]) -> dict[st
         def __init__(self, value: object, value_type: type | None = None) -> None:
             self.value, self.value_type = value, value_type
 
+    class IfCondition:
+        def __init__(self, predicate: object) -> None:
+            self.predicate = predicate
+
     def declare(name: str, default_value: str = "", description: str = "") -> str:
         assert description, f"launch argument {name} has no description"
         declared[name] = default_value
@@ -107,45 +111,81 @@ def _launch_stand_ins(recorded: list[dict], declared: dict[str, str]) -> dict[st
         recorded.append(kw)
         return kw
 
-    mods = {
-        n: types.ModuleType(n)
-        for n in (
-            "launch",
-            "launch.actions",
-            "launch.substitutions",
-            "launch_ros",
-            "launch_ros.actions",
-            "launch_ros.parameter_descriptions",
-        )
-    }
+    names = ("launch", "launch.actions", "launch.conditions", "launch.substitutions", "launch_ros")
+    mods = {n: types.ModuleType(n) for n in (*names, "launch_ros.actions", "launch_ros.parameter_descriptions")}
     mods["launch"].LaunchDescription = list
     mods["launch.actions"].DeclareLaunchArgument = declare
+    mods["launch.conditions"].IfCondition = IfCondition
     mods["launch.substitutions"].LaunchConfiguration = LaunchConfiguration
     mods["launch_ros.actions"].Node = node
     mods["launch_ros.parameter_descriptions"].ParameterValue = ParameterValue
     return mods
 
 
-def test_launch_file_starts_every_node_with_parameters_it_declares(installed, monkeypatch):
+def _run_launch_file(installed: Path, monkeypatch, prefixes: list[Path]) -> tuple[list[dict], dict[str, str]]:
     recorded: list[dict] = []
     declared: dict[str, str] = {}
     for name, mod in _launch_stand_ins(recorded, declared).items():
         monkeypatch.setitem(sys.modules, name, mod)
-    monkeypatch.setenv("AMENT_PREFIX_PATH", str(installed))
+    monkeypatch.setenv("AMENT_PREFIX_PATH", os.pathsep.join(str(p) for p in [installed, *prefixes]))
     launch_file = installed / "share" / "vs6577" / "launch" / "experiment.launch.py"
     runpy.run_path(str(launch_file))["generate_launch_description"]()
+    return recorded, declared
+
+
+def _argument(value: object) -> str:
+    """The launch argument a parameter value reads (through ParameterValue or directly)."""
+    return getattr(getattr(value, "value", value), "name", "")
+
+
+def test_launch_file_starts_every_node_with_parameters_it_declares(installed, monkeypatch):
+    recorded, declared = _run_launch_file(installed, monkeypatch, [])
+    want = {"mode", "port", "baud", "namespace", "params_file", "use_sim_time", "start_enabled", "rviz"}
+    assert want | {"profile", "report_dir"} <= set(declared)
+    assert Path(declared["params_file"]) == installed / "share" / "vs6577" / "config" / "experiment.yaml"
     started = [n["executable"] for n in recorded]
-    assert sorted(started) == sorted(NODES), started
+    assert sorted(started) == sorted(NODES), started  # no robot_state_publisher / rviz2 here
     for n in recorded:
         assert n["package"] == "vs6577"
         assert (installed / "lib" / "vs6577" / n["executable"]).is_file()
-        config, overrides = n["parameters"]
-        assert Path(config) == installed / "share" / "vs6577" / "config" / "experiment.yaml"
+        assert n["namespace"].name == "namespace"
+        params_file, overrides, sim_time = n["parameters"]
+        assert params_file.name == "params_file"
+        assert _argument(sim_time["use_sim_time"]) == "use_sim_time"
         params = {p.name for p in importlib.import_module(NODES[n["executable"]]).PARAMS}
         for key, value in overrides.items():
             assert key in params, f"the launch file sets {n['executable']}.{key}, which that node does not declare"
-            arg = getattr(value, "value", value)
-            assert arg.name in declared, f"{n['executable']}.{key} reads launch argument {arg.name!r}, never declared"
+            assert _argument(value) in declared, f"{n['executable']}.{key} reads an undeclared launch argument"
+    driver = next(n for n in recorded if n["executable"] == "driver")
+    assert {k: _argument(v) for k, v in driver["parameters"][1].items()} == {
+        "mode": "mode",
+        "port": "port",
+        "baud": "baud",
+        "start_enabled": "start_enabled",
+    }
+    assert driver["parameters"][1]["baud"].value_type is int
+
+
+def test_launch_file_adds_robot_state_publisher_and_rviz_where_installed(installed, monkeypatch, tmp_path):
+    # two more packages in the ament index, as a ROS install has them
+    for pkg in ("robot_state_publisher", "rviz2"):
+        (tmp_path / "share" / "ament_index" / "resource_index" / "packages").mkdir(parents=True, exist_ok=True)
+        (tmp_path / "share" / "ament_index" / "resource_index" / "packages" / pkg).write_text("")
+        (tmp_path / "share" / pkg).mkdir(parents=True, exist_ok=True)
+    recorded, declared = _run_launch_file(installed, monkeypatch, [tmp_path])
+    by_pkg = {n["package"]: n for n in recorded}
+    rsp = by_pkg["robot_state_publisher"]
+    description = rsp["parameters"][0]["robot_description"].value
+    assert '<robot name="denso_vs6577"' in description and 'name="tool0"' in description
+    assert rsp["namespace"].name == "namespace"
+    rviz = by_pkg["rviz2"]
+    assert rviz["condition"].predicate.name == "rviz" and declared["rviz"] == "false"
+    config = Path(rviz["arguments"][1])
+    assert config == installed / "share" / "vs6577" / "rviz" / "vs6577.rviz" and config.is_file()
+    import yaml
+
+    displays = {d["Class"] for d in yaml.safe_load(config.read_text())["Visualization Manager"]["Displays"]}
+    assert {"rviz_default_plugins/RobotModel", "rviz_default_plugins/TF", "rviz_default_plugins/Pose"} <= displays
 
 
 # import name -> rosdep key, where they differ

@@ -10,6 +10,8 @@ REFERENCE_POSE = "reference_pose"
 TRAJECTORY_PHASE = "trajectory_phase"
 TRAJECTORY_WINDOWS = "trajectory_windows"
 JOINT_COMMAND = "joint_command"
+# trajectory_msgs/JointTrajectory into the driver (planners, rqt_joint_trajectory_controller)
+JOINT_TRAJECTORY = "joint_trajectory"
 JOINT_STATES = "joint_states"
 DRIVER_STATUS = "driver_status"
 FK_POSE = "fk_pose"
@@ -33,6 +35,7 @@ TOPIC_TYPES = {
     FK_POSE: POSE_STAMPED,
     JOINT_COMMAND: JOINT_STATE,
     JOINT_STATES: JOINT_STATE,
+    JOINT_TRAJECTORY: "trajectory_msgs/msg/JointTrajectory",
     TRAJECTORY_PHASE: STRING,
     TRAJECTORY_WINDOWS: STRING,
     TRACKING_ERROR: "geometry_msgs/msg/Vector3Stamped",
@@ -55,6 +58,7 @@ QOS_CLASSES = {
     "status": ("reliable", "transient_local", 100),
     "diagnostics": ("reliable", "volatile", 10),
     "tf": ("reliable", "volatile", 100),
+    "trajectory": ("reliable", "volatile", 10),
 }
 TOPIC_QOS = {
     REFERENCE_POSE: "stream",
@@ -66,6 +70,7 @@ TOPIC_QOS = {
     TRAJECTORY_WINDOWS: "latched",
     DRIVER_STATUS: "status",
     DIAGNOSTICS: "diagnostics",
+    JOINT_TRAJECTORY: "trajectory",
     ROBOT_DESCRIPTION: "latched",
     TF: "tf",
     TF_STATIC: "latched",

@@ -2,6 +2,9 @@
 
 Topics
   joint_command  sensor_msgs/JointState  (in) joint_1..joint_6 in any order, rad
+  joint_trajectory  trajectory_msgs/JointTrajectory  (in) waypoints with time_from_start, checked
+                 whole against the limits, followed from the present set-point (vs6577_driver/
+                 joint_trajectory.py); a joint_command or a new trajectory takes over
   joint_states   sensor_msgs/JointState  (out) position + velocity at rate_hz, stamped
                                           with the servo cycle's time on this node's clock
   diagnostics    diagnostic_msgs/DiagnosticArray  state, refusals by reason
@@ -31,11 +34,13 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 
 import vs6577_kinematics as kin
+from vs6577_driver.joint_trajectory import Plan, TrajectoryError, plan
 from vs6577_driver.nodes.serial_link import SerialLink
 from vs6577_driver.servo import SERVO_KEYS, ServoConfigError, ServoModel, ServoParams, load_servo_file
-from vs6577_eval.topics import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES
+from vs6577_eval.topics import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES, JOINT_TRAJECTORY
 from vs6577_kinematics.model import JOINT_NAMES, RobotModel
 from vs6577_kinematics.nodes.rosutil import (
     ROBOT_MODEL,
@@ -46,6 +51,7 @@ from vs6577_kinematics.nodes.rosutil import (
     ParameterError,
     declare,
     joints_by_name,
+    qos_profile,
     robot_model,
     run_node,
 )
@@ -140,15 +146,18 @@ class Driver(Node):
         # (apply at, command) sorted by apply time, for command_delay_s > 0. The serial worker
         # thread takes from it while executor callbacks add and clear: `lock` guards it and `command`.
         self.queue: list[tuple[int, list[float]]] = []
+        self.follow: Plan | None = None  # a joint trajectory being followed (replaces streamed commands)
         self.lock = threading.Lock()
         # stamps and lateness (arrival - stamp, ns) of the commands accepted since the last status
         self._late_stamps = array("q")
         self._late_ns = array("q")
         self.accepted = 0
+        self.trajectories = 0
         self.published_any = False
         self.pub = self.create_publisher(JointState, JOINT_STATES, STREAM_QOS)
         self.status_pub = self.create_publisher(String, DRIVER_STATUS, STATUS_QOS)
         self.create_subscription(JointState, JOINT_COMMAND, self._on_command, STREAM_QOS)
+        self.create_subscription(JointTrajectory, JOINT_TRAJECTORY, self._on_trajectory, qos_profile("trajectory"))
         self.create_service(Trigger, "~/enable", self._srv_enable)
         self.create_service(Trigger, "~/disable", self._srv_disable)
         self.create_service(Trigger, "~/stop", self._srv_stop)
@@ -201,6 +210,7 @@ class Driver(Node):
             return
         q = [min(max(v, lo), hi) for v, lo, hi in zip(q, self.lower, self.upper)]
         with self.lock:
+            self.follow = None  # a streamed command takes over from a trajectory
             if self.delay_ns:
                 item = (stamp + self.delay_ns, q)
                 if self.queue and item[0] < self.queue[-1][0]:
@@ -220,8 +230,43 @@ class Driver(Node):
             self.get_logger().info("commands resumed")
             self._update_diag()
 
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        now = self.get_clock().now().nanoseconds
+        if not self.enabled:
+            self.diag.refuse("disabled", "trajectory while disabled (call the enable service)")
+            return
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        start = stamp if stamp > now else now  # a stamp of 0 (or past): start now
+        points = [
+            (p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec, list(p.positions), list(p.velocities))
+            for p in msg.points
+        ]
+        with self.lock:
+            here = self.follow.sample(now) if self.follow is not None else list(self.command)
+            try:
+                follow = plan(list(msg.joint_names), points, here, start, self.model)
+            except TrajectoryError as exc:
+                self.diag.refuse("trajectory", f"trajectory refused, nothing moves: {exc}")
+                return
+            self.queue.clear()
+            self.follow = follow
+            self.command = here
+        self.servo.release()
+        self.trajectories += 1
+        self.last_command_ns = follow.end_ns  # the watchdog counts from the trajectory's end
+        self.get_logger().info(
+            f"following a trajectory of {len(points)} points over {(follow.end_ns - start) / 1e9:.3f} s"
+        )
+
     def take_due(self, t_ns: int) -> None:
-        """Make the newest queued command due by t_ns the set-point (command_delay_s > 0)."""
+        """The set-point due at t_ns: the trajectory's sample, or the newest queued command due by then."""
+        follow = self.follow
+        if follow is not None:
+            with self.lock:
+                self.command = follow.sample(t_ns)
+                if t_ns >= follow.end_ns and self.follow is follow:
+                    self.follow = None
+            return
         queue = self.queue
         if queue and queue[0][0] <= t_ns:
             with self.lock:
@@ -238,6 +283,7 @@ class Driver(Node):
         # given before the disable (or queued by command_delay_s).
         with self.lock:
             self.queue.clear()
+            self.follow = None
             if self.serial_link is not None and self.serial_link.q is not None:
                 self.command = self.serial_link.q[:]
         if not self.enabled:
@@ -254,6 +300,7 @@ class Driver(Node):
         self.enabled = False
         with self.lock:
             self.queue.clear()
+            self.follow = None
         self.servo.brake()
         res.success, res.message = True, "disabled: braking to a stop, then holding"
         self._update_diag()
@@ -265,6 +312,7 @@ class Driver(Node):
         self.servo.halt()
         with self.lock:
             self.queue.clear()
+            self.follow = None
         self.enabled = False
         self.estopped = True
         self.diag.error("e-stop: halted; call enable to resume")
@@ -284,7 +332,7 @@ class Driver(Node):
         while self.cycles < due:
             self.cycles += 1
             stamp = self.t0_ns + self.cycles * self.period_ns
-            if self.delay_ns:
+            if self.delay_ns or self.follow is not None:
                 self.take_due(stamp)
             self.servo.step(self.command if self.enabled else self.servo.target)
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)

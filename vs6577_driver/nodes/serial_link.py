@@ -149,7 +149,7 @@ class SerialLink:
             now = time.monotonic()
             dt = max(now - last, 1e-3)
             last = now
-            if n.delay_ns:  # command_delay_s: apply each queued command at its stamp + delay
+            if n.delay_ns or n.follow is not None:  # queued commands (command_delay_s) or a trajectory
                 n.take_due(n.get_clock().now().nanoseconds)
             with n.lock:
                 target = n.command if n.enabled else limiter.q

@@ -42,6 +42,7 @@ from vs6577_eval.topics import (
     FK_POSE,
     JOINT_COMMAND,
     JOINT_STATES,
+    JOINT_TRAJECTORY,
     REFERENCE_POSE,
     ROBOT_DESCRIPTION,
     TF,
@@ -62,6 +63,7 @@ from vs6577_kinematics.nodes.rosutil import (
     ParameterError,
     declare,
     message_class,
+    qos_profile,
     robot_model,
     run_node,
 )
@@ -126,12 +128,14 @@ class Evaluator(Node):
             TRAJECTORY_WINDOWS: self._on_windows,
             DRIVER_STATUS: self._on_driver_status,
             DIAGNOSTICS: None,
+            JOINT_TRAJECTORY: None,
         }
         qos_of: dict[str, QoSProfile | int] = {
             TRAJECTORY_PHASE: LATCHED_QOS,
             TRAJECTORY_WINDOWS: LATCHED_QOS,
             DRIVER_STATUS: STATUS_QOS,
             DIAGNOSTICS: 100,
+            JOINT_TRAJECTORY: qos_profile("trajectory"),
         }
         for name, fn in handlers.items():
             qos = qos_of.get(name, STREAM_QOS)

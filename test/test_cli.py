@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import pytest
 from conftest import REPO
 
 
@@ -33,3 +34,19 @@ def test_bad_arguments_are_explained():
     assert "rate_hz must be in [1, 10000]" in proc.stderr
     proc = _run("trajectory", "--profile", "nope")
     assert proc.returncode == 2 and "invalid choice" in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "code",
+    [
+        "from vs6577_eval.cli import main; sys.exit(main(['experiment']))",
+        "sys.argv = ['/usr/bin/vs6577-driver']; from vs6577_eval.entry import main; sys.exit(main())",
+    ],
+)
+def test_without_ros_one_line_says_what_is_missing(code):
+    # rclpy hidden, as on a machine without ROS 2: no traceback, exit 2, how to get it
+    proc = subprocess.run([sys.executable, "-c", "import sys; sys.modules['rclpy'] = None\n" + code],
+                          capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "needs ROS 2 Jazzy" in proc.stderr and "rclpy" in proc.stderr and "requirements-ros.txt" in proc.stderr

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import re
 import runpy
 import shutil
 import subprocess
@@ -223,3 +224,28 @@ def test_package_xml_names_every_module_the_code_imports():
     assert not missing, f"package.xml has no exec_depend for {missing}"
     assert (REPO / "LICENSE").read_text().lstrip().startswith("Apache License")
     assert root.findtext("license") == "Apache-2.0"
+
+
+def test_nothing_generic_on_a_users_path():
+    # pip puts console scripts on PATH: only `vs6577` and `vs6577-<node>` (colcon adds the plain
+    # node names in lib/vs6577, where only `ros2 run` looks: test_executables_in_lib_package_dir)
+    from importlib.metadata import distribution
+
+    scripts = {e.name for e in distribution("vs6577").entry_points if e.group == "console_scripts"}
+    assert scripts == {"vs6577", *(f"vs6577-{exe.replace('_', '-')}" for exe in NODES)}, scripts
+
+
+def test_colcon_test_runs_the_suite_and_reports_its_counts(installed):
+    colcon = shutil.which("colcon") or str(Path(sys.executable).parent / "colcon")
+    ws = installed.parents[1]
+    args = ["--base-paths", "src", "--build-base", "build", "--install-base", "install"]
+    proc = subprocess.run(
+        [colcon, "test", *args, "--pytest-args", "test/test_model.py", "test/test_errata.py"],
+        cwd=ws, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    res = subprocess.run(
+        [colcon, "test-result", "--test-result-base", "build", "--all"], cwd=ws, capture_output=True, text=True
+    )
+    summary = re.search(r"Summary: (\d+) tests, (\d+) errors, (\d+) failures", res.stdout)
+    assert summary and int(summary[1]) > 10 and summary[2] == summary[3] == "0", res.stdout

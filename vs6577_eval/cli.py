@@ -296,6 +296,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
+    except ModuleNotFoundError as exc:
+        from .entry import missing_ros
+
+        why = missing_ros(exc)
+        if why is None:
+            raise
+        print(f"vs6577 {argv[0]}: {why}", file=sys.stderr)
+        return 2
     except (ValueError, OSError, kin.NoSolutionError) as exc:
         print(f"vs6577: error: {exc}", file=sys.stderr)
         return 2

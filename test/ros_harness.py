@@ -45,8 +45,12 @@ class Procs:
         self.log_dir = log_dir
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, name: str, module: str, params_file: str | None = None, **params: Any) -> subprocess.Popen:
+    def start(
+        self, name: str, module: str, params_file: str | None = None, namespace: str = "", **params: Any
+    ) -> subprocess.Popen:
         cmd = [sys.executable, "-m", module, "--ros-args"] + (["--params-file", params_file] if params_file else [])
+        if namespace:
+            cmd += ["-r", f"__ns:={namespace}"]
         for k, v in params.items():
             cmd += ["-p", f"{k}:={ros_value(v)}"]
         log = open(self.log_dir / f"{name}.log", "w")  # closed with the process

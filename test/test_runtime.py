@@ -21,7 +21,7 @@ from std_msgs.msg import String
 import vs6577_kinematics as kin
 from vs6577_driver.bcap.session import link_rate_hz
 from vs6577_eval.topics import NODES
-from vs6577_kinematics.nodes.rosutil import STATUS_QOS, STREAM_QOS
+from vs6577_kinematics.nodes.rosutil import STATUS_QOS, STREAM_QOS, qos_profile
 
 HOME = list(kin.VS6577.home)
 NAMES = [f"joint_{i}" for i in range(1, 7)]
@@ -304,3 +304,16 @@ def test_a_bad_robot_model_exits_2_with_a_message(ros, tmp_path):
         log = procs.log(name)
         assert "robot_model" in log and str(f) in log and "'dh' must be a list of 6 rows" in log, log
         assert "Traceback" not in log, log
+
+
+def test_diagnostics_is_absolute_and_names_the_namespace(ros):
+    # under a namespace every topic moves except /diagnostics, where aggregators listen
+    _, procs, probe = ros
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos_profile("diagnostics"))
+    poses = probe.collect(PoseStamped, "/arm1/fk_pose", STREAM_QOS)
+    procs.start("fk_publisher", NODES["fk_publisher"], namespace="/arm1")
+    pub = probe.node.create_publisher(JointState, "/arm1/joint_states", STREAM_QOS)
+    probe.spin_until(lambda: pub.get_subscription_count() > 0, 20, "fk_publisher in /arm1")
+    probe.spin_until(lambda: pub.publish(JointState(name=NAMES, position=HOME)) or poses, 20, "/arm1/fk_pose")
+    probe.spin_until(lambda: diags, 20, "a status on /diagnostics")
+    assert {st.name for m in diags for st in m.status} == {"arm1/fk_publisher: fk"}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import vs6577_kinematics as kin
@@ -19,6 +19,8 @@ joints = st.tuples(
 
 @settings(max_examples=400, deadline=None)
 @given(joints)
+# found by hypothesis on another machine: J4 exactly at its +190 deg limit, the wrist nearly singular
+@example(np.array([0.0, 0.0, 0.0, 3.316125578789226, 1e-06, 0.0]))
 def test_every_solution_round_trips_and_source_is_found(q):
     T = kin.forward(q)
     sols = kin.inverse(T)
@@ -57,3 +59,15 @@ def test_rpy_and_quaternion_round_trip(r, p, y):
     qt = kin.matrix_to_quaternion(R)
     assert abs(np.linalg.norm(qt) - 1) < 1e-12 and qt[3] >= 0
     np.testing.assert_allclose(kin.quaternion_to_matrix(qt), R, atol=1e-12)
+
+
+def test_a_joint_within_rounding_of_its_limit_is_kept_on_the_limit():
+    # near q5 = 0 the closed form gives q4 to ~eps / |sin q5| only: at a J4 limit the recovered
+    # value lands just outside; it must be kept, clamped onto the limit (q6 takes the difference)
+    for q5 in (1e-7, 1e-6, 1.0000001e-6, 3e-6, 1e-5, 1e-4, 1e-3):
+        for q4 in (float(HI[3]), float(LO[3])):
+            q = np.array([0.2, -0.3, 1.2, q4, q5, 0.4])
+            sols = kin.inverse(kin.forward(q))
+            tol = 1e-9 + 1e-13 / abs(math.sin(q5))
+            assert len(sols) and np.abs(sols - q).max(axis=1).min() <= tol, (q4, q5)
+            assert all(kin.VS6577.within_limits(s, tol=0.0) for s in sols)

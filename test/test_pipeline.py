@@ -93,13 +93,16 @@ def test_bag_topics_types_counts_and_stamps(run):
     src = bags.locate(out / "bag")
     sc = mcap_index.scan(src.mcap)
     assert sc.complete and not sc.problems
-    for name, msgtype in TOPIC_TYPES.items():
-        topic = "/" + name.lstrip("/")
-        assert topic in sc.topics, name
-        assert sc.topics[topic].channel.msgtype == msgtype
-    counts = {t: len(top) for t, top in sc.topics.items()}
     meta = read_metadata(out / "bag" / "metadata.yaml")
-    assert {m["topic_metadata"]["name"]: m["message_count"] for m in meta["topics_with_message_count"]} == counts
+    listed = {m["topic_metadata"]["name"]: m for m in meta["topics_with_message_count"]}
+    for name, msgtype in TOPIC_TYPES.items():  # every topic, even one nobody published on
+        topic = "/" + name.lstrip("/")
+        assert listed[topic]["topic_metadata"]["type"] == msgtype, name
+        if topic in sc.topics:
+            assert sc.topics[topic].channel.msgtype == msgtype
+    counts = {t: len(top) for t, top in sc.topics.items()}
+    assert {t: m["message_count"] for t, m in listed.items() if m["message_count"]} == counts
+    assert listed["/joint_trajectory"]["message_count"] == 0  # (no trajectory in this run)
     # zero loss at the first two hops: every reference sample became a command
     assert counts["/reference_pose"] == N_REF
     assert counts["/joint_command"] == N_REF

@@ -267,13 +267,14 @@ def test_the_launch_files_defaults_give_a_valid_run(ros, tmp_path):
     from vs6577_kinematics.nodes.rosutil import LATCHED_QOS
 
     _, procs, probe = ros
+    # the launch file's ARGUMENTS table: (name, default, description); test_colcon checks that the
+    # launch file declares exactly these (executing it with stand-ins for launch and launch_ros)
     tree = ast.parse((REPO / "launch" / "experiment.launch.py").read_text())
-    defaults = {}
-    for call in ast.walk(tree):
-        if isinstance(call, ast.Call) and getattr(call.func, "id", "") == "DeclareLaunchArgument":
-            kw = {k.arg: ast.literal_eval(k.value) for k in call.keywords if k.arg == "default_value"}
-            defaults[ast.literal_eval(call.args[0])] = kw["default_value"]
-    assert defaults["start_enabled"] == "true"
+    table = next(
+        n.value for n in tree.body if isinstance(n, ast.Assign) and getattr(n.targets[0], "id", "") == "ARGUMENTS"
+    )
+    defaults = {name: default for name, default, _ in ast.literal_eval(table)}
+    assert defaults["start_enabled"] == "true" and defaults["mode"] == "sim"
     cfg = str(REPO / "config" / "experiment.yaml")
     timing = {"transition_s": 1.5, "circle_s": 3.0, "return_s": 1.5, "rate_hz": 256.0}
     phases = probe.collect(String, "trajectory_phase", LATCHED_QOS)

@@ -228,10 +228,12 @@ def _wrist_splits_at_limits(b: Sequence[float], model: RobotModel) -> list[tuple
     configuration at a J4 limit lands just outside it and would be lost. Moving q4 by d and
     q6 by -d moves the pose by only ~|sin q5| * d.
     """
+    # how far outside a limit rounding can put q4 at this q5 (no cut-off in q5: the recovered q5
+    # itself carries rounding, so a fixed threshold loses configurations just past it)
     s5 = abs(math.sin(b[4]))
-    if s5 > 1e-6:
-        return []
     tol = min(1e-13 / max(s5, 1e-300), 1e-3)
+    if tol <= 1e-12:  # well conditioned: _copies' own tolerance covers it
+        return []
     lo, hi = model.lower[3], model.upper[3]
     out: list[tuple[float, ...]] = []
     for k in (-1, 0, 1):

@@ -1,6 +1,7 @@
 # Parameters of the five nodes for the experiment (ros2 launch / --params-file).
 # Every parameter has a declared range; a value outside it is refused at start-up.
-trajectory_publisher:
+# Keys are /**/<node>, so the file applies under any namespace (launch argument namespace:=).
+/**/trajectory_publisher:
   ros__parameters:
     profile: short          # short | paper | paper_sim
     rate_hz: 1024.0
@@ -17,13 +18,13 @@ trajectory_publisher:
     # schedule: the lead costs nothing in tracking.
     lead_s: 0.5
 
-ik_solver:
+/**/ik_solver:
   ros__parameters:
     max_step_rad: 0.5       # refuse a solution that jumps more than this from the last command (0 = off)
     quaternion_tolerance: 0.001
     frame_id: base_link
 
-driver:
+/**/driver:
   ros__parameters:
     mode: sim
     rate_hz: 1024.0
@@ -41,11 +42,11 @@ driver:
     noise_rad: 0.0
     seed: 0
 
-fk_publisher:
+/**/fk_publisher:
   ros__parameters:
     frame_id: base_link
 
-rmse_evaluator:
+/**/rmse_evaluator:
   ros__parameters:
     storage: mcap
     record: true

@@ -317,3 +317,18 @@ def test_diagnostics_is_absolute_and_names_the_namespace(ros):
     probe.spin_until(lambda: pub.publish(JointState(name=NAMES, position=HOME)) or poses, 20, "/arm1/fk_pose")
     probe.spin_until(lambda: diags, 20, "a status on /diagnostics")
     assert {st.name for m in diags for st in m.status} == {"arm1/fk_publisher: fk"}
+
+
+def test_the_parameter_file_applies_under_a_namespace(ros):
+    # config/experiment.yaml keys its nodes /**/<node>: launched with namespace:=arm1 (or any),
+    # the nodes still get its values, not their defaults
+    from rcl_interfaces.srv import GetParameters
+
+    _, procs, probe = ros
+    cfg = str(REPO / "config" / "experiment.yaml")
+    procs.start("driver", NODES["driver"], params_file=cfg, namespace="/arm1")
+    res = probe.call(GetParameters, "/arm1/driver/get_parameters", GetParameters.Request(names=["command_delay_s"]))
+    assert res.values[0].double_value == pytest.approx(0.03)
+    from vs6577_driver.nodes.driver import PARAMS
+
+    assert next(p.default for p in PARAMS if p.name == "command_delay_s") != pytest.approx(0.03)  # not the default

@@ -14,6 +14,8 @@ from std_srvs.srv import Trigger
 import vs6577_kinematics as kin
 from vs6577_driver.bcap.codec import ERR_ESTOP, ERR_SPEED_LIMIT
 from vs6577_driver.bcap.emulator import Controller, Faults, Server
+from vs6577_driver.bcap.session import link_rate_hz
+from vs6577_eval import bag as bags
 from vs6577_eval.nodes import runner as experiment
 from vs6577_kinematics.nodes.rosutil import STREAM_QOS
 
@@ -33,8 +35,14 @@ def test_experiment_in_serial_mode_against_the_emulator(tmp_path, ros_domain):
         plots_too=False,
     )
     c = rep["phases"]["circle"]
-    # ~51 Hz over the emulated 115200 baud line (the slvMove round trip), not 1024 Hz
-    assert 30 * 4 < c["n"] < 60 * 4
+    # sampled at what the emulated 115200 baud line carries (one slvMove round trip per joint
+    # state: at most ~51 Hz), not 1024 Hz; however fast the machine streamed, every joint state
+    # the controller reported during the circle became an output sample
+    assert 0 < c["n"] <= 1.05 * link_rate_hz(115200) * short["circle_s"]
+    a, b = rep["windows_ns"]["circle"]
+    js = bags.load(tmp_path / "run" / "bag").joints
+    assert js is not None
+    assert c["n"] == int(((js.t >= a) & (js.t <= b)).sum())
     # like sim mode (servo lag 80 ms + 30 ms command delay), plus the serial link's own delay
     assert 0.11 < c["lag_s"] < 0.25
     assert c["rmse_compensated_m"]["3d"] < 0.002

@@ -14,6 +14,18 @@ DATA = Path(__file__).resolve().parent / "data"
 SHARED_REFERENCE = REPO.parent / "shared" / "reference" / "fk_vectors.json"
 
 
+# modules whose every test needs DDS (test_pipeline's module fixture runs the five nodes)
+ROS_MODULES = {"test_pipeline"}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark every test that starts DDS nodes or talks over DDS `ros`: `-m "not ros"` is the pure suite."""
+    for item in items:
+        fixtures = set(getattr(item, "fixturenames", ()))
+        if fixtures & {"ros", "ros_domain"} or item.module.__name__ in ROS_MODULES:  # type: ignore[attr-defined]
+            item.add_marker(pytest.mark.ros)
+
+
 @pytest.fixture(scope="session")
 def fk_vectors() -> list[dict]:
     return json.loads((DATA / "fk_vectors.json").read_text())["vectors"]

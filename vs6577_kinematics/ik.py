@@ -60,6 +60,7 @@ class _Geo:
     lower: tuple[float, ...]
     upper: tuple[float, ...]
     tool_inv: np.ndarray | None
+    narrow: tuple[bool, ...]  # joint range under a turn: a value inside it is its only copy
 
 
 @lru_cache(maxsize=32)
@@ -80,6 +81,7 @@ def geometry(model: RobotModel) -> _Geo:
         lower=model.lower,
         upper=model.upper,
         tool_inv=tool_inv,
+        narrow=tuple(hi - lo < TWO_PI for lo, hi in zip(model.lower, model.upper)),
     )
 
 
@@ -252,14 +254,39 @@ def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
     k = 0 for an unreachable pose. At a singularity the free angle is set to 0
     (J1 on the axis, J4 at q5 = 0); ``solve_nearest`` picks it from the path.
     """
+    g = geometry(model)
+    lower, upper, narrow = g.lower, g.upper, g.narrow
+    families: list[tuple[float, ...]] = []
     sols: list[tuple[float, ...]] = []
+    rem = math.remainder
     for b in branches(T, model):
         if b is None:
             continue
-        for cand in (b, *_wrist_splits_at_limits(b, model)):
-            per_joint = [_copies(cand[j], model.lower[j], model.upper[j]) for j in range(6)]
-            if any(not c for c in per_joint):
-                continue
+        # Branches coincide only as whole configurations (mod 2 pi, at a boundary or a
+        # singularity); their 2 pi copies then coincide too, so a repeated family is skipped
+        # instead of comparing every copy with every other.
+        if any(
+            abs(rem(b[0] - f[0], TWO_PI)) < 1e-9
+            and abs(rem(b[1] - f[1], TWO_PI)) < 1e-9
+            and abs(rem(b[2] - f[2], TWO_PI)) < 1e-9
+            and abs(rem(b[3] - f[3], TWO_PI)) < 1e-9
+            and abs(rem(b[4] - f[4], TWO_PI)) < 1e-9
+            and abs(rem(b[5] - f[5], TWO_PI)) < 1e-9
+            for f in families
+        ):
+            continue
+        families.append(b)
+        per_joint = [
+            [v] if nar and lo <= v <= hi else _copies(v, lo, hi) for v, lo, hi, nar in zip(b, lower, upper, narrow)
+        ]
+        if all(len(c) == 1 for c in per_joint):
+            sols.append(tuple(c[0] for c in per_joint))
+        elif all(per_joint):
+            sols.extend(itertools.product(*per_joint))
+        # near q5 = 0, a copy of q4 that rounding put just past a limit, moved onto it: rare,
+        # so its solutions are compared one by one with those found
+        for split in _wrist_splits_at_limits(b, model):
+            per_joint = [_copies(split[j], lower[j], upper[j]) for j in range(6)]
             for combo in itertools.product(*per_joint):
                 if not any(max(abs(x - y) for x, y in zip(combo, s)) < 1e-9 for s in sols):
                     sols.append(combo)

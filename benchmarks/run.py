@@ -47,6 +47,34 @@ def best_rate(fn: Callable[[], object], n: int, repeat: int = 5) -> float:
     return n / best
 
 
+def opw_peer(Tl: list[np.ndarray], Ql: list[list[float]], prev: list[list[float]]) -> None:
+    """py-opw-kinematics (Rust, the same OPW parameters) on the same poses, in the same run: ratios."""
+    try:
+        import py_opw_kinematics as po
+        from scipy.spatial.transform import RigidTransform
+    except ImportError:
+        emit("ik_peer", float("nan"), "", note="py-opw-kinematics not installed (requirements-dev.txt)")
+        return
+    # the VS-6577 in OPW form: FK equals ours to ~4e-16 with these (a2 < 0: the elbow offset side)
+    m = po.KinematicModel(a1=0.075, a2=-0.09, b=0.0, c1=0.335, c2=0.365, c3=0.405, c4=0.118)
+    robot = po.Robot(m, degrees=False)
+    assert max(float(np.abs(robot.forward(tuple(q)).as_matrix() - kin.forward(q)).max()) for q in Ql[:50]) < 1e-12
+    poses = [RigidTransform.from_matrix(T) for T in Tl]
+    peer_inv, _ = per_call_us(lambda i: robot.inverse(poses[i]), len(poses), reps=10, inner=100)
+    peer_near, _ = per_call_us(lambda i: robot.inverse(poses[i], tuple(prev[i])), len(poses), reps=10, inner=100)
+    ours_inv, _ = per_call_us(lambda i: kin.inverse(Tl[i]), len(Tl), reps=10, inner=100)
+    ours_near, _ = per_call_us(lambda i: kin.solve_nearest(Tl[i], prev[i]), len(Tl), reps=10, inner=100)
+    emit("ik_peer_inverse", peer_inv, "us/pose", note="py-opw-kinematics Robot.inverse, prebuilt RigidTransform")
+    emit("ik_peer_inverse_ranked", peer_near, "us/pose", note="py-opw-kinematics Robot.inverse with current_joints")
+    emit("ik_inverse_over_peer", ours_inv / peer_inv, "x", target="<= 2.5")
+    emit("ik_solve_nearest_over_peer", ours_near / peer_near, "x", target="<= 3")
+    Tb = np.stack(Tl * 100)
+    batch = RigidTransform.from_matrix(Tb)
+    peer_rate = best_rate(lambda: robot.batch_inverse(batch), len(Tb), repeat=3)
+    ours_rate = best_rate(lambda: kin.inverse_batch(Tb), len(Tb), repeat=3)
+    emit("ik_batch_over_peer_batch", ours_rate / peer_rate, "x", peer_poses_per_s=round(peer_rate), target=">= 6")
+
+
 def kinematics() -> None:
     rng = np.random.default_rng(7)
     lo, hi = kin.VS6577.limits_array()
@@ -76,6 +104,7 @@ def kinematics() -> None:
         p90=round(p90, 3),
         note="every in-limit solution with J4/J6 copies, deduplicated",
     )
+    opw_peer(Tl, Ql, prev)
 
     n = 1_000_000
     Qb = rng.uniform(lo, hi, (n, 6))

@@ -265,10 +265,10 @@ def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
         # Branches coincide only as whole configurations (mod 2 pi, at a boundary or a
         # singularity); their 2 pi copies then coincide too, so a repeated family is skipped
         # instead of comparing every copy with every other.
-        if any(
-            abs(rem(b[0] - f[0], TWO_PI)) < 1e-9
+        if families and any(
+            abs(rem(b[2] - f[2], TWO_PI)) < 1e-9  # the elbow angle tells branches apart first
             and abs(rem(b[1] - f[1], TWO_PI)) < 1e-9
-            and abs(rem(b[2] - f[2], TWO_PI)) < 1e-9
+            and abs(rem(b[0] - f[0], TWO_PI)) < 1e-9
             and abs(rem(b[3] - f[3], TWO_PI)) < 1e-9
             and abs(rem(b[4] - f[4], TWO_PI)) < 1e-9
             and abs(rem(b[5] - f[5], TWO_PI)) < 1e-9
@@ -285,7 +285,7 @@ def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
             sols.extend(itertools.product(*per_joint))
         # near q5 = 0, a copy of q4 that rounding put just past a limit, moved onto it: rare,
         # so its solutions are compared one by one with those found
-        for split in _wrist_splits_at_limits(b, model):
+        for split in _wrist_splits_at_limits(b, model) if abs(math.sin(b[4])) < 0.1 else ():
             per_joint = [_copies(split[j], lower[j], upper[j]) for j in range(6)]
             for combo in itertools.product(*per_joint):
                 if not any(max(abs(x - y) for x, y in zip(combo, s)) < 1e-9 for s in sols):

@@ -46,8 +46,30 @@ def _thin(t: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t[pick], v[pick]
 
 
-def make_all(data: BagData, report: dict[str, Any], out_dir: Path) -> list[Path]:
-    """Write the standard plots into out_dir; returns their paths."""
+# a joint that did not move is drawn over at least this span, so float noise does not look like motion
+MIN_JOINT_SPAN_DEG = 1.0
+
+
+def equal_box(*paths: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre and half-width of one cube holding every (N, 3) path: equal scales on x, y, z."""
+    pts = np.concatenate([p[:, :3] for p in paths])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    return (lo + hi) / 2, max(float((hi - lo).max()) / 2, 1e-3) * 1.05
+
+
+def joint_ylim(*series_deg: np.ndarray) -> tuple[float, float]:
+    """The y range for one joint's plot: its data, widened to MIN_JOINT_SPAN_DEG around the middle."""
+    vals = np.concatenate([np.asarray(s, float).ravel() for s in series_deg])
+    lo, hi = float(vals.min()), float(vals.max())
+    if hi - lo >= MIN_JOINT_SPAN_DEG:
+        pad = 0.05 * (hi - lo)
+        return lo - pad, hi + pad
+    mid = (lo + hi) / 2
+    return mid - MIN_JOINT_SPAN_DEG / 2, mid + MIN_JOINT_SPAN_DEG / 2
+
+
+def make_all(data: BagData, report: dict[str, Any], out_dir: Path, keep: list[Any] | None = None) -> list[Path]:
+    """Write the standard plots into out_dir; returns their paths (``keep``: the figures too, left open)."""
     plt = _plt()
     out_dir.mkdir(parents=True, exist_ok=True)
     from .metrics import Track
@@ -61,14 +83,23 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path) -> list[Path]
         p = out_dir / name
         fig.tight_layout()
         fig.savefig(p, dpi=110)
-        plt.close(fig)
+        if keep is None:
+            plt.close(fig)
+        else:
+            keep.append(fig)
         paths.append(p)
 
     # 3-D path
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
-    ax.plot(ref.v[:, 0], ref.v[:, 1], ref.v[:, 2], color="tab:red", lw=1.2, label="reference")
+    # the reference wide and pale under the output, so both show where they overlap
+    ax.plot(ref.v[:, 0], ref.v[:, 1], ref.v[:, 2], color="tab:red", lw=3.0, alpha=0.45, label="reference")
     ax.plot(out.v[:, 0], out.v[:, 1], out.v[:, 2], color="tab:blue", lw=0.9, label="output (FK of joint_states)")
+    centre, half = equal_box(ref.v, out.v)
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
@@ -107,10 +138,13 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path) -> list[Path]
     width = 0.2
     for k, axis in enumerate(("x", "y", "z", "3d")):
         vals = [1e3 * report["phases"][n]["rmse_m"][axis] for n in names]
-        ax.bar(np.arange(len(names)) + (k - 1.5) * width, vals, width, label=axis)
+        bars = ax.bar(np.arange(len(names)) + (k - 1.5) * width, vals, width, label=axis)
+        ax.bar_label(bars, fmt="%.3g", fontsize=7, padding=1)
     ax.set_xticks(np.arange(len(names)), names)
+    # linear, with each value written on its bar: a log axis let a float-noise bar (1e-28 mm)
+    # stretch the scale over 30 decades
     ax.set_ylabel("RMSE (mm)")
-    ax.set_yscale("log")
+    ax.set_ylim(0, ax.get_ylim()[1] * 1.1)
     ax.legend()
     ax.set_title("RMSE per phase and axis")
     save(fig, "rmse_per_phase.png")
@@ -126,6 +160,8 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path) -> list[Path]
                 a.plot((ct - t0) / 1e9, np.degrees(cv), color="tab:red", lw=1.0, label=JOINT_COMMAND)
             jt, jv = _thin(data.joints.t, data.joints.v[:, j])
             a.plot((jt - t0) / 1e9, np.degrees(jv), color="tab:blue", lw=0.8, label=JOINT_STATES)
+            drawn = [np.degrees(jv)] + ([np.degrees(data.command.v[:, j])] if data.command is not None else [])
+            a.set_ylim(*joint_ylim(*drawn))
             a.set_ylabel(f"J{j + 1} (deg)")
         axes[0].legend(loc="upper right", ncol=5, fontsize=8)
         axes[-1].set_xlabel("time (s)")

@@ -138,3 +138,40 @@ def test_epoch_stamps_keep_nanosecond_resolution():
     out = ref + np.array([0.001, 0.0, 0.0])
     rep = evaluate(Track.of(ts + 7, ref), Track.of(ts + 7, out), {"circle": (t0, t0 + 3 * NS)}, estimate_lags=False)
     assert rep["phases"]["circle"]["rmse_m"]["x"] == pytest.approx(0.001, abs=1e-12)
+
+
+def test_no_interpolation_across_a_phase_boundary():
+    # a reference that jumps 0.2 m where one phase ends and the next begins, sampled at 1 kHz;
+    # an output sample half a period before the boundary belongs to the first phase and must
+    # not be compared with a reference drawn across the jump
+    ms = 1_000_000
+    t = np.arange(0, 20) * ms
+    ref = np.zeros((20, 3))
+    ref[10:, 0] = 0.2
+    windows = {"circle": (0, 10 * ms), "return": (10 * ms, 19 * ms)}
+    out_t = np.array([5 * ms, 9 * ms + ms // 2, 10 * ms, 15 * ms])
+    out = np.zeros((4, 3))
+    out[2:, 0] = 0.2
+    rep = evaluate(Track(t, ref), Track(out_t, out), windows, estimate_lags=False)
+    assert rep["phases"]["circle"]["max_abs_m"]["3d"] == 0.0  # 9.5 ms: past circle's last sample, left out
+    assert rep["phases"]["circle"]["n"] == 1
+    assert rep["phases"]["return"]["max_abs_m"]["3d"] == 0.0 and rep["phases"]["return"]["n"] == 2
+
+
+def test_step_runs_start_at_home_and_lag_is_not_a_saturated_number():
+    import vs6577_kinematics as kin
+    from vs6577_eval import offline
+
+    step = offline.run(kin.profile("short", step=True), latency_s=0.03).report["phases"]
+    smooth = offline.run(kin.profile("short"), latency_s=0.03).report["phases"]
+    # the arm starts at home while the step reference already holds the circle start
+    home = np.array(kin.profile("short").home_xyz)
+    start = np.array(kin.profile("short").start_xyz)
+    assert step["transition"]["max_abs_m"]["3d"] == pytest.approx(np.linalg.norm(home - start), rel=1e-6)
+    assert step["transition"]["rmse_m"]["3d"] > 0.01
+    # the circle is the same circle: no sample compared across the circle->return jump
+    assert step["circle"]["max_abs_m"]["3d"] == pytest.approx(smooth["circle"]["max_abs_m"]["3d"], abs=1e-9)
+    assert step["circle"]["lag_s"] == pytest.approx(smooth["circle"]["lag_s"], abs=1e-9)
+    # a held target has no motion to time a lag against: said so, not a +-1 s number
+    for phase in ("transition", "return"):
+        assert step[phase]["lag_s"] is None and "not meaningful" in step[phase]["lag_note"]

@@ -26,8 +26,7 @@ N_REF = int(8.0 * 1024) + 1
 DELAY = 0.15
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
+def _experiment(tmp_path_factory, step: bool = False):
     import os
 
     from ros_harness import next_domain, ros_env
@@ -39,7 +38,7 @@ def run(tmp_path_factory):
     try:
         overrides = {"trajectory_publisher": dict(SHORT), "driver": {"command_delay_s": DELAY}}
         rep = experiment.run(
-            experiment.Settings(out_dir=out, profile="short", overrides=overrides, env=env, quiet=True)
+            experiment.Settings(out_dir=out, profile="short", step=step, overrides=overrides, env=env, quiet=True)
         )
     finally:
         for k, v in saved.items():
@@ -48,6 +47,11 @@ def run(tmp_path_factory):
             else:
                 os.environ[k] = v
     return out, rep
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    return _experiment(tmp_path_factory)
 
 
 def test_outputs_exist(run):
@@ -256,3 +260,18 @@ def test_tf_in_the_bag_composes_to_the_fk_pose(run):
     assert worst < 1e-9, worst
     description = cdr.string(sc.topics["/robot_description"].raw()[0])
     assert '<robot name="denso_vs6577"' in description and 'name="tool0"' in description
+
+
+def test_step_run_matches_the_offline_step_run(tmp_path_factory):
+    # the paper's step reference: both pipelines start the arm at home, so the transition
+    # errors are the travel to the held target, the same in both within 2 %
+    _, rep = _experiment(tmp_path_factory, step=True)
+    off = offline.run(kin.profile("short", step=True, **SHORT), latency_s=DELAY).report
+    for phase in ("transition", "return"):
+        a, b = rep["phases"][phase]["rmse_m"]["3d"], off["phases"][phase]["rmse_m"]["3d"]
+        assert b > 0.01 and a == pytest.approx(b, rel=0.02), (phase, a, b)
+        assert rep["phases"][phase]["lag_s"] is None and "not meaningful" in rep["phases"][phase]["lag_note"]
+    # nothing compared across the jumps: the circle's largest error is the circle's own (the lag
+    # behind its reference, as in the smooth run), not a sample against the 0.3 m step
+    bound = offline.run(kin.profile("short", **SHORT), latency_s=DELAY).report["phases"]["circle"]["max_abs_m"]["3d"]
+    assert rep["phases"]["circle"]["max_abs_m"]["3d"] <= 1.05 * bound + 2e-5, (rep["phases"]["circle"], bound)

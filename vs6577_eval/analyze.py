@@ -61,8 +61,8 @@ def write_outputs(data: BagData, rep: dict[str, Any], out: Path, plots_too: bool
     out.mkdir(parents=True, exist_ok=True)
     report.write(rep, out)
     written = [out / "report.json", out / "report.md"]
-    t, e = metrics.error_series(data.reference, data.output)
-    ref_at, _ = metrics.interpolate(data.reference, t, cols=3)
+    t, e = metrics.error_series(data.reference, data.output, data.windows_ns)
+    ref_at = metrics.reference_at(data.reference, t, data.windows_ns)[0][:, :3]
     masks = metrics.phase_masks(t, data.windows_ns)
     phase = np.full(t.shape[0], "", dtype=object)
     for name, m in masks.items():
@@ -85,7 +85,8 @@ def write_outputs(data: BagData, rep: dict[str, Any], out: Path, plots_too: bool
         w.writerow(["phase", *keys])
         for name, ph in rep["phases"].items():
             vals = [ph["n"]] + [ph[k][a] for k in ("rmse_m", "max_abs_m", "mean_m", "p95_m") for a in metrics.AXES]
-            vals += [ph.get("lag_s", ""), ph.get("rmse_compensated_m", {}).get("3d", "")]
+            lag = ph.get("lag_s")
+            vals += ["" if lag is None else lag, ph.get("rmse_compensated_m", {}).get("3d", "")]
             w.writerow([name, *vals])
     written += [out / "samples.csv", out / "phases.csv"]
     if plots_too:
@@ -110,7 +111,7 @@ def compare(named: Sequence[tuple[str, dict[str, Any]]]) -> tuple[str, dict[str,
                 continue
             table[name][phase] = {"rmse_m": ph["rmse_m"], "max_abs_m": ph["max_abs_m"], "lag_s": ph.get("lag_s")}
             r = ph["rmse_m"]
-            lag = f"{1e3 * ph['lag_s']:.1f}" if "lag_s" in ph else ""
+            lag = f"{1e3 * ph['lag_s']:.1f}" if ph.get("lag_s") is not None else ""
             cells = [mm(r[a], 4) for a in ("x", "y", "z", "3d")] + [mm(ph["max_abs_m"]["3d"], 3)]
             lines.append(f"| {name} | {phase} | {ph['n']} | " + " | ".join(cells) + f" | {lag} |")
     return "\n".join(lines) + "\n", table

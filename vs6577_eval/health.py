@@ -305,7 +305,9 @@ def assess(inp: RunInputs) -> dict[str, Any]:
     run["late_commands"] = late_section
     run["driver"] = driver
 
-    at_limit = [name for name, ph in inp.report_phases.items() if lag_at_limit(ph.get("lag_s"))]
+    at_limit = [
+        name for name, ph in inp.report_phases.items() if ph.get("lag_at_search_limit") or lag_at_limit(ph.get("lag_s"))
+    ]
     run["lag_at_search_limit"] = bool(at_limit)
     if at_limit:
         reasons.append(

@@ -93,6 +93,8 @@ def empty_stats() -> dict[str, Any]:
 
 # The lag search spans +-MAX_LAG_S; an estimate this close to either end found no minimum inside.
 MAX_LAG_S = 1.0
+# a phase whose reference moves less than this (m) has no motion to time a lag against
+LAG_MIN_MOTION_M = 1e-6
 LAG_EDGE_S = 0.011
 
 
@@ -163,6 +165,35 @@ def phase_masks(t: np.ndarray, windows: Mapping[str, tuple[int, int]]) -> dict[s
     return masks
 
 
+def reference_at(
+    reference: Track, t: np.ndarray, windows: Mapping[str, tuple[int, int]] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The reference at stamps t and the mask of those it covers, never across a phase boundary.
+
+    A phase boundary can be a discontinuity (the step reference jumps 0.2 m there): an output
+    stamp in a phase is interpolated between reference samples of that phase only, and one that
+    falls after the phase's last reference sample (inside the last period) is left out rather
+    than compared with a reference drawn across the jump. Stamps outside every window are
+    interpolated over the whole reference, as without windows.
+    """
+    ref_at, inside = interpolate(reference, t)
+    if not windows:
+        return ref_at, inside
+    rmasks = phase_masks(reference.t, windows)
+    for name, omask in phase_masks(t, windows).items():
+        k = rmasks[name]
+        if not omask.any():
+            continue
+        if k.sum() < 2:
+            inside[omask] = False
+            continue
+        seg = Track(reference.t[k], reference.v[k])
+        vals, ok = interpolate(seg, t[omask])
+        ref_at[omask] = vals
+        inside[omask] = ok
+    return ref_at, inside
+
+
 def evaluate(
     reference: Track,
     output: Track,
@@ -176,7 +207,7 @@ def evaluate(
         raise MetricsError(f"the reference has {len(reference)} samples; need at least 2")
     if len(output) == 0:
         raise MetricsError("the output (fk_pose) has no samples")
-    ref_at, inside = interpolate(reference, output.t)
+    ref_at, inside = reference_at(reference, output.t, windows)
     if not inside.any():
         raise MetricsError(
             "reference and output do not overlap in time: reference "
@@ -214,17 +245,28 @@ def evaluate(
             sel = output.t[inside][mask]
             sub = Track(sel, output.v[inside][mask])
             if win is not None:
-                # the reference around this window only (plus margin for the shift)
-                lo, hi = win[0] - 1_000_000_000, win[1] + 1_000_000_000
-                k = (reference.t >= lo) & (reference.t <= hi)
+                # the reference of this window only: a shift must not reach across a phase
+                # boundary (a step reference jumps there, and the estimate ran to its limit)
+                k = (reference.t >= win[0]) & (reference.t <= win[1])
                 ref_sub = Track(reference.t[k], reference.v[k]) if k.sum() >= 2 else reference
             else:
                 ref_sub = reference
-            lag, _ = estimate_lag(ref_sub, sub)
-            shifted, ok = interpolate(ref_sub, sub.t, lag * 1e9, cols=3)
-            comp = axis_stats(sub.v[ok, :3] - shifted[ok])
-            res["lag_s"] = lag
-            res["rmse_compensated_m"] = comp["rmse_m"]
+            moves = float(np.ptp(ref_sub.v[:, :3], axis=0).max()) > LAG_MIN_MOTION_M
+            lag, _ = estimate_lag(ref_sub, sub) if moves else (math.nan, math.nan)
+            if not moves or lag_at_limit(lag):
+                # no motion to time against (a held step target), or no minimum inside the search
+                res["lag_s"] = None
+                res["lag_at_search_limit"] = moves
+                res["lag_note"] = (
+                    "not meaningful: the reference does not move in this phase"
+                    if not moves
+                    else f"not meaningful: the best shift is at the search limit (+-{MAX_LAG_S:g} s)"
+                )
+            else:
+                shifted, ok = interpolate(ref_sub, sub.t, lag * 1e9, cols=3)
+                comp = axis_stats(sub.v[ok, :3] - shifted[ok])
+                res["lag_s"] = lag
+                res["rmse_compensated_m"] = comp["rmse_m"]
         return res
 
     phases: dict[str, Any] = {}
@@ -247,7 +289,9 @@ def evaluate(
     }
 
 
-def error_series(reference: Track, output: Track) -> tuple[np.ndarray, np.ndarray]:
+def error_series(
+    reference: Track, output: Track, windows: Mapping[str, tuple[int, int]] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """(stamps, errors (M, 3)) of the associated samples, for tracking_error and plots."""
-    ref_at, inside = interpolate(reference, output.t)
+    ref_at, inside = reference_at(reference, output.t, windows)
     return output.t[inside], output.v[inside, :3] - ref_at[inside, :3]

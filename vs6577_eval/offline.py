@@ -50,7 +50,9 @@ def run(
     cyc_t = first + (np.arange(1, n_cycles + 1, dtype=np.int64)) * period
     # newest command with stamp <= cycle time - latency; before the first, hold the start pose
     idx = np.searchsorted(ref_t, cyc_t - round(latency_s * NS), side="right") - 1
-    q0 = traj.q[0]
+    # the arm starts at home, as the driver does (initial_joints): with the step reference the
+    # first command is already the circle start, which the arm must travel to
+    q0 = kin.solve_nearest(kin.pose_matrix(prof.home_xyz, rpy=prof.home_rpy))
     u = np.where((idx >= 0)[:, None], traj.q[np.maximum(idx, 0)], q0)
     # The same servo, all at once when no limit engages (exact to ~1e-14 rad), else step by step.
     out_q = simulate_linear(servo, period / NS, u, q0)

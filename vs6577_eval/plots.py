@@ -120,7 +120,7 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path, keep: list[An
     save(fig, "xyz_reference_vs_output.png")
 
     # error over time
-    te, e = _thin(*error_series(data.reference, data.output))
+    te, e = _thin(*error_series(data.reference, data.output, data.windows_ns))
     fig, ax = plt.subplots(figsize=(10, 4))
     _shade(ax, data.windows_ns, t0)
     for k, axis in enumerate("xyz"):

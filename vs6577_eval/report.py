@@ -55,11 +55,13 @@ def table(report: dict[str, Any]) -> str:
     extra = []
     for name in ORDER:
         ph = report["phases"].get(name)
-        if ph and "lag_s" in ph:
+        if ph and ph.get("lag_s") is not None:
             extra.append(
                 f"{name}: lag {1e3 * ph['lag_s']:.1f} ms, RMSE 3d after compensating "
                 f"{1e3 * ph['rmse_compensated_m']['3d']:.4f} mm"
             )
+        elif ph and ph.get("lag_note"):
+            extra.append(f"{name}: lag {ph['lag_note']}")
     banner = run_banner(report)
     return "\n".join(lines + extra + ([banner] if banner else []))
 
@@ -81,7 +83,7 @@ def markdown(report: dict[str, Any], title: str = "vs6577 tracking report") -> s
         cells = [name, str(ph["n"])]
         cells += [mm(ph["rmse_m"][a], 4) for a in AXES]
         cells += [mm(ph["max_abs_m"][a], 3) for a in AXES]
-        cells.append(f"{1e3 * ph['lag_s']:.1f}" if "lag_s" in ph else "")
+        cells.append(f"{1e3 * ph['lag_s']:.1f}" if ph.get("lag_s") is not None else "")
         cells.append(f"{1e3 * ph['rmse_compensated_m']['3d']:.4f}" if "rmse_compensated_m" in ph else "")
         cells.append(f"{ph['orientation_deg']['rmse']:.4f}" if "orientation_deg" in ph else "")
         out.append("| " + " | ".join(cells) + " |")

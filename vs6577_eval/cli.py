@@ -297,13 +297,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except ModuleNotFoundError as exc:
-        from .entry import missing_ros
+        from .entry import explain
 
-        why = missing_ros(exc)
-        if why is None:
-            raise
-        print(f"vs6577 {argv[0]}: {why}", file=sys.stderr)
-        return 2
+        return explain(exc, f"vs6577 {argv[0]}")
     except (ValueError, OSError, kin.NoSolutionError) as exc:
         print(f"vs6577: error: {exc}", file=sys.stderr)
         return 2

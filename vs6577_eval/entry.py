@@ -28,16 +28,21 @@ def missing_ros(exc: ModuleNotFoundError) -> str | None:
     return f"needs ROS 2 Jazzy, but Python module {exc.name!r} is not installed: {HOW}"
 
 
+def explain(exc: ModuleNotFoundError, who: str) -> int:
+    """Say in one line that ROS is missing (exit status 2); any other missing module re-raises."""
+    why = missing_ros(exc)
+    if why is None:
+        raise exc
+    print(f"{who}: {why}", file=sys.stderr)
+    return 2
+
+
 def run(executable: str, argv: list[str] | None = None) -> int:
     """Import the node's module and run its main(); exit 2 with a message when ROS is missing."""
     try:
         module = importlib.import_module(NODES[executable])
     except ModuleNotFoundError as exc:
-        why = missing_ros(exc)
-        if why is None:
-            raise
-        print(f"{executable}: {why}", file=sys.stderr)
-        return 2
+        return explain(exc, executable)
     return int(module.main(argv))
 
 

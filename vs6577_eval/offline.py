@@ -52,7 +52,7 @@ def run(
     idx = np.searchsorted(ref_t, cyc_t - round(latency_s * NS), side="right") - 1
     # the arm starts at home, as the driver does (initial_joints): with the step reference the
     # first command is already the circle start, which the arm must travel to
-    q0 = kin.solve_nearest(kin.pose_matrix(prof.home_xyz, rpy=prof.home_rpy))
+    q0 = kin.solve_nearest(kin.pose_matrix(prof.home_xyz, rpy=prof.home_rpy)).tolist()
     u = np.where((idx >= 0)[:, None], traj.q[np.maximum(idx, 0)], q0)
     # The same servo, all at once when no limit engages (exact to ~1e-14 rad), else step by step.
     out_q = simulate_linear(servo, period / NS, u, q0)

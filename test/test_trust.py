@@ -51,7 +51,10 @@ def group_of(cli_pid: int, timeout: float = 30.0) -> int:
     """The nodes' process group: that of the CLI's children (not the CLI's own)."""
     end = time.time() + timeout
     while time.time() < end:
-        kids = [g for pid, (ppid, g) in proc_table().items() if ppid == cli_pid]
+        table = proc_table()
+        own = table.get(cli_pid, (0, os.getpgrp()))[1]
+        # (a child seen between its fork and its setpgid still has the CLI's group: not the nodes')
+        kids = [g for pid, (ppid, g) in table.items() if ppid == cli_pid and g != own]
         if kids:
             return kids[0]
         time.sleep(0.05)
@@ -133,6 +136,8 @@ class Cli:
         if self.p.poll() is None:
             self.p.kill()
             self.p.wait()
+        if self.pgid == os.getpgrp():  # never this test run's own group
+            raise AssertionError("the nodes' process group is the test's own")
         try:
             os.killpg(self.pgid, signal.SIGKILL)
         except ProcessLookupError:

@@ -110,3 +110,34 @@ def test_eq8_matches_neither_table1_nor_the_arm(rng):
     assert worst_t1 > 0.1  # ... which is not Table 1
     # nor the real arm: eq. (8) at the Denso home does not give the home point
     assert np.linalg.norm(_eq8([0.0, 0.0, H, 0.0, 0.0, 0.0]) - HOME_XYZ) > 0.1
+
+
+def _paper_wrist(q, T):
+    """The paper's eq. (24) (theta4) and eq. (25) (theta6) from the true theta1..theta3 and the pose."""
+    N, O, A = T[:3, 0], T[:3, 1], T[:3, 2]
+    c1, s1 = math.cos(q[0]), math.sin(q[0])
+    c23, s23 = math.cos(q[1] + q[2]), math.sin(q[1] + q[2])  # eqs. (26), (27)
+    t4 = math.atan((A[0] * c1 - A[1] * s1) / (A[0] * c23 * s1 - A[1] * s23 + A[2] * c1 * c23))
+    t6 = math.atan(-(O[2] * c23 + O[0] * c1 * s23 + O[1] * s1 * s23) / (N[2] * c23 + N[0] * c1 * s23 + N[1] * s1 * s23))
+    return t4, t6
+
+
+def test_eq24_for_theta4_is_wrong_eq25_for_theta6_is_right(rng):
+    # on the paper's own eq. (8) chain, with theta1..theta3 given exactly: eq. (24) returns the
+    # right theta4 even modulo pi in none of 300 random poses; eq. (25) gives theta6 in all 300
+    eq8_chain = _rows((-H, 0.0, H, H, -H, 0.0))
+    right4 = right6 = 0
+    for q in rng.uniform(-3, 3, (300, 6)):
+        t4, t6 = _paper_wrist(q, kin.dh_chain(q, eq8_chain)[-1])
+        right4 += abs(math.remainder(t4 - q[3], math.pi)) < 1e-6
+        right6 += abs(math.remainder(t6 - q[5], math.pi)) < 1e-6
+    assert (right4, right6) == (0, 300)
+
+
+def test_the_papers_initial_posture_is_outside_its_limits_and_not_home():
+    # "theta2 = -90 deg, theta3 = -180 deg": J3 below its -119 deg limit, and eq. (8) puts the TCP
+    # at (0.598, 0, 0.61), not at the home (0.598, 0, 0.79) the paper starts from
+    q = [0.0, -H, -math.pi, 0.0, 0.0, 0.0]
+    assert q[2] < kin.VS6577.lower[2]
+    np.testing.assert_allclose(_eq8(q), (0.598, 0.0, 0.61), atol=1e-12)
+    assert np.linalg.norm(_eq8(q) - HOME_XYZ) > 0.1

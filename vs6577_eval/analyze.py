@@ -61,13 +61,13 @@ def write_outputs(data: BagData, rep: dict[str, Any], out: Path, plots_too: bool
     out.mkdir(parents=True, exist_ok=True)
     report.write(rep, out)
     written = [out / "report.json", out / "report.md"]
-    t, e = metrics.error_series(data.reference, data.output, data.windows_ns)
-    ref_at = metrics.reference_at(data.reference, t, data.windows_ns)[0][:, :3]
+    ref_all, inside = metrics.reference_at(data.reference, data.output.t, data.windows_ns)
+    t, ref_at, out_v = data.output.t[inside], ref_all[inside, :3], data.output.v[inside, :3]
+    e = out_v - ref_at
     masks = metrics.phase_masks(t, data.windows_ns)
     phase = np.full(t.shape[0], "", dtype=object)
     for name, m in masks.items():
         phase[m] = name
-    out_v = data.output.v[np.isin(data.output.t, t), :3]
     with (out / "samples.csv").open("w", newline="") as f:
         f.write("stamp_ns,phase,ref_x,ref_y,ref_z,out_x,out_y,out_z,err_x,err_y,err_z\n")
         # one %-format per row through map(): ~4x faster than csv.writer for 440k rows

@@ -176,11 +176,19 @@ def reference_at(
     than compared with a reference drawn across the jump. Stamps outside every window are
     interpolated over the whole reference, as without windows.
     """
-    ref_at, inside = interpolate(reference, t)
     if not windows:
-        return ref_at, inside
+        return interpolate(reference, t)
+    omasks = phase_masks(t, windows)
+    rest = np.ones(t.shape[0], dtype=bool)
+    for omask in omasks.values():
+        rest &= ~omask
+    # each stamp is interpolated once: over the whole reference outside every window, else below
+    ref_at = np.full((t.shape[0], reference.v.shape[1]), np.nan)
+    inside = np.zeros(t.shape[0], dtype=bool)
+    if rest.any():
+        ref_at[rest], inside[rest] = interpolate(reference, t[rest])
     rmasks = phase_masks(reference.t, windows)
-    for name, omask in phase_masks(t, windows).items():
+    for name, omask in omasks.items():
         k = rmasks[name]
         if not omask.any():
             continue

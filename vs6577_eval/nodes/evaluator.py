@@ -45,8 +45,10 @@ from vs6577_eval.topics import (
     JOINT_TRAJECTORY,
     REFERENCE_POSE,
     ROBOT_DESCRIPTION,
+    STREAMS,
     TF,
     TF_STATIC,
+    TOPIC_QOS,
     TOPIC_TYPES,
     TRACKING_ERROR,
     TRAJECTORY_PHASE,
@@ -55,9 +57,7 @@ from vs6577_eval.topics import (
 from vs6577_kinematics import frames, urdf
 from vs6577_kinematics.model import order_joints
 from vs6577_kinematics.nodes.rosutil import (
-    LATCHED_QOS,
     ROBOT_MODEL,
-    STATUS_QOS,
     STREAM_QOS,
     Param,
     ParameterError,
@@ -106,7 +106,7 @@ class Evaluator(Node):
         self.js_t = array("q")
         self.js_v = array("d")
         # header stamp and receipt time of every stream message, for the run's health
-        self.rx = {name: (array("q"), array("q")) for name in (REFERENCE_POSE, FK_POSE, JOINT_COMMAND, JOINT_STATES)}
+        self.rx = {name: (array("q"), array("q")) for name in STREAMS}
         self.driver_status: list[dict[str, Any]] = []
         self.windows: dict[str, Any] | None = None
         self.phase_log: list[tuple[int, str]] = []
@@ -130,15 +130,10 @@ class Evaluator(Node):
             DIAGNOSTICS: None,
             JOINT_TRAJECTORY: None,
         }
-        qos_of: dict[str, QoSProfile | int] = {
-            TRAJECTORY_PHASE: LATCHED_QOS,
-            TRAJECTORY_WINDOWS: LATCHED_QOS,
-            DRIVER_STATUS: STATUS_QOS,
-            DIAGNOSTICS: 100,
-            JOINT_TRAJECTORY: qos_profile("trajectory"),
-        }
         for name, fn in handlers.items():
-            qos = qos_of.get(name, STREAM_QOS)
+            # each topic's QoS from the one table; /diagnostics kept deeper here than published
+            # (10), so a busy evaluator still records every status
+            qos: QoSProfile | int = 100 if name == DIAGNOSTICS else qos_profile(TOPIC_QOS[name])
             kind = message_class(TOPIC_TYPES[name])
             sub = self.create_subscription(kind, name, self._recorder(name, fn), qos, raw=True)
             self._subs.append(sub)

@@ -223,6 +223,11 @@ def _copies(value: float, lo: float, hi: float, tol: float = 1e-12) -> list[floa
     return [min(max(value + k * TWO_PI, lo), hi) for k in range(k_lo, k_hi + 1)]
 
 
+# below this |sin q5| rounding can put q4 past a J4 limit by more than _copies' 1e-12 tolerance
+# (1e-13 / |sin q5| > 1e-12)
+WRIST_SPLIT_SIN = 0.1
+
+
 def _wrist_splits_at_limits(b: Sequence[float], model: RobotModel) -> list[tuple[float, ...]]:
     """Near q5 = 0, the same pose with q4 moved onto a J4 limit it just misses, q6 moved back.
 
@@ -233,9 +238,9 @@ def _wrist_splits_at_limits(b: Sequence[float], model: RobotModel) -> list[tuple
     # how far outside a limit rounding can put q4 at this q5 (no cut-off in q5: the recovered q5
     # itself carries rounding, so a fixed threshold loses configurations just past it)
     s5 = abs(math.sin(b[4]))
-    tol = min(1e-13 / max(s5, 1e-300), 1e-3)
-    if tol <= 1e-12:  # well conditioned: _copies' own tolerance covers it
+    if s5 >= WRIST_SPLIT_SIN:  # well conditioned: _copies' own tolerance covers it
         return []
+    tol = min(1e-13 / max(s5, 1e-300), 1e-3)
     lo, hi = model.lower[3], model.upper[3]
     out: list[tuple[float, ...]] = []
     for k in (-1, 0, 1):
@@ -285,7 +290,7 @@ def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
             sols.extend(itertools.product(*per_joint))
         # near q5 = 0, a copy of q4 that rounding put just past a limit, moved onto it: rare,
         # so its solutions are compared one by one with those found
-        for split in _wrist_splits_at_limits(b, model) if abs(math.sin(b[4])) < 0.1 else ():
+        for split in _wrist_splits_at_limits(b, model) if abs(math.sin(b[4])) < WRIST_SPLIT_SIN else ():
             per_joint = [_copies(split[j], lower[j], upper[j]) for j in range(6)]
             for combo in itertools.product(*per_joint):
                 if not any(max(abs(x - y) for x, y in zip(combo, s)) < 1e-9 for s in sols):

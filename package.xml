@@ -26,6 +26,7 @@
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <!-- rosbags is not packaged for apt: rosdep installs it with pip -->
   <exec_depend>python3-rosbags-pip</exec_depend>
 

@@ -196,6 +196,7 @@ ROSDEP_KEYS = {
     "yaml": "python3-yaml",
     "matplotlib": "python3-matplotlib",
     "rosbags": "python3-rosbags-pip",
+    "scipy": "python3-scipy",
 }
 # decompressors for chunks other writers compress: a bag that needs one and lacks it is
 # read with that chunk reported as skipped, so they are not dependencies

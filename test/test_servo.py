@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import vs6577_kinematics as kin
-from vs6577_driver.servo import ServoConfigError, ServoModel, ServoParams, simulate
+from vs6577_driver.servo import ServoConfigError, ServoModel, ServoParams, simulate, simulate_linear
 
 DT = 1.0 / 1024
 HOME = list(kin.VS6577.home)
@@ -113,8 +113,6 @@ def test_servo_params_from_yaml_dict_refuses_typos():
 
 
 def test_linear_fast_path_equals_the_step_by_step_model():
-    from vs6577_driver.servo import simulate_linear
-
     traj = kin.generate(kin.profile("short", transition_s=2.0, circle_s=3.0, return_s=2.0))
     for p in (
         ServoParams(),
@@ -131,3 +129,33 @@ def test_linear_fast_path_equals_the_step_by_step_model():
     assert simulate_linear(ServoParams(), DT, step, traj.q[-1]) is None
     assert simulate_linear(ServoParams(backlash_rad=0.001), DT, traj.q, traj.q[0]) is None
     assert simulate_linear(ServoParams(noise_rad=1e-5), DT, traj.q, traj.q[0]) is None
+
+
+def test_per_joint_parameters_are_each_joints_own_servo():
+    """A list of six values gives each joint its own loop: joint j moves as a servo with only j's values."""
+    import numpy as np
+
+    per = ServoParams(
+        natural_hz=(2.0, 3.0, 4.0, 5.0, 6.0, 7.0),
+        damping=(0.6, 0.8, 1.0, 1.2, 1.4, 1.6),
+        dead_time_s=(0.0, 0.01, 0.02, 0.03, 0.04, 0.05),
+        encoder_counts=(0, 2**16, 0, 2**18, 0, 2**20),
+    )
+    base = [[h + 0.2 * min(k / 300, 1.0) for h in HOME] for k in range(1500)]
+    got, _ = simulate(per, DT, base, HOME)
+    for j in range(6):
+        alone = ServoParams(
+            natural_hz=per.joint("natural_hz")[j],
+            damping=per.joint("damping")[j],
+            dead_time_s=per.joint("dead_time_s")[j],
+            encoder_counts=per.joint("encoder_counts")[j],
+        )
+        ref, _ = simulate(alone, DT, base, HOME)
+        assert np.array_equal(np.asarray(got)[:, j], np.asarray(ref)[:, j]), j
+    assert simulate_linear(per, DT, base, HOME) is not None
+    assert np.allclose(simulate_linear(per, DT, base, HOME), got, atol=1e-12)
+    assert ServoParams.from_dict({"natural_hz": [1, 2, 3, 4, 5, 6]}).joint("natural_hz") == (1, 2, 3, 4, 5, 6)
+    with pytest.raises(ServoConfigError, match="list of 6"):
+        ServoParams(natural_hz=(1.0, 2.0))
+    with pytest.raises(ServoConfigError, match="damping"):
+        ServoParams(damping=(1.0, 1.0, 1.0, 1.0, 1.0, 50.0))

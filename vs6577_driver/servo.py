@@ -31,34 +31,56 @@ class ServoConfigError(ValueError):
     """A servo parameter outside what is allowed."""
 
 
+PER_JOINT = ("natural_hz", "damping", "dead_time_s", "backlash_rad", "encoder_counts", "noise_rad")
+_RANGES = {
+    "natural_hz": (0.1, 200.0),
+    "damping": (0.1, 10.0),
+    "dead_time_s": (0.0, 1.0),
+    "backlash_rad": (0.0, 0.1),
+    "noise_rad": (0.0, 0.1),
+}
+
+
 @dataclass(frozen=True)
 class ServoParams:
-    """Servo model parameters. Angles rad, times s."""
+    """Servo model parameters. Angles rad, times s.
 
-    natural_hz: float = 4.0  # position-loop bandwidth; the circle lag is 2*zeta/(2 pi natural_hz)
-    damping: float = 1.0
-    dead_time_s: float = 0.0
-    backlash_rad: float = 0.0
-    encoder_counts: int = 0  # counts per revolution at the joint; 0 = no quantisation
-    noise_rad: float = 0.0  # std of Gaussian measurement noise
+    Each of PER_JOINT is one value for all six joints or a list of six (J1..J6): a servo
+    identified from a real arm (`vs6577 identify`) differs from joint to joint.
+    """
+
+    natural_hz: float | tuple[float, ...] = 4.0  # position-loop bandwidth; circle lag 2*zeta/(2 pi natural_hz)
+    damping: float | tuple[float, ...] = 1.0
+    dead_time_s: float | tuple[float, ...] = 0.0  # applied in whole servo periods (rounded)
+    backlash_rad: float | tuple[float, ...] = 0.0
+    encoder_counts: int | tuple[int, ...] = 0  # counts per revolution at the joint; 0 = no quantisation
+    noise_rad: float | tuple[float, ...] = 0.0  # std of Gaussian measurement noise
     seed: int = 0
     velocity_limit: tuple[float, ...] = field(default_factory=lambda: VS6577.velocity)
     acceleration_limit: tuple[float, ...] = field(default_factory=lambda: VS6577.acceleration)
 
     def __post_init__(self) -> None:
-        _check_range("natural_hz", self.natural_hz, 0.1, 200.0)
-        _check_range("damping", self.damping, 0.1, 10.0)
-        _check_range("dead_time_s", self.dead_time_s, 0.0, 1.0)
-        _check_range("backlash_rad", self.backlash_rad, 0.0, 0.1)
-        _check_range("noise_rad", self.noise_rad, 0.0, 0.1)
-        if not (isinstance(self.encoder_counts, int) and 0 <= self.encoder_counts <= 1 << 31):
-            raise ServoConfigError(
-                f"encoder_counts must be an integer in [0, 2^31] (0 = off), got {self.encoder_counts!r}"
-            )
+        for name in PER_JOINT:
+            v = getattr(self, name)
+            if isinstance(v, (list, tuple)):
+                if len(v) != 6:
+                    raise ServoConfigError(f"{name} takes one value or a list of 6 (J1..J6), got {len(v)} values")
+                object.__setattr__(self, name, tuple(v))
+            for x in self.joint(name):
+                if name == "encoder_counts":
+                    if not (isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= 1 << 31):
+                        raise ServoConfigError(f"encoder_counts must be an integer in [0, 2^31] (0 = off), got {x!r}")
+                else:
+                    _check_range(name, x, *_RANGES[name])
         for name in ("velocity_limit", "acceleration_limit"):
             v = getattr(self, name)
             if len(v) != 6 or not all(math.isfinite(x) and x > 0 for x in v):
                 raise ServoConfigError(f"{name} needs 6 positive finite values (rad/s or rad/s^2), got {v!r}")
+
+    def joint(self, name: str) -> tuple[Any, ...]:
+        """A PER_JOINT parameter as six values, J1..J6."""
+        v = getattr(self, name)
+        return tuple(v) if isinstance(v, tuple) else (v,) * 6
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], model: RobotModel = VS6577) -> ServoParams:
@@ -72,6 +94,9 @@ class ServoParams:
         kw.setdefault("acceleration_limit", model.acceleration)
         kw["velocity_limit"] = tuple(float(x) for x in kw["velocity_limit"])
         kw["acceleration_limit"] = tuple(float(x) for x in kw["acceleration_limit"])
+        for name in PER_JOINT:
+            if isinstance(kw.get(name), list):
+                kw[name] = tuple(kw[name])
         return cls(**kw)
 
 
@@ -122,14 +147,17 @@ class ServoModel:
             raise ServoConfigError(f"servo period dt must be in [1e-5, 0.1] s, got {dt!r}")
         self.p = params
         self.dt = dt
-        wn = 2.0 * math.pi * params.natural_hz
-        self._kp = wn * wn
-        self._kd = 2.0 * params.damping * wn
+        wn = [2.0 * math.pi * f for f in params.joint("natural_hz")]
+        self._kp = [w * w for w in wn]
+        self._kd = [2.0 * z * w for z, w in zip(params.joint("damping"), wn)]
         self._vmax = params.velocity_limit
         self._amax = params.acceleration_limit
-        self._delay = round(params.dead_time_s / dt)
-        self._q_step = (2.0 * math.pi / params.encoder_counts) if params.encoder_counts else 0.0
-        self._half_play = 0.5 * params.backlash_rad
+        self._delays = [round(d / dt) for d in params.joint("dead_time_s")]
+        self._delay = max(self._delays)
+        self._same_delay = len(set(self._delays)) == 1
+        self._q_steps = [(2.0 * math.pi / c) if c else 0.0 for c in params.joint("encoder_counts")]
+        self._half_plays = [0.5 * b for b in params.joint("backlash_rad")]
+        self._noise = params.joint("noise_rad")
         self._rng = random.Random(params.seed)
         self._lower = tuple(lower)
         self._upper = tuple(upper)
@@ -144,9 +172,13 @@ class ServoModel:
         self.link = q[:]
         self.vel = [0.0] * 6
         self.acc = [0.0] * 6
-        self._pipe: deque[list[float]] = deque([q[:] for _ in range(self._delay)])
+        self._fill_pipe(q)
         self._target = q[:]
         self.braking = False
+
+    def _fill_pipe(self, q: list[float]) -> None:
+        # the last delay+1 commands, newest at the right: pipe[-1 - d] is the one of d periods ago
+        self._pipe: deque[list[float]] = deque([q[:] for _ in range(self._delay + 1)], maxlen=self._delay + 1)
 
     @property
     def target(self) -> list[float]:
@@ -158,7 +190,7 @@ class ServoModel:
         self.acc = [0.0] * 6
         self.braking = False
         here = self.motor[:]
-        self._pipe = deque([here[:] for _ in range(self._delay)])
+        self._fill_pipe(here)
         self._target = here
 
     def brake(self) -> None:
@@ -169,8 +201,7 @@ class ServoModel:
         """Leave braking; the next step's command is the set-point again."""
         if self.braking:
             self.braking = False
-            here = self.motor[:]
-            self._pipe = deque([here[:] for _ in range(self._delay)])
+            self._fill_pipe(self.motor[:])
 
     def step(self, command: Sequence[float]) -> None:
         """Advance one period with ``command`` as the position set-point (ignored while braking)."""
@@ -179,15 +210,18 @@ class ServoModel:
             return
         target: Sequence[float] = command
         if self._delay:
-            self._pipe.append([float(c) for c in command])
-            target = self._pipe.popleft()
+            pipe = self._pipe
+            pipe.append([float(c) for c in command])
+            if self._same_delay:
+                target = pipe[0]
+            else:
+                target = [pipe[-1 - d][j] for j, d in enumerate(self._delays)]
         self._target = list(target)
         dt = self.dt
-        kp, kd = self._kp, self._kd
+        kps, kds = self._kp, self._kd
         motor, vel, acc, link = self.motor, self.vel, self.acc, self.link
-        hp = self._half_play
         for j in range(6):
-            a = kp * (target[j] - motor[j]) - kd * vel[j]
+            a = kps[j] * (target[j] - motor[j]) - kds[j] * vel[j]
             am = self._amax[j]
             if a > am:
                 a = am
@@ -217,6 +251,7 @@ class ServoModel:
             acc[j] = a
             m = motor[j] + v * dt
             motor[j] = m
+            hp = self._half_plays[j]
             if hp:
                 # The link sits anywhere within the play around the motor; it moves only when pushed.
                 if link[j] < m - hp:
@@ -235,7 +270,7 @@ class ServoModel:
             self.acc[j] = (nv - v) / dt
             self.vel[j] = nv
             self.motor[j] += nv * dt
-            hp = self._half_play
+            hp = self._half_plays[j]
             if hp:
                 self.link[j] = min(max(self.link[j], self.motor[j] - hp), self.motor[j] + hp)
             else:
@@ -246,13 +281,11 @@ class ServoModel:
     def measured(self) -> list[float]:
         """What the encoders report: link position with noise, then quantised."""
         out = self.link[:]
-        if self.p.noise_rad:
+        if any(self._noise):
             g = self._rng.gauss
-            s = self.p.noise_rad
-            out = [x + g(0.0, s) for x in out]
-        if self._q_step:
-            st = self._q_step
-            out = [round(x / st) * st for x in out]
+            out = [x + g(0.0, s) if s else x for x, s in zip(out, self._noise)]
+        if any(self._q_steps):
+            out = [round(x / st) * st if st else x for x, st in zip(out, self._q_steps)]
         return out
 
 
@@ -288,37 +321,43 @@ def simulate_linear(
     """
     import numpy as np
 
-    if params.backlash_rad or params.noise_rad:
+    if any(params.joint("backlash_rad")) or any(params.joint("noise_rad")):
         return None
-    u = np.asarray(commands, dtype=float)
-    n = u.shape[0]
+    u_all = np.asarray(commands, dtype=float)
+    n = u_all.shape[0]
     q0a = np.asarray(q0, dtype=float)
-    delay = round(params.dead_time_s / dt)
-    if delay:
-        u = np.vstack([np.broadcast_to(q0a, (delay, 6)), u])[:n]
-    wn = 2.0 * math.pi * params.natural_hz
-    kp, kd = wn * wn, 2.0 * params.damping * wn
-    A = np.array([[1.0 - kp * dt * dt, dt * (1.0 - kd * dt)], [-kp * dt, 1.0 - kd * dt]])
-    B = np.array([kp * dt * dt, kp * dt])
-    rho = max(abs(np.linalg.eigvals(A)))
-    if rho >= 1.0:
-        return None
-    # impulse response until it is below 1e-15 of its peak
-    m = int(min(n, max(64, math.ceil(math.log(1e-16) / math.log(rho)) + 8)))
-    h = np.empty((m, 2))
-    s = B.copy()
-    for i in range(m):
-        h[i] = s
-        s = A @ s
-    size = 1 << (n + m - 1).bit_length()
-    du = u - q0a  # deviations from the start, which is at rest
-    U = np.fft.rfft(du, size, axis=0)
-    x = q0a + np.fft.irfft(U * np.fft.rfft(h[:, 0], size)[:, None], size, axis=0)[:n]
-    v = np.fft.irfft(U * np.fft.rfft(h[:, 1], size)[:, None], size, axis=0)[:n]
+    x = np.empty((n, 6))
+    v = np.empty((n, 6))
+    u = np.empty((n, 6))
+    for j, (f, z, d) in enumerate(
+        zip(params.joint("natural_hz"), params.joint("damping"), params.joint("dead_time_s"))
+    ):
+        delay = round(d / dt)
+        u[:, j] = np.concatenate([np.full(delay, q0a[j]), u_all[:, j]])[:n] if delay else u_all[:, j]
+        wn = 2.0 * math.pi * f
+        kp, kd = wn * wn, 2.0 * z * wn
+        A = np.array([[1.0 - kp * dt * dt, dt * (1.0 - kd * dt)], [-kp * dt, 1.0 - kd * dt]])
+        B = np.array([kp * dt * dt, kp * dt])
+        rho = max(abs(np.linalg.eigvals(A)))
+        if rho >= 1.0:
+            return None
+        # impulse response until it is below 1e-15 of its peak
+        m = int(min(n, max(64, math.ceil(math.log(1e-16) / math.log(rho)) + 8)))
+        h = np.empty((m, 2))
+        s = B.copy()
+        for i in range(m):
+            h[i] = s
+            s = A @ s
+        size = 1 << (n + m - 1).bit_length()
+        U = np.fft.rfft(u[:, j] - q0a[j], size)  # deviations from the start, which is at rest
+        x[:, j] = q0a[j] + np.fft.irfft(U * np.fft.rfft(h[:, 0], size), size)[:n]
+        v[:, j] = np.fft.irfft(U * np.fft.rfft(h[:, 1], size), size)[:n]
     # acceleration the loop would have asked for at each step (state before the step)
+    wn_all = 2.0 * math.pi * np.asarray(params.joint("natural_hz"), dtype=float)
+    kp_all, kd_all = wn_all**2, 2.0 * np.asarray(params.joint("damping"), dtype=float) * wn_all
     x_prev = np.vstack([q0a, x[:-1]])
     v_prev = np.vstack([np.zeros(6), v[:-1]])
-    a = kp * (u - x_prev) - kd * v_prev
+    a = kp_all * (u - x_prev) - kd_all * v_prev
     vmax = np.asarray(params.velocity_limit)
     amax = np.asarray(params.acceleration_limit)
     room_hi = np.asarray(upper) - x_prev
@@ -327,7 +366,8 @@ def simulate_linear(
     margin = 1e-9
     if np.any(np.abs(v) > vmax * (1 - margin)) or np.any(np.abs(a) > amax * (1 - margin)) or np.any(brake > -margin):
         return None
-    if params.encoder_counts:
-        st = 2.0 * math.pi / params.encoder_counts
-        x = np.round(x / st) * st
+    for j, c in enumerate(params.joint("encoder_counts")):
+        if c:
+            st = 2.0 * math.pi / c
+            x[:, j] = np.round(x[:, j] / st) * st
     return x

@@ -110,7 +110,12 @@ def _offline(args: argparse.Namespace) -> int:
 
     prof = kin.profile(args.profile, step=args.step)
     t0 = time.perf_counter()
-    res = offline.run(prof, latency_s=args.latency, estimate_lags=not args.no_lag)
+    servo = None
+    if args.servo:
+        from vs6577_driver.servo import load_servo_file
+
+        servo = load_servo_file(args.servo)  # ServoConfigError is a ValueError: one line, exit 2
+    res = offline.run(prof, servo=servo, latency_s=args.latency, estimate_lags=not args.no_lag)
     print(report.table(res.report))
     print(
         f"offline pipeline: {len(res.trajectory)} reference samples, {len(res.out_t)} servo cycles in "
@@ -118,6 +123,27 @@ def _offline(args: argparse.Namespace) -> int:
     )
     if args.json:
         print(json.dumps(res.report["phases"]))
+    return 0
+
+
+def _identify(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from . import identify
+    from .bag.read import load
+
+    topics = {role: getattr(args, f"{role}_topic") for role in ("command", "joints") if getattr(args, f"{role}_topic")}
+    datas = [load(Path(b), topics, progress=not args.quiet, poses=False) for b in args.bags]
+    ident = identify.identify(datas, [str(b) for b in args.bags])
+    print(identify.table(ident))
+    print(f"identified from {len(datas)} run(s) in {ident.seconds:.2f} s")
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(identify.to_yaml(ident))
+        print(f"wrote {out} (driver: servo_config:={out}; offline: vs6577 offline --servo {out})")
+    if args.json:
+        print(json.dumps(identify.as_dict(ident)))
     return 0
 
 
@@ -249,8 +275,24 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.03,
         help="command delay in s, as the driver's command_delay_s (default 0.03, as config/experiment.yaml)",
     )
+    sp.add_argument(
+        "--servo", metavar="FILE", help="servo YAML (as the driver's servo_config; `vs6577 identify --out` writes one)"
+    )
     sp.add_argument("--json", action="store_true", help="also print the per-phase figures as JSON")
     sp.set_defaults(func=_offline)
+
+    sp = sub.add_parser(
+        "identify", help="fit the servo model (per joint) to joint_command -> joint_states of one or more bags"
+    )
+    sp.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 directory (MCAP or SQLite3) or a .mcap/.db3 file")
+    sp.add_argument(
+        "--out", metavar="FILE", help="write the servo YAML here (for driver.servo_config, offline --servo)"
+    )
+    sp.add_argument("--command-topic", help=f"topic of the commands (default {ROLES['command']})")
+    sp.add_argument("--joints-topic", help=f"topic of the measured joints (default {ROLES['joints']})")
+    sp.add_argument("--json", action="store_true", help="also print the fit as JSON")
+    sp.add_argument("--quiet", action="store_true", help="no progress bar")
+    sp.set_defaults(func=_identify)
 
     sp = sub.add_parser("analyze", help="recompute the report from bags; several bags: comparison and repeatability")
     sp.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 directory (MCAP or SQLite3) or a .mcap/.db3 file")

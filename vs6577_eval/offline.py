@@ -17,9 +17,18 @@ import numpy as np
 import vs6577_kinematics as kin
 from vs6577_driver.servo import ServoModel, ServoParams, simulate_linear
 
+from .bag.read import AnalysisError, BagData
 from .metrics import Track, evaluate
 
 NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class Replay:
+    report: dict
+    out_t: np.ndarray  # servo cycle stamps (ns)
+    out_q: np.ndarray
+    out_pose: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -54,14 +63,7 @@ def run(
     # first command is already the circle start, which the arm must travel to
     q0 = kin.solve_nearest(kin.pose_matrix(prof.home_xyz, rpy=prof.home_rpy)).tolist()
     u = np.where((idx >= 0)[:, None], traj.q[np.maximum(idx, 0)], q0)
-    # The same servo, all at once when no limit engages (exact to ~1e-14 rad), else step by step.
-    out_q = simulate_linear(servo, period / NS, u, q0)
-    if out_q is None:
-        model = ServoModel(servo, period / NS, q0)
-        out_q = np.empty((n_cycles, 6))
-        for k, c in enumerate(u.tolist()):
-            model.step(c)
-            out_q[k] = model.measured()
+    out_q = _servo_response(servo, period / NS, u, q0)
     poses = kin.forward_batch(out_q)
     quat_out = kin.matrix_to_quaternion(poses)
     quat_ref = kin.matrix_to_quaternion(traj.poses)
@@ -72,3 +74,49 @@ def run(
     joints = Track(cyc_t, out_q)
     rep = evaluate(reference, output, windows, command, joints, estimate_lags=estimate_lags)
     return OfflineResult(report=rep, trajectory=traj, out_t=cyc_t, out_q=out_q, out_pose=poses)
+
+
+def replay(
+    data: BagData,
+    servo: ServoParams,
+    rate_hz: float = 1024.0,
+    buffer_s: float | None = None,
+    estimate_lags: bool = False,
+) -> Replay:
+    """A bag's own commands through a simulated servo: what that servo would have done in that run.
+
+    The driver's sim mode, offline: cycles at rate_hz from the first joint state, each using the
+    newest command stamped at least buffer_s (default: the run's command_delay_s) before it,
+    the arm starting where the run's arm started. Compared with the bag's reference and phases.
+    """
+    if data.command is None or data.joints is None or not len(data.command) or not len(data.joints):
+        raise AnalysisError("replay needs joint_command and joint_states in the bag")
+    if buffer_s is None:
+        buffer_s = next(
+            (float(st["command_delay_s"]) for st in data.driver if isinstance(st.get("command_delay_s"), (int, float))),
+            0.0,
+        )
+    cmd = data.command
+    period = round(NS / rate_hz)
+    start, end = int(data.joints.t[0]), int(data.joints.t[-1])
+    cyc_t = start + np.arange((end - start) // period + 1, dtype=np.int64) * period
+    idx = np.searchsorted(cmd.t, cyc_t - round(buffer_s * NS), side="right") - 1
+    q0 = data.joints.v[0].tolist()
+    u = np.where((idx >= 0)[:, None], cmd.v[np.maximum(idx, 0)], q0)
+    out_q = _servo_response(servo, period / NS, u, q0)
+    poses = kin.forward_batch(out_q)
+    output = Track(cyc_t, np.hstack([poses[:, :3, 3], kin.matrix_to_quaternion(poses)]))
+    rep = evaluate(data.reference, output, data.windows_ns, cmd, Track(cyc_t, out_q), estimate_lags=estimate_lags)
+    return Replay(report=rep, out_t=cyc_t, out_q=out_q, out_pose=poses)
+
+
+def _servo_response(servo: ServoParams, dt: float, u: np.ndarray, q0: list[float]) -> np.ndarray:
+    """The same servo, all at once when no limit engages (exact to ~1e-14 rad), else step by step."""
+    out_q = simulate_linear(servo, dt, u, q0)
+    if out_q is None:
+        model = ServoModel(servo, dt, q0)
+        out_q = np.empty((u.shape[0], 6))
+        for k, c in enumerate(u.tolist()):
+            model.step(c)
+            out_q[k] = model.measured()
+    return out_q

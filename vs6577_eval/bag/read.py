@@ -168,8 +168,12 @@ def _progress_bar(label: str) -> Callable[[int, int], None]:
     return show
 
 
-def load(path: Path, topics: dict[str, str] | None = None, progress: bool = False) -> BagData:
-    """The experiment's topics of one bag as stamped tracks (bulk-decoded), with what run health needs."""
+def load(path: Path, topics: dict[str, str] | None = None, progress: bool = False, poses: bool = True) -> BagData:
+    """The experiment's topics of one bag as stamped tracks (bulk-decoded), with what run health needs.
+
+    poses=False: for what needs only the joints (`vs6577 identify`): reference_pose and fk_pose
+    may be missing (empty tracks), joint_command and joint_states are required.
+    """
     names = dict(ROLES, **(topics or {}))
     src = locate(Path(path))
     raw: dict[str, tuple[str, list[bytes] | np.ndarray]] = {}  # topic -> (msgtype, messages)
@@ -225,7 +229,9 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
 
     streams: dict[str, health.Stream] = {}
 
-    def poses(t: str, role: str) -> Track:
+    def pose_track(t: str | None, role: str) -> Track:
+        if t is None:
+            return Track.of(np.empty(0, dtype=np.int64), np.empty((0, 7)))
         msgs = raw[t][1]
         ts, vals = bulk.pose_block(msgs) if isinstance(msgs, np.ndarray) else bulk.pose_stamped(msgs)
         streams[role] = health.Stream.of(ts, log_times[t])
@@ -242,11 +248,11 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
             vals = vals[:, order]
         return Track.of(ts, vals)
 
-    ref_t = pick("reference", POSE_STAMPED, True)
-    out_t = pick("output", POSE_STAMPED, True)
-    cmd_t = pick("command", JOINT_STATE, False)
-    js_t = pick("joints", JOINT_STATE, False)
-    assert ref_t is not None and out_t is not None
+    # without poses they are not even looked for: `identify` reads only the joints
+    ref_t = pick("reference", POSE_STAMPED, True) if poses else None
+    out_t = pick("output", POSE_STAMPED, True) if poses else None
+    cmd_t = pick("command", JOINT_STATE, not poses)
+    js_t = pick("joints", JOINT_STATE, not poses)
     try:
         custom = read_custom_data(src.bag_dir) if src.bag_dir is not None else {}
     except ValueError as exc:
@@ -267,8 +273,8 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
     statuses = (health.parse_status(cdr.string(r)) for r in rows(raw[ds_t][1])) if ds_t else ()
     driver = [st for st in statuses if st is not None]
     data = BagData(
-        reference=poses(ref_t, REFERENCE_POSE),
-        output=poses(out_t, FK_POSE),
+        reference=pose_track(ref_t, REFERENCE_POSE),
+        output=pose_track(out_t, FK_POSE),
         command=joints(cmd_t, JOINT_COMMAND),
         joints=joints(js_t, JOINT_STATES),
         windows_ns=windows,

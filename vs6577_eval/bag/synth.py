@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vs6577_driver.servo import ServoParams
 from vs6577_eval.topics import (
     DRIVER_STATUS,
     FK_POSE,
@@ -41,6 +42,7 @@ def write_bag(
     shuffle_seed: int | None = None,
     tracking_error: bool = False,
     healthy: bool = True,
+    command_delay_s: float = 0.03,
 ) -> Path:
     """Write reference_pose / fk_pose (7 values each) and, if given, joint_command / joint_states.
 
@@ -48,7 +50,7 @@ def write_bag(
     with shuffle_seed in a shuffled order (receive times then not sorted by stamp). With ``healthy``
     the bag also has what an undisturbed run records for its health: the phases up to
     "done" and a driver_status that was ready before the start and saw every command
-    receive_delay_ns after its stamp, 30 ms inside its buffer.
+    receive_delay_ns after its stamp, inside its command_delay_s buffer.
     """
     rec = BagRecorder(Path(path), storage, threaded=False)
     names = (REFERENCE_POSE, FK_POSE, JOINT_COMMAND, JOINT_STATES, TRAJECTORY_WINDOWS, TRACKING_ERROR)
@@ -77,7 +79,7 @@ def write_bag(
             "publishing": True,
             "cycle_hz": cycle,
             "regular_stamps": True,
-            "command_delay_s": 0.03,
+            "command_delay_s": command_delay_s,
             "refused": {},
             "watchdog_trips_ns": [],
         }
@@ -121,12 +123,20 @@ def write_bag(
     return Path(path)
 
 
-def paper_bag(path: Path, profile: str = "paper") -> Path:
-    """The offline paper experiment written as a bag (~2.2 M messages for 'paper')."""
+def paper_bag(
+    path: Path,
+    profile: str = "paper",
+    servo: ServoParams | None = None,
+    latency_s: float = 0.03,
+    step: bool = False,
+    tracking_error: bool = True,
+) -> Path:
+    """The offline experiment written as a bag (~2.2 M messages for 'paper'), with a servo you choose:
+    a stand-in for a run of a robot whose servo is known exactly."""
     import vs6577_kinematics as kin
     from vs6577_eval import offline
 
-    res = offline.run(kin.profile(profile), latency_s=0.03, estimate_lags=False)
+    res = offline.run(kin.profile(profile, step=step), servo=servo, latency_s=latency_s, estimate_lags=False)
     traj = res.trajectory
     t0 = 10 * 1_000_000_000
     ref_t = t0 + np.round(traj.t * 1e9).astype(np.int64)
@@ -143,5 +153,6 @@ def paper_bag(path: Path, profile: str = "paper") -> Path:
         cmd_q=traj.q,
         js_t=res.out_t,
         js_q=res.out_q,
-        tracking_error=True,
+        tracking_error=tracking_error,
+        command_delay_s=latency_s,
     )

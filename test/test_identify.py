@@ -1,0 +1,212 @@
+"""`vs6577 identify`: known-answer tests on bags simulated with a known servo.
+
+The "robot" of these bags is the offline pipeline (the same servo code as the driver) with
+per-joint-different, non-default parameters, measurement noise and encoder quantisation; the
+bags are real rosbag2 files read back by the package's reader.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from vs6577_driver.servo import ServoParams, load_servo_file, simulate
+from vs6577_eval import identify, offline
+from vs6577_eval.bag import synth
+from vs6577_eval.bag.read import load
+from vs6577_eval.metrics import AXES
+from vs6577_kinematics.model import VS6577
+
+DT = 1.0 / 1024.0
+VEL = list(VS6577.velocity)
+ACC = list(VS6577.acceleration)
+VEL[4] = 2.0  # J5 slower than the model's limit: the step to the circle saturates it
+ACC[2] = 12.0  # J3 accelerates more gently than the model allows
+ROBOT = ServoParams(
+    natural_hz=(3.0, 5.5, 4.5, 8.0, 7.0, 9.0),
+    damping=(0.8, 1.2, 0.9, 1.0, 0.7, 1.1),
+    dead_time_s=(0.040, 0.025, 0.030, 0.020, 0.035, 0.045),
+    encoder_counts=2**20,
+    noise_rad=2e-5,
+    seed=5,
+    velocity_limit=tuple(VEL),
+    acceleration_limit=tuple(ACC),
+)
+# the joints the experiment moves with a step (the paper's step reference) and those it moves
+# only smoothly (J1, J6 turn with the circle); J4 does not move at all
+STEPPED = (1, 2, 4)
+SMOOTH = (0, 5)
+
+
+def servo_dead_time(j: int) -> float:
+    return round(ROBOT.joint("dead_time_s")[j] / DT) * DT  # the servo applies whole periods
+
+
+def lag(f: float, z: float, tau: float) -> float:
+    return 2.0 * z / (2.0 * math.pi * f) + tau
+
+
+def rel(a: float, b: float) -> float:
+    return abs(a / b - 1.0)
+
+
+@pytest.fixture(scope="module")
+def step_bag(tmp_path_factory):
+    return synth.paper_bag(
+        tmp_path_factory.mktemp("id") / "step", "short", servo=ROBOT, step=True, tracking_error=False
+    )
+
+
+@pytest.fixture(scope="module")
+def smooth_bag(tmp_path_factory):
+    return synth.paper_bag(tmp_path_factory.mktemp("id") / "smooth", "short", servo=ROBOT, tracking_error=False)
+
+
+@pytest.fixture(scope="module")
+def step_fit(step_bag):
+    return identify.identify([load(step_bag, poses=False)], [str(step_bag)])
+
+
+def test_a_step_run_identifies_every_parameter_within_3_percent(step_fit):
+    fits = step_fit.joints
+    for j in STEPPED:
+        jf = fits[j]
+        assert jf.identified, jf.note
+        assert rel(jf.natural_hz, ROBOT.joint("natural_hz")[j]) < 0.03, (j, jf.natural_hz)
+        assert rel(jf.damping, ROBOT.joint("damping")[j]) < 0.03, (j, jf.damping)
+        assert rel(jf.dead_time_s, servo_dead_time(j)) < 0.03, (j, jf.dead_time_s)
+        assert rel(jf.noise_rad, 2e-5) < 0.03, (j, jf.noise_rad)
+        assert jf.encoder_counts == 2**20
+        assert jf.vaf_percent > 99.9
+        assert jf.residual_rms_rad < 1.1 * math.hypot(2e-5, 2 * math.pi / 2**20 / math.sqrt(12))
+        assert "only the lag" not in jf.note
+        # the reported uncertainty covers the error
+        for key, truth in (("natural_hz", ROBOT.joint("natural_hz")[j]), ("damping", ROBOT.joint("damping")[j])):
+            assert abs(getattr(jf, key) - truth) < 5 * jf.stderr[key] + 1e-3 * truth, (j, key)
+    # the limits that acted, and only those
+    assert fits[4].velocity_limit is not None and rel(fits[4].velocity_limit, 2.0) < 0.03
+    assert fits[2].acceleration_limit is not None and rel(fits[2].acceleration_limit, 12.0) < 0.03
+    assert fits[2].velocity_limit is None
+    assert fits[1].velocity_limit is None  # J2 never reached its speed limit on this run
+
+
+def test_joints_moved_only_smoothly_give_their_lag_and_say_so(step_fit):
+    for j in SMOOTH:
+        jf = step_fit.joints[j]
+        truth = lag(ROBOT.joint("natural_hz")[j], ROBOT.joint("damping")[j], servo_dead_time(j))
+        assert rel(jf.lag_s, truth) < 0.03, (j, jf.lag_s, truth)
+        # never a confident wrong answer: either the split is within 3 % or the fit says it is not known
+        split_ok = all(
+            rel(getattr(jf, k), v) < 0.03
+            for k, v in (("natural_hz", ROBOT.joint("natural_hz")[j]), ("damping", ROBOT.joint("damping")[j]))
+        )
+        assert split_ok or "only the lag is well determined" in jf.note, (j, jf)
+        assert rel(jf.noise_rad, 2e-5) < 0.03
+    assert any("only the lag" in step_fit.joints[j].note for j in SMOOTH)  # J6: 9 Hz behind a smooth turn
+    j4 = step_fit.joints[3]
+    assert not j4.identified and "hardly moved" in j4.note
+
+
+def test_the_servo_file_round_trips_into_the_driver_format(step_fit, tmp_path):
+    path = tmp_path / "servo.yaml"
+    path.write_text(identify.to_yaml(step_fit))
+    loaded = load_servo_file(path)
+    fitted = step_fit.servo()
+    for name in ("natural_hz", "damping", "dead_time_s", "noise_rad"):
+        assert np.allclose(loaded.joint(name), fitted.joint(name), rtol=1e-5, atol=1e-9), name
+    assert loaded.joint("encoder_counts") == (2**20,) * 6  # J4 takes the others' resolution
+    assert loaded.velocity_limit[4] == pytest.approx(2.0, rel=0.03)
+    assert loaded.velocity_limit[0] == pytest.approx(VS6577.velocity[0], rel=1e-7)  # never acted: the model's
+
+
+def test_resimulating_the_commands_reproduces_the_runs_circle_rmse_within_5_percent(smooth_bag, step_bag, step_fit):
+    """The paper's question: does the calibrated simulation give the robot's numbers?"""
+    from vs6577_eval import analyze
+
+    # The step run: every axis. The smooth run: x, y and 3-D; its z error (0.01 mm beside 2.2 mm in
+    # 3-D: encoder noise plus a second-order effect of how each joint's lag splits into bandwidth
+    # and delay, which a smooth run does not show; identify says so) is not reproduced to 5 %.
+    for bag, fit, axes in ((step_bag, step_fit, AXES), (smooth_bag, None, ("x", "y", "3d"))):
+        data = load(bag)
+        fit = fit or identify.identify([load(bag, poses=False)], [str(bag)])
+        robot = analyze.analyse(data, lag=False)["phases"]["circle"]["rmse_m"]
+        sim = offline.replay(data, fit.servo()).report["phases"]["circle"]["rmse_m"]
+        default = offline.replay(data, ServoParams()).report["phases"]["circle"]["rmse_m"]
+        for axis in axes:
+            assert rel(sim[axis], robot[axis]) < 0.05, (bag.name, axis, sim[axis], robot[axis])
+        # and the default servo does not: the test can fail
+        assert rel(default["3d"], robot["3d"]) > 0.2
+
+
+def test_a_smooth_run_identifies_the_lag_of_every_moving_joint(smooth_bag):
+    fit = identify.identify([load(smooth_bag, poses=False)], [str(smooth_bag)], workers=1)
+    for j in (*STEPPED, *SMOOTH):
+        jf = fit.joints[j]
+        truth = lag(ROBOT.joint("natural_hz")[j], ROBOT.joint("damping")[j], servo_dead_time(j))
+        assert rel(jf.lag_s, truth) < 0.03, (j, jf.lag_s, truth)
+
+
+def test_simulate_is_the_servo_model_with_its_limits():
+    """identify's fast simulation equals the driver's ServoModel joint for joint, limits acting."""
+    t = np.arange(12000) * DT
+    u = np.where(t < 0.5, 0.0, 1.2) + np.where(t > 6, 0.4 * np.sin(3 * (t - 6)), 0.0)
+    params = ServoParams(
+        natural_hz=(5.0, 3.0, 9.0, 0.7, 4.0, 4.0),
+        damping=(0.7, 1.2, 0.5, 2.0, 1.0, 1.0),
+        velocity_limit=(2.0, 1.0, 50.0, 0.3, 50.0, 50.0),
+        acceleration_limit=(20.0, 100.0, 5.0, 3.0, 100.0, 100.0),
+    )
+    ref, _ = simulate(params, DT, np.tile(u[:, None], (1, 6)).tolist(), [0.0] * 6)
+    ref = np.asarray(ref)
+    for j in range(4):
+        y, clipped = identify.simulate(
+            u,
+            params.joint("natural_hz")[j],
+            params.joint("damping")[j],
+            DT,
+            params.velocity_limit[j],
+            params.acceleration_limit[j],
+        )
+        assert clipped > 0
+        assert np.abs(y - ref[:, j]).max() < 1e-9, j
+
+
+def test_identify_command_writes_a_file_offline_loads(step_bag, tmp_path):
+    out = tmp_path / "servo.yaml"
+    r = subprocess.run(
+        [sys.executable, "-m", "vs6577_eval.cli", "identify", str(step_bag), "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "joint_5" in r.stdout and "wrote" in r.stdout
+    r = subprocess.run(
+        [sys.executable, "-m", "vs6577_eval.cli", "offline", "--servo", str(out), "--no-lag"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "circle" in r.stdout
+
+
+def test_a_bag_without_commands_is_refused_with_the_reason(tmp_path):
+    import vs6577_kinematics as kin
+
+    traj = kin.generate(kin.profile("short"))
+    t = 10**9 + np.round(traj.t * 1e9).astype(np.int64)
+    pose = np.hstack([traj.positions, kin.matrix_to_quaternion(traj.poses)])
+    bag = synth.write_bag(tmp_path / "poses", t, pose, t, pose, {"circle": (int(t[0]), int(t[-1]))}, healthy=False)
+    r = subprocess.run(
+        [sys.executable, "-m", "vs6577_eval.cli", "identify", str(bag), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 2
+    assert "joint_command" in r.stderr and "Traceback" not in r.stderr

@@ -180,22 +180,48 @@ def _analyze(args: argparse.Namespace) -> int:
             continue
         print("wrote " + ", ".join(p.name for p in written))
     if len(named) > 1:
+        from . import compare
+
         text, table_ = analyze.compare(named)
         print("\ncomparison (mm):\n" + text)
-        extra = {}
+        extra: dict[str, Any] = {}
         try:
-            extra = analyze.repeatability(datas)
+            compare.check_same_reference([(f"{n} ({r['bag']})", d) for (n, r), d in zip(named, datas)])
+            stats = compare.figures([compare.Run("all", r["bag"], d, r) for (_, r), d in zip(named, datas)])["all"]
+            print(f"over the {len(datas)} runs, mean ± 95 % CI (mm):\n" + compare.stats_table(stats))
+            extra["mean_ci95"] = stats
+            extra.update(analyze.repeatability(datas))
             print(
                 f"repeatability on the circle over {extra['runs']} runs (ISO 9283 style): "
                 f"path accuracy AT {1e3 * extra['path_accuracy_AT_m']:.4f} mm, path repeatability RT "
                 f"{1e3 * extra['path_repeatability_RT_m']:.4f} mm"
             )
         except AnalysisError as exc:
-            print(f"no repeatability figures: {exc}")
+            print(f"no figures across the runs (mean ± CI, AT/RT): {exc}")
         if out_root:
             out_root.mkdir(parents=True, exist_ok=True)
             (out_root / "comparison.md").write_text(text)
-            (out_root / "comparison.json").write_text(json.dumps({"runs": table_, "repeatability": extra}, indent=2))
+            (out_root / "comparison.json").write_text(json.dumps({"runs": table_, "across_runs": extra}, indent=2))
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from . import compare
+    from .bag.read import load
+
+    if len(args.bags) < 2:
+        raise ValueError("compare needs at least two bags (e.g. a simulation and a robot run)")
+    labels = [x.strip() for x in args.labels.split(",")] if args.labels else None
+    if labels is not None and (len(labels) != len(args.bags) or not all(labels)):
+        raise ValueError(f"--labels takes one non-empty label per bag ({len(args.bags)}), got {args.labels!r}")
+    datas = [load(Path(b), progress=not args.quiet) for b in args.bags]
+    result, runs = compare.compare(args.bags, labels, datas, paper=args.paper, lag=args.lag)
+    out = Path(args.out) if args.out else Path(args.bags[0]).with_name(Path(args.bags[0]).name + "_comparison")
+    written = compare.write(result, runs, out, plots_too=not args.no_plots)
+    print(compare.markdown(result))
+    print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
 
@@ -303,6 +329,24 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--no-lag", action="store_true", help="skip the lag estimation")
     sp.add_argument("--quiet", action="store_true", help="no progress bar or file list")
     sp.set_defaults(func=_analyze)
+
+    sp = sub.add_parser(
+        "compare", help="runs of one trajectory side by side (simulation vs robot): table, differences, overlay plots"
+    )
+    sp.add_argument(
+        "bags", nargs="+", metavar="BAG", help="two or more bags of the same trajectory; the first is the baseline"
+    )
+    sp.add_argument(
+        "--labels",
+        metavar="A,B,...",
+        help="one label per bag (e.g. sim,robot); bags sharing a label are repeated trials: mean ± 95%% CI",
+    )
+    sp.add_argument("--paper", action="store_true", help="add the paper's Table 2 beside each run's circle figures")
+    sp.add_argument("--out", help="output directory (default FIRST_BAG_comparison)")
+    sp.add_argument("--lag", action="store_true", help="also estimate each run's lag (slower)")
+    sp.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    sp.add_argument("--quiet", action="store_true", help="no progress bar")
+    sp.set_defaults(func=_compare)
 
     sp = sub.add_parser("recover", help="rebuild a readable bag (metadata, index) from a killed run's MCAP data")
     sp.add_argument("bag", metavar="BAG", help="the bag directory or its .mcap file")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -166,4 +167,88 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path, keep: list[An
         axes[0].legend(loc="upper right", ncol=5, fontsize=8)
         axes[-1].set_xlabel("time (s)")
         save(fig, "joint_angles.png")
+    return paths
+
+
+def overlay(runs: Sequence[Any], out_dir: Path) -> list[Path]:
+    """compare's plots, reference and every run on the same axes: x/y/z over time with the phases
+    shaded, the 3-D path (equal scales, the reference visible under the runs), error over time."""
+    plt = _plt()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    first = runs[0].data
+    t0 = int(first.reference.t[0])
+    ref = _thin(first.reference.t, first.reference.v[:, :3])
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    # one colour per label (repeated trials of one label share it)
+    labels = list(dict.fromkeys(r.label for r in runs))
+    colour = {g: colours[(i + 1) % len(colours)] for i, g in enumerate(labels)}
+    paths: list[Path] = []
+
+    def save(fig: Any, name: str) -> None:
+        fig.tight_layout()
+        fig.savefig(out_dir / name, dpi=110)
+        plt.close(fig)
+        paths.append(out_dir / name)
+
+    def rel(run: Any, t: np.ndarray) -> np.ndarray:
+        # each run on its own reference's clock: runs recorded at different times line up
+        return (t - int(run.data.reference.t[0])) / 1e9
+
+    def legend_once(ax: Any, label: str, seen: set[str]) -> str | None:
+        if label in seen:
+            return None
+        seen.add(label)
+        return label
+
+    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    for k, axis in enumerate("xyz"):
+        a = axes[k]
+        _shade(a, first.windows_ns, t0)
+        a.plot((ref[0] - t0) / 1e9, ref[1][:, k], color="k", lw=2.2, alpha=0.35, label="reference")
+        seen: set[str] = set()
+        for r in runs:
+            t, v = _thin(r.data.output.t, r.data.output.v[:, :3])
+            a.plot(rel(r, t), v[:, k], color=colour[r.label], lw=0.8, label=legend_once(a, r.label, seen))
+        a.set_ylabel(f"{axis} (m)")
+    axes[0].legend(loc="upper right", ncol=6, fontsize=8)
+    axes[-1].set_xlabel("time since the first reference sample (s)")
+    axes[0].set_title("reference and each run's output (FK of joint_states)")
+    save(fig, "compare_xyz.png")
+
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(ref[1][:, 0], ref[1][:, 1], ref[1][:, 2], color="k", lw=3.0, alpha=0.35, label="reference")
+    seen = set()
+    drawn = [ref[1]]
+    for r in runs:
+        _, v = _thin(r.data.output.t, r.data.output.v[:, :3])
+        drawn.append(v)
+        ax.plot(v[:, 0], v[:, 1], v[:, 2], color=colour[r.label], lw=0.8, label=legend_once(ax, r.label, seen))
+    centre, half = equal_box(*drawn)
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.legend(loc="upper left")
+    ax.set_title("TCP path in base_link")
+    save(fig, "compare_path_3d.png")
+
+    fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
+    for k, name in enumerate(("e_x", "e_y", "e_z", "|e|")):
+        a = axes[k]
+        _shade(a, first.windows_ns, t0)
+        seen = set()
+        for r in runs:
+            te, e = error_series(r.data.reference, r.data.output, r.data.windows_ns)
+            val = np.linalg.norm(e, axis=1) if k == 3 else e[:, k]
+            tt, vv = _thin(te, val)
+            a.plot(rel(r, tt), 1e3 * vv, color=colour[r.label], lw=0.8, label=legend_once(a, r.label, seen))
+        a.set_ylabel(f"{name} (mm)")
+    axes[0].legend(loc="upper right", ncol=6, fontsize=8)
+    axes[-1].set_xlabel("time since the first reference sample (s)")
+    axes[0].set_title("tracking error per run: output - reference")
+    save(fig, "compare_error.png")
     return paths

@@ -222,7 +222,68 @@ def bcap() -> None:
         )
 
 
-GROUPS: dict[str, Callable[[], None]] = {"kinematics": kinematics, "analysis": analysis, "bcap": bcap}
+def identify() -> None:
+    """`vs6577 identify` on a paper-length run (430 s, step reference) of a servo known exactly."""
+    import os
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    from vs6577_driver.servo import ServoParams
+    from vs6577_eval.bag import synth
+
+    vel, acc = list(kin.VS6577.velocity), list(kin.VS6577.acceleration)
+    vel[4], acc[2] = 2.0, 12.0
+    servo = ServoParams(
+        natural_hz=(3.0, 5.5, 4.5, 8.0, 7.0, 9.0),
+        damping=(0.8, 1.2, 0.9, 1.0, 0.7, 1.1),
+        dead_time_s=(0.040, 0.025, 0.030, 0.020, 0.035, 0.045),
+        encoder_counts=2**20,
+        noise_rad=2e-5,
+        seed=5,
+        velocity_limit=tuple(vel),
+        acceleration_limit=tuple(acc),
+    )
+    bag = Path(os.environ.get("VS6577_BENCH_DIR", tempfile.gettempdir())) / "vs6577_identify_bag" / "bag"
+    if not (bag / "metadata.yaml").exists():
+        bag.parent.mkdir(parents=True, exist_ok=True)
+        synth.paper_bag(bag, "paper", servo=servo, step=True, tracking_error=False)
+    out = bag.parent / "servo.yaml"
+    cmd = [sys.executable, "-m", "vs6577_eval.cli", "identify", str(bag), "--quiet", "--json", "--out", str(out)]
+    for _ in range(3):
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        wall = time.perf_counter() - t0
+        fit = json.loads(proc.stdout.strip().splitlines()[-1])
+        errs = {}
+        for j, jf in enumerate(fit["joints"]):
+            if not jf["identified"] or "only the lag" in jf["note"]:
+                continue
+            dead = round(servo.joint("dead_time_s")[j] * 1024) / 1024
+            for key, truth in (
+                ("natural_hz", servo.joint("natural_hz")[j]),
+                ("damping", servo.joint("damping")[j]),
+                ("dead_time_s", dead),
+            ):
+                errs[f"J{j + 1}_{key}"] = round(100 * abs(jf[key] / truth - 1), 3)
+        emit(
+            "identify_paper_bag",
+            wall,
+            "s",
+            fit_s=round(fit["seconds"], 2),
+            worst_error_percent=max(errs.values()),
+            errors_percent=errs,
+            note="whole command: start, read the bag (joint topics), fit six joints; target <= 10 s",
+            target_s=10,
+        )
+
+
+GROUPS: dict[str, Callable[[], None]] = {
+    "kinematics": kinematics,
+    "analysis": analysis,
+    "bcap": bcap,
+    "identify": identify,
+}
 
 
 def main(argv: list[str] | None = None) -> int:

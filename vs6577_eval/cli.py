@@ -85,24 +85,54 @@ def _experiment(args: argparse.Namespace) -> int:
     except experiment.SettingsError as exc:
         print(f"vs6577 experiment: {exc}", file=sys.stderr)
         return 2
-    settings = experiment.Settings(
-        out_dir=out,
-        profile=args.profile,
-        step=args.step,
-        overrides=overrides,
-        settle_s=args.settle,
-        emulator_baud=args.emulator,
+    if args.repeat < 1:
+        raise ValueError(f"--repeat takes a number of runs >= 1, got {args.repeat}")
+    reps = []
+    for i in range(args.repeat):
+        settings = experiment.Settings(
+            out_dir=out / f"run_{i + 1}" if args.repeat > 1 else out,
+            profile=args.profile,
+            step=args.step,
+            overrides=overrides,
+            settle_s=args.settle,
+            emulator_baud=args.emulator,
+        )
+        try:
+            reps.append(experiment.run(settings, plots_too=not args.no_plots))
+        except experiment.KilledError as exc:
+            print(f"vs6577 experiment: {exc}", file=sys.stderr)
+            return 130
+        except experiment.ExperimentError as exc:
+            print(f"vs6577 experiment: {exc}", file=sys.stderr)
+            return 1
+    if args.repeat > 1:
+        _repeat_summary(out, args.repeat, reps)
+    # 3: a run finished but its figures cannot be trusted (the banner above says why)
+    return 0 if all(rep["run"]["valid"] for rep in reps) else 3
+
+
+def _repeat_summary(out: Any, n: int, reps: list[dict[str, Any]]) -> None:
+    """Mean ± 95 % CI of every figure over the repeated runs, and AT/RT on the circle."""
+    from . import analyze, compare
+    from .bag.read import load
+
+    datas = [load(out / f"run_{i + 1}" / "bag") for i in range(n)]
+    runs = [compare.Run("runs", str(out / f"run_{i + 1}"), d, rep) for i, (d, rep) in enumerate(zip(datas, reps))]
+    stats = compare.figures(runs)["runs"]
+    summary = {"runs": n, "valid": [rep["run"]["valid"] for rep in reps], "figures": stats}
+    summary.update(analyze.repeatability(datas))
+    (out / "repeat.json").write_text(json.dumps(summary, indent=2))
+    text = compare.stats_table(stats)
+    (out / "repeat.md").write_text(f"# {n} runs: mean ± 95 % confidence interval (mm)\n\n```\n{text}\n```\n")
+    print(f"\nover the {n} runs, mean ± 95 % CI (mm):\n{text}")
+    print(
+        f"repeatability on the circle: path accuracy AT {1e3 * summary['path_accuracy_AT_m']:.4f} mm, "
+        f"path repeatability RT {1e3 * summary['path_repeatability_RT_m']:.4f} mm"
     )
-    try:
-        rep = experiment.run(settings, plots_too=not args.no_plots)
-    except experiment.KilledError as exc:
-        print(f"vs6577 experiment: {exc}", file=sys.stderr)
-        return 130
-    except experiment.ExperimentError as exc:
-        print(f"vs6577 experiment: {exc}", file=sys.stderr)
-        return 1
-    # 3: the run finished but its figures cannot be trusted (the banner above says why)
-    return 0 if rep["run"]["valid"] else 3
+    invalid = [i + 1 for i, rep in enumerate(reps) if not rep["run"]["valid"]]
+    if invalid:
+        print(f"runs {invalid} are INVALID (see their reports): their figures are in these statistics")
+    print(f"summary: {out / 'repeat.json'}, {out / 'repeat.md'}")
 
 
 def _offline(args: argparse.Namespace) -> int:
@@ -225,6 +255,36 @@ def _compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _virtual_to_real(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from . import virtual_to_real
+    from .nodes import runner
+
+    kin.profile(args.profile)
+    if args.robot_servo:
+        from vs6577_driver.servo import load_servo_file
+
+        load_servo_file(args.robot_servo)  # a bad file: one line, exit 2, before anything starts
+    s = virtual_to_real.LoopSettings(
+        out_dir=Path(args.out),
+        profile=args.profile,
+        step=args.step,
+        robot_servo=args.robot_servo or "",
+        baud=args.baud,
+        plots=not args.no_plots,
+    )
+    try:
+        _, valid = virtual_to_real.run(s)
+    except runner.KilledError as exc:
+        print(f"vs6577 virtual-to-real: {exc}", file=sys.stderr)
+        return 130
+    except runner.ExperimentError as exc:
+        print(f"vs6577 virtual-to-real: {exc}", file=sys.stderr)
+        return 1
+    return 0 if valid else 3
+
+
 def _recover(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -289,6 +349,9 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="BAUD",
         help="drive the controller emulator over a pty at BAUD (driver mode serial)",
     )
+    sp.add_argument(
+        "--repeat", type=int, default=1, metavar="N", help="run N times (OUT/run_i): mean ± 95%% CI and AT/RT over them"
+    )
     sp.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     sp.set_defaults(func=_experiment)
 
@@ -347,6 +410,24 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.set_defaults(func=_compare)
+
+    sp = sub.add_parser(
+        "virtual-to-real",
+        help="the paper's loop: a run against the emulated robot, identify its servo, rerun the simulation, compare",
+    )
+    sp.add_argument("--profile", default="short", choices=sorted(kin.PROFILES), help="timing profile (default: short)")
+    sp.add_argument(
+        "--step", action="store_true", help="the paper's step reference in the point-to-point phases (default smooth)"
+    )
+    sp.add_argument(
+        "--robot-servo",
+        metavar="FILE",
+        help="the emulated robot's servo YAML (default config/robot_servo_example.yaml)",
+    )
+    sp.add_argument("--baud", type=int, default=115200, help="serial link to the emulator (default 115200)")
+    sp.add_argument("--out", default="out/virtual_to_real", help="output directory (default out/virtual_to_real)")
+    sp.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    sp.set_defaults(func=_virtual_to_real)
 
     sp = sub.add_parser("recover", help="rebuild a readable bag (metadata, index) from a killed run's MCAP data")
     sp.add_argument("bag", metavar="BAG", help="the bag directory or its .mcap file")

@@ -137,6 +137,9 @@ def segment(data: BagData, name: str = "bag") -> Segment:
     # reporting over a serial link) is sampled from a servo that runs faster: model that at the
     # command rate, or 1 kHz.
     dt = js_dt if js_dt <= 0.005 else (cmd_dt if cmd_dt <= 0.005 else 0.001)
+    # (A streaming link's own staircase - one set-point per slvMove cycle - is not modelled: its
+    # delay is lumped into the dead time, which is what a simulation of that run needs to match it;
+    # its ripple stays in the residual.)
     t0 = int(js.t[0])
     k = int((int(js.t[-1]) - t0) / (dt * NS)) + 1
     grid = t0 + np.round(np.arange(k) * dt * NS).astype(np.int64)
@@ -404,7 +407,7 @@ def _split_determined(prob: _Problem, start: dict[str, float], which: tuple[str,
     frequency held WEAK_SPLIT above and below the fit and the rest refitted, the cost must rise
     by at least 4 residual variances (2 sigma) on both sides.
     """
-    best = prob.fit(start, which, tol=1e-8, max_nfev=40)
+    best = prob.fit(start, which, tol=1e-6, max_nfev=15)
     r = best.fun
     var = float(r @ r) / r.size * _ar1_inflation(r)
     fitted = dict(zip(which, best.x))
@@ -412,7 +415,7 @@ def _split_determined(prob: _Problem, start: dict[str, float], which: tuple[str,
     for sign in (1.0, -1.0):
         held = _Problem(prob.segs, prob.j, prob.dead_time_bound_s)
         held.fixed_f = fitted["f"] + math.log1p(sign * WEAK_SPLIT)
-        other = held.fit(fitted, rest, tol=1e-8, max_nfev=40)
+        other = held.fit(fitted, rest, tol=1e-6, max_nfev=15)
         if 2.0 * (other.cost - best.cost) < 4.0 * var:
             return False
     return True
@@ -712,8 +715,21 @@ def as_dict(ident: Identification) -> dict[str, Any]:
         "modes": ident.modes,
         "command_delay_s": ident.buffer_s,
         "seconds": ident.seconds,
-        "joints": [asdict(j) for j in ident.joints],
+        "joints": [_finite(asdict(j)) for j in ident.joints],
     }
+
+
+def _finite(d: dict[str, Any]) -> dict[str, Any]:
+    """NaN / inf (a joint that was not identified) as null, so the JSON is standard."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out[k] = _finite(v)
+        elif isinstance(v, float) and not math.isfinite(v):
+            out[k] = None
+        else:
+            out[k] = v
+    return out
 
 
 def _digits(values: Sequence[float], digits: int = 8) -> list[float]:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import os
 import socket
+import sys
 import threading
 import time
 import tty
@@ -418,7 +419,17 @@ def main(argv: list[str] | None = None) -> int:
         default=0.25,
         help="slave-mode buffer underrun after this many seconds without slvMove",
     )
+    ap.add_argument("--servo", metavar="FILE", help="servo YAML of the emulated arm (as the driver's servo_config)")
     args = ap.parse_args(argv)
+    servo = None
+    if args.servo:
+        from vs6577_driver.servo import ServoConfigError, load_servo_file
+
+        try:
+            servo = load_servo_file(args.servo)
+        except ServoConfigError as exc:
+            print(f"vs6577 emulator: {exc}", file=sys.stderr)
+            return 2
     faults = Faults(
         args.drop_every,
         args.corrupt_every,
@@ -427,7 +438,7 @@ def main(argv: list[str] | None = None) -> int:
         garbage_every=args.garbage_every,
         malformed_every=args.malformed_every,
     )
-    ctrl = Controller(underrun_s=args.underrun)
+    ctrl = Controller(servo=servo, underrun_s=args.underrun)
     if args.pty:
         srv = Server(ctrl, crc=True, faults=faults, baud=args.baud)
         print(srv.start_pty(), flush=True)

@@ -98,7 +98,12 @@ PARAMS = (
     ),
     Param("initial_joints", list(kin.VS6577.home), "where the simulated arm starts (rad)"),
     ROBOT_MODEL,
-    Param("servo_config", "", "YAML file with servo parameters (keys of ServoParams); '' = the parameters below"),
+    Param(
+        "servo_config",
+        "",
+        "YAML file with servo parameters (keys of ServoParams, one value or six per joint, as `vs6577 identify` "
+        "writes); '' = the parameters below",
+    ),
     Param("natural_hz", 4.0, "servo position-loop bandwidth (Hz)", 0.1, 200.0),
     Param("damping", 1.0, "servo damping ratio", 0.1, 10.0),
     Param("dead_time_s", 0.0, "command dead time (s)", 0.0, 1.0),

@@ -113,6 +113,7 @@ class Settings:
     env: dict[str, str] | None = None
     quiet: bool = False
     emulator_baud: int = 0  # > 0: run the driver in serial mode against `vs6577 emulator --pty` at this baud
+    emulator_servo: str = ""  # the emulator's servo YAML (the "robot" of a virtual-to-real loop); '' = default
 
 
 def ros_value(v: Any) -> str:
@@ -193,6 +194,8 @@ class Experiment:
         env.setdefault("PYTHONUNBUFFERED", "1")
         if self.s.emulator_baud:
             cmd = [self.s.python, "-m", "vs6577_eval.cli", "emulator", "--pty", "--baud", str(self.s.emulator_baud)]
+            if self.s.emulator_servo:
+                cmd += ["--servo", str(Path(self.s.emulator_servo).resolve())]
             self.emulator = self._spawn(cmd, env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             assert self.emulator.stdout is not None
             self.emulator_port = self.emulator.stdout.readline().strip()

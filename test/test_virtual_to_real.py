@@ -1,0 +1,58 @@
+"""The whole virtual-to-real loop and repeated trials, as a user runs them (real nodes, emulator, bags)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from vs6577_driver.servo import load_servo_file
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def cli(env, *args, timeout=900):
+    return subprocess.run(
+        [sys.executable, "-m", "vs6577_eval.cli", *map(str, args)],
+        env=env,
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_the_loop_calibrates_the_simulation_to_the_emulated_robot(ros_domain, tmp_path):
+    out = tmp_path / "v2r"
+    r = cli(ros_domain, "virtual-to-real", "--out", out, "--no-plots")
+    assert r.returncode in (0, 3), r.stdout[-3000:] + r.stderr[-3000:]  # 3: a run was disturbed, said so
+    res = json.loads((out / "comparison" / "comparison.json").read_text())
+    assert [x["label"] for x in res["runs"]] == ["robot", "sim-identified", "sim-default"]
+    fig = res["figures"]
+    # the identified servo file is what the simulation ran with, and it is not the default servo
+    servo = load_servo_file(out / "identified_servo.yaml")
+    assert servo.joint("natural_hz") != (4.0,) * 6
+    # calibrated: the robot's circle RMSE within 5 % in x, y and 3-D; the default servo is far off
+    for axis in ("x", "y", "3d"):
+        assert abs(fig["sim-identified"]["circle"]["rmse_m"][axis]["ratio"] - 1.0) < 0.05, axis
+        assert abs(fig["sim-default"]["circle"]["rmse_m"][axis]["ratio"] - 1.0) > 0.2, axis
+    assert any(row["source"] == "paper Table 2, robot" for row in res["paper"])
+    assert "worst axis" in r.stdout
+
+
+def test_repeat_reports_mean_and_confidence_interval(ros_domain, tmp_path):
+    out = tmp_path / "rep"
+    r = cli(ros_domain, "experiment", "--repeat", "2", "--no-plots", "--out", out)
+    assert r.returncode in (0, 3), r.stdout[-3000:] + r.stderr[-3000:]
+    summary = json.loads((out / "repeat.json").read_text())
+    assert summary["runs"] == 2
+    reps = [json.loads((out / f"run_{i}" / "report.json").read_text()) for i in (1, 2)]
+    vals = [rep["phases"]["circle"]["rmse_m"]["3d"] for rep in reps]
+    cell = summary["figures"]["circle"]["rmse_m"]["3d"]
+    assert cell["n"] == 2 and cell["mean"] == pytest.approx(sum(vals) / 2)
+    assert cell["ci95"] == pytest.approx(12.7062047 * abs(vals[0] - vals[1]) / 2, rel=1e-6)  # t(0.975, 1) s / sqrt 2
+    assert summary["path_repeatability_RT_m"] > 0
+    assert "mean ± 95 % CI" in r.stdout

@@ -229,21 +229,9 @@ def identify() -> None:
     import tempfile
     from pathlib import Path
 
-    from vs6577_driver.servo import ServoParams
     from vs6577_eval.bag import synth
 
-    vel, acc = list(kin.VS6577.velocity), list(kin.VS6577.acceleration)
-    vel[4], acc[2] = 2.0, 12.0
-    servo = ServoParams(
-        natural_hz=(3.0, 5.5, 4.5, 8.0, 7.0, 9.0),
-        damping=(0.8, 1.2, 0.9, 1.0, 0.7, 1.1),
-        dead_time_s=(0.040, 0.025, 0.030, 0.020, 0.035, 0.045),
-        encoder_counts=2**20,
-        noise_rad=2e-5,
-        seed=5,
-        velocity_limit=tuple(vel),
-        acceleration_limit=tuple(acc),
-    )
+    servo = synth.known_servo()
     bag = Path(os.environ.get("VS6577_BENCH_DIR", tempfile.gettempdir())) / "vs6577_identify_bag" / "bag"
     if not (bag / "metadata.yaml").exists():
         bag.parent.mkdir(parents=True, exist_ok=True)

@@ -135,6 +135,13 @@ def test_cli_outputs_comparison_and_repeatability(tmp_path):
     assert r["path_accuracy_AT_m"] == pytest.approx(0.0, abs=1e-12)
     assert r["path_repeatability_RT_m"] == pytest.approx(d * (2 / 3 + math.sqrt(3)), rel=1e-9)
     assert "comparison (mm)" in proc.stdout and "path repeatability RT" in proc.stdout
+    # mean ± 95 % CI over the runs: circle x RMSE d, 0, d
+    from scipy.stats import t as student_t
+
+    cell = comp["mean_ci95"]["circle"]["rmse_m"]["x"]
+    assert cell["mean"] == pytest.approx(2 * d / 3, rel=1e-6)
+    assert cell["ci95"] == pytest.approx(student_t.ppf(0.975, 2) * (d / math.sqrt(3)) / math.sqrt(3), rel=1e-6)
+    assert "mean ± 95 % CI" in proc.stdout
 
 
 def test_bad_bags_are_explained(tmp_path):

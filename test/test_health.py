@@ -266,3 +266,28 @@ def test_the_banner_says_when_only_the_recording_was_delayed():
     text = report.run_banner({"run": assess(r)})
     assert "INVALID RUN" in text and "the stall delayed the recording" not in text
     assert report.run_banner({"run": assess(make())}).startswith("run: valid")
+
+
+def serial_run(gap_s: float = 0.0) -> dict:
+    """A serial-mode run: joint states at the ~44 Hz a 115200-baud link gave, jittered, though the
+    driver's nominal link rate is 51 Hz; optionally one gap (a stalled link)."""
+    r = make()
+    rng = np.random.default_rng(3)
+    d = (1e9 / 44.0) * (1.0 + 0.15 * rng.uniform(-1, 1, 200))
+    js = T0 + np.cumsum(d).astype(np.int64)
+    if gap_s:
+        js[js > T0 + 1_500_000_000] += round(gap_s * 1e9)
+    js = js[js <= T0 + 3 * 10**9]
+    r["js"], r["js_rx"], r["fk"], r["fk_rx"] = js, js + 1_000_000, js.copy(), js + 2_000_000
+    for st in r["status"]:
+        st.update(mode="serial", cycle_hz=50.97, regular_stamps=False)
+    r["report_phases"] = {p: {"n": int(((js >= a) & (js < b)).sum()), "lag_s": 0.1} for p, (a, b) in WINDOWS.items()}
+    return r
+
+
+def test_a_serial_stream_is_expected_at_the_rate_its_link_gave():
+    run = assess(serial_run())
+    assert run["valid"], run["reasons"]  # 44 Hz steady is not 14 % lost
+    run = assess(serial_run(gap_s=0.3))  # but a 0.3 s hole in it is
+    assert not run["valid"]
+    assert run["topics"]["joint_states"]["lost"] >= 10 and any("circle:" in x for x in run["reasons"])

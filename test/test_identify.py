@@ -22,20 +22,7 @@ from vs6577_eval.metrics import AXES
 from vs6577_kinematics.model import VS6577
 
 DT = 1.0 / 1024.0
-VEL = list(VS6577.velocity)
-ACC = list(VS6577.acceleration)
-VEL[4] = 2.0  # J5 slower than the model's limit: the step to the circle saturates it
-ACC[2] = 12.0  # J3 accelerates more gently than the model allows
-ROBOT = ServoParams(
-    natural_hz=(3.0, 5.5, 4.5, 8.0, 7.0, 9.0),
-    damping=(0.8, 1.2, 0.9, 1.0, 0.7, 1.1),
-    dead_time_s=(0.040, 0.025, 0.030, 0.020, 0.035, 0.045),
-    encoder_counts=2**20,
-    noise_rad=2e-5,
-    seed=5,
-    velocity_limit=tuple(VEL),
-    acceleration_limit=tuple(ACC),
-)
+ROBOT = synth.known_servo()  # J5's speed limited to 2 rad/s, J3's acceleration to 12 rad/s^2
 # the joints the experiment moves with a step (the paper's step reference) and those it moves
 # only smoothly (J1, J6 turn with the circle); J4 does not move at all
 STEPPED = (1, 2, 4)

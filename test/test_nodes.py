@@ -137,7 +137,11 @@ def test_driver_refuses_bad_commands_and_never_jumps(ros):
     bad.append(m)  # names and positions of different lengths
     for b in bad:
         pub.publish(b)
-    probe.spin_for(1.5)
+
+    def refused(key: str) -> int:
+        return int(_diag_values(diags).get(key, 0))
+
+    probe.spin_until(lambda: refused("refused_malformed") + refused("refused_limits") >= 5, 20, "5 refusals reported")
     v = _diag_values(diags)
     assert int(v.get("refused_malformed", 0)) == 4 and int(v.get("refused_limits", 0)) == 1, v
     q = np.array([s.position for s in states])
@@ -150,13 +154,12 @@ def test_driver_refuses_bad_commands_and_never_jumps(ros):
         pub.publish(_cmd(target))
         probe.spin_for(0.1)
     # commands stop: the watchdog holds the arm where it is, then a burst after the pause
-    probe.spin_for(1.0)
-    assert int(_diag_values(diags).get("refused_watchdog", 0)) >= 1
+    probe.spin_until(lambda: refused("refused_watchdog") >= 1, 20, "the watchdog to trip")
     target2 = HOME.copy()
     target2[0] = -0.5
     for _ in range(20):
         pub.publish(_cmd(target2))
-    probe.spin_for(2.0)
+    probe.spin_until(lambda: states[-1].position[0] < 0.0, 20, "the arm passing 0 toward the second target")
     assert procs.alive("driver")
     q = np.array([s.position for s in states[n0:]])
     dq = np.diff(q, axis=0) * 200.0  # rad/s at 200 Hz
@@ -178,14 +181,13 @@ def test_driver_services_enable_disable_stop(ros):
     target = HOME.copy()
     target[1] = 0.5
     pub.publish(_cmd(target))
-    probe.spin_for(0.8)
-    assert int(_diag_values(diags).get("refused_disabled", 0)) >= 1
+    probe.spin_until(lambda: int(_diag_values(diags).get("refused_disabled", 0)) >= 1, 20, "the refusal while disabled")
     assert abs(states[-1].position[1]) < 1e-12  # disabled: did not move
     assert probe.call(Trigger, "/driver/enable").success
     for _ in range(10):
         pub.publish(_cmd(target))
         probe.spin_for(0.05)
-    assert states[-1].position[1] > 0.3  # enabled: it follows
+    probe.spin_until(lambda: states[-1].position[1] > 0.3, 20, "the enabled arm following")
     far = HOME.copy()
     far[1] = -0.9
     pub.publish(_cmd(far))
@@ -193,14 +195,15 @@ def test_driver_services_enable_disable_stop(ros):
     res = probe.call(Trigger, "/driver/stop")
     assert res.success
     n = len(states)
-    probe.spin_for(0.3)
+    probe.spin_until(lambda: len(states) > n + 60, 20, "0.3 s of joint states after the stop")
     after = states[n + 5 :]  # a few may have been in flight when the stop was served
     assert after and all(s.velocity[1] == 0.0 for s in after)  # stopped at once
     assert (
         len({s.position[1] for s in after}) == 1 and after[0].position[1] > -0.9 + 0.05
     )  # and stays short of the target
     pub.publish(_cmd(target))
-    probe.spin_for(0.5)
+    m = len(states)
+    probe.spin_until(lambda: len(states) > m + 100, 20, "0.5 s of joint states after the command")
     assert all(abs(s.velocity[1]) == 0.0 for s in states[n + 1 :])  # commands ignored after e-stop
     probe.spin_until(
         lambda: any(st.level == DiagnosticStatus.ERROR and "e-stop" in st.message for m in diags for st in m.status),
@@ -223,7 +226,8 @@ def test_fk_publisher_keeps_stamps_and_refuses_bad_joint_states(ros):
         m.header.stamp.sec = 100 + i
         pub.publish(m)
     probe.spin_until(lambda: len(got) >= 2, 10, "fk_pose")
-    probe.spin_for(1.2)
+    # the two refusals are counted after the last message was handled: nothing more is on its way
+    probe.spin_until(lambda: int(_diag_values(diags).get("refused_joints", 0)) >= 2, 20, "2 refusals reported")
     assert [m.header.stamp.sec for m in got] == [100, 103]
     T = kin.forward(q)
     for m in got:

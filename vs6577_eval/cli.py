@@ -72,6 +72,20 @@ def _parse_set(items: Sequence[str]) -> dict[str, dict[str, object]]:
     return out
 
 
+def _runner_call(who: str, fn: Any) -> tuple[Any, int]:
+    """fn()'s result, or None and the exit status for the runner's errors: 130 killed, 1 not made."""
+    from .nodes import runner
+
+    try:
+        return fn(), 0
+    except runner.KilledError as exc:
+        print(f"vs6577 {who}: {exc}", file=sys.stderr)
+        return None, 130
+    except runner.ExperimentError as exc:
+        print(f"vs6577 {who}: {exc}", file=sys.stderr)
+        return None, 1
+
+
 def _experiment(args: argparse.Namespace) -> int:
     from datetime import datetime
     from pathlib import Path
@@ -97,14 +111,10 @@ def _experiment(args: argparse.Namespace) -> int:
             settle_s=args.settle,
             emulator_baud=args.emulator,
         )
-        try:
-            reps.append(experiment.run(settings, plots_too=not args.no_plots))
-        except experiment.KilledError as exc:
-            print(f"vs6577 experiment: {exc}", file=sys.stderr)
-            return 130
-        except experiment.ExperimentError as exc:
-            print(f"vs6577 experiment: {exc}", file=sys.stderr)
-            return 1
+        rep, code = _runner_call("experiment", lambda s=settings: experiment.run(s, plots_too=not args.no_plots))
+        if rep is None:
+            return code
+        reps.append(rep)
     if args.repeat > 1:
         _repeat_summary(out, args.repeat, reps)
     # 3: a run finished but its figures cannot be trusted (the banner above says why)
@@ -171,7 +181,10 @@ def _identify(args: argparse.Namespace) -> int:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(identify.to_yaml(ident))
-        print(f"wrote {out} (driver: servo_config:={out}; offline: vs6577 offline --servo {out})")
+        print(
+            f"wrote {out}: vs6577 experiment --set driver.servo_config={out.resolve()}, "
+            f"ros2 run vs6577 driver --ros-args -p servo_config:={out.resolve()}, vs6577 offline --servo {out}"
+        )
     if args.json:
         print(json.dumps(identify.as_dict(ident)))
     return 0
@@ -215,12 +228,13 @@ def _analyze(args: argparse.Namespace) -> int:
         text, table_ = analyze.compare(named)
         print("\ncomparison (mm):\n" + text)
         extra: dict[str, Any] = {}
+        across: dict[str, Any] = {}
         try:
             compare.check_same_reference([(f"{n} ({r['bag']})", d) for (n, r), d in zip(named, datas)])
             stats = compare.figures([compare.Run("all", r["bag"], d, r) for (_, r), d in zip(named, datas)])["all"]
             print(f"over the {len(datas)} runs, mean ± 95 % CI (mm):\n" + compare.stats_table(stats))
-            extra["mean_ci95"] = stats
-            extra.update(analyze.repeatability(datas))
+            across["mean_ci95"] = stats
+            extra = analyze.repeatability(datas)
             print(
                 f"repeatability on the circle over {extra['runs']} runs (ISO 9283 style): "
                 f"path accuracy AT {1e3 * extra['path_accuracy_AT_m']:.4f} mm, path repeatability RT "
@@ -231,7 +245,9 @@ def _analyze(args: argparse.Namespace) -> int:
         if out_root:
             out_root.mkdir(parents=True, exist_ok=True)
             (out_root / "comparison.md").write_text(text)
-            (out_root / "comparison.json").write_text(json.dumps({"runs": table_, "across_runs": extra}, indent=2))
+            (out_root / "comparison.json").write_text(
+                json.dumps({"runs": table_, "repeatability": extra, **across}, indent=2)
+            )
     return 0
 
 
@@ -259,7 +275,6 @@ def _virtual_to_real(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from . import virtual_to_real
-    from .nodes import runner
 
     kin.profile(args.profile)
     if args.robot_servo:
@@ -275,14 +290,13 @@ def _virtual_to_real(args: argparse.Namespace) -> int:
         plots=not args.no_plots,
     )
     try:
-        _, valid = virtual_to_real.run(s)
-    except runner.KilledError as exc:
+        res, code = _runner_call("virtual-to-real", lambda: virtual_to_real.run(s))
+    except virtual_to_real.DisturbedRobotRunError as exc:
         print(f"vs6577 virtual-to-real: {exc}", file=sys.stderr)
-        return 130
-    except runner.ExperimentError as exc:
-        print(f"vs6577 virtual-to-real: {exc}", file=sys.stderr)
-        return 1
-    return 0 if valid else 3
+        return 3
+    if res is None:
+        return code
+    return 0 if res[1] else 3
 
 
 def _recover(args: argparse.Namespace) -> int:

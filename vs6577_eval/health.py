@@ -180,8 +180,14 @@ def assess(inp: RunInputs) -> dict[str, Any]:
     js_stamps = np.zeros(0, np.int64)
     if inp.joint_states is not None and inp.joint_states.stamps.size:
         js_stamps = np.unique(inp.joint_states.stamps)
-        if cycle_hz <= 0.0 and js_stamps.size > 1:
-            cycle_hz = 1e9 / float(np.median(np.diff(js_stamps)))
+        if (cycle_hz <= 0.0 or not regular) and js_stamps.size > 1:
+            # a link's round trips set a serial stream's rate, not the rate asked of it (115200 baud
+            # gives ~44 Hz here for a nominal 51): expect its own steady interval; a stall still
+            # leaves a gap, counted below
+            d = np.diff(js_stamps)
+            steady = d[d <= IRREGULAR_GAP_PERIODS * float(np.median(d))]  # its rhythm, without the gaps
+            measured = 1e9 / float(np.mean(steady))
+            cycle_hz = min(cycle_hz, measured) if cycle_hz > 0.0 else measured
     period_js = 1e9 / cycle_hz if cycle_hz > 0 else 0.0
 
     # joint_states: one per servo cycle (sim) or per link round trip (serial)

@@ -46,6 +46,9 @@ MIN_RANGE_RAD = 2e-3  # a joint that moved less than this (0.11 deg) does not sh
 # A relative standard error above this on the natural frequency or damping: the run showed the
 # loop's lag but not how it splits into bandwidth, damping and delay.
 WEAK_SPLIT = 0.05
+# Below this variance accounted for, the model does not describe the joint (a disturbed run, a
+# controller that is not a position loop): its parameters are reported as such, not as a fit.
+POOR_FIT_VAF = 99.0
 
 
 class IdentifyError(AnalysisError):
@@ -560,6 +563,10 @@ def fit_joint(segs: Sequence[Segment], j: int, dead_time_bound_s: float = 1.0) -
         notes.append(
             "only the lag is well determined: the motion was too smooth to separate natural frequency, damping "
             "and dead time (a run with --step does)"
+        )
+    if not vaf >= POOR_FIT_VAF:
+        notes.insert(
+            0, f"POOR FIT (variance accounted for {vaf:.2f} %): this motion is not the servo model's; do not use"
         )
     note = "; ".join(notes)
     return JointFit(

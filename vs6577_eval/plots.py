@@ -58,6 +58,20 @@ def equal_box(*paths: np.ndarray) -> tuple[np.ndarray, float]:
     return (lo + hi) / 2, max(float((hi - lo).max()) / 2, 1e-3) * 1.05
 
 
+def _path_axes(ax: Any, *paths: np.ndarray) -> None:
+    """A 3-D path plot's axes: one cube around every path (equal scales), labels, legend, title."""
+    centre, half = equal_box(*paths)
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.legend(loc="upper left")
+    ax.set_title("TCP path in base_link")
+
+
 def joint_ylim(*series_deg: np.ndarray) -> tuple[float, float]:
     """The y range for one joint's plot: its data, widened to MIN_JOINT_SPAN_DEG around the middle."""
     vals = np.concatenate([np.asarray(s, float).ravel() for s in series_deg])
@@ -96,16 +110,7 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path, keep: list[An
     # the reference wide and pale under the output, so both show where they overlap
     ax.plot(ref.v[:, 0], ref.v[:, 1], ref.v[:, 2], color="tab:red", lw=3.0, alpha=0.45, label="reference")
     ax.plot(out.v[:, 0], out.v[:, 1], out.v[:, 2], color="tab:blue", lw=0.9, label="output (FK of joint_states)")
-    centre, half = equal_box(ref.v, out.v)
-    ax.set_xlim(centre[0] - half, centre[0] + half)
-    ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_zlim(centre[2] - half, centre[2] + half)
-    ax.set_box_aspect((1, 1, 1))
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_zlabel("z (m)")
-    ax.legend(loc="upper left")
-    ax.set_title("TCP path in base_link")
+    _path_axes(ax, ref.v, out.v)
     save(fig, "path_3d.png")
 
     # per axis, reference vs output, phases shaded
@@ -224,16 +229,7 @@ def overlay(runs: Sequence[Any], out_dir: Path) -> list[Path]:
         _, v = _thin(r.data.output.t, r.data.output.v[:, :3])
         drawn.append(v)
         ax.plot(v[:, 0], v[:, 1], v[:, 2], color=colour[r.label], lw=0.8, label=legend_once(ax, r.label, seen))
-    centre, half = equal_box(*drawn)
-    ax.set_xlim(centre[0] - half, centre[0] + half)
-    ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_zlim(centre[2] - half, centre[2] + half)
-    ax.set_box_aspect((1, 1, 1))
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_zlabel("z (m)")
-    ax.legend(loc="upper left")
-    ax.set_title("TCP path in base_link")
+    _path_axes(ax, *drawn)
     save(fig, "compare_path_3d.png")
 
     fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)

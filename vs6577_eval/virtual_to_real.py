@@ -23,6 +23,10 @@ from vs6577_kinematics.share import share_file
 LABELS = ("robot", "sim-identified", "sim-default")
 
 
+class DisturbedRobotRunError(RuntimeError):
+    """The robot run was invalid: the loop stops before identifying from it."""
+
+
 @dataclass
 class LoopSettings:
     out_dir: Path
@@ -53,6 +57,13 @@ def run(s: LoopSettings) -> tuple[dict[str, Any], bool]:
         return out / label / "bag"
 
     robot_bag = experiment(LABELS[0], emulator_baud=s.baud, emulator_servo=robot_servo)
+    run = reports[LABELS[0]]["run"]
+    if not run["valid"]:
+        # a servo fitted to a run the computer disturbed would describe the disturbance, not the arm
+        raise DisturbedRobotRunError(
+            f"the robot run was disturbed by the computer ({'; '.join(run['reasons'][:3])}): its bag is kept in "
+            f"{out / LABELS[0]}, but nothing is identified from it; run the loop again on a quieter machine"
+        )
     print(f"\n=== identify the servo from {robot_bag}", flush=True)
     ident = identify.identify([load(robot_bag, poses=False)], [str(robot_bag)])
     print(identify.table(ident))

@@ -27,6 +27,26 @@ from .write import BagRecorder
 NAMES = list(JOINT_NAMES)
 
 
+def known_servo() -> ServoParams:
+    """A servo unlike the default, known exactly, for identify's known-answer tests and benchmark:
+    per-joint bandwidths, damping and dead times, J5's speed and J3's acceleration limited below
+    the model's (a step to the circle saturates them), encoder quantisation and noise."""
+    from vs6577_kinematics.model import VS6577
+
+    vel, acc = list(VS6577.velocity), list(VS6577.acceleration)
+    vel[4], acc[2] = 2.0, 12.0
+    return ServoParams(
+        natural_hz=(3.0, 5.5, 4.5, 8.0, 7.0, 9.0),
+        damping=(0.8, 1.2, 0.9, 1.0, 0.7, 1.1),
+        dead_time_s=(0.040, 0.025, 0.030, 0.020, 0.035, 0.045),
+        encoder_counts=2**20,
+        noise_rad=2e-5,
+        seed=5,
+        velocity_limit=tuple(vel),
+        acceleration_limit=tuple(acc),
+    )
+
+
 def write_bag(
     path: Path,
     ref_t: np.ndarray,

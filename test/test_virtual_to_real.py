@@ -30,9 +30,10 @@ def test_the_loop_calibrates_the_simulation_to_the_emulated_robot(ros_domain, tm
     r = cli(ros_domain, "virtual-to-real", "--out", out, "--no-plots")
     assert r.returncode in (0, 3), r.stdout[-3000:] + r.stderr[-3000:]  # 3: a run was disturbed, said so
     robot = json.loads((out / "robot" / "report.json").read_text())
-    if not robot["run"]["valid"]:
+    if not (out / "identified_servo.yaml").exists():
         # a busy machine disturbed the emulated robot (it shares the CPU, a real controller does not):
         # the loop must stop there and say so, not identify the disturbance
+        assert not robot["run"]["valid"]
         assert r.returncode == 3 and "the robot run was disturbed" in r.stderr
         assert not (out / "identified_servo.yaml").exists() and (out / "robot" / "bag" / "metadata.yaml").exists()
         return

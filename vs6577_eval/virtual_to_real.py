@@ -21,6 +21,10 @@ from typing import Any
 from vs6577_kinematics.share import share_file
 
 LABELS = ("robot", "sim-identified", "sim-default")
+# an invalid robot run is still identified from when it lost at most this share of its joint
+# states and every phase kept this share of its samples: a few missing samples do not bias a fit
+MAX_LOST = 0.01
+MIN_COVERAGE = 0.95
 
 
 class DisturbedRobotRunError(RuntimeError):
@@ -59,10 +63,18 @@ def run(s: LoopSettings) -> tuple[dict[str, Any], bool]:
     robot_bag = experiment(LABELS[0], emulator_baud=s.baud, emulator_servo=robot_servo)
     run = reports[LABELS[0]]["run"]
     if not run["valid"]:
-        # a servo fitted to a run the computer disturbed would describe the disturbance, not the arm
-        raise DisturbedRobotRunError(
-            f"the robot run was disturbed by the computer ({'; '.join(run['reasons'][:3])}): its bag is kept in "
-            f"{out / LABELS[0]}, but nothing is identified from it; run the loop again on a quieter machine"
+        js = run["topics"].get("joint_states", {})
+        lost = js.get("lost", 0) / max(1, js.get("expected", 1))
+        coverage = min(run.get("phase_coverage", {}).values(), default=0.0)
+        if lost > MAX_LOST or coverage < MIN_COVERAGE:
+            # a servo fitted to a run the computer disturbed would describe the disturbance, not the arm
+            raise DisturbedRobotRunError(
+                f"the robot run was disturbed by the computer ({'; '.join(run['reasons'][:3])}): its bag is kept "
+                f"in {out / LABELS[0]}, but nothing is identified from it; run the loop again on a quieter machine"
+            )
+        print(
+            f"note: the robot run is invalid ({'; '.join(run['reasons'][:3])}), but it lost only "
+            f"{100 * lost:.2f} % of its joint states: identified anyway (the comparison marks the run)"
         )
     print(f"\n=== identify the servo from {robot_bag}", flush=True)
     ident = identify.identify([load(robot_bag, poses=False)], [str(robot_bag)])

@@ -20,6 +20,8 @@ from typing import Any
 
 from vs6577_kinematics.share import share_file
 
+from .topics import JOINT_STATES
+
 LABELS = ("robot", "sim-identified", "sim-default")
 # an invalid robot run is still identified from when it lost at most this share of its joint
 # states and every phase kept this share of its samples: a few missing samples do not bias a fit
@@ -63,7 +65,7 @@ def run(s: LoopSettings) -> tuple[dict[str, Any], bool]:
     robot_bag = experiment(LABELS[0], emulator_baud=s.baud, emulator_servo=robot_servo)
     run = reports[LABELS[0]]["run"]
     if not run["valid"]:
-        js = run["topics"].get("joint_states", {})
+        js = run["topics"].get(JOINT_STATES, {})
         lost = js.get("lost", 0) / max(1, js.get("expected", 1))
         coverage = min(run.get("phase_coverage", {}).values(), default=0.0)
         if lost > MAX_LOST or coverage < MIN_COVERAGE:

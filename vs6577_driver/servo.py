@@ -127,6 +127,23 @@ def load_servo_file(path: str | Path, model: RobotModel = VS6577) -> ServoParams
         raise ServoConfigError(f"{path}: a value has the wrong type ({exc})") from None
 
 
+def loop_gains(natural_hz: float, damping: float) -> tuple[float, float]:
+    """Position and velocity gains (kp, kd) of the position loop: wn^2 and 2 zeta wn."""
+    wn = 2.0 * math.pi * natural_hz
+    return wn * wn, 2.0 * damping * wn
+
+
+def loop_matrices(natural_hz: float, damping: float, dt: float) -> tuple[Any, Any]:
+    """The servo's step away from its limits as x_{k+1} = A x_k + B u_k, x = (position, velocity):
+    semi-implicit Euler (velocity first, then position), exactly as ServoModel.step does."""
+    import numpy as np
+
+    kp, kd = loop_gains(natural_hz, damping)
+    A = np.array([[1.0 - kp * dt * dt, dt * (1.0 - kd * dt)], [-kp * dt, 1.0 - kd * dt]])
+    B = np.array([kp * dt * dt, kp * dt])
+    return A, B
+
+
 def _check_range(name: str, value: float, lo: float, hi: float) -> None:
     if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
         raise ServoConfigError(f"{name} must be in [{lo:g}, {hi:g}], got {value!r}")
@@ -147,9 +164,9 @@ class ServoModel:
             raise ServoConfigError(f"servo period dt must be in [1e-5, 0.1] s, got {dt!r}")
         self.p = params
         self.dt = dt
-        wn = [2.0 * math.pi * f for f in params.joint("natural_hz")]
-        self._kp = [w * w for w in wn]
-        self._kd = [2.0 * z * w for z, w in zip(params.joint("damping"), wn)]
+        gains = [loop_gains(f, z) for f, z in zip(params.joint("natural_hz"), params.joint("damping"))]
+        self._kp = [kp for kp, _ in gains]
+        self._kd = [kd for _, kd in gains]
         self._vmax = params.velocity_limit
         self._amax = params.acceleration_limit
         self._delays = [round(d / dt) for d in params.joint("dead_time_s")]
@@ -334,10 +351,7 @@ def simulate_linear(
     ):
         delay = round(d / dt)
         u[:, j] = np.concatenate([np.full(delay, q0a[j]), u_all[:, j]])[:n] if delay else u_all[:, j]
-        wn = 2.0 * math.pi * f
-        kp, kd = wn * wn, 2.0 * z * wn
-        A = np.array([[1.0 - kp * dt * dt, dt * (1.0 - kd * dt)], [-kp * dt, 1.0 - kd * dt]])
-        B = np.array([kp * dt * dt, kp * dt])
+        A, B = loop_matrices(f, z, dt)
         rho = max(abs(np.linalg.eigvals(A)))
         if rho >= 1.0:
             return None
@@ -353,8 +367,7 @@ def simulate_linear(
         x[:, j] = q0a[j] + np.fft.irfft(U * np.fft.rfft(h[:, 0], size), size)[:n]
         v[:, j] = np.fft.irfft(U * np.fft.rfft(h[:, 1], size), size)[:n]
     # acceleration the loop would have asked for at each step (state before the step)
-    wn_all = 2.0 * math.pi * np.asarray(params.joint("natural_hz"), dtype=float)
-    kp_all, kd_all = wn_all**2, 2.0 * np.asarray(params.joint("damping"), dtype=float) * wn_all
+    kp_all, kd_all = np.array([loop_gains(f, z) for f, z in zip(params.joint("natural_hz"), params.joint("damping"))]).T
     x_prev = np.vstack([q0a, x[:-1]])
     v_prev = np.vstack([np.zeros(6), v[:-1]])
     a = kp_all * (u - x_prev) - kd_all * v_prev

@@ -143,12 +143,12 @@ def output_difference(runs: Sequence[Run]) -> dict[str, Any]:
     gs = groups(runs)
     labels = list(gs)
     base = gs[labels[0]][0].data
-    tb, _, wb = relative_reference(base)
-    t_ns = np.round(tb * 1e9).astype(np.int64)
+    _, _, wb = relative_reference(base)
+    t_ns = base.reference.t - int(base.reference.t[0])
+    pa, oka = metrics.interpolate(Track(base.output.t - int(base.reference.t[0]), base.output.v[:, :3]), t_ns)
     out: dict[str, Any] = {}
     for label in labels[1:]:
         d = gs[label][0].data
-        pa, oka = metrics.interpolate(Track(base.output.t - int(base.reference.t[0]), base.output.v[:, :3]), t_ns)
         pb, okb = metrics.interpolate(Track(d.output.t - int(d.reference.t[0]), d.output.v[:, :3]), t_ns)
         ok = oka & okb
         diff = pb[ok] - pa[ok]

@@ -36,12 +36,12 @@ from typing import Any
 
 import numpy as np
 
-from vs6577_driver.servo import ServoParams
+from vs6577_driver.servo import ServoParams, loop_gains, loop_matrices
 from vs6577_kinematics.model import JOINT_NAMES, VS6577, RobotModel
 
 from .bag.read import AnalysisError, BagData
+from .offline import NS, command_delay, held_commands
 
-NS = 1_000_000_000
 MIN_RANGE_RAD = 2e-3  # a joint that moved less than this (0.11 deg) does not show its servo
 # A relative standard error above this on the natural frequency or damping: the run showed the
 # loop's lag but not how it splits into bandwidth, damping and delay.
@@ -128,12 +128,8 @@ def segment(data: BagData, name: str = "bag") -> Segment:
     if data.joints is None or len(data.joints) < 10:
         raise IdentifyError(f"{name}: no joint_states messages: identify needs what the arm did")
     cmd, js = data.command, data.joints
-    buffer_s, mode = 0.0, "unknown"
-    for st in data.driver:
-        if isinstance(st.get("command_delay_s"), (int, float)):
-            buffer_s = float(st["command_delay_s"])
-            mode = str(st.get("mode", mode))
-            break
+    buffer_s = command_delay(data)
+    mode = next((str(st["mode"]) for st in data.driver if "mode" in st), "unknown")
     js_dt = float(np.median(np.diff(js.t))) / NS
     cmd_dt = float(np.median(np.diff(cmd.t))) / NS
     # A fast joint_states stream is the driver's own cycle (sim mode); a slow one (a controller
@@ -146,29 +142,21 @@ def segment(data: BagData, name: str = "bag") -> Segment:
     t0 = int(js.t[0])
     k = int((int(js.t[-1]) - t0) / (dt * NS)) + 1
     grid = t0 + np.round(np.arange(k) * dt * NS).astype(np.int64)
-    idx = np.searchsorted(cmd.t, grid - round(buffer_s * NS), side="right") - 1
-    y0 = js.v[0]
-    u = np.where((idx >= 0)[:, None], cmd.v[np.maximum(idx, 0)], y0)
+    u = held_commands(cmd.t, cmd.v, grid, buffer_s, js.v[0])
     return Segment(dt, u, (js.t - t0) / NS, js.v.copy(), buffer_s, mode)
 
 
-def _coeffs(f: float, z: float, dt: float) -> tuple[list[float], list[float], float, float]:
-    wn = 2.0 * math.pi * f
-    kp, kd = wn * wn, 2.0 * z * wn
-    return [kp * dt * dt], [1.0, -(2.0 - kp * dt * dt - kd * dt), 1.0 - kd * dt], kp, kd
-
-
-def _lifted(f: float, z: float, dt: float, k: int) -> tuple[list[float], list[float]]:
-    """Filter coefficients of k servo periods at once with the command held: y after each block."""
-    _, _, kp, kd = _coeffs(f, z, dt)
-    A = np.array([[1.0 - kp * dt * dt, dt * (1.0 - kd * dt)], [-kp * dt, 1.0 - kd * dt]])
-    B = np.array([kp * dt * dt, kp * dt])
+def _filter(f: float, z: float, dt: float, k: int = 1) -> tuple[list[float], list[float]]:
+    """IIR coefficients (b, a) of the servo's position over k periods at once, the command held over
+    them: y after each block. From servo.loop_matrices: position/command = z (zI - A^k)^-1 B_k."""
+    A, B = loop_matrices(f, z, dt)
     Ak, Bk = np.eye(2), np.zeros(2)
     for _ in range(k):
         Bk = A @ Bk + B
         Ak = A @ Ak
     tr, det = Ak[0, 0] + Ak[1, 1], Ak[0, 0] * Ak[1, 1] - Ak[0, 1] * Ak[1, 0]
-    return [float(Bk[0]), float(Ak[0, 1] * Bk[1] - Ak[1, 1] * Bk[0])], [1.0, -float(tr), float(det)]
+    b = [float(Bk[0]), float(Ak[0, 1] * Bk[1] - Ak[1, 1] * Bk[0])]
+    return b, [1.0, -float(tr), float(det)]
 
 
 def simulate(
@@ -192,11 +180,14 @@ def simulate(
     limited = math.isfinite(vmax) or math.isfinite(amax)
     if lift > 1 and not limited:
         # a coarse grid: the servo's exact map over `lift` periods, the command held over them
-        bl, al = _lifted(f, z, dt / lift, lift)
+        bl, al = _filter(f, z, dt / lift, lift)
         if max(abs(np.roots(al))) >= 1.0:
             return np.full(n, math.inf), 0
         return u[0] + lfilter(bl, al, u - u[0]), 0
-    b, a, kp, kd = _coeffs(f, z, dt)
+    # one period: b[1] is 0 (position depends on the command only through the velocity step)
+    b1, a = _filter(f, z, dt)
+    b = b1[:1]
+    kp, kd = loop_gains(f, z)
     rho = float(max(abs(np.roots(a))))
     if rho >= 1.0:
         return np.full(n, math.inf), 0
@@ -347,7 +338,6 @@ class _Problem:
     def __init__(self, segs: Sequence[Segment], j: int, dead_time_bound_s: float, stride: int = 1) -> None:
         self.segs, self.j = list(segs), j
         self.dead_time_bound_s = dead_time_bound_s
-        self.fixed_f: float | None = None  # log natural frequency held while the rest is fitted
         self.u = [np.ascontiguousarray(s.u[:, j]) for s in self.segs]
         self.t = [np.ascontiguousarray(s.t_meas[::stride]) for s in self.segs]
         self.y = [np.ascontiguousarray(s.y_meas[::stride, j]) for s in self.segs]
@@ -376,17 +366,20 @@ class _Problem:
         return np.concatenate(parts) if len(parts) > 1 else parts[0]
 
     def fit(
-        self, start: dict[str, float], which: tuple[str, ...], tol: float = 1e-8, max_nfev: int | None = None
+        self,
+        start: dict[str, float],
+        which: tuple[str, ...],
+        tol: float = 1e-8,
+        max_nfev: int | None = None,
+        fixed_f: float | None = None,
     ) -> Any:
+        """Least squares over the parameters `which` from `start`; fixed_f: log natural frequency held
+        (then `which` has no "f")."""
         from scipy.optimize import least_squares
 
-        def full_vector(p: np.ndarray) -> tuple[np.ndarray, tuple[str, ...]]:
-            if "f" in which or self.fixed_f is None:
-                return p, which
-            return np.concatenate([[self.fixed_f], p]), ("f", *which)
-
         def residuals(p: np.ndarray) -> np.ndarray:
-            f, z, tau, vmax, amax = _unpack(*full_vector(p))
+            full, names = (p, which) if fixed_f is None else (np.concatenate([[fixed_f], p]), ("f", *which))
+            f, z, tau, vmax, amax = _unpack(full, names)
             r = self.resid_of(self.sims(f, z, vmax, amax)[0], tau)
             # dead time beyond its bounds: a penalty that grows with the excess keeps the search inside
             excess = max(0.0, -tau, tau - self.dead_time_bound_s)
@@ -416,9 +409,7 @@ def _split_determined(prob: _Problem, start: dict[str, float], which: tuple[str,
     fitted = dict(zip(which, best.x))
     rest = tuple(k for k in which if k != "f")
     for sign in (1.0, -1.0):
-        held = _Problem(prob.segs, prob.j, prob.dead_time_bound_s)
-        held.fixed_f = fitted["f"] + math.log1p(sign * WEAK_SPLIT)
-        other = held.fit(fitted, rest, tol=1e-6, max_nfev=15)
+        other = prob.fit(fitted, rest, tol=1e-6, max_nfev=15, fixed_f=fitted["f"] + math.log1p(sign * WEAK_SPLIT))
         if 2.0 * (other.cost - best.cost) < 4.0 * var:
             return False
     return True
@@ -478,7 +469,6 @@ def fit_joint(segs: Sequence[Segment], j: int, dead_time_bound_s: float = 1.0) -
     dt0 = max(s.dt for s in segs)
     k_mid = max(1, int(0.004 / dt0))
     k_top = max(k_mid, min(int(0.016 / dt0), math.ceil(n_grid / COARSE_SAMPLES)))
-    n_meas = sum(s.y_meas.shape[0] for s in segs)
     full = _Problem(segs, j, dead_time_bound_s, stride=max(1, math.ceil(n_meas / FINE_SAMPLES)))
     levels = [
         _Problem([_decimate(s, k) for s in segs], j, dead_time_bound_s)
@@ -511,7 +501,6 @@ def fit_joint(segs: Sequence[Segment], j: int, dead_time_bound_s: float = 1.0) -
     res = fits[limited]
     which = ("f", "z", "lag", "v", "a") if limited else ("f", "z", "lag")
     start = dict(peaks, **dict(zip(which, res.x)))
-    f, z, tau, vmax, amax = _unpack(res.x, which)
     if limited:
         which = _needed_limits(coarse, res, which)
     for prob in [*levels[1:], full] if levels else ([full] if len(which) != len(res.x) else []):

@@ -10,6 +10,7 @@ agree to the driver's sub-period phase (see test_pipeline.py for the tolerance).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,17 +28,30 @@ NS = 1_000_000_000
 class Replay:
     report: dict
     out_t: np.ndarray  # servo cycle stamps (ns)
-    out_q: np.ndarray
-    out_pose: np.ndarray
+    out_q: np.ndarray  # measured joints
+    out_pose: np.ndarray  # FK of the measured joints (N, 4, 4)
+
+
+def held_commands(
+    cmd_t: np.ndarray, cmd_q: np.ndarray, cycle_t: np.ndarray, delay_s: float, q0: Sequence[float]
+) -> np.ndarray:
+    """What the driver's servo is told at each cycle: the newest command stamped at least delay_s
+    (its command_delay_s) before it; before the first, where the arm started."""
+    idx = np.searchsorted(cmd_t, cycle_t - round(delay_s * NS), side="right") - 1
+    return np.where((idx >= 0)[:, None], cmd_q[np.maximum(idx, 0)], np.asarray(q0, dtype=float))
+
+
+def command_delay(data: BagData) -> float:
+    """The run's driver command_delay_s (from its driver_status); 0 when the bag has none."""
+    return next(
+        (float(st["command_delay_s"]) for st in data.driver if isinstance(st.get("command_delay_s"), (int, float))),
+        0.0,
+    )
 
 
 @dataclass(frozen=True)
-class OfflineResult:
-    report: dict
+class OfflineResult(Replay):
     trajectory: kin.Trajectory
-    out_t: np.ndarray  # driver stamps (ns)
-    out_q: np.ndarray  # measured joints
-    out_pose: np.ndarray  # FK of the measured joints (N, 4, 4)
 
 
 def run(
@@ -57,12 +71,10 @@ def run(
     first = t0 - round(lead_s * NS)
     n_cycles = int((ref_t[-1] + round(settle_s * NS) - first) // period)
     cyc_t = first + (np.arange(1, n_cycles + 1, dtype=np.int64)) * period
-    # newest command with stamp <= cycle time - latency; before the first, hold the start pose
-    idx = np.searchsorted(ref_t, cyc_t - round(latency_s * NS), side="right") - 1
     # the arm starts at home, as the driver does (initial_joints): with the step reference the
     # first command is already the circle start, which the arm must travel to
     q0 = kin.solve_nearest(kin.pose_matrix(prof.home_xyz, rpy=prof.home_rpy)).tolist()
-    u = np.where((idx >= 0)[:, None], traj.q[np.maximum(idx, 0)], q0)
+    u = held_commands(ref_t, traj.q, cyc_t, latency_s, q0)
     out_q = _servo_response(servo, period / NS, u, q0)
     poses = kin.forward_batch(out_q)
     quat_out = kin.matrix_to_quaternion(poses)
@@ -92,17 +104,13 @@ def replay(
     if data.command is None or data.joints is None or not len(data.command) or not len(data.joints):
         raise AnalysisError("replay needs joint_command and joint_states in the bag")
     if buffer_s is None:
-        buffer_s = next(
-            (float(st["command_delay_s"]) for st in data.driver if isinstance(st.get("command_delay_s"), (int, float))),
-            0.0,
-        )
+        buffer_s = command_delay(data)
     cmd = data.command
     period = round(NS / rate_hz)
     start, end = int(data.joints.t[0]), int(data.joints.t[-1])
     cyc_t = start + np.arange((end - start) // period + 1, dtype=np.int64) * period
-    idx = np.searchsorted(cmd.t, cyc_t - round(buffer_s * NS), side="right") - 1
     q0 = data.joints.v[0].tolist()
-    u = np.where((idx >= 0)[:, None], cmd.v[np.maximum(idx, 0)], q0)
+    u = held_commands(cmd.t, cmd.v, cyc_t, buffer_s, q0)
     out_q = _servo_response(servo, period / NS, u, q0)
     poses = kin.forward_batch(out_q)
     output = Track(cyc_t, np.hstack([poses[:, :3, 3], kin.matrix_to_quaternion(poses)]))

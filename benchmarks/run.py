@@ -38,6 +38,22 @@ def per_call_us(fn: Callable[[int], object], n_inputs: int, reps: int = 20, inne
     return statistics.median(rounds), rounds[int(0.9 * (len(rounds) - 1))]
 
 
+def paired_us(
+    ours: Callable[[int], object], peer: Callable[[int], object], n_inputs: int, reps: int = 40, inner: int = 100
+) -> tuple[float, float, float]:
+    """Median us/call of each and the median of the per-round ratios, the two alternating round by
+    round on the same inputs, so a noisy neighbour slows both alike instead of skewing the ratio."""
+    a: list[float] = []
+    b: list[float] = []
+    for r in range(reps):
+        for fn, acc in ((ours, a), (peer, b)):
+            t0 = time.perf_counter()
+            for i in range(inner):
+                fn((r * inner + i) % n_inputs)
+            acc.append((time.perf_counter() - t0) / inner * 1e6)
+    return statistics.median(a), statistics.median(b), statistics.median(x / y for x, y in zip(a, b))
+
+
 def best_rate(fn: Callable[[], object], n: int, repeat: int = 5) -> float:
     best = math.inf
     for _ in range(repeat):
@@ -60,14 +76,14 @@ def opw_peer(Tl: list[np.ndarray], Ql: list[list[float]], prev: list[list[float]
     robot = po.Robot(m, degrees=False)
     assert max(float(np.abs(robot.forward(tuple(q)).as_matrix() - kin.forward(q)).max()) for q in Ql[:50]) < 1e-12
     poses = [RigidTransform.from_matrix(T) for T in Tl]
-    peer_inv, _ = per_call_us(lambda i: robot.inverse(poses[i]), len(poses), reps=10, inner=100)
-    peer_near, _ = per_call_us(lambda i: robot.inverse(poses[i], tuple(prev[i])), len(poses), reps=10, inner=100)
-    ours_inv, _ = per_call_us(lambda i: kin.inverse(Tl[i]), len(Tl), reps=10, inner=100)
-    ours_near, _ = per_call_us(lambda i: kin.solve_nearest(Tl[i], prev[i]), len(Tl), reps=10, inner=100)
+    ours_inv, peer_inv, r_inv = paired_us(lambda i: kin.inverse(Tl[i]), lambda i: robot.inverse(poses[i]), len(Tl))
+    ours_near, peer_near, r_near = paired_us(
+        lambda i: kin.solve_nearest(Tl[i], prev[i]), lambda i: robot.inverse(poses[i], tuple(prev[i])), len(Tl)
+    )
     emit("ik_peer_inverse", peer_inv, "us/pose", note="py-opw-kinematics Robot.inverse, prebuilt RigidTransform")
     emit("ik_peer_inverse_ranked", peer_near, "us/pose", note="py-opw-kinematics Robot.inverse with current_joints")
-    emit("ik_inverse_over_peer", ours_inv / peer_inv, "x", target="<= 2.5")
-    emit("ik_solve_nearest_over_peer", ours_near / peer_near, "x", target="<= 3")
+    emit("ik_inverse_over_peer", r_inv, "x", ours_us=round(ours_inv, 3), target="<= 2.5")
+    emit("ik_solve_nearest_over_peer", r_near, "x", ours_us=round(ours_near, 3), target="<= 3")
     Tb = np.stack(Tl * 100)
     batch = RigidTransform.from_matrix(Tb)
     peer_rate = best_rate(lambda: robot.batch_inverse(batch), len(Tb), repeat=3)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -284,3 +286,44 @@ def test_singularity_measures():
     s = kin.singularity(q)
     assert s.nearest() == [] and s.manipulability > 1e-3
     assert "shoulder" in kin.singularity(_shoulder_singular_config()).nearest()
+
+
+def _every_copy_brute_force(T: np.ndarray, model: kin.RobotModel) -> np.ndarray:
+    """inverse()'s contract by enumeration: every 2 pi copy k in -3..3 of every branch inside the limits
+    (within 1e-12, clamped), repeated configurations once; no pruning, no fast path."""
+    rows = []
+    for b in kin.branches(T, model):
+        if b is None:
+            continue
+        per_joint = []
+        for v, lo, hi in zip(b, model.lower, model.upper):
+            c = [min(max(v + k * TWO_PI, lo), hi) for k in range(-3, 4) if lo - 1e-12 <= v + k * TWO_PI <= hi + 1e-12]
+            per_joint.append(c)
+        for combo in itertools.product(*per_joint):
+            if not any(np.abs(np.array(combo) - r).max() < 1e-9 for r in rows):
+                rows.append(np.array(combo))
+    return np.array(rows).reshape(-1, 6)
+
+
+@pytest.mark.parametrize("wide_j1", [False, True], ids=["vs6577_limits", "j1_beyond_a_turn"])
+def test_inverse_equals_the_brute_force_enumeration(rng, wide_j1):
+    # The VS-6577's limits take inverse's pruned fast path; J1 at +-200 deg takes the general one.
+    model = kin.VS6577
+    if wide_j1:
+        model = dataclasses.replace(
+            model, lower=(math.radians(-200), *model.lower[1:]), upper=(math.radians(200), *model.upper[1:])
+        )
+    lo, hi = model.limits_array()
+    Q = rng.uniform(lo, hi, (400, 6))
+    Q[:40, 4] = rng.uniform(0.2, 1.0, 40)  # away from q5 = 0, where inverse adds limit-split copies
+    Q[:20, 1] = hi[1]  # exactly at limits: the tolerance band must keep them
+    Q[20:40, 2] = lo[2]
+    for q in Q:
+        if abs(math.sin(q[4])) < 0.11:
+            continue
+        T = kin.forward(q)
+        got, want = kin.inverse(T, model), _every_copy_brute_force(T, model)
+        assert len(got) == len(want), (q, got, want)
+        for w in want:
+            assert np.abs(got - w).max(axis=1).min() < 1e-12
+        assert np.abs(got - q).max(axis=1).min() < 1e-8

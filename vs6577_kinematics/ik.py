@@ -41,6 +41,8 @@ REACH_TOL = 1e-10
 WRIST_EPS = 1e-12
 # Below this hypot(wx, wy) (m) the wrist centre is on the J1 axis: theta1 is free.
 SHOULDER_EPS = 1e-12
+# a joint value this close outside its limit is the limit (rounding), clamped onto it
+COPY_TOL = 1e-12
 
 BRANCH_NAMES = tuple(f"{s}/{e}/{w}" for s in ("front", "back") for e in ("up", "down") for w in ("noflip", "flip"))
 
@@ -61,6 +63,16 @@ class _Geo:
     upper: tuple[float, ...]
     tool_inv: np.ndarray | None
     narrow: tuple[bool, ...]  # joint range under a turn: a value inside it is its only copy
+    # a principal value outside (cut_lo, cut_hi) has no in-limit copy: the range lies strictly
+    # inside (-pi, pi) (padded by _copies' tolerance); +-inf where that does not hold
+    cut_lo: tuple[float, ...]
+    cut_hi: tuple[float, ...]
+    # the multiples of 2 pi a principal value of each joint may need to land inside its limits
+    turns: tuple[tuple[float, ...], ...]
+
+
+# the usual arm: J1-J3 and J5 within one turn, the wrist rolls J4 and J6 beyond it
+_ONLY_J4_J6_WIDE = (True, True, True, False, True, False)
 
 
 @lru_cache(maxsize=32)
@@ -82,33 +94,67 @@ def geometry(model: RobotModel) -> _Geo:
         upper=model.upper,
         tool_inv=tool_inv,
         narrow=tuple(hi - lo < TWO_PI for lo, hi in zip(model.lower, model.upper)),
+        cut_lo=tuple(
+            lo - COPY_TOL if _inside_one_turn(lo, hi) else -math.inf for lo, hi in zip(model.lower, model.upper)
+        ),
+        cut_hi=tuple(
+            hi + COPY_TOL if _inside_one_turn(lo, hi) else math.inf for lo, hi in zip(model.lower, model.upper)
+        ),
+        turns=tuple(
+            tuple(
+                k * TWO_PI
+                for k in range(
+                    math.ceil((lo - COPY_TOL - math.pi) / TWO_PI), math.floor((hi + COPY_TOL + math.pi) / TWO_PI) + 1
+                )
+            )
+            for lo, hi in zip(model.lower, model.upper)
+        ),
     )
+
+
+def _inside_one_turn(lo: float, hi: float) -> bool:
+    return -math.pi + 1e-9 < lo and hi < math.pi - 1e-9
+
+
+_LAST_ROW = [0.0, 0.0, 0.0, 1.0]
+
+
+def _len(r: Any) -> int | str:
+    return len(r) if isinstance(r, list) else "a number"
 
 
 def rows_checked(T: Any) -> list[list[float]]:
     """T as nested float lists, validated in pure Python (numpy checks cost ~20 us)."""
     try:
-        rows = T.tolist() if isinstance(T, np.ndarray) else [list(map(float, r)) for r in T]
+        if isinstance(T, np.ndarray):
+            if T.dtype.kind not in "biuf":
+                raise TypeError(f"array of {T.dtype}")
+            rows: list[list[float]] = T.tolist()
+        else:
+            rows = [list(map(float, r)) for r in T]
+        shaped = len(rows) == 4 and len(rows[0]) == len(rows[1]) == len(rows[2]) == len(rows[3]) == 4
     except (TypeError, ValueError) as exc:
         raise PoseError(f"T: expected a 4x4 transform of numbers ({exc})") from None
-    if len(rows) != 4 or any(len(r) != 4 for r in rows):
-        check_transform(np.asarray(rows, dtype=float))  # raises with the shape
-        raise PoseError("T: expected a 4x4 transform")
-    for r in rows:
-        for v in r:
-            if not math.isfinite(v):
-                raise PoseError("T: transform contains NaN or Inf")
+    if not shaped:
+        raise PoseError(
+            f"T: expected a 4x4 transform (shape (4, 4)), got {len(rows)} rows of {[_len(r) for r in rows]}"
+        )
+    # one sum is finite only if every entry is (a huge but finite T falls through to the exact check)
+    if not math.isfinite(sum(rows[0]) + sum(rows[1]) + sum(rows[2]) + sum(rows[3])) and not all(
+        math.isfinite(v) for r in rows for v in r
+    ):
+        raise PoseError("T: transform contains NaN or Inf")
     (r00, r01, r02, _), (r10, r11, r12, _), (r20, r21, r22, _), last = rows
-    # Column dot products, written out: this runs on every scalar IK call.
-    err = max(
-        abs(r00 * r00 + r10 * r10 + r20 * r20 - 1.0),
-        abs(r01 * r01 + r11 * r11 + r21 * r21 - 1.0),
-        abs(r02 * r02 + r12 * r12 + r22 * r22 - 1.0),
-        abs(r00 * r01 + r10 * r11 + r20 * r21),
-        abs(r00 * r02 + r10 * r12 + r20 * r22),
-        abs(r01 * r02 + r11 * r12 + r21 * r22),
-    )
-    if err > ORTHO_TOL or last != [0.0, 0.0, 0.0, 1.0]:
+    # Column dot products, written out: this runs on every scalar IK call. Their squares' sum
+    # bounds the largest (a sum that passes means every one does; else the exact check decides).
+    e0 = r00 * r00 + r10 * r10 + r20 * r20 - 1.0
+    e1 = r01 * r01 + r11 * r11 + r21 * r21 - 1.0
+    e2 = r02 * r02 + r12 * r12 + r22 * r22 - 1.0
+    e3 = r00 * r01 + r10 * r11 + r20 * r21
+    e4 = r00 * r02 + r10 * r12 + r20 * r22
+    e5 = r01 * r02 + r11 * r12 + r21 * r22
+    err = e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4 + e5 * e5
+    if err > ORTHO_TOL * ORTHO_TOL or last != _LAST_ROW:
         check_transform(np.asarray(rows))  # raises with the precise reason
     # Orthonormal columns: det is +1 or -1; (c0 x c1) . c2 tells which.
     if (r10 * r21 - r20 * r11) * r02 + (r20 * r01 - r00 * r21) * r12 + (r00 * r11 - r10 * r01) * r22 < 0:
@@ -132,9 +178,19 @@ def branches(T: Any, model: RobotModel = VS6577, hint: Sequence[float] | None = 
     return branches_rows(rows, g, hint)
 
 
-def branches_rows(rows: list[list[float]], g: _Geo, hint: Sequence[float] | None) -> list[tuple[float, ...] | None]:
+def branches_rows(
+    rows: list[list[float]], g: _Geo, hint: Sequence[float] | None, prune: bool = False
+) -> list[tuple[float, ...] | None]:
+    """branches() on validated rows; ``prune`` leaves None where a joint kept within one turn
+    is outside its limits (``inverse`` then skips the rest of that branch's trigonometry)."""
+    if prune:
+        lo1, lo2, lo3, _, lo5, _ = g.cut_lo
+        hi1, hi2, hi3, _, hi5, _ = g.cut_hi
+    else:
+        lo1 = lo2 = lo3 = lo5 = -math.inf
+        hi1 = hi2 = hi3 = hi5 = math.inf
     (r00, _, r02, px), (r10, _, r12, py), (r20, _, r22, pz) = rows[0], rows[1], rows[2]
-    off = g.off
+    o0, o1, o2, o3, o4, o5 = g.off
     pi = math.pi
     wrap = math.remainder  # C builtin: x wrapped to [-pi, pi] with one call
     wx = px - g.d6 * r02
@@ -142,19 +198,23 @@ def branches_rows(rows: list[list[float]], g: _Geo, hint: Sequence[float] | None
     wz = pz - g.d6 * r22
     rxy = math.hypot(wx, wy)
     if rxy < SHOULDER_EPS:
-        t1f = (hint[0] + off[0]) if hint is not None else off[0]
+        t1f = (hint[0] + o0) if hint is not None else o0
         c1f, s1f = math.cos(t1f), math.sin(t1f)
     else:
         t1f = math.atan2(wy, wx)
         c1f, s1f = wx / rxy, wy / rxy
     Y = g.d1 - wz
+    a1, a2, L, phi, k_num, k_den = g.a1, g.a2, g.L, g.phi, g.k_num, g.k_den
     out: list[tuple[float, ...] | None] = [None] * 8
     for sh in (0, 1):
         if sh == 0:
-            t1, c1, s1, X = t1f, c1f, s1f, rxy - g.a1
+            t1, c1, s1, X = t1f, c1f, s1f, rxy - a1
         else:
-            t1, c1, s1, X = t1f + pi, -c1f, -s1f, -rxy - g.a1
-        D = (X * X + Y * Y - g.k_num) / g.k_den
+            t1, c1, s1, X = t1f + pi, -c1f, -s1f, -rxy - a1
+        q1 = wrap(t1 - o0, TWO_PI)
+        if not lo1 <= q1 <= hi1:
+            continue
+        D = (X * X + Y * Y - k_num) / k_den
         if D > 1.0:
             if D > 1.0 + REACH_TOL:
                 continue
@@ -170,11 +230,14 @@ def branches_rows(rows: list[list[float]], g: _Geo, hint: Sequence[float] | None
         v2 = s1 * r02 - c1 * r12
         sq = math.sqrt(1.0 - D * D)
         atan_xy = math.atan2(Y, X)
-        q1 = wrap(t1 - off[0], TWO_PI)
         for el in (0, 1):
             sp = sq if el == 0 else -sq  # sin(theta3 + phi)
-            t3 = math.atan2(sp, D) - g.phi
-            t2 = atan_xy - math.atan2(g.L * sp, g.a2 + g.L * D)
+            t3 = math.atan2(sp, D) - phi
+            t2 = atan_xy - math.atan2(L * sp, a2 + L * D)
+            q2 = wrap(t2 - o1, TWO_PI)
+            q3 = wrap(t3 - o2, TWO_PI)
+            if not (lo2 <= q2 <= hi2 and lo3 <= q3 <= hi3):
+                continue
             t23 = t2 + t3
             c23, s23 = math.cos(t23), math.sin(t23)
             # R36 = R03^T R
@@ -183,49 +246,55 @@ def branches_rows(rows: list[list[float]], g: _Geo, hint: Sequence[float] | None
             m20 = -s23 * u0 - c23 * r20
             m22 = -s23 * u2 - c23 * r22
             s5 = math.hypot(m02, v2)
-            q2 = wrap(t2 - off[1], TWO_PI)
-            q3 = wrap(t3 - off[2], TWO_PI)
             if s5 < WRIST_EPS:
                 # Only theta4 + theta6 (theta6 - theta4 at theta5 = pi) is defined.
                 t5 = 0.0 if m22 > 0 else pi
                 if hint is None:
-                    t4 = off[3]
+                    t4 = o3
                 elif t5 == 0.0:
-                    sigma_prev = hint[3] + off[3] + hint[5] + off[5]
-                    t4 = hint[3] + off[3] + 0.5 * wrap(math.atan2(v0, m00) - sigma_prev, TWO_PI)
+                    sigma_prev = hint[3] + o3 + hint[5] + o5
+                    t4 = hint[3] + o3 + 0.5 * wrap(math.atan2(v0, m00) - sigma_prev, TWO_PI)
                 else:
-                    t4 = hint[3] + off[3]
+                    t4 = hint[3] + o3
                 c4, s4, c5 = math.cos(t4), math.sin(t4), (1.0 if t5 == 0.0 else -1.0)
                 s5 = 0.0
             else:
                 t5 = math.atan2(s5, m22)
                 t4 = math.atan2(-v2, -m02)
                 c4, s4, c5 = -m02 / s5, -v2 / s5, m22
-            t6 = math.atan2(c4 * v0 - s4 * m00, c5 * (c4 * m00 + s4 * v0) + s5 * m20)
             # The flipped wrist is (theta4 + pi, -theta5, theta6 + pi).
+            q5 = wrap(t5 - o4, TWO_PI)
+            q5f = wrap(-t5 - o4, TWO_PI)
+            keep, keep_f = lo5 <= q5 <= hi5, lo5 <= q5f <= hi5
+            if not (keep or keep_f):
+                continue
+            t6 = math.atan2(c4 * v0 - s4 * m00, c5 * (c4 * m00 + s4 * v0) + s5 * m20)
             b = sh * 4 + el * 2
-            out[b] = (q1, q2, q3, wrap(t4 - off[3], TWO_PI), wrap(t5 - off[4], TWO_PI), wrap(t6 - off[5], TWO_PI))
-            out[b + 1] = (
-                q1,
-                q2,
-                q3,
-                wrap(t4 + pi - off[3], TWO_PI),
-                wrap(-t5 - off[4], TWO_PI),
-                wrap(t6 + pi - off[5], TWO_PI),
-            )
+            if keep:
+                out[b] = (q1, q2, q3, wrap(t4 - o3, TWO_PI), q5, wrap(t6 - o5, TWO_PI))
+            if keep_f:
+                out[b + 1] = (q1, q2, q3, wrap(t4 + pi - o3, TWO_PI), q5f, wrap(t6 + pi - o5, TWO_PI))
     return out
 
 
-def _copies(value: float, lo: float, hi: float, tol: float = 1e-12) -> list[float]:
+def _copies(value: float, lo: float, hi: float, tol: float = COPY_TOL) -> list[float]:
     """value + 2 pi k for every k that lands inside [lo, hi]."""
-    k_lo = math.ceil((lo - tol - value) / TWO_PI)
+    k = math.ceil((lo - tol - value) / TWO_PI)
     k_hi = math.floor((hi + tol - value) / TWO_PI)
-    return [min(max(value + k * TWO_PI, lo), hi) for k in range(k_lo, k_hi + 1)]
+    out = []
+    while k <= k_hi:  # a loop, not a comprehension: this runs several times per IK call
+        x = value + k * TWO_PI
+        out.append(lo if x < lo else hi if x > hi else x)
+        k += 1
+    return out
 
 
 # below this |sin q5| rounding can put q4 past a J4 limit by more than _copies' 1e-12 tolerance
 # (1e-13 / |sin q5| > 1e-12)
 WRIST_SPLIT_SIN = 0.1
+# |sin q5| < WRIST_SPLIT_SIN for a principal q5, without the sine
+WRIST_SPLIT_Q = math.asin(WRIST_SPLIT_SIN) + 1e-12
+WRIST_SPLIT_QPI = math.pi - WRIST_SPLIT_Q
 
 
 def _wrist_splits_at_limits(b: Sequence[float], model: RobotModel) -> list[tuple[float, ...]]:
@@ -251,6 +320,24 @@ def _wrist_splits_at_limits(b: Sequence[float], model: RobotModel) -> list[tuple
     return out
 
 
+def _coincide(a: Sequence[float], b: Sequence[float]) -> bool:
+    """The same configuration mod 2 pi (elbow branches at the reach boundary, where sin(theta3 + phi) = 0)."""
+    rem = math.remainder
+    return all(abs(rem(x - y, TWO_PI)) < 1e-9 for x, y in zip(a, b))
+
+
+def _expand(b: Sequence[float], g: _Geo, flat: list[float]) -> None:
+    """Append every in-limit 2 pi copy of branch b (any joint limits), six floats each."""
+    per_joint = []
+    for v, lo, hi, nar in zip(b, g.lower, g.upper, g.narrow):
+        c = [v] if nar and lo <= v <= hi else _copies(v, lo, hi)
+        if not c:
+            return
+        per_joint.append(c)
+    for combo in itertools.product(*per_joint):
+        flat.extend(combo)
+
+
 def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
     """Every solution within limits for one 4x4 pose, as a (k, 6) array (rad).
 
@@ -260,42 +347,51 @@ def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
     (J1 on the axis, J4 at q5 = 0); ``solve_nearest`` picks it from the path.
     """
     g = geometry(model)
-    lower, upper, narrow = g.lower, g.upper, g.narrow
-    families: list[tuple[float, ...]] = []
-    sols: list[tuple[float, ...]] = []
-    rem = math.remainder
-    for b in branches(T, model):
+    rows = rows_checked(T)
+    if g.tool_inv is not None:
+        rows = (np.array(rows) @ g.tool_inv).tolist()
+    bs = branches_rows(rows, g, None, prune=True)
+    flat: list[float] = []  # solutions, six floats each: one conversion to an array at the end
+    fast = g.narrow == _ONLY_J4_J6_WIDE
+    if fast:
+        l1, l2, l3, l4, l5, l6 = g.lower
+        h1, h2, h3, h4, h5, h6 = g.upper
+        lt4, ht4, lt6, ht6 = l4 - COPY_TOL, h4 + COPY_TOL, l6 - COPY_TOL, h6 + COPY_TOL
+        turns4, turns6 = g.turns[3], g.turns[5]
+    for i, b in enumerate(bs):
         if b is None:
             continue
-        # Branches coincide only as whole configurations (mod 2 pi, at a boundary or a
-        # singularity); their 2 pi copies then coincide too, so a repeated family is skipped
-        # instead of comparing every copy with every other.
-        if families and any(
-            abs(rem(b[2] - f[2], TWO_PI)) < 1e-9  # the elbow angle tells branches apart first
-            and abs(rem(b[1] - f[1], TWO_PI)) < 1e-9
-            and abs(rem(b[0] - f[0], TWO_PI)) < 1e-9
-            and abs(rem(b[3] - f[3], TWO_PI)) < 1e-9
-            and abs(rem(b[4] - f[4], TWO_PI)) < 1e-9
-            and abs(rem(b[5] - f[5], TWO_PI)) < 1e-9
-            for f in families
-        ):
-            continue
-        families.append(b)
-        per_joint = [
-            [v] if nar and lo <= v <= hi else _copies(v, lo, hi) for v, lo, hi, nar in zip(b, lower, upper, narrow)
-        ]
-        if all(len(c) == 1 for c in per_joint):
-            sols.append(tuple(c[0] for c in per_joint))
-        elif all(per_joint):
-            sols.extend(itertools.product(*per_joint))
+        # Shoulder branches differ by pi in q1 and wrist branches by pi in q4, so only the
+        # two elbow branches can be one configuration (at the reach boundary).
+        if i & 2:
+            p = bs[i - 2]
+            if p is not None and abs(math.remainder(b[2] - p[2], TWO_PI)) < 1e-9 and _coincide(b, p):
+                continue
+        q1, q2, q3, q4, q5, q6 = b
+        if fast and l1 <= q1 <= h1 and l2 <= q2 <= h2 and l3 <= q3 <= h3 and l5 <= q5 <= h5:
+            # the common shape (J1-J3, J5 inside one turn; J4, J6 wider): only q4 and q6 have copies
+            # _copies for q4 and q6, written out (this loop is most of inverse's time)
+            for d4 in turns4:
+                a = q4 + d4
+                if lt4 <= a <= ht4:
+                    a = l4 if a < l4 else h4 if a > h4 else a
+                    for d6 in turns6:
+                        c = q6 + d6
+                        if lt6 <= c <= ht6:
+                            flat += (q1, q2, q3, a, q5, l6 if c < l6 else h6 if c > h6 else c)
+        else:
+            _expand(b, g, flat)
         # near q5 = 0, a copy of q4 that rounding put just past a limit, moved onto it: rare,
         # so its solutions are compared one by one with those found
-        for split in _wrist_splits_at_limits(b, model) if abs(math.sin(b[4])) < WRIST_SPLIT_SIN else ():
-            per_joint = [_copies(split[j], lower[j], upper[j]) for j in range(6)]
-            for combo in itertools.product(*per_joint):
-                if not any(max(abs(x - y) for x, y in zip(combo, s)) < 1e-9 for s in sols):
-                    sols.append(combo)
-    return np.array(sols, dtype=float).reshape(-1, 6)
+        if -WRIST_SPLIT_Q < q5 < WRIST_SPLIT_Q or not -WRIST_SPLIT_QPI < q5 < WRIST_SPLIT_QPI:
+            for split in _wrist_splits_at_limits(b, model):
+                per_joint = [_copies(split[j], g.lower[j], g.upper[j]) for j in range(6)]
+                for combo in itertools.product(*per_joint):
+                    if not any(
+                        max(abs(x - y) for x, y in zip(combo, flat[j : j + 6])) < 1e-9 for j in range(0, len(flat), 6)
+                    ):
+                        flat += combo
+    return np.array(flat, dtype=float).reshape(-1, 6)
 
 
 CHUNK = 4096  # poses per block: keeps the temporaries in cache (~2x faster than whole arrays)

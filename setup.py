@@ -16,6 +16,8 @@ TOPICS = runpy.run_path(str(Path(__file__).resolve().parent / "vs6577_eval" / "t
 # On PATH (pip): vs6577 and vs6577-<node>, nothing generic. In lib/vs6577 (colcon, where only
 # `ros2 run vs6577 <node>` looks): also the plain node names.
 ROS_SCRIPT_DIR = ("lib", PACKAGE)
+# every executable: the five nodes and the five in one process
+EXECUTABLES = (*TOPICS["NODES"], TOPICS["ONE_PROCESS"][0])
 
 
 def ros2_run_scripts(directory: str) -> list[str]:
@@ -24,7 +26,7 @@ def ros2_run_scripts(directory: str) -> list[str]:
     if d.parts[-2:] != ROS_SCRIPT_DIR:
         return []
     written = []
-    for exe in TOPICS["NODES"]:
+    for exe in EXECUTABLES:
         path = d / exe
         path.write_text(
             f"#!{sys.executable}\nimport sys\n\nfrom vs6577_eval.entry import run\n\nsys.exit(run({exe!r}))\n"
@@ -74,6 +76,6 @@ setup(
     cmdclass={"install_scripts": InstallScripts, "develop": Develop},
     entry_points={
         "console_scripts": [f"{TOPICS['CLI'][0]} = {TOPICS['CLI'][1]}:main"]
-        + [f"vs6577-{exe.replace('_', '-')} = vs6577_eval.entry:main" for exe in TOPICS["NODES"]],
+        + [f"vs6577-{exe.replace('_', '-')} = vs6577_eval.entry:main" for exe in EXECUTABLES],
     },
 )

@@ -1,11 +1,18 @@
-"""The ROS pipeline at 1024 Hz: lost samples per hop, latency, CPU per node.
+"""The ROS pipeline at 1024 Hz against its floor: CPU, lost samples, latency.
 
-    .venv/bin/python benchmarks/pipeline.py [--seconds 60] [--executor events|single]
+    .venv/bin/python benchmarks/pipeline.py [--seconds 40] [--load N] [--runs bare5,bare1,project5,project1]
 
-Runs `vs6577 experiment` (five node processes over DDS, an isolated domain) with
-the short profile stretched to --seconds, then reads the bag: the evaluator
-stores every message with its receive time, so latency = receive time - header
-stamp, as seen by a subscriber in another process. Prints JSON records.
+In one run, one after the other on an isolated domain:
+  bare5     five bare rclpy processes of the same topology, types, QoS, executor and rate
+            doing no work (benchmarks/bare_chain.py): the floor of five processes
+  bare1     the same five bare nodes in one process and executor
+  project5  `vs6577 experiment`: the five nodes in five processes
+  project1  `vs6577 experiment --one-process`: the same five nodes in one process
+Each project run is the short profile stretched to --seconds; its bag stores every message with
+its receive time, so latency = receive time - header stamp. CPU is user + system of every
+node process while the trajectory (or the bare source) streams, in % of one core; the ratios
+project/bare are the figures to quote. --load N runs N CPU-bound processes beside everything
+(ended with the benchmark). Prints JSON records.
 """
 
 from __future__ import annotations
@@ -13,8 +20,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
+import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +34,9 @@ from vs6577_eval.bag import cdr
 from vs6577_eval.nodes import runner as experiment
 
 TOPICS = ("/reference_pose", "/joint_command", "/joint_states", "/fk_pose")
+# receipt - stamp spans one DDS hop on these (the project's command and fk_pose carry an upstream stamp)
+ONE_HOP = ("reference_pose", "joint_states")
+HERE = Path(__file__).resolve().parent
 
 
 def emit(name: str, value: float, unit: str, **extra: object) -> None:
@@ -81,55 +94,149 @@ def analyse(bag: Path, rate_hz: float) -> dict:
     return res
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seconds", type=float, default=60.0, help="trajectory duration (default 60)")
-    ap.add_argument("--rate", type=float, default=1024.0)
-    ap.add_argument("--executor", default="events", choices=("events", "single", "multi"))
-    ap.add_argument("--out", help="keep the run here (default: a temporary directory)")
-    args = ap.parse_args(argv)
-    env = dict(os.environ, VS6577_EXECUTOR=args.executor, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    env["ROS_DOMAIN_ID"] = env.get("VS6577_BENCH_DOMAIN", str(200 + os.getpid() % 30))
-    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+def bare_run(one_process: bool, seconds: float, rate: float, env: dict[str, str], tmp: Path) -> dict:
+    """The bare chain: CPU of its processes while the source streams, the sink's counts and latencies."""
+    count = round(seconds * rate)
+    out = tmp / ("bare1.json" if one_process else "bare5.json")
+    roles = ("all",) if one_process else ("sink", "fk", "driver", "ik", "source")
+    procs: dict[str, subprocess.Popen] = {}
+    parent = os.getpid()
+    try:
+        for r in roles:
+            cmd = [sys.executable, str(HERE / "bare_chain.py"), "--role", r, "--count", str(count), "--rate", str(rate)]
+            if r in ("sink", "all"):
+                cmd += ["--out", str(out)]
+            procs[r] = subprocess.Popen(
+                cmd,
+                env=env,
+                stdout=subprocess.PIPE if r in ("source", "all") else subprocess.DEVNULL,
+                text=True,
+                preexec_fn=lambda: experiment.die_with_parent(parent),
+            )
+        src = procs["all" if one_process else "source"]
+        assert src.stdout is not None
+        if src.stdout.readline().strip() != "start":
+            raise RuntimeError("the bare chain did not start")
+        cpu0 = {r: experiment.process_cpu_s(p.pid) or 0.0 for r, p in procs.items()}
+        t0 = time.time()
+        if src.stdout.readline().strip() != "done":
+            raise RuntimeError("the bare source did not finish")
+        wall = time.time() - t0
+        cpu = {r: (experiment.process_cpu_s(p.pid) or 0.0) - cpu0[r] for r, p in procs.items()}
+        time.sleep(0.5)  # the last messages reach the sink
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs.values():
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+    lat = json.loads(out.read_text())
+    res: dict = {"cpu_pct": {r: 100.0 * c / wall for r, c in cpu.items()}, "samples": count}
+    res["lost"] = {t: count - len(v) for t, v in lat.items()}
+    res["latency_ms"] = {
+        t: {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "max": float(max(v))}
+        for t, v in lat.items()
+        if v
+    }
+    return res
+
+
+def project_run(one_process: bool, seconds: float, rate: float, env: dict[str, str], tmp: Path, keep: str) -> dict:
     trans = 5.0
-    circle = max(1.0, args.seconds - 2 * trans)
+    circle = max(1.0, seconds - 2 * trans)
     # lead_s 0: each sample goes out at its stamp, so receipt - stamp is the transport latency
-    tp = {"transition_s": trans, "circle_s": circle, "return_s": trans, "rate_hz": args.rate, "lead_s": 0.0}
-    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vs6577_bench_")) / "run"
+    tp = {"transition_s": trans, "circle_s": circle, "return_s": trans, "rate_hz": rate, "lead_s": 0.0}
+    name = "project1" if one_process else "project5"
+    out = Path(keep) / name if keep else tmp / name
     rep = experiment.run(
         experiment.Settings(
             out_dir=out,
             profile="short",
-            overrides={"trajectory_publisher": tp, "driver": {"rate_hz": args.rate}},
+            overrides={"trajectory_publisher": tp, "driver": {"rate_hz": rate}},
             env=env,
             quiet=True,
+            one_process=one_process,
         ),
         plots_too=False,
     )
-    expected = round((2 * trans + circle) * args.rate) + 1
-    res = analyse(out / "bag", args.rate)
+    expected = round((2 * trans + circle) * rate) + 1
+    res = analyse(out / "bag", rate)
     res["lost"]["reference_pose"] = expected - res["samples"]
-    tag = {"executor": args.executor, "rate_hz": args.rate, "seconds": 2 * trans + circle}
-    for hop, n in res["lost"].items():
-        emit(f"pipeline_lost_{hop}", n, "samples", **tag)
-    for hop, q in res["latency_ms"].items():
-        emit(f"pipeline_latency_{hop}_p50", q["p50"], "ms", **tag)
-        emit(f"pipeline_latency_{hop}_p99", q["p99"], "ms", **tag)
-    emit("pipeline_ref_to_fk_latency_p50", res["ref_to_fk_ms"]["p50"], "ms", **tag)
-    emit(
-        "pipeline_ref_to_fk_latency_p99",
-        res["ref_to_fk_ms"]["p99"],
-        "ms",
-        max=round(res["ref_to_fk_ms"]["max"], 2),
-        **tag,
-    )
     wall = rep["runner"]["wall_s"]
-    for node, cpu in sorted(rep["runner"]["cpu_s"].items()):
-        emit(f"pipeline_cpu_{node}", 100.0 * cpu / wall, "% of one core", **tag)
-    emit("pipeline_circle_rmse_3d", 1e3 * rep["phases"]["circle"]["rmse_m"]["3d"], "mm", **tag)
-    run = rep["run"]
-    emit("pipeline_run_valid", int(run["valid"]), "bool", reasons=run["reasons"], **tag)
+    res["cpu_pct"] = {n: 100.0 * c / wall for n, c in sorted(rep["runner"]["cpu_s"].items())}
+    res["circle_rmse_3d_mm"] = 1e3 * rep["phases"]["circle"]["rmse_m"]["3d"]
+    res["run"] = rep["run"]
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=40.0, help="streaming time of each run (default 40)")
+    ap.add_argument("--rate", type=float, default=1024.0)
+    ap.add_argument("--runs", default="bare5,bare1,project5,project1", help="which runs, comma-separated")
+    ap.add_argument("--load", type=int, default=0, help="CPU-bound processes beside the runs (default 0)")
+    ap.add_argument("--executor", default="events", choices=("events", "single", "multi"))
+    ap.add_argument("--out", default="", help="keep the project runs here (default: a temporary directory)")
+    args = ap.parse_args(argv)
+    runs = [r for r in args.runs.split(",") if r]
+    bad = set(runs) - {"bare5", "bare1", "project5", "project1"}
+    if bad:
+        ap.error(f"--runs: unknown {sorted(bad)}; choose from bare5, bare1, project5, project1")
+    env = dict(os.environ, VS6577_EXECUTOR=args.executor, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env["ROS_DOMAIN_ID"] = env.get("VS6577_BENCH_DOMAIN", str(200 + os.getpid() % 30))
+    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    tmp = Path(tempfile.mkdtemp(prefix="vs6577_bench_"))
+    parent = os.getpid()
+    hogs = [
+        subprocess.Popen(
+            [sys.executable, "-c", "while True: pass"], preexec_fn=lambda: experiment.die_with_parent(parent)
+        )
+        for _ in range(args.load)
+    ]
+    tag = {"executor": args.executor, "rate_hz": args.rate, "seconds": args.seconds, "load": args.load}
+    results: dict[str, dict] = {}
+    try:
+        for r in runs:
+            if r.startswith("bare"):
+                results[r] = bare_run(r == "bare1", args.seconds, args.rate, env, tmp)
+            else:
+                results[r] = project_run(r == "project1", args.seconds, args.rate, env, tmp, args.out)
+            res = results[r]
+            total = sum(res["cpu_pct"].values())
+            emit(
+                f"{r}_cpu",
+                total,
+                "% of one core",
+                per_process={k: round(v, 1) for k, v in res["cpu_pct"].items()},
+                **tag,
+            )
+            emit(f"{r}_lost", sum(v for v in res["lost"].values()), "samples", per_topic=res["lost"], **tag)
+            lat = res["latency_ms"]
+            hop = max(lat[t]["p99"] for t in ONE_HOP if t in lat)
+            emit(f"{r}_hop_latency_p99", hop, "ms", topics=list(ONE_HOP), **tag)
+            for t, q in lat.items():
+                emit(f"{r}_latency_{t}_p99", q["p99"], "ms", p50=round(q["p50"], 3), max=round(q["max"], 2), **tag)
+            if "ref_to_fk_ms" in res:
+                q = res["ref_to_fk_ms"]
+                emit(f"{r}_ref_to_fk_latency_p99", q["p99"], "ms", max=round(q["max"], 2), **tag)
+            if "run" in res:
+                run = res["run"]
+                emit(f"{r}_circle_rmse_3d", res["circle_rmse_3d_mm"], "mm", **tag)
+                emit(f"{r}_run_valid", int(run["valid"]), "bool", reasons=run["reasons"], **tag)
+        for proj, bare in (("project5", "bare5"), ("project1", "bare1"), ("project1", "bare5")):
+            if proj in results and bare in results:
+                ratio = sum(results[proj]["cpu_pct"].values()) / sum(results[bare]["cpu_pct"].values())
+                target = {"bare5": "<= 1.1", "bare1": "<= 1.3"}[bare] if proj[-1] == bare[-1] else ""
+                emit(f"{proj}_cpu_over_{bare}", ratio, "x", target=target, **tag)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
     return 0
 
 

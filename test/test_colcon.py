@@ -15,9 +15,9 @@ from pathlib import Path
 import pytest
 from conftest import REPO
 
-from vs6577_eval.topics import NODES
+from vs6577_eval.topics import NODES, ONE_PROCESS
 
-EXES = ("trajectory_publisher", "ik_solver", "fk_publisher", "driver", "rmse_evaluator", "vs6577")
+EXES = ("trajectory_publisher", "ik_solver", "fk_publisher", "driver", "rmse_evaluator", ONE_PROCESS[0], "vs6577")
 
 
 @pytest.fixture(scope="module")
@@ -233,7 +233,8 @@ def test_nothing_generic_on_a_users_path():
     from importlib.metadata import distribution
 
     scripts = {e.name for e in distribution("vs6577").entry_points if e.group == "console_scripts"}
-    assert scripts == {"vs6577", *(f"vs6577-{exe.replace('_', '-')}" for exe in NODES)}, scripts
+    exes = (*NODES, ONE_PROCESS[0])
+    assert scripts == {"vs6577", *(f"vs6577-{exe.replace('_', '-')}" for exe in exes)}, scripts
 
 
 def test_colcon_test_runs_the_suite_and_reports_its_counts(installed):

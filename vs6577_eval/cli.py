@@ -110,6 +110,7 @@ def _experiment(args: argparse.Namespace) -> int:
             overrides=overrides,
             settle_s=args.settle,
             emulator_baud=args.emulator,
+            one_process=args.one_process,
         )
         rep, code = _runner_call("experiment", lambda s=settings: experiment.run(s, plots_too=not args.no_plots))
         if rep is None:
@@ -367,6 +368,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--repeat", type=int, default=1, metavar="N", help="run N times (OUT/run_i): mean ± 95%% CI and AT/RT over them"
     )
     sp.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    how = sp.add_mutually_exclusive_group()
+    how.add_argument(
+        "--one-process",
+        dest="one_process",
+        action="store_true",
+        default=False,
+        help="the five nodes in one process and executor (experiment_nodes)",
+    )
+    how.add_argument(
+        "--processes", dest="one_process", action="store_false", help="each node in its own process (the default)"
+    )
     sp.set_defaults(func=_experiment)
 
     sp = sub.add_parser("offline", help="the same experiment without ROS (numpy pipeline), printing the RMSE table")

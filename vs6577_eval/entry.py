@@ -10,7 +10,10 @@ from __future__ import annotations
 import importlib
 import sys
 
-from vs6577_eval.topics import NODES
+from vs6577_eval.topics import NODES, ONE_PROCESS
+
+# executable -> module: the nodes, and the five in one process
+EXECUTABLES = {**NODES, ONE_PROCESS[0]: ONE_PROCESS[1]}
 
 ROS_PACKAGES = ("rclpy", "rcl_interfaces", "std_msgs", "std_srvs", "sensor_msgs", "geometry_msgs",
                 "trajectory_msgs", "diagnostic_msgs", "builtin_interfaces", "rosidl_runtime_py")  # fmt: skip
@@ -40,7 +43,7 @@ def explain(exc: ModuleNotFoundError, who: str) -> int:
 def run(executable: str, argv: list[str] | None = None) -> int:
     """Import the node's module and run its main(); exit 2 with a message when ROS is missing."""
     try:
-        module = importlib.import_module(NODES[executable])
+        module = importlib.import_module(EXECUTABLES[executable])
     except ModuleNotFoundError as exc:
         return explain(exc, executable)
     return int(module.main(argv))
@@ -50,7 +53,7 @@ def main() -> int:
     """`vs6577-<node>`: the node named by the script (vs6577-ik-solver runs ik_solver)."""
     name = sys.argv[0].rsplit("/", 1)[-1]
     executable = name.removeprefix("vs6577-").replace("-", "_")
-    if executable not in NODES:
-        print(f"{name}: not a vs6577 node; the nodes are {', '.join(NODES)}", file=sys.stderr)
+    if executable not in EXECUTABLES:
+        print(f"{name}: not a vs6577 node; the nodes are {', '.join(EXECUTABLES)}", file=sys.stderr)
         return 2
     return run(executable)

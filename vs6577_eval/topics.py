@@ -90,5 +90,7 @@ NODES = {
     "ik_solver": "vs6577_kinematics.nodes.ik_solver",
     "trajectory_publisher": "vs6577_kinematics.nodes.trajectory_publisher",
 }
+# the five nodes in one process and executor (`vs6577 experiment --one-process`, launch one_process:=true)
+ONE_PROCESS = ("experiment_nodes", "vs6577_eval.nodes.together")
 # the user CLI beside the nodes
 CLI = ("vs6577", "vs6577_eval.cli")

@@ -422,6 +422,9 @@ class Driver(Node):
             self.publish_status()  # a change of state goes out at once, not at the next second
 
 
+NODE = Driver  # the class `experiment_nodes` hosts beside the others (nodes/together.py)
+
+
 def main(argv: list[str] | None = None) -> int:
     return run_node(Driver, argv)
 

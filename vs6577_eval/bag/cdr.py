@@ -93,6 +93,49 @@ def joint_state(buf: bytes | memoryview) -> tuple[int, list[str], tuple[float, .
     return t, names, arrays[0], arrays[1]
 
 
+class JointPositions:
+    """Stamp and positions of a stream of sensor_msgs/JointState, for a reader at 1 kHz.
+
+    A stream's name list is the same message after message: its bytes are compared with
+    the last block seen (one C call) and decoded only when they differ, so the names come
+    back as the same list object until they change.
+    """
+
+    def __init__(self) -> None:
+        self._block = b""
+        self._names: list[str] = []
+
+    def __call__(self, buf: bytes) -> tuple[int, list[str], tuple[float, ...]]:
+        _check_header(buf)
+        t, off = header_end(buf)
+        off = align(off, 4)
+        if self._block and buf.startswith(self._block, off):
+            off += len(self._block)
+        else:
+            t, names, pos, _ = joint_state(buf)
+            self._names = names
+            self._block = bytes(buf[off : _names_end(buf, off, len(names))])
+            return t, names, pos
+        off = align(off, 4)
+        (m,) = U32.unpack_from(buf, off)
+        off += 4
+        if m:
+            off = align(off, 8)
+        if off + 8 * m > len(buf):
+            raise CdrError("JointState array runs past the end of the message")
+        return t, self._names, struct.unpack_from(f"<{m}d", buf, off)
+
+
+def _names_end(buf: bytes, off: int, count: int) -> int:
+    """The offset just past the name sequence that starts (its length word) at off."""
+    off += 4
+    for _ in range(count):
+        off = align(off, 4)
+        (n,) = U32.unpack_from(buf, off)
+        off += 4 + n
+    return off
+
+
 def string(buf: bytes | memoryview) -> str:
     _check_header(buf, 9)
     (n,) = U32.unpack_from(buf, 4)
@@ -132,6 +175,14 @@ def pack_vector3_stamped(stamp_ns: int, v: tuple[float, float, float], frame_id:
 def pack_joint_state(
     stamp_ns: int, names: Sequence[str], position: Sequence[float], velocity: Sequence[float] = (), frame_id: str = ""
 ) -> bytes:
+    b, _, _ = _joint_state_layout(stamp_ns, names, position, velocity, frame_id)
+    return bytes(b)
+
+
+def _joint_state_layout(
+    stamp_ns: int, names: Sequence[str], position: Sequence[float], velocity: Sequence[float], frame_id: str
+) -> tuple[bytearray, int, int]:
+    """The message, and the offsets of its position and velocity arrays."""
     b = _header_bytes(stamp_ns, frame_id)
     _pad(b, 4)
     b.extend(U32.pack(len(names)))
@@ -139,13 +190,66 @@ def pack_joint_state(
         _pad(b, 4)
         e = n.encode("utf-8") + b"\x00"
         b.extend(U32.pack(len(e)) + e)
+    at = []
     for arr in (position, velocity, ()):
         _pad(b, 4)
         b.extend(U32.pack(len(arr)))
         if arr:
             _pad(b, 8)
+        at.append(len(b))
+        if arr:
             b.extend(struct.pack(f"<{len(arr)}d", *arr))
-    return bytes(b)
+    return b, at[0], at[1]
+
+
+class _Template:
+    """A message whose bytes are fixed but for its stamp and one or two runs of doubles: one
+    struct.pack per message (a publisher at 1 kHz skips rclpy's conversion of a Python message)."""
+
+    def __init__(self, blob: bytes, runs: Sequence[tuple[int, int]]) -> None:
+        fmt, pieces, at = "<4siI", [blob[:4]], 12
+        for off, n in runs:
+            if off > at:
+                fmt += f"{off - at}s"
+                pieces.append(blob[at:off])
+            fmt += f"{n}d"
+            pieces.append(None)  # the values go here
+            at = off + 8 * n
+        if len(blob) > at:
+            fmt += f"{len(blob) - at}s"
+            pieces.append(blob[at:])
+        self._struct = struct.Struct(fmt)
+        self._pieces = pieces
+
+    def pack(self, stamp_ns: int, *runs: Sequence[float]) -> bytes:
+        sec, nsec = divmod(stamp_ns, 1_000_000_000)
+        args: list[Any] = [self._pieces[0], sec, nsec]
+        k = 0
+        for piece in self._pieces[1:]:
+            if piece is None:
+                args.extend(runs[k])
+                k += 1
+            else:
+                args.append(piece)
+        return self._struct.pack(*args)
+
+
+class JointStateWriter(_Template):
+    """sensor_msgs/JointState CDR of fixed names: pack(stamp_ns, positions[, velocities])."""
+
+    def __init__(self, names: Sequence[str], velocities: bool = False, frame_id: str = "") -> None:
+        n = len(names)
+        blob, p_off, v_off = _joint_state_layout(0, names, [0.0] * n, [0.0] * n if velocities else [], frame_id)
+        super().__init__(bytes(blob), [(p_off, n), (v_off, n)] if velocities else [(p_off, n)])
+
+
+class PoseStampedWriter(_Template):
+    """geometry_msgs/PoseStamped CDR in one frame: pack(stamp_ns, (px, py, pz, qx, qy, qz, qw))."""
+
+    def __init__(self, frame_id: str) -> None:
+        self.frame_id = frame_id
+        blob = pack_pose_stamped(0, (0.0,) * 7, frame_id)
+        super().__init__(blob, [(len(blob) - 56, 7)])
 
 
 def pack_string(text: str) -> bytes:

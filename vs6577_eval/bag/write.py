@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+import collections
 import json
-import queue
 import struct
 import threading
 import types
@@ -91,8 +91,12 @@ class BagRecorder:
 
     With ``threaded`` (the default) a writer thread does the file I/O, so a caller
     at 1 kHz never waits for the disk (page-cache writeback stalled the evaluator's
-    callbacks for up to hundreds of ms on long runs).
+    callbacks for up to hundreds of ms on long runs). The thread takes what has queued
+    every DRAIN_S instead of being woken per message: a wake-up per message cost the
+    evaluator more CPU than the writing.
     """
+
+    DRAIN_S = 0.02
 
     def __init__(self, path: Path, storage: str = "mcap", threaded: bool = True) -> None:
         plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}.get(storage)
@@ -106,10 +110,11 @@ class BagRecorder:
         self.counts: dict[str, int] = {}
         self.closed = False
         self.error: BaseException | None = None
-        self._queue: queue.SimpleQueue | None = None
+        self._queue: collections.deque | None = None  # append and popleft are atomic across threads
+        self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         if threaded:
-            self._queue = queue.SimpleQueue()
+            self._queue = collections.deque()
             self._thread = threading.Thread(target=self._drain, name="bag-writer", daemon=True)
             self._thread.start()
 
@@ -125,20 +130,23 @@ class BagRecorder:
         conn = self.connections[topic]
         self.counts[topic] += 1
         if self._queue is not None:
-            self._queue.put((conn, timestamp_ns, data))
+            self._queue.append((conn, timestamp_ns, data))
         else:
             self.writer.write(conn, timestamp_ns, data)
 
     def _drain(self) -> None:
-        assert self._queue is not None
+        q = self._queue
+        assert q is not None
         while True:
-            item = self._queue.get()
-            if item is None:
+            last = self._stop.wait(self.DRAIN_S)  # set by close(): one more pass empties the queue
+            while q:
+                item = q.popleft()
+                try:
+                    self.writer.write(*item)
+                except BaseException as exc:  # keep draining; report at close
+                    self.error = exc
+            if last:
                 return
-            try:
-                self.writer.write(*item)
-            except BaseException as exc:  # keep draining; report at close
-                self.error = exc
 
     def set_custom(self, key: str, value: Any) -> None:
         self.writer.set_custom_data(key, value if isinstance(value, str) else json.dumps(value))
@@ -147,8 +155,8 @@ class BagRecorder:
         """Write what is queued, then the metadata and index: the bag is complete after this."""
         if not self.closed:
             self.closed = True
-            if self._thread is not None and self._queue is not None:
-                self._queue.put(None)
+            if self._thread is not None:
+                self._stop.set()
                 self._thread.join()
             close_writer(self.writer)
             if self.error is not None:

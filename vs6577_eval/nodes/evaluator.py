@@ -30,7 +30,6 @@ import numpy as np
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from rclpy.serialization import serialize_message
 
 from vs6577_eval import analyze, health, metrics, report
 from vs6577_eval.bag import cdr
@@ -116,8 +115,11 @@ class Evaluator(Node):
         self.err_topic = self.err_pub.topic_name
         if self.bag is not None:
             self.bag.add_topic(self.err_topic, TOPIC_TYPES[TRACKING_ERROR])
-        self.err_msg = Vector3Stamped()
-        self.err_msg.header.frame_id = "base_link"
+        self._rx_clock: Any = self.get_clock()  # a ROSClock (ros_time_is_active: use_sim_time at run time)
+        self._read_command = cdr.JointPositions()
+        self._read_states = cdr.JointPositions()
+        self._order_names: list[str] | None = None
+        self._order: list[int] | None = None
         self._subs = []
         handlers = {
             REFERENCE_POSE: self._on_reference,
@@ -145,11 +147,16 @@ class Evaluator(Node):
         self.finished = False
         self.get_logger().info(f"recording to {self.bag.path if self.bag else '(no bag)'}; report in {self.report_dir}")
 
+    def _now_ns(self) -> int:
+        # the node's clock, read without building a Time object per message (4 streams at 1 kHz)
+        clock = self._rx_clock
+        return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
+
     def _recorder(self, name: str, fn: Any) -> Any:
         rx = self.rx.get(name)
 
         def callback(raw: bytes) -> None:
-            now = self.get_clock().now().nanoseconds
+            now = self._now_ns()
             if self.bag is not None and not self.bag.closed:
                 self.bag.write(self._topic_of[name], now, raw)
             if fn is not None:
@@ -215,26 +222,38 @@ class Evaluator(Node):
             t0, v0 = self.ref_t[i - 1], self.ref_v[7 * i - 7 : 7 * i - 4]
             w = (t - t0) / (t1 - t0)
             r = [a + w * (b - a) for a, b in zip(v0, v1)]
-        m = self.err_msg
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(t, 1_000_000_000)
-        m.vector.x, m.vector.y, m.vector.z = v[0] - r[0], v[1] - r[1], v[2] - r[2]
-        self.err_pub.publish(m)
+        # serialised once, for the topic and the bag
+        raw = cdr.pack_vector3_stamped(t, (v[0] - r[0], v[1] - r[1], v[2] - r[2]), frames.BASE)
+        self.err_pub.publish(raw)
         if self.bag is not None and not self.bag.closed:
-            self.bag.write(self.err_topic, self.get_clock().now().nanoseconds, serialize_message(m))
+            self.bag.write(self.err_topic, self._now_ns(), raw)
 
     def _on_command(self, raw: bytes) -> int:
-        t, names, pos, _ = cdr.joint_state(raw)
+        t, names, pos = self._read_command(raw)
         if len(pos) == 6:
             self.cmd_t.append(t)
-            self.cmd_v.extend(_ordered(names, pos))
+            self.cmd_v.extend(self._ordered(names, pos))
         return t
 
     def _on_joint_states(self, raw: bytes) -> int:
-        t, names, pos, _ = cdr.joint_state(raw)
+        t, names, pos = self._read_states(raw)
         if len(pos) == 6:
             self.js_t.append(t)
-            self.js_v.extend(_ordered(names, pos))
+            self.js_v.extend(self._ordered(names, pos))
         return t
+
+    def _ordered(self, names: list[str], pos: tuple[float, ...]) -> Sequence[float]:
+        """pos in joint_1..joint_6 order; the order is worked out once per name list (readers reuse it)."""
+        if names is not self._order_names:
+            perm, why = order_joints(names, range(len(names)))
+            if perm is None:
+                raise ValueError(why)  # counted as an unreadable message
+            self._order_names = names
+            self._order = None if perm == list(range(6)) else [int(i) for i in perm]
+        if len(pos) != len(names):
+            raise ValueError(f"{len(names)} names but {len(pos)} positions")
+        order = self._order
+        return pos if order is None else [pos[i] for i in order]
 
     def _on_phase(self, raw: bytes) -> None:
         self.phase_log.append((self.get_clock().now().nanoseconds, cdr.string(raw)))
@@ -340,11 +359,7 @@ class Evaluator(Node):
                 )
 
 
-def _ordered(names: list[str], pos: tuple[float, ...]) -> list[float]:
-    out, why = order_joints(names, pos)
-    if out is None:
-        raise ValueError(why)  # counted as an unreadable message
-    return out
+NODE = Evaluator  # the class `experiment_nodes` hosts beside the others (nodes/together.py)
 
 
 def main(argv: list[str] | None = None) -> int:

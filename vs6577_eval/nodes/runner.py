@@ -30,7 +30,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from vs6577_eval.topics import FK_POSE, JOINT_COMMAND, JOINT_STATES, NODES, REFERENCE_POSE, TRAJECTORY_PHASE
+import yaml
+
+from vs6577_eval.topics import (
+    FK_POSE,
+    JOINT_COMMAND,
+    JOINT_STATES,
+    NODES,
+    ONE_PROCESS,
+    REFERENCE_POSE,
+    TRAJECTORY_PHASE,
+)
 from vs6577_kinematics.share import share_file
 
 # topic -> subscribers that must have matched before the trajectory starts
@@ -96,6 +106,16 @@ def die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
+def process_cpu_s(pid: int) -> float | None:
+    """CPU seconds (user + system, all threads) of a live process so far, from /proc; None if gone."""
+    tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / tick
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def config_file() -> Path:
     """config/experiment.yaml of the installed package, or of this checkout."""
     return share_file("config", "experiment.yaml")
@@ -114,6 +134,7 @@ class Settings:
     quiet: bool = False
     emulator_baud: int = 0  # > 0: run the driver in serial mode against `vs6577 emulator --pty` at this baud
     emulator_servo: str = ""  # the emulator's servo YAML (the "robot" of a virtual-to-real loop); '' = default
+    one_process: bool = False  # the five nodes in one process and executor (vs6577_eval.nodes.together)
 
 
 def ros_value(v: Any) -> str:
@@ -201,13 +222,35 @@ class Experiment:
             self.emulator_port = self.emulator.stdout.readline().strip()
             if not self.emulator_port.startswith("/dev/"):
                 raise ExperimentError(f"the emulator did not start: {self.emulator_port}")
+        if self.s.one_process:
+            # one process, so each node's values go in a file keyed by node name (-p reaches every node)
+            overrides = self.out / "logs" / "parameters.yaml"
+            overrides.write_text(
+                yaml.safe_dump({f"/**/{name}": {"ros__parameters": self.params(name)} for name in NODES})
+            )
+            name, module = ONE_PROCESS
+            cmd = [
+                self.s.python,
+                "-m",
+                module,
+                "--ros-args",
+                "--params-file",
+                str(cfg),
+                "--params-file",
+                str(overrides),
+            ]
+            self._start(name, cmd, env)
+            return
         for name, module in NODES.items():
             cmd = [self.s.python, "-m", module, "--ros-args", "--params-file", str(cfg)]
             for k, v in self.params(name).items():
                 cmd += ["-p", f"{k}:={ros_value(v)}"]
-            log = open(self.out / "logs" / f"{name}.log", "w")
-            self.logs[name] = log
-            self.procs[name] = self._spawn(cmd, env, stdout=log, stderr=subprocess.STDOUT)
+            self._start(name, cmd, env)
+
+    def _start(self, name: str, cmd: list[str], env: dict[str, str]) -> None:
+        log = open(self.out / "logs" / f"{name}.log", "w")
+        self.logs[name] = log
+        self.procs[name] = self._spawn(cmd, env, stdout=log, stderr=subprocess.STDOUT)
 
     def check_alive(self) -> None:
         if self.interrupted:  # stopping anyway; a node killed by a second signal is no surprise
@@ -237,9 +280,11 @@ class Experiment:
 
     def stop_all(self) -> None:
         """Upstream first, one at a time, so each node's queue drains into the next before it stops."""
+        if self.s.one_process:  # the process stops its nodes in that order itself (rosutil.run_nodes)
+            self.stop([ONE_PROCESS[0]], 300.0)
         for name in ("trajectory_publisher", "ik_solver", "driver", "fk_publisher"):
             self.stop([name], 20.0)
-            time.sleep(0.2)
+            time.sleep(0.2 if name in self.procs else 0.0)
         self.stop(["rmse_evaluator"], 300.0)
         if self.emulator is not None and self.emulator.poll() is None:
             self.emulator.send_signal(signal.SIGINT)
@@ -336,15 +381,12 @@ class Experiment:
                 executor.spin_once(timeout_sec=0.02)
 
     def _cpu(self) -> dict[str, float]:
-        """CPU seconds (user + system, all threads) of each node process so far, from /proc."""
+        """CPU seconds of each node process so far."""
         out = {}
-        tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
         for name, p in self.procs.items():
-            try:
-                fields = Path(f"/proc/{p.pid}/stat").read_text().rsplit(")", 1)[1].split()
-                out[name] = (int(fields[11]) + int(fields[12])) / tick
-            except (OSError, IndexError, ValueError):
-                pass
+            cpu = process_cpu_s(p.pid)
+            if cpu is not None:
+                out[name] = cpu
         return out
 
     def _wait_graph(self, executor: Any, node: Any) -> None:

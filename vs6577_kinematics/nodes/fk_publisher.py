@@ -64,6 +64,9 @@ class FkPublisher(Node):
         self.pub.publish(out)
 
 
+NODE = FkPublisher  # the class `experiment_nodes` hosts beside the others (nodes/together.py)
+
+
 def main(argv: list[str] | None = None) -> int:
     return run_node(FkPublisher, argv)
 

@@ -108,6 +108,9 @@ class IkSolver(Node):
         self.diag.values["solved"] = str(self.solved)
 
 
+NODE = IkSolver  # the class `experiment_nodes` hosts beside the others (nodes/together.py)
+
+
 def main(argv: list[str] | None = None) -> int:
     return run_node(IkSolver, argv)
 

@@ -20,6 +20,7 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 
 from vs6577_eval.topics import DIAGNOSTICS, QOS_CLASSES
 from vs6577_kinematics.model import ModelError, RobotModel, default_model_path, load_model, order_joints
@@ -165,19 +166,39 @@ def make_executor() -> Any:
     return SingleThreadedExecutor()
 
 
+def spin_slice(executor: Any, timeout_s: float = 0.05) -> None:
+    """Run callbacks for up to timeout_s in one call: spin_once returns to Python after every event,
+    which at 1 kHz per stream cost a node process more CPU than its own work (README, pipeline)."""
+    executor.spin_until_future_complete(_NEVER, timeout_sec=timeout_s)
+
+
+_NEVER = Future()  # spin_slice's stop condition: never done, so each slice ends at its timeout
+
+
 def run_node(factory: Callable[[], Node], argv: Sequence[str] | None = None) -> int:
     """Create, spin and cleanly destroy a node; SIGINT and SIGTERM both shut it down.
 
     The node may define ``on_shutdown()``, called once before destruction
     (the evaluator closes its bag there).
     """
+    return run_nodes([factory], argv)
+
+
+def run_nodes(factories: Sequence[Callable[[], Node]], argv: Sequence[str] | None = None) -> int:
+    """Several nodes in this process and one executor, created in the given order.
+
+    SIGINT or SIGTERM stops them in reverse order (the last created first), each given a
+    moment to let what it sent reach the others, so with sinks created first the evaluator
+    stops last, with everything in its bag, as when the nodes run in separate processes. A
+    node that sets ``done`` is shut down alone; the process ends when none is left.
+    """
     args = list(sys.argv if argv is None else argv)
     if any(a in ("-h", "--help") for a in args[1:]) and "--ros-args" not in args:
-        doc = sys.modules[factory.__module__].__doc__ or ""
-        print(doc.strip())
+        for factory in factories:
+            print((sys.modules[factory.__module__].__doc__ or "").strip())
         return 0
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = None
+    nodes: list[Node] = []
     executor = None
     stop = {"flag": False}
 
@@ -187,32 +208,47 @@ def run_node(factory: Callable[[], Node], argv: Sequence[str] | None = None) -> 
     signal.signal(signal.SIGINT, request_stop)
     signal.signal(signal.SIGTERM, request_stop)
     code = 0
+
+    def finish(node: Node, drain_s: float) -> None:
+        nonlocal code
+        nodes.remove(node)
+        hook = getattr(node, "on_shutdown", None)
+        if hook is not None:
+            try:
+                hook()
+            except Exception as exc:
+                print(f"{node.get_name()}: shutdown hook failed: {exc}", file=sys.stderr)
+                code = 1
+        if executor is not None:
+            end = time.monotonic() + drain_s  # its last messages reach the nodes still running
+            while nodes and time.monotonic() < end:
+                spin_slice(executor, 0.02)
+            executor.remove_node(node)
+        node.destroy_node()
+
     try:
-        node = factory()
+        for factory in factories:
+            nodes.append(factory())
         # Start-up data (a 440k-sample trajectory, message classes...) lives for the whole
         # run: keep it out of the garbage collector's scans, whose pauses stall callbacks.
         gc.collect()
         gc.freeze()
         executor = make_executor()
-        executor.add_node(node)
-        while rclpy.ok() and not stop["flag"] and not getattr(node, "done", False):
-            executor.spin_once(timeout_sec=0.05)
+        for node in nodes:
+            executor.add_node(node)
+        while nodes and rclpy.ok() and not stop["flag"]:
+            spin_slice(executor)  # a signal is seen between slices
+            for node in [n for n in nodes if getattr(n, "done", False)]:
+                finish(node, 0.2)
     except ParameterError as exc:
-        print(f"{factory.__name__}: {exc}", file=sys.stderr)
+        who = factories[len(nodes)].__name__ if len(nodes) < len(factories) else "node"
+        print(f"{who}: {exc}", file=sys.stderr)
         code = 2
     finally:
-        if node is not None:
-            hook = getattr(node, "on_shutdown", None)
-            if hook is not None:
-                try:
-                    hook()
-                except Exception as exc:
-                    print(f"shutdown hook failed: {exc}", file=sys.stderr)
-                    code = 1
-            if executor is not None:
-                executor.remove_node(node)
-                executor.shutdown()
-            node.destroy_node()
+        while nodes:
+            finish(nodes[-1], 0.2 if len(nodes) > 1 else 0.0)
+        if executor is not None:
+            executor.shutdown()
         if rclpy.ok():
             rclpy.shutdown()
     return code

@@ -228,6 +228,9 @@ class TrajectoryPublisher(Node):
             self.done = bool(self.cfg["exit_when_done"])  # run_node exits when set
 
 
+NODE = TrajectoryPublisher  # the class `experiment_nodes` hosts beside the others (nodes/together.py)
+
+
 def main(argv: list[str] | None = None) -> int:
     return run_node(TrajectoryPublisher, argv)
 

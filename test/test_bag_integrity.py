@@ -165,3 +165,28 @@ def test_metadata_names_jazzy_and_each_topics_offered_qos(bag):
     assert by_topic["/driver_status"][0].durability == QosDurability.TRANSIENT_LOCAL
     assert by_topic["/driver_status"][0].depth == 100
     assert by_topic["/joint_states"][0].reliability == QosReliability.RELIABLE
+
+
+def test_the_fast_message_writer_writes_what_rosbags_writes(bag, tmp_path):
+    # write.py packs each MCAP message record itself (rosbags' writer, five BytesIO writes per
+    # message, cost the evaluator ~2 us more per message): the files must be byte for byte rosbags'
+    from rosbags.rosbag2 import Reader
+
+    from vs6577_eval.bag.write import BagRecorder
+
+    with Reader(bag) as reader:
+        conns = list(reader.connections)
+        msgs = [(c.topic, t, raw) for c, t, raw in reader.messages()][:40000]  # several 1 MiB chunks
+    files = []
+    for fast in (True, False):
+        rec = BagRecorder(tmp_path / f"fast_{fast}" / "bag", threaded=False)  # one name: metadata holds it
+        if not fast:
+            del rec.writer.storage.write  # rosbags' own McapWriter.write again
+        for c in conns:
+            rec.add_topic(c.topic, c.msgtype)
+        for topic, t, raw in msgs:
+            rec.write(topic, t, raw)
+        rec.close()
+        files.append(b"".join(p.read_bytes() for p in sorted((tmp_path / f"fast_{fast}" / "bag").glob("*.mcap"))))
+    assert len(files[0]) > 2**21
+    assert files[0] == files[1]

@@ -40,6 +40,7 @@ import vs6577_kinematics as kin
 from vs6577_driver.joint_trajectory import Plan, TrajectoryError, plan
 from vs6577_driver.nodes.serial_link import SerialLink
 from vs6577_driver.servo import SERVO_KEYS, ServoConfigError, ServoModel, ServoParams, load_servo_file
+from vs6577_eval.bag import cdr
 from vs6577_eval.topics import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES, JOINT_TRAJECTORY
 from vs6577_kinematics.model import JOINT_NAMES, RobotModel
 from vs6577_kinematics.nodes.rosutil import (
@@ -47,10 +48,11 @@ from vs6577_kinematics.nodes.rosutil import (
     STATUS_QOS,
     STREAM_QOS,
     Diagnostics,
+    JointStream,
     Param,
     ParameterError,
+    clock_ns,
     declare,
-    joints_by_name,
     qos_profile,
     robot_model,
     run_node,
@@ -161,7 +163,10 @@ class Driver(Node):
         self.published_any = False
         self.pub = self.create_publisher(JointState, JOINT_STATES, STREAM_QOS)
         self.status_pub = self.create_publisher(String, DRIVER_STATUS, STATUS_QOS)
-        self.create_subscription(JointState, JOINT_COMMAND, self._on_command, STREAM_QOS)
+        # raw in and out: commands read and joint states written straight as CDR bytes
+        self.create_subscription(JointState, JOINT_COMMAND, self._on_command, STREAM_QOS, raw=True)
+        self.read_command = JointStream()
+        self.writer = cdr.JointStateWriter(JOINT_NAMES, velocities=True)
         self.create_subscription(JointTrajectory, JOINT_TRAJECTORY, self._on_trajectory, qos_profile("trajectory"))
         self.create_service(Trigger, "~/enable", self._srv_enable)
         self.create_service(Trigger, "~/disable", self._srv_disable)
@@ -169,8 +174,6 @@ class Driver(Node):
         self.period_ns = round(1e9 / self.cfg["rate_hz"])
         self.t0_ns = self.get_clock().now().nanoseconds
         self.cycles = 0
-        self.msg = JointState()
-        self.msg.name = list(JOINT_NAMES)
         self.mode = self.cfg["mode"]
         self.serial_link: SerialLink | None = None
         if self.mode == "sim":
@@ -190,9 +193,12 @@ class Driver(Node):
         self.get_logger().info(f"mode {how}; {'enabled' if self.enabled else 'disabled: call the enable service'}")
 
     # -- commands -----------------------------------------------------------
-    def _on_command(self, msg: JointState) -> None:
-        now = self.get_clock().now().nanoseconds
-        q, why = joints_by_name(msg)
+    def _on_command(self, raw: bytes) -> None:
+        now = clock_ns(self)
+        try:
+            stamp, q, why = self.read_command(raw)
+        except cdr.CdrError as exc:
+            q, why = None, f"unreadable joint_command: {exc}"
         if q is None:
             self.diag.refuse("malformed", why)
             return
@@ -204,7 +210,6 @@ class Driver(Node):
         if not self.enabled:
             self.diag.refuse("disabled", "command while disabled (call the enable service)")
             return
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         ahead = stamp - now
         if ahead > self.cfg["command_horizon_s"] * 1e9:
             self.diag.refuse(
@@ -327,23 +332,20 @@ class Driver(Node):
 
     # -- servo cycle ------------------------------------------------------------
     def _tick(self) -> None:
-        now = self.get_clock().now().nanoseconds
+        now = clock_ns(self)
         due = (now - self.t0_ns) // self.period_ns
         if due - self.cycles > 2048:  # far behind (suspended process): resynchronise, do not fast-forward
             self.diag.refuse("overrun", f"{due - self.cycles} servo cycles late; skipped")
             self.cycles = due - 1
         self._check_watchdog(now)
-        msg = self.msg
+        pack = self.writer.pack
         while self.cycles < due:
             self.cycles += 1
             stamp = self.t0_ns + self.cycles * self.period_ns
             if self.delay_ns or self.follow is not None:
                 self.take_due(stamp)
             self.servo.step(self.command if self.enabled else self.servo.target)
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
-            msg.position = self.servo.measured()
-            msg.velocity = self.servo.vel[:]
-            self.pub.publish(msg)
+            self.pub.publish(pack(stamp, self.servo.measured(), self.servo.vel))
             self.published_any = True
 
     def _serial_watchdog(self) -> None:

@@ -57,6 +57,17 @@ def pose_stamped(buf: bytes | memoryview) -> tuple[int, tuple[float, ...]]:
     return t, _POSE.unpack_from(buf, off)
 
 
+def pose_stamped_frame(buf: bytes) -> tuple[int, bytes, tuple[float, ...]]:
+    """geometry_msgs/PoseStamped -> (stamp ns, frame_id as UTF-8 bytes, the 7 pose numbers)."""
+    _check_header(buf)
+    t, off = header_end(buf)
+    frame = buf[16 : off - 1]
+    off = align(off, 8)
+    if off + 56 > len(buf):
+        raise CdrError("PoseStamped too short")
+    return t, frame, _POSE.unpack_from(buf, off)
+
+
 def vector3_stamped(buf: bytes | memoryview) -> tuple[int, tuple[float, float, float]]:
     _check_header(buf)
     t, off = header_end(buf)
@@ -207,7 +218,8 @@ class _Template:
     struct.pack per message (a publisher at 1 kHz skips rclpy's conversion of a Python message)."""
 
     def __init__(self, blob: bytes, runs: Sequence[tuple[int, int]]) -> None:
-        fmt, pieces, at = "<4siI", [blob[:4]], 12
+        fmt, at = "<4siI", 12
+        pieces: list[bytes | None] = [blob[:4]]
         for off, n in runs:
             if off > at:
                 fmt += f"{off - at}s"

@@ -39,6 +39,32 @@ def _close_chunk_with_crc(storage: Any) -> None:
     storage.bio.seek(end)
 
 
+# a Message record's head: opcode 0x05, record length, channel id, sequence, log time, publish time
+_MESSAGE = struct.Struct("<BQHIQQ")
+_MESSAGE_FIELDS = 2 + 4 + 8 + 8
+
+
+def _write_message(storage: Any, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
+    """rosbags' McapWriter.write with the record's head packed in one call instead of five
+    BytesIO writes (the evaluator writes ~5000 messages a second)."""
+    if timestamp < storage.message_start_time:
+        storage.message_start_time = timestamp
+    if timestamp > storage.message_end_time:
+        storage.message_end_time = timestamp
+    storage.channel_stats[connection.id] += 1
+    chunk = storage.chunk
+    if timestamp < chunk.message_start_time:
+        chunk.message_start_time = timestamp
+    if timestamp > chunk.message_end_time:
+        chunk.message_end_time = timestamp
+    bio = chunk.bio
+    chunk.msgs[connection.id].append((timestamp, bio.tell()))
+    bio.write(_MESSAGE.pack(0x05, _MESSAGE_FIELDS + len(data), connection.id, 0, timestamp, timestamp))
+    bio.write(data)
+    if bio.tell() > 2**20:
+        storage.close_chunk()
+
+
 ROS_DISTRO = "jazzy"
 # rosbag2's spelling of an infinite duration in offered_qos_profiles
 _INFINITE = QosTime(sec=9223372036, nsec=854775807)
@@ -77,12 +103,14 @@ def close_writer(writer: Writer) -> None:
 
 
 def open_writer(path: Path, plugin: StoragePlugin) -> Writer:
-    """A rosbags Writer (metadata v9) whose MCAP chunks carry their CRC."""
+    """A rosbags Writer (metadata v9) whose MCAP chunks carry their CRC (and whose messages are
+    written faster; test_bag_integrity reads the result with rosbags and the mcap library)."""
     writer = Writer(path, version=9, storage_plugin=plugin)
     writer.open()
     storage = writer.storage
     if plugin == StoragePlugin.MCAP and storage is not None and hasattr(storage, "close_chunk"):
         storage.close_chunk = types.MethodType(_close_chunk_with_crc, storage)
+        storage.write = types.MethodType(_write_message, storage)
     return writer
 
 

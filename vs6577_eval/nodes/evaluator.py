@@ -54,12 +54,13 @@ from vs6577_eval.topics import (
     TRAJECTORY_WINDOWS,
 )
 from vs6577_kinematics import frames, urdf
-from vs6577_kinematics.model import order_joints
 from vs6577_kinematics.nodes.rosutil import (
     ROBOT_MODEL,
     STREAM_QOS,
+    JointStream,
     Param,
     ParameterError,
+    clock_ns,
     declare,
     message_class,
     qos_profile,
@@ -115,11 +116,8 @@ class Evaluator(Node):
         self.err_topic = self.err_pub.topic_name
         if self.bag is not None:
             self.bag.add_topic(self.err_topic, TOPIC_TYPES[TRACKING_ERROR])
-        self._rx_clock: Any = self.get_clock()  # a ROSClock (ros_time_is_active: use_sim_time at run time)
-        self._read_command = cdr.JointPositions()
-        self._read_states = cdr.JointPositions()
-        self._order_names: list[str] | None = None
-        self._order: list[int] | None = None
+        self._read_command = JointStream()
+        self._read_states = JointStream()
         self._subs = []
         handlers = {
             REFERENCE_POSE: self._on_reference,
@@ -147,16 +145,11 @@ class Evaluator(Node):
         self.finished = False
         self.get_logger().info(f"recording to {self.bag.path if self.bag else '(no bag)'}; report in {self.report_dir}")
 
-    def _now_ns(self) -> int:
-        # the node's clock, read without building a Time object per message (4 streams at 1 kHz)
-        clock = self._rx_clock
-        return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
-
     def _recorder(self, name: str, fn: Any) -> Any:
         rx = self.rx.get(name)
 
         def callback(raw: bytes) -> None:
-            now = self._now_ns()
+            now = clock_ns(self)
             if self.bag is not None and not self.bag.closed:
                 self.bag.write(self._topic_of[name], now, raw)
             if fn is not None:
@@ -226,34 +219,23 @@ class Evaluator(Node):
         raw = cdr.pack_vector3_stamped(t, (v[0] - r[0], v[1] - r[1], v[2] - r[2]), frames.BASE)
         self.err_pub.publish(raw)
         if self.bag is not None and not self.bag.closed:
-            self.bag.write(self.err_topic, self._now_ns(), raw)
+            self.bag.write(self.err_topic, clock_ns(self), raw)
 
     def _on_command(self, raw: bytes) -> int:
-        t, names, pos = self._read_command(raw)
-        if len(pos) == 6:
-            self.cmd_t.append(t)
-            self.cmd_v.extend(self._ordered(names, pos))
+        t, q, why = self._read_command(raw)
+        if q is None:
+            raise ValueError(why)  # counted as an unreadable message
+        self.cmd_t.append(t)
+        self.cmd_v.extend(q)
         return t
 
     def _on_joint_states(self, raw: bytes) -> int:
-        t, names, pos = self._read_states(raw)
-        if len(pos) == 6:
-            self.js_t.append(t)
-            self.js_v.extend(self._ordered(names, pos))
+        t, q, why = self._read_states(raw)
+        if q is None:
+            raise ValueError(why)
+        self.js_t.append(t)
+        self.js_v.extend(q)
         return t
-
-    def _ordered(self, names: list[str], pos: tuple[float, ...]) -> Sequence[float]:
-        """pos in joint_1..joint_6 order; the order is worked out once per name list (readers reuse it)."""
-        if names is not self._order_names:
-            perm, why = order_joints(names, range(len(names)))
-            if perm is None:
-                raise ValueError(why)  # counted as an unreadable message
-            self._order_names = names
-            self._order = None if perm == list(range(6)) else [int(i) for i in perm]
-        if len(pos) != len(names):
-            raise ValueError(f"{len(names)} names but {len(pos)} positions")
-        order = self._order
-        return pos if order is None else [pos[i] for i in order]
 
     def _on_phase(self, raw: bytes) -> None:
         self.phase_log.append((self.get_clock().now().nanoseconds, cdr.string(raw)))

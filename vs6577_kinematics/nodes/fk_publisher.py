@@ -15,15 +15,16 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from vs6577_eval.bag import cdr
 from vs6577_eval.topics import FK_POSE, JOINT_STATES
 from vs6577_kinematics.fk import forward_flat
 from vs6577_kinematics.nodes.rosutil import (
     ROBOT_MODEL,
     STREAM_QOS,
     Diagnostics,
+    JointStream,
     Param,
     declare,
-    joints_by_name,
     robot_model,
     run_node,
 )
@@ -39,29 +40,27 @@ class FkPublisher(Node):
         self.model = robot_model(self.cfg)
         self.diag = Diagnostics(self, "fk")
         self.pub = self.create_publisher(PoseStamped, FK_POSE, STREAM_QOS)
-        self.create_subscription(JointState, JOINT_STATES, self._on_joints, STREAM_QOS)
-        self.out = PoseStamped()
-        self.out.header.frame_id = self.cfg["frame_id"]
+        # raw in and out: joints read and the pose written straight as CDR bytes
+        self.create_subscription(JointState, JOINT_STATES, self._on_joints, STREAM_QOS, raw=True)
+        self.read = JointStream()
+        self.writer = cdr.PoseStampedWriter(self.cfg["frame_id"])
 
     def on_parameter(self, name: str, value: object) -> None:
         if name == "frame_id":
-            self.out.header.frame_id = str(value)
+            self.writer = cdr.PoseStampedWriter(str(value))
 
-    def _on_joints(self, msg: JointState) -> None:
-        q, why = joints_by_name(msg)
+    def _on_joints(self, raw: bytes) -> None:
+        try:
+            t, q, why = self.read(raw)
+        except cdr.CdrError as exc:
+            q, why = None, f"unreadable joint_states: {exc}"
         if q is None:
             self.diag.refuse("joints", why)
             return
         m = forward_flat(q, self.model)
         if self.model.has_tool:
             m = (np.array(m).reshape(4, 4) @ self.model.tool).ravel().tolist()
-        out = self.out
-        out.header.stamp = msg.header.stamp
-        pos = out.pose.position
-        pos.x, pos.y, pos.z = m[3], m[7], m[11]
-        ori = out.pose.orientation
-        ori.x, ori.y, ori.z, ori.w = quaternion_of_flat(m)
-        self.pub.publish(out)
+        self.pub.publish(self.writer.pack(t, (m[3], m[7], m[11], *quaternion_of_flat(m))))
 
 
 NODE = FkPublisher  # the class `experiment_nodes` hosts beside the others (nodes/together.py)

@@ -19,6 +19,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 import vs6577_kinematics as kin
+from vs6577_eval.bag import cdr
 from vs6577_eval.topics import JOINT_COMMAND, REFERENCE_POSE
 from vs6577_kinematics.model import JOINT_NAMES
 from vs6577_kinematics.nodes.rosutil import (
@@ -60,31 +61,36 @@ class IkSolver(Node):
         self.q_prev = seed
         self.diag = Diagnostics(self, "ik")
         self.pub = self.create_publisher(JointState, JOINT_COMMAND, STREAM_QOS)
-        self.create_subscription(PoseStamped, REFERENCE_POSE, self._on_pose, STREAM_QOS)
-        self.out = JointState()
-        self.out.name = list(JOINT_NAMES)
+        # raw in and out: the pose is read and the command written straight as CDR bytes
+        self.create_subscription(PoseStamped, REFERENCE_POSE, self._on_pose, STREAM_QOS, raw=True)
+        self.writer = cdr.JointStateWriter(JOINT_NAMES)
         self.solved = 0
 
-    def _on_pose(self, msg: PoseStamped) -> None:
-        p, o = msg.pose.position, msg.pose.orientation
-        vals = (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
-        if not all(math.isfinite(v) for v in vals):
-            self.diag.refuse("nan", f"pose at stamp {msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d} has NaN/Inf")
+    def _on_pose(self, raw: bytes) -> None:
+        try:
+            t, frame, vals = cdr.pose_stamped_frame(raw)
+        except cdr.CdrError as exc:
+            self.diag.refuse("malformed", f"unreadable reference_pose: {exc}")
             return
-        if self.cfg["frame_id"] and msg.header.frame_id != self.cfg["frame_id"]:
-            self.diag.refuse("frame", f"pose is in frame {msg.header.frame_id!r}; expected {self.cfg['frame_id']!r}")
+        px, py, pz, ox, oy, oz, ow = vals
+        if not math.isfinite(sum(vals)) and not all(math.isfinite(v) for v in vals):
+            self.diag.refuse("nan", f"pose at stamp {t // 1_000_000_000}.{t % 1_000_000_000:09d} has NaN/Inf")
             return
-        norm = math.sqrt(o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w)
+        want = self.cfg["frame_id"]
+        if want and frame != want.encode():
+            self.diag.refuse("frame", f"pose is in frame {frame.decode(errors='replace')!r}; expected {want!r}")
+            return
+        norm = math.sqrt(ox * ox + oy * oy + oz * oz + ow * ow)
         if abs(norm - 1.0) > self.cfg["quaternion_tolerance"]:
             self.diag.refuse(
                 "quaternion", f"orientation |q| = {norm:.6g}; must be 1 +- {self.cfg['quaternion_tolerance']:g}"
             )
             return
-        T = rows_of_pose((p.x, p.y, p.z), (o.x / norm, o.y / norm, o.z / norm, o.w / norm))
+        T = rows_of_pose((px, py, pz), (ox / norm, oy / norm, oz / norm, ow / norm))
         try:
             q = kin.solve_nearest(T, self.q_prev, model=self.model)
         except kin.NoSolutionError as exc:
-            self.diag.refuse("unreachable", f"({p.x:.4f}, {p.y:.4f}, {p.z:.4f}): {exc}")
+            self.diag.refuse("unreachable", f"({px:.4f}, {py:.4f}, {pz:.4f}): {exc}")
             return
         ql = q.tolist()
         limit = self.cfg["max_step_rad"]
@@ -99,11 +105,7 @@ class IkSolver(Node):
                 )
                 return
         self.q_prev = ql
-        out = self.out
-        out.header.stamp = msg.header.stamp
-        out.header.frame_id = ""
-        out.position = self.q_prev
-        self.pub.publish(out)
+        self.pub.publish(self.writer.pack(t, ql))
         self.solved += 1
         self.diag.values["solved"] = str(self.solved)
 

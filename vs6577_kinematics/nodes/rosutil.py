@@ -333,6 +333,50 @@ def message_class(type_name: str) -> Any:
     return getattr(importlib.import_module(f"{package}.{kind}"), name)
 
 
+def clock_ns(node: Node) -> int:
+    """node's clock now, in ns, without building a Time object (~2 us less per call at 1 kHz).
+
+    The wall clock, which is what the node's ROS clock reads unless use_sim_time made it follow
+    /clock (checked on every call, so switching use_sim_time at run time takes effect)."""
+    clock: Any = node.get_clock()  # a ROSClock
+    return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
+
+
+class JointStream:
+    """Reads a raw sensor_msgs/JointState subscription: (stamp ns, the six positions in
+    joint_1..joint_6 order or None, why not). Each message's names are compared as bytes
+    with the last (cdr.JointPositions), and their order is worked out once per name list:
+    a node at 1 kHz pays for neither a Python message nor a name lookup per sample."""
+
+    def __init__(self) -> None:
+        from vs6577_eval.bag import cdr
+
+        self._read = cdr.JointPositions()
+        self._names: list[str] | None = None
+        self._order: list[int] | None = None
+        self._why = ""
+
+    def __call__(self, raw: bytes) -> tuple[int, Sequence[float] | None, str]:
+        t, names, pos = self._read(raw)  # cdr.CdrError if the bytes are no JointState
+        if names is not self._names:
+            found, why = order_joints(names, range(len(names)))
+            self._names, self._why = names, why
+            self._order = None if found is None else [int(i) for i in found]
+        order = self._order
+        if order is None:
+            return t, None, self._why
+        if len(pos) != len(order):
+            return t, None, f"{len(order)} names but {len(pos)} positions"
+        q = pos if order == _IDENTITY6 else [pos[i] for i in order]
+        # a sum is finite only if every term is (a huge finite one falls through to the exact test)
+        if not math.isfinite(sum(q)) and not all(math.isfinite(v) for v in q):
+            return t, None, "positions contain NaN/Inf"
+        return t, q, ""
+
+
+_IDENTITY6 = list(range(6))
+
+
 def joints_by_name(msg: Any) -> tuple[list[float] | None, str]:
     """The six positions in joint_1..joint_6 order, or None and why not."""
     out, why = order_joints(msg.name, msg.position)

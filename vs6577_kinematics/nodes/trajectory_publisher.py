@@ -18,12 +18,14 @@ import json
 import sys
 import time
 
+import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 import vs6577_kinematics as kin
+from vs6577_eval.bag import cdr
 from vs6577_eval.topics import DRIVER_STATUS, REFERENCE_POSE, TRAJECTORY_PHASE, TRAJECTORY_WINDOWS
 from vs6577_kinematics.nodes.rosutil import (
     LATCHED_QOS,
@@ -31,6 +33,7 @@ from vs6577_kinematics.nodes.rosutil import (
     STREAM_QOS,
     Param,
     ParameterError,
+    clock_ns,
     declare,
     robot_model,
     run_node,
@@ -87,8 +90,9 @@ class TrajectoryPublisher(Node):
         except (kin.ProfileError, kin.NoSolutionError) as exc:
             raise ParameterError(str(exc)) from None
         quat = kin.matrix_to_quaternion(self.traj.poses)
-        self._pos = self.traj.positions.tolist()
-        self._quat = quat.tolist()
+        # (px, py, pz, qx, qy, qz, qw) per sample as floats, as the CDR writer takes them
+        self._pose = np.hstack([self.traj.positions, quat]).tolist()
+        self.writer = cdr.PoseStampedWriter(self.cfg["frame_id"])
         self._period_ns = 1e9 / prof.rate_hz
         self._lead_ns = round(self.cfg["lead_s"] * 1e9)
         self.pub = self.create_publisher(PoseStamped, REFERENCE_POSE, STREAM_QOS)
@@ -181,7 +185,7 @@ class TrajectoryPublisher(Node):
     def _tick(self) -> None:
         if self.done:
             return
-        now = self.get_clock().now().nanoseconds
+        now = clock_ns(self)
         if self.t0_ns is None:
             if not self.cfg["autostart"]:
                 return
@@ -203,22 +207,17 @@ class TrajectoryPublisher(Node):
         due = min(len(self.traj), int((now + self._lead_ns - self.t0_ns) / self._period_ns) + 1)
         if due <= self.next_index:
             return
-        msg = PoseStamped()
-        msg.header.frame_id = self.cfg["frame_id"]
+        if self.writer.frame_id != self.cfg["frame_id"]:  # frame_id is set at run time
+            self.writer = cdr.PoseStampedWriter(self.cfg["frame_id"])
+        pack = self.writer.pack
         phases = self.traj.phase
         while self.next_index < due:
             i = self.next_index
             if phases[i] != self.phase:
                 self.phase = int(phases[i])
                 self.phase_pub.publish(String(data=kin.PHASES[self.phase]))
-            stamp = self.t0_ns + round(i * self._period_ns)
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
-            p = self._pos[i]
-            q = self._quat[i]
-            pose = msg.pose
-            pose.position.x, pose.position.y, pose.position.z = p
-            pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = q
-            self.pub.publish(msg)
+            # written straight as CDR bytes: no Python message per sample
+            self.pub.publish(pack(self.t0_ns + round(i * self._period_ns), self._pose[i]))
             self.next_index += 1
         if self.next_index >= len(self.traj):
             self.phase_pub.publish(String(data="done"))

@@ -119,9 +119,20 @@ class Probe:
     def call(self, srv_type: Any, name: str, request: Any = None, timeout: float = 20.0) -> Any:
         client = self.node.create_client(srv_type, name)
         self.spin_until(lambda: client.service_is_ready(), timeout, f"service {name}")
-        fut = client.call_async(request if request is not None else srv_type.Request())
-        self.spin_until(fut.done, timeout, f"reply from {name}")
-        return fut.result()
+        req = request if request is not None else srv_type.Request()
+        end = time.time() + timeout
+        # A reply can be lost when the request reaches the server before its reply writer has
+        # matched this client (DDS discovery is per endpoint): ask again after 3 s without one.
+        # The services called here (parameters, enable/disable/stop) answer a repeat the same way.
+        while True:
+            fut = client.call_async(req)
+            resend = time.time() + 3.0
+            while not fut.done() and time.time() < min(resend, end):
+                self.executor.spin_once(timeout_sec=0.01)
+            if fut.done():
+                return fut.result()
+            if time.time() >= end:
+                raise AssertionError(f"timed out after {timeout} s waiting for reply from {name}")
 
     def close(self) -> None:
         self.executor.shutdown()

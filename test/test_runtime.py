@@ -94,36 +94,54 @@ def test_runtime_parameters_take_effect(ros, tmp_path):
     fks = probe.collect(PoseStamped, "fk_pose")
     errs = probe.collect(Vector3Stamped, "tracking_error")
     status = probe.collect(String, "driver_status", STATUS_QOS)
+    diags = probe.collect(DiagnosticArray, "/diagnostics", 100)
     probe.spin_until(
-        lambda: ref.get_subscription_count() >= 2 and js_pub.get_subscription_count() >= 1, 30, "the nodes"
+        lambda: (
+            ref.get_subscription_count() >= 2
+            and js_pub.get_subscription_count() >= 1
+            and all(probe.node.count_publishers(t) >= 1 for t in ("joint_command", "fk_pose", "tracking_error"))
+        ),
+        30,
+        "the nodes",
     )
-    probe.spin_for(0.5)
     t = time.time_ns()
 
-    def send(pose: PoseStamped, wait: float = 0.4) -> None:
-        ref.publish(pose)
-        probe.spin_for(wait)
+    def refused(key: str) -> int:
+        """ik_solver's count of refusals for key, from its latest diagnostics (once a second)."""
+        for d in reversed(diags):
+            for st in d.status:
+                if "ik_solver" in st.name:
+                    return next((int(kv.value) for kv in st.values if kv.key == f"refused_{key}"), 0)
+        return 0
 
+    def refuse(pose: PoseStamped, key: str, n: int) -> None:
+        # waits for the node to say it refused, so no fixed wait decides whether nothing came
+        ref.publish(pose)
+        probe.spin_until(lambda: refused(key) == n, 10, f"ik_solver refusing ({key})")
+        assert len(cmds) == taken
+
+    def take(pose: PoseStamped) -> None:
+        nonlocal taken
+        ref.publish(pose)
+        taken += 1
+        probe.spin_until(lambda: len(cmds) == taken, 10, "a joint_command")
+        assert cmds[-1].header.stamp == pose.header.stamp
+
+    taken = 0
     # ik frame_id: a pose in another frame is refused until frame_id names it
-    send(_pose(t, p1, frame="tool_plate"))
-    assert len(cmds) == 0
+    refuse(_pose(t, p1, frame="tool_plate"), "frame", 1)
     assert set_param(probe, "ik_solver", "frame_id", "tool_plate").successful
-    send(_pose(t + 1, p1, frame="tool_plate"))
-    assert len(cmds) == 1
+    take(_pose(t + 1, p1, frame="tool_plate"))
     # ik max_step_rad: a pose 0.3 rad of J1 away is refused with 0.1, taken with 0
     far = kin.forward(np.array(seed) + np.array([0.3, 0, 0, 0, 0, 0]))
     assert set_param(probe, "ik_solver", "max_step_rad", 0.1).successful
-    send(_pose(t + 2, far, frame="tool_plate"))
-    assert len(cmds) == 1
+    refuse(_pose(t + 2, far, frame="tool_plate"), "jump", 1)
     assert set_param(probe, "ik_solver", "max_step_rad", 0.0).successful
-    send(_pose(t + 3, far, frame="tool_plate"))
-    assert len(cmds) == 2
+    take(_pose(t + 3, far, frame="tool_plate"))
     # ik quaternion_tolerance: |q| = 1.01 refused at 1e-3, taken at 0.05
-    send(_pose(t + 4, far, frame="tool_plate", scale=1.01))
-    assert len(cmds) == 2
+    refuse(_pose(t + 4, far, frame="tool_plate", scale=1.01), "quaternion", 1)
     assert set_param(probe, "ik_solver", "quaternion_tolerance", 0.05).successful
-    send(_pose(t + 5, far, frame="tool_plate", scale=1.01))
-    assert len(cmds) == 3
+    take(_pose(t + 5, far, frame="tool_plate", scale=1.01))
     # fk frame_id: the published poses carry the new frame
     js = JointState(name=NAMES, position=HOME)
     js_pub.publish(js)
@@ -133,21 +151,24 @@ def test_runtime_parameters_take_effect(ros, tmp_path):
     probe.spin_until(lambda: fks[-1].header.frame_id == "world", 10, "an fk_pose in world")
 
     # evaluator publish_error: tracking_error stops when it is set false
-    def pair(k: int) -> None:
+    def pair(k: int) -> int:
         s = t + 10_000_000 * (10 + k)
         ref.publish(_pose(s, p1))
         fk_in.publish(_pose(s, p1))
+        return s
 
     for k in range(5):
         pair(k)
     probe.spin_until(lambda: len(errs) >= 3, 10, "tracking_error")
     assert set_param(probe, "rmse_evaluator", "publish_error", False).successful
-    probe.spin_for(0.3)
-    n = len(errs)
-    for k in range(5, 15):
-        pair(k)
-    probe.spin_for(0.5)
-    assert len(errs) == n
+    quiet = {pair(k) for k in range(5, 15)}
+    # and on again: the pair after it comes out, and none of those sent while it was off
+    assert set_param(probe, "rmse_evaluator", "publish_error", True).successful
+    pair(15)
+    pair(16)  # the error of a pair goes out once the reference covers its stamp
+    last = t + 10_000_000 * 25
+    probe.spin_until(lambda: any(_ns(e.header.stamp) == last for e in errs), 10, "tracking_error again")
+    assert not quiet & {_ns(e.header.stamp) for e in errs}
     # driver watchdog_s: with 5 s no trip after 1 s without commands; with 0.2 s it trips
     # (started only now: its joint_states would give the evaluator a second fk_pose stream)
     procs.start("driver", NODES["driver"], start_enabled=True, rate_hz=100.0)
@@ -167,6 +188,10 @@ def test_runtime_parameters_take_effect(ros, tmp_path):
     probe.spin_until(lambda: trips() == n0 + 1, 5, "a watchdog trip")
 
 
+def _ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
 def _j1(states: list) -> float:
     return states[-1].position[0]
 
@@ -180,8 +205,7 @@ def test_a_command_stamped_in_the_future_never_blocks_later_ones(ros, horizon):
     pub = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
     states = probe.collect(JointState, "joint_states")
     status = probe.collect(String, "driver_status", STATUS_QOS)
-    probe.spin_until(lambda: pub.get_subscription_count() and len(states) > 5, 20, "the driver")
-    probe.spin_for(0.3)
+    probe.spin_until(lambda: pub.get_subscription_count() and len(states) > 5 and status, 20, "the driver")
     future = HOME.copy()
     future[0] = -0.4
     pub.publish(_cmd(future, time.time_ns() + 5_000_000_000))  # 5 s ahead: a wrong clock
@@ -191,13 +215,12 @@ def test_a_command_stamped_in_the_future_never_blocks_later_ones(ros, horizon):
     while time.time() < end:
         pub.publish(_cmd(good, time.time_ns()))
         probe.spin_for(0.02)
-    assert abs(_j1(states) - 0.3) < 0.01, _j1(states)  # the good commands were followed
-    last = json.loads(status[-1].data)
+    probe.spin_until(lambda: abs(_j1(states) - 0.3) < 0.01, 10, "the good commands followed")
     if horizon < 5.0:
-        assert last["refused"].get("future") == 1
+        probe.spin_until(lambda: json.loads(status[-1].data)["refused"].get("future") == 1, 10, "the refusal")
     else:  # inside the horizon it is taken, and applied at its time: after the good ones
-        assert "future" not in last["refused"]
         probe.spin_until(lambda: _j1(states) < -0.39, 10, "the future command, at its time")
+        assert "future" not in json.loads(status[-1].data)["refused"]
 
 
 def _stream_serial(ros, drop_every: int, seconds: float = 5.0) -> tuple[float, float, list]:

@@ -137,7 +137,14 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
         pub.publish(cmd)
         probe.spin_until(lambda: states[-1].position[0] < 0.3, 5, "the move toward -1.2")
         assert probe.call(Trigger, "/driver/disable").success
-        probe.spin_for(0.5)
+        # stopped: the measured J1 has settled (its last 10 samples, ~0.2 s, within 0.1 mrad)
+        n_off = len(states)
+
+        def settled() -> bool:
+            last = [s.position[0] for s in states[-10:]]
+            return len(states) >= n_off + 10 and max(last) - min(last) < 1e-4
+
+        probe.spin_until(settled, 10, "the arm at rest")
         stopped = states[-1].position[0]
         assert -1.1 < stopped < 0.3
         assert probe.call(Trigger, "/driver/enable").success

@@ -7,7 +7,8 @@
 Arguments (`ros2 launch vs6577 experiment.launch.py --show-args` lists them): mode, port, baud
 (the driver: sim, or a controller over b-CAP), namespace (every node and topic but /diagnostics
 and /tf), params_file (default: the installed config/experiment.yaml), use_sim_time,
-start_enabled, rviz, profile, report_dir. The simulated driver starts enabled by default; with
+start_enabled, rviz, profile, report_dir, one_process (the five nodes in one process and
+executor: the experiment_nodes executable). The simulated driver starts enabled by default; with
 start_enabled:=false it waits for `ros2 service call <ns>/driver/enable std_srvs/srv/Trigger`,
 and the trajectory starts only once the driver accepts commands. robot_state_publisher (with
 the URDF of vs6577_kinematics.urdf) and RViz (rviz:=true, share/vs6577/rviz/vs6577.rviz) start
@@ -19,13 +20,13 @@ import os
 
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from launch.actions import DeclareLaunchArgument
-from launch.conditions import IfCondition
+from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
 from launch import LaunchDescription
-from vs6577_eval.topics import NODES
+from vs6577_eval.topics import NODES, ONE_PROCESS
 
 ARGUMENTS = (
     ("mode", "sim", "driver: sim (simulated servos) or serial (a controller over b-CAP on port)"),
@@ -38,6 +39,7 @@ ARGUMENTS = (
     ("rviz", "false", "open RViz with share/vs6577/rviz/vs6577.rviz"),
     ("profile", "short", "trajectory timing: short | paper | paper_sim"),
     ("report_dir", ".", "where the bag and the report go"),
+    ("one_process", "false", "true: the five nodes in one process and executor (experiment_nodes), far less CPU"),
 )
 
 
@@ -71,6 +73,7 @@ def generate_launch_description():
         "trajectory_publisher": {"profile": arg["profile"]},
     }
     # every node of the package, sinks first (the one node list: vs6577_eval/topics.py)
+    separate = UnlessCondition(arg["one_process"])
     nodes = [
         Node(
             package="vs6577",
@@ -78,9 +81,23 @@ def generate_launch_description():
             namespace=arg["namespace"],
             parameters=[arg["params_file"], overrides.get(exe, {}), sim_time],
             output="screen",
+            condition=separate,
         )
         for exe in NODES
     ]
+    # or the same five in one process: the parameter file is keyed by node name as before, and the
+    # overrides, given to the whole process, are names that only their own node declares
+    merged = {k: v for exe in NODES for k, v in overrides.get(exe, {}).items()}
+    nodes.append(
+        Node(
+            package="vs6577",
+            executable=ONE_PROCESS[0],
+            namespace=arg["namespace"],
+            parameters=[arg["params_file"], merged, sim_time],
+            output="screen",
+            condition=IfCondition(arg["one_process"]),
+        )
+    )
     if _installed("robot_state_publisher"):
         from vs6577_kinematics.urdf import urdf
 

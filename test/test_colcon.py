@@ -103,6 +103,9 @@ def _launch_stand_ins(recorded: list[dict], declared: dict[str, str]) -> dict[st
         def __init__(self, predicate: object) -> None:
             self.predicate = predicate
 
+    class UnlessCondition(IfCondition):
+        pass
+
     def declare(name: str, default_value: str = "", description: str = "") -> str:
         assert description, f"launch argument {name} has no description"
         declared[name] = default_value
@@ -117,6 +120,7 @@ def _launch_stand_ins(recorded: list[dict], declared: dict[str, str]) -> dict[st
     mods["launch"].LaunchDescription = list
     mods["launch.actions"].DeclareLaunchArgument = declare
     mods["launch.conditions"].IfCondition = IfCondition
+    mods["launch.conditions"].UnlessCondition = UnlessCondition
     mods["launch.substitutions"].LaunchConfiguration = LaunchConfiguration
     mods["launch_ros.actions"].Node = node
     mods["launch_ros.parameter_descriptions"].ParameterValue = ParameterValue
@@ -144,8 +148,14 @@ def test_launch_file_starts_every_node_with_parameters_it_declares(installed, mo
     want = {"mode", "port", "baud", "namespace", "params_file", "use_sim_time", "start_enabled", "rviz"}
     assert want | {"profile", "report_dir"} <= set(declared)
     assert Path(declared["params_file"]) == installed / "share" / "vs6577" / "config" / "experiment.yaml"
+    assert declared["one_process"] == "false"
     started = [n["executable"] for n in recorded]
-    assert sorted(started) == sorted(NODES), started  # no robot_state_publisher / rviz2 here
+    # the five, each in its own process unless one_process, or all five in one process if so
+    assert sorted(started) == sorted([*NODES, ONE_PROCESS[0]]), started  # no robot_state_publisher / rviz2 here
+    for n in recorded:
+        kind = "UnlessCondition" if n["executable"] in NODES else "IfCondition"
+        assert type(n["condition"]).__name__ == kind and n["condition"].predicate.name == "one_process"
+    declares = {exe: {p.name for p in importlib.import_module(m).PARAMS} for exe, m in NODES.items()}
     for n in recorded:
         assert n["package"] == "vs6577"
         assert (installed / "lib" / "vs6577" / n["executable"]).is_file()
@@ -153,10 +163,16 @@ def test_launch_file_starts_every_node_with_parameters_it_declares(installed, mo
         params_file, overrides, sim_time = n["parameters"]
         assert params_file.name == "params_file"
         assert _argument(sim_time["use_sim_time"]) == "use_sim_time"
-        params = {p.name for p in importlib.import_module(NODES[n["executable"]]).PARAMS}
+        if n["executable"] in NODES:
+            params = declares[n["executable"]]
+        else:  # one process: an override reaches all five, so it must be a name only one node declares
+            params = {k for k in overrides if sum(k in d for d in declares.values()) == 1}
         for key, value in overrides.items():
             assert key in params, f"the launch file sets {n['executable']}.{key}, which that node does not declare"
             assert _argument(value) in declared, f"{n['executable']}.{key} reads an undeclared launch argument"
+    together = next(n for n in recorded if n["executable"] == ONE_PROCESS[0])
+    separate = [n for n in recorded if n["executable"] in NODES]
+    assert together["parameters"][1] == {k: v for n in separate for k, v in n["parameters"][1].items()}
     driver = next(n for n in recorded if n["executable"] == "driver")
     assert {k: _argument(v) for k, v in driver["parameters"][1].items()} == {
         "mode": "mode",

@@ -1,4 +1,5 @@
-"""The experiment end to end: five node processes over DDS, the bag, the report, the offline twin."""
+"""The experiment end to end: five node processes (or the five in one) over DDS, the bag, the report,
+the offline twin."""
 
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ N_REF = int(8.0 * 1024) + 1
 DELAY = 0.15
 
 
-def _experiment(tmp_path_factory, step: bool = False):
+def _experiment(tmp_path_factory, step: bool = False, one_process: bool = False):
     import os
 
     from ros_harness import next_domain, ros_env
@@ -38,7 +39,15 @@ def _experiment(tmp_path_factory, step: bool = False):
     try:
         overrides = {"trajectory_publisher": dict(SHORT), "driver": {"command_delay_s": DELAY}}
         rep = experiment.run(
-            experiment.Settings(out_dir=out, profile="short", step=step, overrides=overrides, env=env, quiet=True)
+            experiment.Settings(
+                out_dir=out,
+                profile="short",
+                step=step,
+                overrides=overrides,
+                env=env,
+                quiet=True,
+                one_process=one_process,
+            )
         )
     finally:
         for k, v in saved.items():
@@ -49,9 +58,10 @@ def _experiment(tmp_path_factory, step: bool = False):
     return out, rep
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    return _experiment(tmp_path_factory)
+@pytest.fixture(scope="module", params=[False, True], ids=["five_processes", "one_process"])
+def run(tmp_path_factory, request):
+    # every check below holds for both deployments: the same nodes, in five processes or in one
+    return _experiment(tmp_path_factory, one_process=request.param)
 
 
 def test_outputs_exist(run):

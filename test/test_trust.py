@@ -32,6 +32,7 @@ TIMING = [
     "trajectory_publisher.return_s=1.5",
 ]
 RATE = ["--set", "trajectory_publisher.rate_hz=256", "--set", "driver.rate_hz=256"]
+ONE_OR_FIVE = pytest.mark.parametrize("how", [[], ["--one-process"]], ids=["five_processes", "one_process"])
 
 
 def proc_table() -> dict[int, tuple[int, int]]:
@@ -158,8 +159,9 @@ def cli(ros_domain, tmp_path):
         c.kill()
 
 
-def test_an_undisturbed_run_is_valid_and_analyze_gives_the_same_verdict(cli, tmp_path):
-    c = cli()
+@ONE_OR_FIVE
+def test_an_undisturbed_run_is_valid_and_analyze_gives_the_same_verdict(cli, tmp_path, how):
+    c = cli(*how)
     code = c.finish()
     assert code == 0, c.text
     run = c.report()["run"]
@@ -174,11 +176,13 @@ def test_an_undisturbed_run_is_valid_and_analyze_gives_the_same_verdict(cli, tmp
 
 
 NODES = tuple(topics.NODES.values())  # matched in each process's command line
+# (how the nodes are deployed, the module matched in the stalled process's command line)
+STALLS = [([], n) for n in NODES] + [(["--one-process"], topics.ONE_PROCESS[1])]
 
 
-@pytest.mark.parametrize("node", NODES)
-def test_a_half_second_stall_of_any_node_makes_the_run_invalid(cli, node):
-    c = cli()
+@pytest.mark.parametrize(("how", "node"), STALLS)
+def test_a_half_second_stall_of_any_node_makes_the_run_invalid(cli, how, node):
+    c = cli(*how)
     c.wait_for("phase: circle")
     time.sleep(1.0)
     pid = c.node_pid(node)
@@ -199,9 +203,10 @@ def test_a_half_second_stall_of_any_node_makes_the_run_invalid(cli, node):
     wait_empty(c.pgid, 5.0)
 
 
+@ONE_OR_FIVE
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_a_signal_stops_in_order_and_keeps_the_run(cli, sig):
-    c = cli()
+def test_a_signal_stops_in_order_and_keeps_the_run(cli, sig, how):
+    c = cli(*how)
     c.wait_for("phase: circle")
     time.sleep(0.5)
     c.p.send_signal(sig)
@@ -232,8 +237,9 @@ def test_a_second_interrupt_kills_everything_at_once(cli):
     wait_empty(c.pgid, 2.0)
 
 
-def test_sigkill_of_the_cli_leaves_no_node_and_the_bag_closed(cli):
-    c = cli()
+@ONE_OR_FIVE
+def test_sigkill_of_the_cli_leaves_no_node_and_the_bag_closed(cli, how):
+    c = cli(*how)
     c.wait_for("phase: circle")
     c.p.kill()
     c.p.wait()

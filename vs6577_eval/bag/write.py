@@ -110,7 +110,7 @@ def open_writer(path: Path, plugin: StoragePlugin) -> Writer:
     storage = writer.storage
     if plugin == StoragePlugin.MCAP and storage is not None and hasattr(storage, "close_chunk"):
         storage.close_chunk = types.MethodType(_close_chunk_with_crc, storage)
-        storage.write = types.MethodType(_write_message, storage)
+        setattr(storage, "write", types.MethodType(_write_message, storage))  # noqa: B010 (mypy refuses assigning to a method)
     return writer
 
 

@@ -40,9 +40,14 @@ def test_experiment_in_serial_mode_against_the_emulator(tmp_path, ros_domain):
     # the controller reported during the circle became an output sample
     assert 0 < c["n"] <= 1.05 * link_rate_hz(115200) * short["circle_s"]
     a, b = rep["windows_ns"]["circle"]
-    js = bags.load(tmp_path / "run" / "bag").joints
+    data = bags.load(tmp_path / "run" / "bag")
+    js = data.joints
     assert js is not None
-    assert c["n"] == int(((js.t >= a) & (js.t <= b)).sum())
+    # the phase is [a, b), and a sample after the circle's last reference stamp (the last ~1 ms,
+    # which a 44 Hz stream hits in ~4 % of runs) is not compared across the boundary (metrics.reference_at)
+    ref_t = data.reference.t
+    last = ref_t[(ref_t >= a) & (ref_t < b)].max()
+    assert c["n"] == int(((js.t >= a) & (js.t < b) & (js.t <= last)).sum())
     # like sim mode (servo lag 80 ms + 30 ms command delay), plus the serial link's own delay
     assert 0.11 < c["lag_s"] < 0.25
     assert c["rmse_compensated_m"]["3d"] < 0.002

@@ -110,7 +110,8 @@ def open_writer(path: Path, plugin: StoragePlugin) -> Writer:
     storage = writer.storage
     if plugin == StoragePlugin.MCAP and storage is not None and hasattr(storage, "close_chunk"):
         storage.close_chunk = types.MethodType(_close_chunk_with_crc, storage)
-        setattr(storage, "write", types.MethodType(_write_message, storage))  # noqa: B010 (mypy refuses assigning to a method)
+        # setattr: mypy refuses assigning to a method
+        setattr(storage, "write", types.MethodType(_write_message, storage))  # noqa: B010
     return writer
 
 

@@ -90,18 +90,21 @@ def joint_state(buf: bytes | memoryview) -> tuple[int, list[str], tuple[float, .
         (n,) = U32.unpack_from(buf, off)
         names.append(bytes(buf[off + 4 : off + 3 + n]).decode("utf-8"))
         off += 4 + n
-    arrays = []
-    for _ in range(2):
-        off = align(off, 4)
-        (m,) = U32.unpack_from(buf, off)
-        off += 4
-        if m:
-            off = align(off, 8)
-        if off + 8 * m > len(buf):
-            raise CdrError("JointState array runs past the end of the message")
-        arrays.append(struct.unpack_from(f"<{m}d", buf, off))
-        off += 8 * m
-    return t, names, arrays[0], arrays[1]
+    pos, off = _doubles(buf, off)
+    vel, _ = _doubles(buf, off)
+    return t, names, pos, vel
+
+
+def _doubles(buf: bytes | memoryview, off: int) -> tuple[tuple[float, ...], int]:
+    """The float64 sequence whose length word is at (or, aligned, after) off, and the offset past it."""
+    off = align(off, 4)
+    (m,) = U32.unpack_from(buf, off)
+    off += 4
+    if m:
+        off = align(off, 8)
+    if off + 8 * m > len(buf):
+        raise CdrError("JointState array runs past the end of the message")
+    return struct.unpack_from(f"<{m}d", buf, off), off + 8 * m
 
 
 class JointPositions:
@@ -127,14 +130,7 @@ class JointPositions:
             self._names = names
             self._block = bytes(buf[off : _names_end(buf, off, len(names))])
             return t, names, pos
-        off = align(off, 4)
-        (m,) = U32.unpack_from(buf, off)
-        off += 4
-        if m:
-            off = align(off, 8)
-        if off + 8 * m > len(buf):
-            raise CdrError("JointState array runs past the end of the message")
-        return t, self._names, struct.unpack_from(f"<{m}d", buf, off)
+        return t, self._names, _doubles(buf, off)[0]
 
 
 def _names_end(buf: bytes, off: int, count: int) -> int:

@@ -1,0 +1,77 @@
+"""The nodes' CDR fast paths against rosbags' (independent) serialiser: writers, the cached joint reader."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from vs6577_eval.bag import cdr
+from vs6577_eval.bag.write import TYPESTORE
+
+NAMES = [f"joint_{i}" for i in range(1, 7)]
+
+
+def _ros(raw: bytes, kind: str):
+    return TYPESTORE.deserialize_cdr(raw, kind)
+
+
+@pytest.mark.parametrize("frame", ["", "base_link", "a_frame_of_odd_length"])
+def test_writers_write_what_rosbags_reads(rng, frame):
+    js = cdr.JointStateWriter(NAMES, velocities=True, frame_id=frame)
+    js_pos = cdr.JointStateWriter(NAMES, frame_id=frame)
+    pose = cdr.PoseStampedWriter(frame)
+    for _ in range(50):
+        t = int(rng.integers(0, 2**31 - 1)) * 1_000_000_000 + int(rng.integers(0, 1_000_000_000))  # int32 sec
+        q, v, p = rng.normal(size=6), rng.normal(size=6), rng.normal(size=7)
+        m = _ros(js.pack(t, q.tolist(), v.tolist()), "sensor_msgs/msg/JointState")
+        assert (m.header.stamp.sec, m.header.stamp.nanosec) == divmod(t, 1_000_000_000)
+        assert m.header.frame_id == frame and list(m.name) == NAMES
+        assert np.array_equal(m.position, q) and np.array_equal(m.velocity, v) and len(m.effort) == 0
+        m = _ros(js_pos.pack(t, q.tolist()), "sensor_msgs/msg/JointState")
+        assert np.array_equal(m.position, q) and len(m.velocity) == 0
+        m = _ros(pose.pack(t, p.tolist()), "geometry_msgs/msg/PoseStamped")
+        assert m.header.frame_id == frame and m.header.stamp.nanosec == t % 1_000_000_000
+        got = [m.pose.position.x, m.pose.position.y, m.pose.position.z]
+        got += [m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w]
+        assert got == p.tolist()
+        # and the one-off packers agree byte for byte
+        assert js.pack(t, q.tolist(), v.tolist()) == cdr.pack_joint_state(t, NAMES, q.tolist(), v.tolist(), frame)
+
+
+def test_the_cached_joint_reader_follows_name_changes_and_refuses_garbage():
+    read = cdr.JointPositions()
+    order = [NAMES, NAMES[::-1], NAMES, ["a", "b"]]
+    for k, names in enumerate(order * 3):
+        pos = [0.1 * k + j for j in range(len(names))]
+        raw = cdr.pack_joint_state(1000 + k, names, pos, [0.0] * len(names), frame_id="f" * k)
+        t, got_names, got = read(raw)
+        assert (t, got_names, list(got)) == (1000 + k, names, pos)
+        assert cdr.joint_state(raw)[1:3] == (names, tuple(pos))
+    names_obj = read(cdr.pack_joint_state(1, NAMES, [0.0] * 6))[1]
+    assert read(cdr.pack_joint_state(2, NAMES, [1.0] * 6))[1] is names_obj  # the cached list, not a new one
+    whole = cdr.pack_joint_state(3, NAMES, [2.0] * 6)
+    with pytest.raises(cdr.CdrError):
+        read(whole[:-30])  # the positions cut off
+    with pytest.raises(cdr.CdrError):
+        read(b"\x01\x00" + whole[2:])  # big-endian header: not what rmw writes
+
+
+def test_joint_stream_orders_by_name_and_says_what_is_wrong():
+    from vs6577_kinematics.nodes.rosutil import JointStream
+
+    read = JointStream()
+    q = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
+    t, got, why = read(cdr.pack_joint_state(5, NAMES, q))
+    assert (t, list(got), why) == (5, q, "")
+    t, got, why = read(cdr.pack_joint_state(6, NAMES[::-1], q[::-1]))
+    assert (t, list(got), why) == (6, q, "")
+    t, got, why = read(cdr.pack_joint_state(7, NAMES[:5], q[:5]))
+    assert got is None and "missing ['joint_6']" in why
+    t, got, why = read(cdr.pack_joint_state(8, NAMES, q[:5]))
+    assert got is None and "6 names but 5 positions" in why
+    t, got, why = read(cdr.pack_joint_state(9, NAMES, [math.nan, *q[1:]]))
+    assert got is None and "NaN" in why
+    t, got, why = read(cdr.pack_joint_state(10, NAMES, [1e308, 1e308, 0, 0, 0, 0]))  # huge but finite
+    assert list(got) == [1e308, 1e308, 0, 0, 0, 0] and why == ""

@@ -327,3 +327,20 @@ def test_inverse_equals_the_brute_force_enumeration(rng, wide_j1):
         for w in want:
             assert np.abs(got - w).max(axis=1).min() < 1e-12
         assert np.abs(got - q).max(axis=1).min() < 1e-8
+
+
+def test_wrist_joints_at_their_limits_near_the_wrist_singularity_are_found():
+    # near q5 = 0 q4 and q6 are each recovered only to ~eps / |sin q5|: at a J4 or J6 limit the
+    # copy lands just outside it and must be kept, on the limit (hypothesis found both cases)
+    lo, hi = kin.VS6577.limits_array()
+    found = 0
+    for q4 in (lo[3], hi[3], lo[3] + 1e-15, hi[3] - 1e-15, 0.3):
+        for q6 in (lo[5], hi[5], lo[5] + 2e-15, hi[5] - 2e-15, -0.2):
+            for q5 in (1e-6, -6.103515625e-05, 3e-4):
+                q = np.array([0.1, 0.0, 0.2, q4, q5, q6])
+                sols = kin.inverse(kin.forward(q))
+                tol = 1e-9 + 1e-13 / abs(math.sin(q5))
+                assert np.abs(sols - q).max(axis=1).min() <= tol, q
+                assert all(kin.VS6577.within_limits(s) for s in sols)
+                found += 1
+    assert found == 75

@@ -21,6 +21,8 @@ joints = st.tuples(
 @given(joints)
 # found by hypothesis on another machine: J4 exactly at its +190 deg limit, the wrist nearly singular
 @example(np.array([0.0, 0.0, 0.0, 3.316125578789226, 1e-06, 0.0]))
+# and here, under load: J6 within rounding of its +360 deg limit, the wrist nearly singular
+@example(np.array([0.0, 0.0, 0.0, 3.3125, -6.103515625e-05, 6.283185307179585]))
 def test_every_solution_round_trips_and_source_is_found(q):
     T = kin.forward(q)
     sols = kin.inverse(T)

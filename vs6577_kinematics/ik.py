@@ -289,7 +289,7 @@ def _copies(value: float, lo: float, hi: float, tol: float = COPY_TOL) -> list[f
     return out
 
 
-# below this |sin q5| rounding can put q4 past a J4 limit by more than _copies' 1e-12 tolerance
+# below this |sin q5| rounding can put q4 or q6 past a limit by more than _copies' 1e-12 tolerance
 # (1e-13 / |sin q5| > 1e-12)
 WRIST_SPLIT_SIN = 0.1
 # |sin q5| < WRIST_SPLIT_SIN for a principal q5, without the sine
@@ -298,25 +298,30 @@ WRIST_SPLIT_QPI = math.pi - WRIST_SPLIT_Q
 
 
 def _wrist_splits_at_limits(b: Sequence[float], model: RobotModel) -> list[tuple[float, ...]]:
-    """Near q5 = 0, the same pose with q4 moved onto a J4 limit it just misses, q6 moved back.
+    """Near q5 = 0 (or pi), the same pose with q4 or q6 moved onto a limit it just misses.
 
-    There only q4 + q6 is well conditioned: q4 comes out with an error ~eps / |sin q5|, so a
-    configuration at a J4 limit lands just outside it and would be lost. Moving q4 by d and
-    q6 by -d moves the pose by only ~|sin q5| * d.
+    There only q4 + q6 (q4 - q6 at pi) is well conditioned: q4 and q6 each come out with an
+    error ~eps / |sin q5|, so a configuration at a J4 or J6 limit lands just outside it and
+    would be lost. Moving one by d and the other by -d (+d at pi) moves the pose by only
+    ~|sin q5| * d.
     """
-    # how far outside a limit rounding can put q4 at this q5 (no cut-off in q5: the recovered q5
-    # itself carries rounding, so a fixed threshold loses configurations just past it)
+    # how far outside a limit rounding can put q4 or q6 at this q5 (no cut-off in q5: the
+    # recovered q5 itself carries rounding, so a fixed threshold loses configurations just past it)
     s5 = abs(math.sin(b[4]))
     if s5 >= WRIST_SPLIT_SIN:  # well conditioned: _copies' own tolerance covers it
         return []
     tol = min(1e-13 / max(s5, 1e-300), 1e-3)
-    lo, hi = model.lower[3], model.upper[3]
+    sign = -1.0 if math.cos(b[4]) > 0 else 1.0
     out: list[tuple[float, ...]] = []
-    for k in (-1, 0, 1):
-        v = b[3] + k * TWO_PI
-        d = hi - v if hi < v <= hi + tol else (lo - v if lo - tol <= v < lo else 0.0)
-        if d:
-            out.append((b[0], b[1], b[2], v + d, b[4], b[5] - d))
+    for j, other in ((3, 5), (5, 3)):
+        lo, hi = model.lower[j], model.upper[j]
+        for k in (-2, -1, 0, 1, 2):  # a principal value's copies reach +-5 pi: past any wrist limit
+            v = b[j] + k * TWO_PI
+            d = hi - v if hi < v <= hi + tol else (lo - v if lo - tol <= v < lo else 0.0)
+            if d:
+                c = list(b)
+                c[j], c[other] = v + d, b[other] + sign * d
+                out.append(tuple(c))
     return out
 
 

@@ -7,7 +7,7 @@
 The same node classes, names, topics, services and parameters as the five executables
 (a parameter file keyed by node name reaches each; `-p name:=value` reaches every node that
 declares name). Messages between them still go through DDS, but within one participant and
-one executor: on two cores this costs well under half the CPU of five processes (README,
+one executor: on two cores this costs about half the CPU of five processes (README,
 pipeline benchmark). Created sinks first, stopped in reverse (the evaluator last, with
 everything in its bag) on SIGINT or SIGTERM.
 """

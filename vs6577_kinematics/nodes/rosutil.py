@@ -377,14 +377,6 @@ class JointStream:
 _IDENTITY6 = list(range(6))
 
 
-def joints_by_name(msg: Any) -> tuple[list[float] | None, str]:
-    """The six positions in joint_1..joint_6 order, or None and why not."""
-    out, why = order_joints(msg.name, msg.position)
-    if out is not None and not all(math.isfinite(v) for v in out):
-        return None, "positions contain NaN/Inf"
-    return out, why
-
-
 # Every node that computes with the arm takes it from this file (read-only: the arm does not
 # change while a node runs); the default is the installed config/vs6577_model.yaml.
 ROBOT_MODEL = Param("robot_model", str(default_model_path()), "robot model YAML (DH, joint limits, speed bounds)")

@@ -40,6 +40,27 @@ def test_writers_write_what_rosbags_reads(rng, frame):
         assert js.pack(t, q.tolist(), v.tolist()) == cdr.pack_joint_state(t, NAMES, q.tolist(), v.tolist(), frame)
 
 
+@pytest.mark.parametrize("frame", ["", "base_link", "a_frame_of_odd_length"])
+def test_packing_many_rows_equals_packing_each(rng, frame):
+    n = 200
+    t = rng.integers(0, 2**31 - 1, n) * 1_000_000_000 + rng.integers(0, 1_000_000_000, n)
+    q, v, p, e = rng.normal(size=(n, 6)), rng.normal(size=(n, 6)), rng.normal(size=(n, 7)), rng.normal(size=(n, 3))
+    js = cdr.JointStateWriter(NAMES, velocities=True, frame_id=frame)
+    assert js.pack_many(t, q, v) == [js.pack(int(a), b.tolist(), c.tolist()) for a, b, c in zip(t, q, v)]
+    js_pos = cdr.JointStateWriter(NAMES, frame_id=frame)
+    assert js_pos.pack_many(t, q) == [cdr.pack_joint_state(int(a), NAMES, b.tolist(), (), frame) for a, b in zip(t, q)]
+    pose = cdr.PoseStampedWriter(frame)
+    assert pose.pack_many(t, p) == [cdr.pack_pose_stamped(int(a), tuple(b), frame) for a, b in zip(t, p)]
+    vec = cdr.Vector3StampedWriter(frame)
+    assert vec.pack_many(t, e) == [cdr.pack_vector3_stamped(int(a), tuple(b), frame) for a, b in zip(t, e)]
+    m = _ros(vec.pack_many(t[:1], e[:1])[0], "geometry_msgs/msg/Vector3Stamped")
+    assert [m.vector.x, m.vector.y, m.vector.z] == e[0].tolist() and m.header.frame_id == frame
+    with pytest.raises(ValueError, match="2 runs of values expected"):
+        js.pack_many(t, q)
+    with pytest.raises(ValueError, match="rows of 6 values expected"):
+        js_pos.pack_many(t, q[:, :5])
+
+
 def test_the_cached_joint_reader_follows_name_changes_and_refuses_garbage():
     read = cdr.JointPositions()
     order = [NAMES, NAMES[::-1], NAMES, ["a", "b"]]

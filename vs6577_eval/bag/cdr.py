@@ -11,6 +11,8 @@ import struct
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
 _POSE = struct.Struct("<7d")
@@ -228,6 +230,8 @@ class _Template:
             pieces.append(blob[at:])
         self._struct = struct.Struct(fmt)
         self._pieces = pieces
+        self._blob = blob
+        self._runs = tuple(runs)
 
     def pack(self, stamp_ns: int, *runs: Sequence[float]) -> bytes:
         sec, nsec = divmod(stamp_ns, 1_000_000_000)
@@ -240,6 +244,28 @@ class _Template:
             else:
                 args.append(piece)
         return self._struct.pack(*args)
+
+    def pack_many(self, stamps_ns: np.ndarray, *runs: np.ndarray) -> list[bytes]:
+        """pack() of every row at once: the template tiled, stamps and values set by column
+        (a synthetic bag of 10^5 messages in milliseconds instead of seconds)."""
+        n, size = len(stamps_ns), len(self._blob)
+        if len(runs) != len(self._runs):
+            raise ValueError(f"{len(self._runs)} runs of values expected, got {len(runs)}")
+        names, formats, offsets = ["sec", "nsec"], ["<i4", "<u4"], [4, 8]
+        for k, ((off, m), values) in enumerate(zip(self._runs, runs)):
+            if np.shape(values) != (n, m):
+                raise ValueError(f"run {k}: {n} rows of {m} values expected, got shape {np.shape(values)}")
+            names.append(f"run{k}")
+            formats.append(f"({m},)<f8")
+            offsets.append(off)
+        rows = np.tile(np.frombuffer(self._blob, np.uint8), (n, 1))
+        view = rows.view(np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": size}))[:, 0]
+        sec, nsec = np.divmod(np.asarray(stamps_ns, np.int64), 1_000_000_000)
+        view["sec"], view["nsec"] = sec, nsec
+        for k, values in enumerate(runs):
+            view[f"run{k}"] = values
+        whole = rows.tobytes()
+        return [whole[i : i + size] for i in range(0, n * size, size)]
 
 
 class JointStateWriter(_Template):
@@ -309,3 +335,11 @@ def pack_tf_messages(stamps_ns: Any, frames: Sequence[tuple[str, str]], transfor
         block[:, stamp_at[j] : stamp_at[j] + 8] = stamp.view(np.uint8).reshape(n, 8)
         block[:, value_at[j] : value_at[j] + 56] = np.ascontiguousarray(values[:, j]).view(np.uint8).reshape(n, 56)
     return block
+
+
+class Vector3StampedWriter(_Template):
+    """geometry_msgs/Vector3Stamped CDR in one frame: pack(stamp_ns, (x, y, z))."""
+
+    def __init__(self, frame_id: str) -> None:
+        blob = pack_vector3_stamped(0, (0.0,) * 3, frame_id)
+        super().__init__(blob, [(len(blob) - 24, 3)])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,7 @@ from vs6577_eval.topics import (
     TRAJECTORY_WINDOWS,
 )
 from vs6577_kinematics.model import JOINT_NAMES
+from vs6577_kinematics.trajectory import ExperimentProfile
 
 from . import cdr
 from .write import BagRecorder
@@ -114,23 +116,23 @@ def write_bag(
             (t_last + 10**8, dict(base, stamp_ns=t_last + 10**8, lateness=late)),
         ):
             items.append(("/" + DRIVER_STATUS, t, cdr.pack_string(json.dumps(st))))
-    rp, op = ref_pose.tolist(), out_pose.tolist()
-    for t, p in zip(ref_t.tolist(), rp):
-        items.append(("/" + REFERENCE_POSE, t + receive_delay_ns, cdr.pack_pose_stamped(t, p)))
-    for t, p in zip(out_t.tolist(), op):
-        items.append(("/" + FK_POSE, t + receive_delay_ns, cdr.pack_pose_stamped(t, p)))
+
+    def add(topic: str, stamps: np.ndarray, raws: list[bytes]) -> None:
+        items.extend(zip(["/" + topic] * len(raws), (stamps + receive_delay_ns).tolist(), raws))
+
+    pose = cdr.PoseStampedWriter("base_link")
+    add(REFERENCE_POSE, ref_t, pose.pack_many(ref_t, ref_pose))
+    add(FK_POSE, out_t, pose.pack_many(out_t, out_pose))
     if cmd_q is not None:
-        for t, q in zip(ref_t.tolist(), cmd_q.tolist()):
-            items.append(("/" + JOINT_COMMAND, t + receive_delay_ns, cdr.pack_joint_state(t, NAMES, q)))
+        add(JOINT_COMMAND, ref_t, cdr.JointStateWriter(NAMES).pack_many(ref_t, cmd_q))
     if js_q is not None and js_t is not None:
-        for t, q in zip(js_t.tolist(), js_q.tolist()):
-            items.append(("/" + JOINT_STATES, t + receive_delay_ns, cdr.pack_joint_state(t, NAMES, q, [0.0] * 6)))
+        states = cdr.JointStateWriter(NAMES, velocities=True)
+        add(JOINT_STATES, js_t, states.pack_many(js_t, js_q, np.zeros_like(js_q)))
     if tracking_error:
         from vs6577_eval.metrics import Track, error_series
 
         te_t, te = error_series(Track.of(ref_t, ref_pose), Track.of(out_t, out_pose))
-        for t, v in zip(te_t.tolist(), te.tolist()):
-            items.append(("/" + TRACKING_ERROR, t + receive_delay_ns, cdr.pack_vector3_stamped(t, v)))
+        add(TRACKING_ERROR, te_t, cdr.Vector3StampedWriter("base_link").pack_many(te_t, te))
     if shuffle_seed is not None:
         order = np.random.default_rng(shuffle_seed).permutation(len(items))
         items = [items[i] for i in order]
@@ -145,18 +147,19 @@ def write_bag(
 
 def paper_bag(
     path: Path,
-    profile: str = "paper",
+    profile: str | ExperimentProfile = "paper",
     servo: ServoParams | None = None,
     latency_s: float = 0.03,
     step: bool = False,
     tracking_error: bool = True,
 ) -> Path:
     """The offline experiment written as a bag (~2.2 M messages for 'paper'), with a servo you choose:
-    a stand-in for a run of a robot whose servo is known exactly."""
+    a stand-in for a run of a robot whose servo is known exactly. ``profile``: a name or a profile."""
     import vs6577_kinematics as kin
     from vs6577_eval import offline
 
-    res = offline.run(kin.profile(profile, step=step), servo=servo, latency_s=latency_s, estimate_lags=False)
+    prof = kin.profile(profile, step=step) if isinstance(profile, str) else replace(profile, step=step)
+    res = offline.run(prof, servo=servo, latency_s=latency_s, estimate_lags=False)
     traj = res.trajectory
     t0 = 10 * 1_000_000_000
     ref_t = t0 + np.round(traj.t * 1e9).astype(np.int64)

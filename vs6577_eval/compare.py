@@ -87,9 +87,10 @@ def check_same_reference(runs: Sequence[tuple[str, BagData]]) -> None:
 
 
 def _t_975(dof: int) -> float:
-    from scipy.stats import t
+    # scipy.stats.t.ppf's own routine, without the 1.3 s import of scipy.stats
+    from scipy.special import stdtrit
 
-    return float(t.ppf(0.975, dof))
+    return float(stdtrit(dof, 0.975))
 
 
 def summary(values: Sequence[float]) -> dict[str, Any]:

@@ -77,8 +77,10 @@ def read_metadata(meta: Path) -> dict[str, Any]:
     """rosbag2_bagfile_information of a metadata.yaml; ValueError saying what is wrong with it."""
     import yaml
 
+    # libyaml's loader where PyYAML has it: the same documents, ~10x faster than the pure-Python one
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
     try:
-        doc = yaml.safe_load(meta.read_text())
+        doc = yaml.load(meta.read_text(), Loader=loader)
     except yaml.YAMLError as exc:
         raise ValueError(f"{meta}: not valid YAML ({str(exc).splitlines()[0]})") from None
     info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None

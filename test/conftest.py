@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
+import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+import vs6577_kinematics as kin
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
@@ -14,12 +19,36 @@ DATA = Path(__file__).resolve().parent / "data"
 SHARED_REFERENCE = REPO.parent / "shared" / "reference" / "fk_vectors.json"
 
 
-# modules whose every test needs DDS (test_pipeline's module fixture runs the five nodes)
-ROS_MODULES = {"test_pipeline"}
+# The short profile's shape in 10 s instead of 30 s, for tests that need a whole run but not its
+# length (synthetic bags for compare, plots and bag integrity).
+BRIEF = kin.ExperimentProfile(name="brief", transition_s=2.0, circle_s=6.0, return_s=2.0)
+
+
+def run_cli(*args: object) -> subprocess.CompletedProcess:
+    """`vs6577 ARGS` in this process: cli.main, the installed command's own code, with its exit code,
+    stdout and stderr, without an interpreter start and imports per call (~0.4 s each). An exception
+    that main lets through fails the test, as its traceback would. test_cli and test_colcon run the
+    command as a process."""
+    from vs6577_eval import cli
+
+    out, err = io.StringIO(), io.StringIO()
+    argv = [str(a) for a in args]
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = cli.main(argv)
+        except SystemExit as exc:  # argparse's usage errors
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    return subprocess.CompletedProcess(["vs6577", *argv], code, out.getvalue(), err.getvalue())
+
+
+# modules whose every test is about ROS itself: test_pipeline's module fixture runs the five nodes
+# over DDS; test_colcon builds the ROS package with colcon and runs what `ros2 run` would
+ROS_MODULES = {"test_pipeline", "test_colcon"}
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Mark every test that starts DDS nodes or talks over DDS `ros`: `-m "not ros"` is the pure suite."""
+    """Mark `ros` every test that starts DDS nodes, talks over DDS or builds the ROS package with colcon:
+    `-m "not ros"` is the pure suite (the core, the bags, the command line, the b-CAP link, lint)."""
     for item in items:
         fixtures = set(getattr(item, "fixturenames", ()))
         if fixtures & {"ros", "ros_domain"} or item.module.__name__ in ROS_MODULES:  # type: ignore[attr-defined]

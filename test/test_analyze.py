@@ -5,14 +5,12 @@ from __future__ import annotations
 import json
 import math
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO
+from conftest import run_cli
 from rosbags.rosbag2 import Reader
 
 from vs6577_eval import analyze
@@ -99,16 +97,10 @@ def test_sqlite3_and_single_file_inputs(tmp_path):
     assert a["phases"] == b["phases"] == c["phases"]
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "vs6577_eval.cli", *args], capture_output=True, text=True, cwd=REPO, timeout=300
-    )
-
-
 def test_cli_outputs_comparison_and_repeatability(tmp_path):
     d = 0.0005
     bags = [_bag(tmp_path / f"run{i}", offset=(dx, 0.0, 0.0)) for i, dx in enumerate((d, 0.0, -d))]
-    proc = _cli("analyze", *map(str, bags), "--out", str(tmp_path / "out"), "--quiet")
+    proc = run_cli("analyze", *map(str, bags), "--out", str(tmp_path / "out"), "--quiet")
     assert proc.returncode == 0, proc.stderr
     for i in range(3):
         run = tmp_path / "out" / f"run{i}"
@@ -145,15 +137,15 @@ def test_cli_outputs_comparison_and_repeatability(tmp_path):
 
 
 def test_bad_bags_are_explained(tmp_path):
-    proc = _cli("analyze", str(tmp_path / "nope"))
+    proc = run_cli("analyze", str(tmp_path / "nope"))
     assert proc.returncode == 2 and "no such bag" in proc.stderr
     good = _bag(tmp_path / "g")
-    proc = _cli("analyze", str(good), "--output-topic", "missing_topic", "--no-plots")
+    proc = run_cli("analyze", str(good), "--output-topic", "missing_topic", "--no-plots")
     assert proc.returncode == 2 and "missing_topic" in proc.stderr and "/fk_pose" in proc.stderr
-    proc = _cli("analyze", str(good), "--output-topic", "joint_states", "--no-plots")
+    proc = run_cli("analyze", str(good), "--output-topic", "joint_states", "--no-plots")
     assert proc.returncode == 2 and "expected geometry_msgs/msg/PoseStamped" in proc.stderr
     (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
-    proc = _cli("analyze", str(tmp_path / "junk.mcap"))
+    proc = run_cli("analyze", str(tmp_path / "junk.mcap"))
     assert proc.returncode == 2 and "not an MCAP file" in proc.stderr
     # reference and output that never overlap in time
     t = 5 * NS + np.arange(1000, dtype=np.int64) * 1_000_000
@@ -165,7 +157,7 @@ def test_bad_bags_are_explained(tmp_path):
         _circle(np.zeros(1000)),
         {"circle": (int(t[0]), int(t[-1]))},
     )
-    proc = _cli("analyze", str(tmp_path / "apart"), "--no-plots")
+    proc = run_cli("analyze", str(tmp_path / "apart"), "--no-plots")
     assert proc.returncode == 2 and "do not overlap" in proc.stderr
 
 
@@ -179,7 +171,7 @@ def test_truncated_bag_is_read_up_to_the_cut_and_recovered(tmp_path):
     partial = bags.load(cut)
     full = bags.load(bag)
     assert 0 < sum(partial.counts.values()) < sum(full.counts.values())
-    proc = _cli("recover", str(cut))
+    proc = run_cli("recover", str(cut))
     assert proc.returncode == 0, proc.stderr
     rebuilt = tmp_path / "cut_recovered"
     with Reader(rebuilt) as r:

@@ -4,22 +4,19 @@ from __future__ import annotations
 
 import shutil
 import struct
-import subprocess
-import sys
 import zlib
 
 import pytest
+from conftest import BRIEF, run_cli
 
 from vs6577_eval import analyze
 from vs6577_eval import bag as bags
 from vs6577_eval.bag import synth
 
-REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
-
 
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory):
-    return synth.paper_bag(tmp_path_factory.mktemp("integrity") / "bag", profile="short")
+    return synth.paper_bag(tmp_path_factory.mktemp("integrity") / "bag", profile=BRIEF)
 
 
 def records(data: bytes):
@@ -40,12 +37,6 @@ def copy(bag, tmp_path, name="copy"):
     dest = tmp_path / name
     shutil.copytree(bag, dest)
     return dest
-
-
-def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "vs6577_eval.cli", *args], cwd=REPO, capture_output=True, text=True, timeout=120
-    )
 
 
 def test_chunks_carry_a_crc_that_matches(bag):
@@ -78,7 +69,7 @@ def test_a_flipped_bit_in_message_data_is_caught_never_silently_used(bag, tmp_pa
     assert sum(t["lost"] for t in run["topics"].values()) > 0
     # the figures come from the intact chunks only: none is off by the damage
     assert rep["phases"]["circle"]["max_abs_m"]["3d"] <= good["phases"]["circle"]["max_abs_m"]["3d"] + 1e-12
-    proc = cli("analyze", str(bad), "--no-plots", "--no-lag", "--quiet", "--out", str(tmp_path / "out"))
+    proc = run_cli("analyze", str(bad), "--no-plots", "--no-lag", "--quiet", "--out", str(tmp_path / "out"))
     assert proc.returncode == 0, proc.stderr
     assert f"chunk at byte {pos} skipped" in proc.stderr and "messages lost" in proc.stderr
     assert "INVALID RUN" in proc.stdout
@@ -97,7 +88,7 @@ def test_a_damaged_message_index_is_read_around(bag, tmp_path):
     rep = analyze.analyse(bags.load(bad), lag=False)
     assert rep["phases"] == good["phases"]  # every message found by walking the chunk
     assert rep["run"]["valid"]
-    proc = cli("analyze", str(bad), "--no-plots", "--no-lag", "--quiet", "--out", str(tmp_path / "out"))
+    proc = run_cli("analyze", str(bad), "--no-plots", "--no-lag", "--quiet", "--out", str(tmp_path / "out"))
     assert proc.returncode == 0 and "message index does not match" in proc.stderr, proc.stderr
     # an index whose length field is off
     data[b + 2] ^= 0x08
@@ -117,7 +108,7 @@ def test_a_damaged_message_index_is_read_around(bag, tmp_path):
 def test_bad_metadata_is_one_clear_line(bag, tmp_path, meta, fragment):
     bad = copy(bag, tmp_path)
     (bad / "metadata.yaml").write_text(meta)
-    proc = cli("analyze", str(bad), "--no-plots", "--quiet")
+    proc = run_cli("analyze", str(bad), "--no-plots", "--quiet")
     assert proc.returncode == 2
     assert fragment in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
@@ -137,7 +128,7 @@ def test_truncated_and_recovered_bags_are_analysed_with_what_they_hold(bag, tmp_
     dest, _, _ = bags.recover(cut)
     again = analyze.analyse(bags.load(dest), lag=False)
     assert {p: again["phases"][p]["n"] for p in n} == n
-    proc = cli("recover", str(cut), "--out", str(tmp_path / "again"))
+    proc = run_cli("recover", str(cut), "--out", str(tmp_path / "again"))
     assert proc.returncode == 0 and "file cut at byte" in proc.stdout and "None" not in proc.stdout, proc.stdout
 
 

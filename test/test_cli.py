@@ -34,6 +34,11 @@ def test_bad_arguments_are_explained():
     assert "rate_hz must be in [1, 10000]" in proc.stderr
     proc = _run("trajectory", "--profile", "nope")
     assert proc.returncode == 2 and "invalid choice" in proc.stderr
+    # the evaluation commands' errors, as a process (their other tests call cli.main in the test process)
+    proc = _run("analyze", "/nonexistent/bag")
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [
+        "vs6577: error: /nonexistent/bag: no such bag (give a rosbag2 directory or a .mcap / .db3 file)"
+    ]
 
 
 @pytest.mark.parametrize(

@@ -5,12 +5,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
-from scipy.stats import t as student_t
+from conftest import BRIEF, run_cli
 
 from vs6577_driver.servo import ServoParams
 from vs6577_eval import analyze, compare
@@ -23,21 +21,15 @@ ROBOT = ServoParams(natural_hz=3.0, damping=0.8, dead_time_s=0.03, noise_rad=2e-
 @pytest.fixture(scope="module")
 def bags(tmp_path_factory):
     root = tmp_path_factory.mktemp("cmp")
-    sim = synth.paper_bag(root / "sim", "short", step=True, tracking_error=False)
+    sim = synth.paper_bag(root / "sim", BRIEF, step=True, tracking_error=False)
     robots = [
         synth.paper_bag(
-            root / f"robot{k}", "short", servo=dataclasses.replace(ROBOT, seed=k), step=True, tracking_error=False
+            root / f"robot{k}", BRIEF, servo=dataclasses.replace(ROBOT, seed=k), step=True, tracking_error=False
         )
         for k in range(3)
     ]
-    other = synth.paper_bag(root / "smooth", "short", tracking_error=False)  # another reference: no step
+    other = synth.paper_bag(root / "smooth", BRIEF, tracking_error=False)  # another reference: no step
     return sim, robots, other
-
-
-def run_cli(*args, timeout=300):
-    return subprocess.run(
-        [sys.executable, "-m", "vs6577_eval.cli", *map(str, args)], capture_output=True, text=True, timeout=timeout
-    )
 
 
 def test_sim_versus_robot_table_differences_paper_and_plots(bags, tmp_path):
@@ -79,6 +71,8 @@ def test_sim_versus_robot_table_differences_paper_and_plots(bags, tmp_path):
 
 
 def test_repeated_trials_give_mean_and_95_percent_interval(bags, tmp_path):
+    from scipy.stats import t as student_t  # here, not at collection (0.6 s per pytest worker)
+
     sim, robots, _ = bags
     datas = [load(b) for b in (sim, *robots)]
     res, _ = compare.compare([str(b) for b in (sim, *robots)], ["sim", "robot", "robot", "robot"], datas, paper=False)

@@ -8,11 +8,10 @@ bags are real rosbag2 files read back by the package's reader.
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from conftest import BRIEF, run_cli
 
 from vs6577_driver.servo import ServoParams, load_servo_file, simulate
 from vs6577_eval import identify, offline
@@ -43,14 +42,12 @@ def rel(a: float, b: float) -> float:
 
 @pytest.fixture(scope="module")
 def step_bag(tmp_path_factory):
-    return synth.paper_bag(
-        tmp_path_factory.mktemp("id") / "step", "short", servo=ROBOT, step=True, tracking_error=False
-    )
+    return synth.paper_bag(tmp_path_factory.mktemp("id") / "step", BRIEF, servo=ROBOT, step=True, tracking_error=False)
 
 
 @pytest.fixture(scope="module")
 def smooth_bag(tmp_path_factory):
-    return synth.paper_bag(tmp_path_factory.mktemp("id") / "smooth", "short", servo=ROBOT, tracking_error=False)
+    return synth.paper_bag(tmp_path_factory.mktemp("id") / "smooth", BRIEF, servo=ROBOT, tracking_error=False)
 
 
 @pytest.fixture(scope="module")
@@ -164,20 +161,10 @@ def test_simulate_is_the_servo_model_with_its_limits():
 
 def test_identify_command_writes_a_file_offline_loads(step_bag, tmp_path):
     out = tmp_path / "servo.yaml"
-    r = subprocess.run(
-        [sys.executable, "-m", "vs6577_eval.cli", "identify", str(step_bag), "--out", str(out), "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    r = run_cli("identify", step_bag, "--out", out, "--quiet")
     assert r.returncode == 0, r.stderr
     assert "joint_5" in r.stdout and "wrote" in r.stdout
-    r = subprocess.run(
-        [sys.executable, "-m", "vs6577_eval.cli", "offline", "--servo", str(out), "--no-lag"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    r = run_cli("offline", "--servo", out, "--no-lag")
     assert r.returncode == 0, r.stderr
     assert "circle" in r.stdout
 
@@ -185,15 +172,10 @@ def test_identify_command_writes_a_file_offline_loads(step_bag, tmp_path):
 def test_a_bag_without_commands_is_refused_with_the_reason(tmp_path):
     import vs6577_kinematics as kin
 
-    traj = kin.generate(kin.profile("short"))
+    traj = kin.generate(BRIEF)
     t = 10**9 + np.round(traj.t * 1e9).astype(np.int64)
     pose = np.hstack([traj.positions, kin.matrix_to_quaternion(traj.poses)])
     bag = synth.write_bag(tmp_path / "poses", t, pose, t, pose, {"circle": (int(t[0]), int(t[-1]))}, healthy=False)
-    r = subprocess.run(
-        [sys.executable, "-m", "vs6577_eval.cli", "identify", str(bag), "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    r = run_cli("identify", bag, "--quiet")
     assert r.returncode == 2
     assert "joint_command" in r.stderr and "Traceback" not in r.stderr

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+from conftest import BRIEF
 
 from vs6577_eval import analyze, plots
 from vs6577_eval.bag import load, synth
 
 
 def test_plots_keep_scales_honest(tmp_path):
-    bag = synth.paper_bag(tmp_path / "bag", profile="short")
+    bag = synth.paper_bag(tmp_path / "bag", profile=BRIEF)
     data = load(bag)
     # a joint that does not move but carries float noise (J6 here: 1e-15 rad)
     assert data.joints is not None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -14,9 +15,14 @@ HOME_T = kin.pose_matrix((0.598, 0.0, 0.790), rpy=(0.0, math.pi / 2, 0.0))
 P1_T = kin.pose_matrix((0.35, 0.0, 0.60), rpy=(0.0, math.pi, 0.0))
 
 
+@functools.cache
+def generated(name: str) -> kin.Trajectory:
+    return kin.generate(name)  # the paper's 441k samples once for the module
+
+
 @pytest.fixture(scope="module", params=["short", "paper"])
 def traj(request):
-    return kin.generate(request.param)
+    return generated(request.param)
 
 
 def test_sampling_and_phases(traj):
@@ -36,7 +42,7 @@ def test_sampling_and_phases(traj):
 def test_paper_profile_timing():
     # the generated reference follows the paper's real-robot run: phases change at 22.465 s and
     # 391.331 s, the last sample is at 430.645 s, 1024 samples a second (440,981 in all)
-    traj = kin.generate(kin.profile("paper"))
+    traj = generated("paper")
     assert len(traj) == 440_981
     assert traj.t[-1] == pytest.approx(430.645, abs=1 / 1024)
     names = np.array(kin.PHASES)[traj.phase]

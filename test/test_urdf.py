@@ -9,7 +9,6 @@ import sys
 
 import numpy as np
 import pytest
-import yourdfpy
 
 import vs6577_kinematics as kin
 from vs6577_kinematics import urdf
@@ -19,6 +18,8 @@ REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
 
 
 def load(text: str):
+    import yourdfpy  # here, not at collection: trimesh's import costs every pytest worker 0.5 s
+
     return yourdfpy.URDF.load(
         io.StringIO(text), build_scene_graph=True, load_meshes=False, build_collision_scene_graph=False
     )

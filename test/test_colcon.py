@@ -25,9 +25,8 @@ def installed(tmp_path_factory) -> Path:
     colcon = shutil.which("colcon") or str(Path(sys.executable).parent / "colcon")
     ws = tmp_path_factory.mktemp("ws")
     src = ws / "src" / "vs6577"
-    ignore = shutil.ignore_patterns(
-        ".venv", ".git", "build", "install", "log", "out", "__pycache__", ".pytest_cache", ".ruff_cache"
-    )
+    ignore = shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "out", "__pycache__", ".pytest_cache",
+                                    ".ruff_cache", ".mypy_cache", ".hypothesis", "*.egg-info")  # fmt: skip
     shutil.copytree(REPO, src, ignore=ignore)
     proc = subprocess.run(
         [colcon, "build", "--base-paths", "src", "--build-base", "build", "--install-base", "install"],
@@ -68,24 +67,22 @@ def test_installed_executable_answers_help(installed, exe):
     )
     assert proc.returncode == 0, proc.stderr
     assert ("Topics" in proc.stdout) or ("usage: vs6577" in proc.stdout)
-    # and it runs the installed copy, not this checkout
-    probe = subprocess.run(
-        [sys.executable, "-c", "import vs6577_kinematics, sys; print(vs6577_kinematics.__file__)"],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd="/",
-    )
-    assert str(site) in probe.stdout
 
 
-def test_installed_nodes_read_the_installed_robot_model(installed):
+def test_installed_nodes_run_the_installed_copy_and_read_its_robot_model(installed):
     site = next((installed / "lib").glob("python3*/site-packages"))
     env = dict(os.environ, PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(installed))
-    code = "from vs6577_kinematics.model import default_model_path; print(default_model_path())"
+    code = (
+        "import vs6577_kinematics, vs6577_driver, vs6577_eval\n"
+        "from vs6577_kinematics.model import default_model_path\n"
+        "print(vs6577_kinematics.__file__, vs6577_driver.__file__, vs6577_eval.__file__)\n"
+        "print(default_model_path())"
+    )
     probe = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd="/")
     assert probe.returncode == 0, probe.stderr
-    assert Path(probe.stdout.strip()) == installed / "share" / "vs6577" / "config" / "vs6577_model.yaml"
+    files, model = probe.stdout.strip().splitlines()
+    assert all(f.startswith(str(site)) for f in files.split()), files  # not this checkout
+    assert Path(model) == installed / "share" / "vs6577" / "config" / "vs6577_model.yaml"
 
 
 def _launch_stand_ins(recorded: list[dict], declared: dict[str, str]) -> dict[str, types.ModuleType]:

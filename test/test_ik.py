@@ -236,6 +236,10 @@ def test_solve_nearest_unwraps_j6():
     "T, fragment",
     [
         (np.full((4, 4), np.nan), "NaN"),
+        (np.array([[1, 0, 0, np.nan], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]), "NaN"),  # position only
+        (np.array([[1, 0, 0, 0.3], [0, 1, 0, -np.inf], [0, 0, 1, 0], [0, 0, 0, 1.0]]), "NaN or Inf"),
+        (np.array([[1, 0, 0, 0.3], [0, 1, np.inf, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]), "NaN or Inf"),
+        (np.array([[1, 0, 0, 0.3], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, np.nan, 1.0]]), "NaN"),  # last row
         (np.eye(3), "4x4"),
         (np.diag([1.0, 1.0, 1.1, 1.0]), "orthonormal"),
         (np.diag([1.0, 1.0, -1.0, 1.0]), "determinant"),
@@ -246,6 +250,12 @@ def test_ik_refuses_bad_poses(T, fragment):
     for fn in (kin.inverse, kin.solve_nearest, kin.inverse_batch):
         with pytest.raises(kin.PoseError, match=fragment):
             fn(T)
+
+
+def test_a_huge_but_finite_position_is_a_pose_out_of_reach():
+    T = np.eye(4)
+    T[:3, 3] = 1e308  # sums to Inf: the fast check hands it to the exact one, which accepts it
+    assert kin.inverse(T).shape == (0, 6)
 
 
 def test_batch_error_names_the_bad_pose():

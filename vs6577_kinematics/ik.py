@@ -139,12 +139,7 @@ def rows_checked(T: Any) -> list[list[float]]:
         raise PoseError(
             f"T: expected a 4x4 transform (shape (4, 4)), got {len(rows)} rows of {[_len(r) for r in rows]}"
         )
-    # one sum is finite only if every entry is (a huge but finite T falls through to the exact check)
-    if not math.isfinite(sum(rows[0]) + sum(rows[1]) + sum(rows[2]) + sum(rows[3])) and not all(
-        math.isfinite(v) for r in rows for v in r
-    ):
-        raise PoseError("T: transform contains NaN or Inf")
-    (r00, r01, r02, _), (r10, r11, r12, _), (r20, r21, r22, _), last = rows
+    (r00, r01, r02, px), (r10, r11, r12, py), (r20, r21, r22, pz), last = rows
     # Column dot products, written out: this runs on every scalar IK call. Their squares' sum
     # bounds the largest (a sum that passes means every one does; else the exact check decides).
     e0 = r00 * r00 + r10 * r10 + r20 * r20 - 1.0
@@ -154,7 +149,9 @@ def rows_checked(T: Any) -> list[list[float]]:
     e4 = r00 * r02 + r10 * r12 + r20 * r22
     e5 = r01 * r02 + r11 * r12 + r21 * r22
     err = e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4 + e5 * e5
-    if err > ORTHO_TOL * ORTHO_TOL or last != _LAST_ROW:
+    # NaN or Inf anywhere fails one of these (a NaN err is not <=; a huge but finite position
+    # sums to Inf and gets the exact check, which lets it through)
+    if not err <= ORTHO_TOL * ORTHO_TOL or last != _LAST_ROW or not math.isfinite(px + py + pz):
         check_transform(np.asarray(rows))  # raises with the precise reason
     # Orthonormal columns: det is +1 or -1; (c0 x c1) . c2 tells which.
     if (r10 * r21 - r20 * r11) * r02 + (r20 * r01 - r00 * r21) * r12 + (r00 * r11 - r10 * r01) * r22 < 0:
@@ -230,10 +227,15 @@ def branches_rows(
         v2 = s1 * r02 - c1 * r12
         sq = math.sqrt(1.0 - D * D)
         atan_xy = math.atan2(Y, X)
+        # theta3 + phi = +-atan2(sq, D) for elbow up / down, and the shoulder's angle to the
+        # elbow is +-atan2(L sq, a2 + L D): atan2 is odd in y, so each pair costs one call
+        el_ang = math.atan2(sq, D)
+        sh_ang = math.atan2(L * sq, a2 + L * D)
         for el in (0, 1):
-            sp = sq if el == 0 else -sq  # sin(theta3 + phi)
-            t3 = math.atan2(sp, D) - phi
-            t2 = atan_xy - math.atan2(L * sp, a2 + L * D)
+            if el == 0:
+                t3, t2 = el_ang - phi, atan_xy - sh_ang
+            else:
+                t3, t2 = -el_ang - phi, atan_xy + sh_ang
             q2 = wrap(t2 - o1, TWO_PI)
             q3 = wrap(t3 - o2, TWO_PI)
             if not (lo2 <= q2 <= hi2 and lo3 <= q3 <= hi3):
@@ -378,12 +380,16 @@ def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
             # _copies for q4 and q6, written out (this loop is most of inverse's time)
             for d4 in turns4:
                 a = q4 + d4
-                if lt4 <= a <= ht4:
-                    a = l4 if a < l4 else h4 if a > h4 else a
-                    for d6 in turns6:
-                        c = q6 + d6
-                        if lt6 <= c <= ht6:
-                            flat += (q1, q2, q3, a, q5, l6 if c < l6 else h6 if c > h6 else c)
+                if not l4 <= a <= h4:  # outside, or within rounding of a limit: onto it
+                    if not lt4 <= a <= ht4:
+                        continue
+                    a = l4 if a < l4 else h4
+                for d6 in turns6:
+                    c = q6 + d6
+                    if l6 <= c <= h6:
+                        flat += (q1, q2, q3, a, q5, c)
+                    elif lt6 <= c <= ht6:
+                        flat += (q1, q2, q3, a, q5, l6 if c < l6 else h6)
         else:
             _expand(b, g, flat)
         # near q5 = 0, a copy of q4 that rounding put just past a limit, moved onto it: rare,
@@ -396,7 +402,9 @@ def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
                         max(abs(x - y) for x, y in zip(combo, flat[j : j + 6])) < 1e-9 for j in range(0, len(flat), 6)
                     ):
                         flat += combo
-    return np.array(flat, dtype=float).reshape(-1, 6)
+    out = np.fromiter(flat, float, len(flat))  # a little faster than np.array for a flat list
+    out.shape = (-1, 6)
+    return out
 
 
 CHUNK = 4096  # poses per block: keeps the temporaries in cache (~2x faster than whole arrays)
@@ -538,19 +546,21 @@ def _check_chunk(Ta: np.ndarray, c0: Column, c1: Column, c2: Column, first_index
         d: np.ndarray = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
         return d
 
-    err = np.maximum.reduce(
-        [
-            np.abs(dot(c0, c0) - 1.0),
-            np.abs(dot(c1, c1) - 1.0),
-            np.abs(dot(c2, c2) - 1.0),
-            np.abs(dot(c0, c1)),
-            np.abs(dot(c0, c2)),
-            np.abs(dot(c1, c2)),
-            np.abs(Ta[:, 3, 0]) + np.abs(Ta[:, 3, 1]) + np.abs(Ta[:, 3, 2]) + np.abs(Ta[:, 3, 3] - 1.0),
-        ]
-    )
+    with np.errstate(invalid="ignore", over="ignore"):  # Inf * 0 and the like: refused below, not warned
+        err = np.maximum.reduce(
+            [
+                np.abs(dot(c0, c0) - 1.0),
+                np.abs(dot(c1, c1) - 1.0),
+                np.abs(dot(c2, c2) - 1.0),
+                np.abs(dot(c0, c1)),
+                np.abs(dot(c0, c2)),
+                np.abs(dot(c1, c2)),
+                np.abs(Ta[:, 3, 0]) + np.abs(Ta[:, 3, 1]) + np.abs(Ta[:, 3, 2]) + np.abs(Ta[:, 3, 3] - 1.0),
+            ]
+        )
+        position = Ta[:, 0, 3] + Ta[:, 1, 3] + Ta[:, 2, 3]
     # NaN compares False, so test the negation to catch NaN/Inf as well.
-    bad = ~(err <= ORTHO_TOL) | ~np.isfinite(Ta[:, 0, 3] + Ta[:, 1, 3] + Ta[:, 2, 3])
+    bad = ~(err <= ORTHO_TOL) | ~np.isfinite(position)
     if np.any(bad):
         i = int(np.argmax(bad))
         check_transform(Ta[i], name=f"T[{first_index + i}]")

@@ -1,6 +1,7 @@
 """The ROS pipeline at 1024 Hz against its floor: CPU, lost samples, latency.
 
     .venv/bin/python benchmarks/pipeline.py [--seconds 40] [--load N] [--runs bare5,bare1,project5,project1]
+                                            [--repeat N]
 
 In one run, one after the other on an isolated domain:
   bare5     five bare rclpy processes of the same topology, types, QoS, executor and rate
@@ -11,7 +12,8 @@ In one run, one after the other on an isolated domain:
 Each project run is the short profile stretched to --seconds; its bag stores every message with
 its receive time, so latency = receive time - header stamp. CPU is user + system of every
 node process while the trajectory (or the bare source) streams, in % of one core; the ratios
-project/bare are the figures to quote. --load N runs N CPU-bound processes beside everything
+project/bare are the figures to quote; with --repeat N the sequence runs N times and each ratio
+is the median of its per-round ratios. --load N runs N CPU-bound processes beside everything
 (ended with the benchmark). Prints JSON records.
 """
 
@@ -21,6 +23,7 @@ import argparse
 import json
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -181,6 +184,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--load", type=int, default=0, help="CPU-bound processes beside the runs (default 0)")
     ap.add_argument("--executor", default="events", choices=("events", "single", "multi"))
     ap.add_argument("--out", default="", help="keep the project runs here (default: a temporary directory)")
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="run the whole sequence this many times, one round after the other; each ratio is then "
+        "taken per round (a noisy neighbour slows both runs of a round alike) and their median printed",
+    )
     args = ap.parse_args(argv)
     runs = [r for r in args.runs.split(",") if r]
     bad = set(runs) - {"bare5", "bare1", "project5", "project1"}
@@ -198,46 +208,65 @@ def main(argv: list[str] | None = None) -> int:
         )
         for _ in range(args.load)
     ]
+    if args.repeat < 1:
+        ap.error(f"--repeat must be at least 1, got {args.repeat}")
     tag = {"executor": args.executor, "rate_hz": args.rate, "seconds": args.seconds, "load": args.load}
-    results: dict[str, dict] = {}
+    rounds: list[dict[str, dict]] = []
     try:
-        for r in runs:
-            if r.startswith("bare"):
-                results[r] = bare_run(r == "bare1", args.seconds, args.rate, env, tmp)
-            else:
-                results[r] = project_run(r == "project1", args.seconds, args.rate, env, tmp, args.out)
-            res = results[r]
-            total = sum(res["cpu_pct"].values())
-            emit(
-                f"{r}_cpu",
-                total,
-                "% of one core",
-                per_process={k: round(v, 1) for k, v in res["cpu_pct"].items()},
-                **tag,
-            )
-            emit(f"{r}_lost", sum(v for v in res["lost"].values()), "samples", per_topic=res["lost"], **tag)
-            lat = res["latency_ms"]
-            hop = max(lat[t]["p99"] for t in ONE_HOP if t in lat)
-            emit(f"{r}_hop_latency_p99", hop, "ms", topics=list(ONE_HOP), **tag)
-            for t, q in lat.items():
-                emit(f"{r}_latency_{t}_p99", q["p99"], "ms", p50=round(q["p50"], 3), max=round(q["max"], 2), **tag)
-            if "ref_to_fk_ms" in res:
-                q = res["ref_to_fk_ms"]
-                emit(f"{r}_ref_to_fk_latency_p99", q["p99"], "ms", max=round(q["max"], 2), **tag)
-            if "run" in res:
-                run = res["run"]
-                emit(f"{r}_circle_rmse_3d", res["circle_rmse_3d_mm"], "mm", **tag)
-                emit(f"{r}_run_valid", int(run["valid"]), "bool", reasons=run["reasons"], **tag)
+        for k in range(args.repeat):
+            where = tmp / f"round{k}" if args.repeat > 1 else tmp  # each round's runs in their own directories
+            where.mkdir(exist_ok=True)
+            keep = str(Path(args.out) / f"round{k}") if args.out and args.repeat > 1 else args.out
+            rounds.append(one_round(runs, args, env, where, keep, dict(tag, round=k) if args.repeat > 1 else tag))
         for proj, bare in (("project5", "bare5"), ("project1", "bare1"), ("project1", "bare5")):
-            if proj in results and bare in results:
-                ratio = sum(results[proj]["cpu_pct"].values()) / sum(results[bare]["cpu_pct"].values())
+            ratios = [cpu_total(rd[proj]) / cpu_total(rd[bare]) for rd in rounds if proj in rd and bare in rd]
+            if ratios:
                 target = {"bare5": "<= 1.1", "bare1": "<= 1.3"}[bare] if proj[-1] == bare[-1] else ""
-                emit(f"{proj}_cpu_over_{bare}", ratio, "x", target=target, **tag)
+                per_round = {"per_round": [round(x, 4) for x in ratios]} if len(ratios) > 1 else {}
+                emit(f"{proj}_cpu_over_{bare}", statistics.median(ratios), "x", target=target, **per_round, **tag)
     finally:
         for h in hogs:
             h.kill()
             h.wait()
     return 0
+
+
+def cpu_total(res: dict) -> float:
+    return float(sum(res["cpu_pct"].values()))
+
+
+def one_round(
+    runs: list[str], args: argparse.Namespace, env: dict[str, str], tmp: Path, keep: str, tag: dict
+) -> dict[str, dict]:
+    results: dict[str, dict] = {}
+    for r in runs:
+        if r.startswith("bare"):
+            results[r] = bare_run(r == "bare1", args.seconds, args.rate, env, tmp)
+        else:
+            results[r] = project_run(r == "project1", args.seconds, args.rate, env, tmp, keep)
+        res = results[r]
+        total = sum(res["cpu_pct"].values())
+        emit(
+            f"{r}_cpu",
+            total,
+            "% of one core",
+            per_process={k: round(v, 1) for k, v in res["cpu_pct"].items()},
+            **tag,
+        )
+        emit(f"{r}_lost", sum(v for v in res["lost"].values()), "samples", per_topic=res["lost"], **tag)
+        lat = res["latency_ms"]
+        hop = max(lat[t]["p99"] for t in ONE_HOP if t in lat)
+        emit(f"{r}_hop_latency_p99", hop, "ms", topics=list(ONE_HOP), **tag)
+        for t, q in lat.items():
+            emit(f"{r}_latency_{t}_p99", q["p99"], "ms", p50=round(q["p50"], 3), max=round(q["max"], 2), **tag)
+        if "ref_to_fk_ms" in res:
+            q = res["ref_to_fk_ms"]
+            emit(f"{r}_ref_to_fk_latency_p99", q["p99"], "ms", max=round(q["max"], 2), **tag)
+        if "run" in res:
+            run = res["run"]
+            emit(f"{r}_circle_rmse_3d", res["circle_rmse_3d_mm"], "mm", **tag)
+            emit(f"{r}_run_valid", int(run["valid"]), "bool", reasons=run["reasons"], **tag)
+    return results
 
 
 if __name__ == "__main__":

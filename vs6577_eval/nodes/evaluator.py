@@ -114,6 +114,7 @@ class Evaluator(Node):
         self.pending: deque[tuple[int, tuple[float, ...]]] = deque()
         self.err_pub = self.create_publisher(Vector3Stamped, TRACKING_ERROR, STREAM_QOS)
         self.err_topic = self.err_pub.topic_name
+        self._err_writer = cdr.Vector3StampedWriter(frames.BASE)
         if self.bag is not None:
             self.bag.add_topic(self.err_topic, TOPIC_TYPES[TRACKING_ERROR])
         self._read_command = JointStream()
@@ -216,7 +217,7 @@ class Evaluator(Node):
             w = (t - t0) / (t1 - t0)
             r = [a + w * (b - a) for a, b in zip(v0, v1)]
         # serialised once, for the topic and the bag
-        raw = cdr.pack_vector3_stamped(t, (v[0] - r[0], v[1] - r[1], v[2] - r[2]), frames.BASE)
+        raw = self._err_writer.pack(t, (v[0] - r[0], v[1] - r[1], v[2] - r[2]))
         self.err_pub.publish(raw)
         if self.bag is not None and not self.bag.closed:
             self.bag.write(self.err_topic, clock_ns(self), raw)

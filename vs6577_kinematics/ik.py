@@ -69,6 +69,9 @@ class _Geo:
     cut_hi: tuple[float, ...]
     # the multiples of 2 pi a principal value of each joint may need to land inside its limits
     turns: tuple[tuple[float, ...], ...]
+    # for inverse's fast path (the usual shape, _usual_wrist): l1..l6, h1..h6, J4's and J6's
+    # limits padded by COPY_TOL; None for any other shape of limits
+    fast: tuple[float, ...] | None
 
 
 # the usual arm: J1-J3 and J5 within one turn, the wrist rolls J4 and J6 beyond it
@@ -79,6 +82,22 @@ _ONLY_J4_J6_WIDE = (True, True, True, False, True, False)
 def geometry(model: RobotModel) -> _Geo:
     L = math.hypot(model.a3, model.d4)
     tool_inv = np.linalg.inv(model.tool) if model.has_tool else None
+    narrow = tuple(hi - lo < TWO_PI for lo, hi in zip(model.lower, model.upper))
+    turns = tuple(
+        tuple(
+            k * TWO_PI
+            for k in range(
+                math.ceil((lo - COPY_TOL - math.pi) / TWO_PI), math.floor((hi + COPY_TOL + math.pi) / TWO_PI) + 1
+            )
+        )
+        for lo, hi in zip(model.lower, model.upper)
+    )
+    lo, hi = model.lower, model.upper
+    fast = (
+        (*lo, *hi, lo[3] - COPY_TOL, hi[3] + COPY_TOL, lo[5] - COPY_TOL, hi[5] + COPY_TOL)
+        if narrow == _ONLY_J4_J6_WIDE and all(_usual_wrist(lo[j], hi[j], turns[j]) for j in (3, 5))
+        else None
+    )
     return _Geo(
         d1=model.d1,
         a1=model.a1,
@@ -93,23 +112,21 @@ def geometry(model: RobotModel) -> _Geo:
         lower=model.lower,
         upper=model.upper,
         tool_inv=tool_inv,
-        narrow=tuple(hi - lo < TWO_PI for lo, hi in zip(model.lower, model.upper)),
+        narrow=narrow,
         cut_lo=tuple(
             lo - COPY_TOL if _inside_one_turn(lo, hi) else -math.inf for lo, hi in zip(model.lower, model.upper)
         ),
         cut_hi=tuple(
             hi + COPY_TOL if _inside_one_turn(lo, hi) else math.inf for lo, hi in zip(model.lower, model.upper)
         ),
-        turns=tuple(
-            tuple(
-                k * TWO_PI
-                for k in range(
-                    math.ceil((lo - COPY_TOL - math.pi) / TWO_PI), math.floor((hi + COPY_TOL + math.pi) / TWO_PI) + 1
-                )
-            )
-            for lo, hi in zip(model.lower, model.upper)
-        ),
+        turns=turns,
+        fast=fast,
     )
+
+
+def _usual_wrist(lo: float, hi: float, turns: tuple[float, ...]) -> bool:
+    """Every principal value is inside [lo, hi], and only its copies a turn below and above can be."""
+    return lo <= -math.pi and math.pi <= hi and turns == (-TWO_PI, 0.0, TWO_PI)
 
 
 def _inside_one_turn(lo: float, hi: float) -> bool:
@@ -266,7 +283,7 @@ def branches_rows(
                 c4, s4, c5 = -m02 / s5, -v2 / s5, m22
             # The flipped wrist is (theta4 + pi, -theta5, theta6 + pi).
             q5 = wrap(t5 - o4, TWO_PI)
-            q5f = wrap(-t5 - o4, TWO_PI)
+            q5f = -q5 if o4 == 0.0 else wrap(-t5 - o4, TWO_PI)  # remainder is odd: exactly -q5
             keep, keep_f = lo5 <= q5 <= hi5, lo5 <= q5f <= hi5
             if not (keep or keep_f):
                 continue
@@ -359,12 +376,9 @@ def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
         rows = (np.array(rows) @ g.tool_inv).tolist()
     bs = branches_rows(rows, g, None, prune=True)
     flat: list[float] = []  # solutions, six floats each: one conversion to an array at the end
-    fast = g.narrow == _ONLY_J4_J6_WIDE
-    if fast:
-        l1, l2, l3, l4, l5, l6 = g.lower
-        h1, h2, h3, h4, h5, h6 = g.upper
-        lt4, ht4, lt6, ht6 = l4 - COPY_TOL, h4 + COPY_TOL, l6 - COPY_TOL, h6 + COPY_TOL
-        turns4, turns6 = g.turns[3], g.turns[5]
+    fast = g.fast is not None
+    if g.fast is not None:
+        l1, l2, l3, l4, l5, l6, h1, h2, h3, h4, h5, h6, lt4, ht4, lt6, ht6 = g.fast
     for i, b in enumerate(bs):
         if b is None:
             continue
@@ -376,20 +390,30 @@ def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
                 continue
         q1, q2, q3, q4, q5, q6 = b
         if fast and l1 <= q1 <= h1 and l2 <= q2 <= h2 and l3 <= q3 <= h3 and l5 <= q5 <= h5:
-            # the common shape (J1-J3, J5 inside one turn; J4, J6 wider): only q4 and q6 have copies
-            # _copies for q4 and q6, written out (this loop is most of inverse's time)
-            for d4 in turns4:
-                a = q4 + d4
-                if not l4 <= a <= h4:  # outside, or within rounding of a limit: onto it
-                    if not lt4 <= a <= ht4:
-                        continue
-                    a = l4 if a < l4 else h4
-                for d6 in turns6:
-                    c = q6 + d6
-                    if l6 <= c <= h6:
-                        flat += (q1, q2, q3, a, q5, c)
-                    elif lt6 <= c <= ht6:
-                        flat += (q1, q2, q3, a, q5, l6 if c < l6 else h6)
+            # the usual shape: J1-J3 and J5 inside one turn; J4 and J6 hold every principal value
+            # and maybe its copy a turn below or above (put onto a limit it is within rounding
+            # of). _copies for q4 and q6 written out, in ascending order: most of inverse's time
+            c_lo, c_hi = q6 - TWO_PI, q6 + TWO_PI
+            cs: tuple[float, ...]
+            if c_lo >= lt6:
+                c_lo = l6 if c_lo < l6 else c_lo
+                cs = (c_lo, q6, h6 if c_hi > h6 else c_hi) if c_hi <= ht6 else (c_lo, q6)
+            elif c_hi <= ht6:
+                cs = (q6, h6 if c_hi > h6 else c_hi)
+            else:
+                cs = (q6,)
+            a = q4 - TWO_PI
+            if a >= lt4:
+                a = l4 if a < l4 else a
+                for c in cs:
+                    flat += (q1, q2, q3, a, q5, c)
+            for c in cs:
+                flat += (q1, q2, q3, q4, q5, c)
+            a = q4 + TWO_PI
+            if a <= ht4:
+                a = h4 if a > h4 else a
+                for c in cs:
+                    flat += (q1, q2, q3, a, q5, c)
         else:
             _expand(b, g, flat)
         # near q5 = 0, a copy of q4 that rounding put just past a limit, moved onto it: rare,

@@ -192,6 +192,8 @@ def main(argv: list[str] | None = None) -> int:
         "taken per round (a noisy neighbour slows both runs of a round alike) and their median printed",
     )
     args = ap.parse_args(argv)
+    if args.repeat < 1:
+        ap.error(f"--repeat must be at least 1, got {args.repeat}")
     runs = [r for r in args.runs.split(",") if r]
     bad = set(runs) - {"bare5", "bare1", "project5", "project1"}
     if bad:
@@ -208,8 +210,6 @@ def main(argv: list[str] | None = None) -> int:
         )
         for _ in range(args.load)
     ]
-    if args.repeat < 1:
-        ap.error(f"--repeat must be at least 1, got {args.repeat}")
     tag = {"executor": args.executor, "rate_hz": args.rate, "seconds": args.seconds, "load": args.load}
     rounds: list[dict[str, dict]] = []
     try:
@@ -245,10 +245,9 @@ def one_round(
         else:
             results[r] = project_run(r == "project1", args.seconds, args.rate, env, tmp, keep)
         res = results[r]
-        total = sum(res["cpu_pct"].values())
         emit(
             f"{r}_cpu",
-            total,
+            cpu_total(res),
             "% of one core",
             per_process={k: round(v, 1) for k, v in res["cpu_pct"].items()},
             **tag,

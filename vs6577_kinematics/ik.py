@@ -67,8 +67,6 @@ class _Geo:
     # inside (-pi, pi) (padded by _copies' tolerance); +-inf where that does not hold
     cut_lo: tuple[float, ...]
     cut_hi: tuple[float, ...]
-    # the multiples of 2 pi a principal value of each joint may need to land inside its limits
-    turns: tuple[tuple[float, ...], ...]
     # for inverse's fast path (the usual shape, _usual_wrist): l1..l6, h1..h6, J4's and J6's
     # limits padded by COPY_TOL; None for any other shape of limits
     fast: tuple[float, ...] | None
@@ -83,6 +81,7 @@ def geometry(model: RobotModel) -> _Geo:
     L = math.hypot(model.a3, model.d4)
     tool_inv = np.linalg.inv(model.tool) if model.has_tool else None
     narrow = tuple(hi - lo < TWO_PI for lo, hi in zip(model.lower, model.upper))
+    # the multiples of 2 pi a principal value of each joint may need to land inside its limits
     turns = tuple(
         tuple(
             k * TWO_PI
@@ -119,7 +118,6 @@ def geometry(model: RobotModel) -> _Geo:
         cut_hi=tuple(
             hi + COPY_TOL if _inside_one_turn(lo, hi) else math.inf for lo, hi in zip(model.lower, model.upper)
         ),
-        turns=turns,
         fast=fast,
     )
 
@@ -416,7 +414,7 @@ def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
                     flat += (q1, q2, q3, a, q5, c)
         else:
             _expand(b, g, flat)
-        # near q5 = 0, a copy of q4 that rounding put just past a limit, moved onto it: rare,
+        # near q5 = 0 or pi, a copy of q4 or q6 that rounding put just past a limit, moved onto it: rare,
         # so its solutions are compared one by one with those found
         if -WRIST_SPLIT_Q < q5 < WRIST_SPLIT_Q or not -WRIST_SPLIT_QPI < q5 < WRIST_SPLIT_QPI:
             for split in _wrist_splits_at_limits(b, model):

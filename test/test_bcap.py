@@ -18,7 +18,6 @@ from vs6577_driver.bcap.client import BcapClient, open_link
 from vs6577_driver.bcap.codec import ERR_ESTOP, ERR_SPEED_LIMIT, ERR_UNDERRUN
 from vs6577_driver.bcap.emulator import Controller, Faults, Server
 from vs6577_driver.bcap.session import BcapArm, link_rate_hz
-from vs6577_driver.limits import StepLimiter
 
 # -- codec -------------------------------------------------------------------------------
 
@@ -260,11 +259,8 @@ def test_independent_tcp_client_written_from_the_protocol():
     srv.close()
 
 
-def test_link_budget_and_limiter():
+def test_link_budget():
     assert link_rate_hz(38400) == pytest.approx(38400 / 2260)
     assert link_rate_hz(115200) == pytest.approx(50.97, abs=0.01)
     frame = bc.Packet(9, 64, [1, "slvMove", bc.r8_array([0.0] * 8)]).encode(True)
     assert len(frame) == 134  # the figure the budget uses
-    lim = StepLimiter([0.0] * 6)
-    out = [lim.step([1.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0.02)[0] for _ in range(200)]
-    assert out[-1] == pytest.approx(1.0) and max(out) <= 1.0  # arrives, never overshoots

@@ -18,30 +18,48 @@ def stopping_speed(room: float, amax: float, dt: float) -> float:
 class StepLimiter:
     """Turns targets into set-points that respect joint, velocity and acceleration limits.
 
-    Each step moves toward the target as fast as allowed: speed at most vmax, speed change
-    at most amax * dt, and never faster than it can still stop inside the joint limits or
-    at the target (so it does not overshoot a command that jumped).
+    A target the joint can reach this step within its limits, arriving at the target's own speed
+    (so that it can go on following it), is taken exactly: a smooth command passes unchanged, no
+    lag added. Otherwise the step moves toward the target as fast as
+    allowed: speed at most vmax, speed change at most amax * dt, and never faster than it can
+    still stop at the target (so it does not overshoot a command that jumped). In both cases it
+    never moves faster than it can still stop inside the joint limits.
     """
 
     def __init__(self, q0: Sequence[float], model: RobotModel = VS6577, velocity_scale: float = 1.0) -> None:
         self.scale = velocity_scale
         self.q = [float(v) for v in q0]
         self.v = [0.0] * 6
+        self.last_target = self.q[:]
         self.lower, self.upper = model.lower, model.upper
         self.vmax, self.amax = model.velocity, model.acceleration
 
     def step(self, target: Sequence[float], dt: float) -> list[float]:
         for j in range(6):
-            t = min(max(float(target[j]), self.lower[j]), self.upper[j])
+            lo, hi = self.lower[j], self.upper[j]
+            t = min(max(float(target[j]), lo), hi)
             a, vmax = self.amax[j], self.vmax[j] * self.scale
-            d = t - self.q[j]
-            # the fastest speed toward the target from which the joint can still stop there
-            v = math.copysign(stopping_speed(abs(d), a, dt), d)
-            v = max(-vmax, min(vmax, v))
-            if abs(v) * dt > abs(d):  # arrives within this step
-                v = d / dt
-            v = min(max(v, self.v[j] - a * dt), self.v[j] + a * dt)
-            q = min(max(self.q[j] + v * dt, self.lower[j]), self.upper[j])
-            self.v[j] = (q - self.q[j]) / dt
+            q0, v0 = self.q[j], self.v[j]
+            d = t - q0
+            dv = a * dt
+            # the braking curve to the joint limit ahead: the fastest speed that still stops there
+            v_up = stopping_speed(hi - q0, a, dt)
+            v_down = stopping_speed(q0 - lo, a, dt)
+            v = d / dt
+            vt = (t - self.last_target[j]) / dt
+            self.last_target[j] = t
+            if abs(v) <= vmax and abs(v - v0) <= dv and abs(v - vt) <= dv and -v_down <= v <= v_up:
+                q = t
+            else:
+                # Out of reach this step. The old rule alone (stop-at-target speed) would lag a
+                # moving target by v^2 / (2 amax) for ever - 1e-4 rad on the circle's J1.
+                v = math.copysign(stopping_speed(abs(d), a, dt), d)
+                v = max(-vmax, min(vmax, v))
+                if abs(v) * dt > abs(d):  # arrives within this step
+                    v = d / dt
+                v = min(max(v, v0 - dv), v0 + dv)
+                v = min(max(v, -v_down), v_up)
+                q = min(max(q0 + v * dt, lo), hi)
+            self.v[j] = (q - q0) / dt
             self.q[j] = q
         return self.q[:]

@@ -263,11 +263,10 @@ def identify() -> None:
         for j, jf in enumerate(fit["joints"]):
             if not jf["identified"] or "only the lag" in jf["note"]:
                 continue
-            dead = round(servo.joint("dead_time_s")[j] * 1024) / 1024
             for key, truth in (
                 ("natural_hz", servo.joint("natural_hz")[j]),
                 ("damping", servo.joint("damping")[j]),
-                ("dead_time_s", dead),
+                ("dead_time_s", servo.joint("dead_time_s")[j]),
             ):
                 errs[f"J{j + 1}_{key}"] = round(100 * abs(jf[key] / truth - 1), 3)
         emit(

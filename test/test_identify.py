@@ -28,10 +28,6 @@ STEPPED = (1, 2, 4)
 SMOOTH = (0, 5)
 
 
-def servo_dead_time(j: int) -> float:
-    return round(ROBOT.joint("dead_time_s")[j] / DT) * DT  # the servo applies whole periods
-
-
 def lag(f: float, z: float, tau: float) -> float:
     return 2.0 * z / (2.0 * math.pi * f) + tau
 
@@ -62,7 +58,7 @@ def test_a_step_run_identifies_every_parameter_within_3_percent(step_fit):
         assert jf.identified, jf.note
         assert rel(jf.natural_hz, ROBOT.joint("natural_hz")[j]) < 0.03, (j, jf.natural_hz)
         assert rel(jf.damping, ROBOT.joint("damping")[j]) < 0.03, (j, jf.damping)
-        assert rel(jf.dead_time_s, servo_dead_time(j)) < 0.03, (j, jf.dead_time_s)
+        assert rel(jf.dead_time_s, ROBOT.joint("dead_time_s")[j]) < 0.03, (j, jf.dead_time_s)
         assert rel(jf.noise_rad, 2e-5) < 0.03, (j, jf.noise_rad)
         assert jf.encoder_counts == 2**20
         assert jf.vaf_percent > 99.9
@@ -81,7 +77,7 @@ def test_a_step_run_identifies_every_parameter_within_3_percent(step_fit):
 def test_joints_moved_only_smoothly_give_their_lag_and_say_so(step_fit):
     for j in SMOOTH:
         jf = step_fit.joints[j]
-        truth = lag(ROBOT.joint("natural_hz")[j], ROBOT.joint("damping")[j], servo_dead_time(j))
+        truth = lag(ROBOT.joint("natural_hz")[j], ROBOT.joint("damping")[j], ROBOT.joint("dead_time_s")[j])
         assert rel(jf.lag_s, truth) < 0.03, (j, jf.lag_s, truth)
         # never a confident wrong answer: either the split is within 3 % or the fit says it is not known
         split_ok = all(
@@ -130,7 +126,7 @@ def test_a_smooth_run_identifies_the_lag_of_every_moving_joint(smooth_bag):
     fit = identify.identify([load(smooth_bag, poses=False)], [str(smooth_bag)], workers=1)
     for j in (*STEPPED, *SMOOTH):
         jf = fit.joints[j]
-        truth = lag(ROBOT.joint("natural_hz")[j], ROBOT.joint("damping")[j], servo_dead_time(j))
+        truth = lag(ROBOT.joint("natural_hz")[j], ROBOT.joint("damping")[j], ROBOT.joint("dead_time_s")[j])
         assert rel(jf.lag_s, truth) < 0.03, (j, jf.lag_s, truth)
 
 

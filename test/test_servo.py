@@ -49,9 +49,15 @@ def test_never_leaves_the_joint_limits_even_when_commanded_at_them_fast():
 def test_dead_time_backlash_quantisation_and_seeded_noise():
     base = [[HOME[0] + 0.2 * k * DT, *HOME[1:]] for k in range(2048)]
     ref, _ = simulate(ServoParams(), DT, base, HOME)
+    # a dead time of whole periods shifts the response by that many samples
+    whole, _ = simulate(ServoParams(dead_time_s=51 * DT), DT, base, HOME)
+    np.testing.assert_allclose(np.array(whole)[1000:, 0], np.array(ref)[1000 - 51 : -51, 0], atol=1e-12)
+    # 50 ms is 51.2 periods: not rounded to 51, but 0.8 of the 51-period response and 0.2 of the 52's
     delayed, _ = simulate(ServoParams(dead_time_s=0.05), DT, base, HOME)
-    # a 50 ms dead time shifts the response by 51 samples (0.05 * 1024 rounded)
-    np.testing.assert_allclose(np.array(delayed)[1000:, 0], np.array(ref)[1000 - 51 : -51, 0], atol=1e-12)
+    r = np.array(ref)[:, 0]
+    np.testing.assert_allclose(
+        np.array(delayed)[1000:, 0], 0.8 * r[1000 - 51 : -51] + 0.2 * r[1000 - 52 : -52], atol=1e-12
+    )
     play, _ = simulate(ServoParams(backlash_rad=0.01), DT, base, HOME)
     assert np.array(play)[-1, 0] == pytest.approx(
         np.array(ref)[-1, 0] - 0.005, abs=1e-9
@@ -116,7 +122,8 @@ def test_linear_fast_path_equals_the_step_by_step_model():
     traj = kin.generate(kin.profile("short", transition_s=2.0, circle_s=3.0, return_s=2.0))
     for p in (
         ServoParams(),
-        ServoParams(dead_time_s=0.02, encoder_counts=2**20),
+        ServoParams(dead_time_s=0.02, encoder_counts=2**20),  # 20.48 periods: the fractional part too
+        ServoParams(dead_time_s=(0.0, 0.3 * DT, 0.0205, 7 * DT, 0.04, 0.001)),
         ServoParams(natural_hz=30.0, damping=0.7),
     ):
         loop, _ = simulate(p, DT, traj.q.tolist(), traj.q[0])

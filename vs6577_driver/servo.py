@@ -51,7 +51,7 @@ class ServoParams:
 
     natural_hz: float | tuple[float, ...] = 4.0  # position-loop bandwidth; circle lag 2*zeta/(2 pi natural_hz)
     damping: float | tuple[float, ...] = 1.0
-    dead_time_s: float | tuple[float, ...] = 0.0  # applied in whole servo periods (rounded)
+    dead_time_s: float | tuple[float, ...] = 0.0  # whole periods on the command, any fraction on the reading
     backlash_rad: float | tuple[float, ...] = 0.0
     encoder_counts: int | tuple[int, ...] = 0  # counts per revolution at the joint; 0 = no quantisation
     noise_rad: float | tuple[float, ...] = 0.0  # std of Gaussian measurement noise
@@ -144,6 +144,17 @@ def loop_matrices(natural_hz: float, damping: float, dt: float) -> tuple[Any, An
     return A, B
 
 
+def delay_periods(dead_time_s: float, dt: float) -> tuple[int, float]:
+    """A dead time as whole servo periods and the fraction of one more; a hair under a whole
+    number (a dead time written as k * dt) counts as that number."""
+    x = dead_time_s / dt
+    i = round(x)
+    if abs(x - i) <= 1e-9:
+        return i, 0.0
+    i = math.floor(x)
+    return i, x - i
+
+
 def _check_range(name: str, value: float, lo: float, hi: float) -> None:
     if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
         raise ServoConfigError(f"{name} must be in [{lo:g}, {hi:g}], got {value!r}")
@@ -169,9 +180,18 @@ class ServoModel:
         self._kd = [kd for _, kd in gains]
         self._vmax = params.velocity_limit
         self._amax = params.acceleration_limit
-        self._delays = [round(d / dt) for d in params.joint("dead_time_s")]
+        # A dead time of i + w periods: the command waits i whole periods, and the encoders report
+        # the link w of a period late (interpolated between its last two positions). Rounding to
+        # whole periods instead moved J2's lag against J3's by up to half a period, and the
+        # circle's small z error follows that difference (1 ms: ~13 % of it). The fraction on the
+        # reading, not on the command, delays the response exactly also while a limit acts - as
+        # `vs6577 identify` models it.
+        split = [delay_periods(d, dt) for d in params.joint("dead_time_s")]
+        self._delays = [i for i, _ in split]
+        self._late = [w for _, w in split]
         self._delay = max(self._delays)
         self._same_delay = len(set(self._delays)) == 1
+        self._any_late = any(self._late)
         self._q_steps = [(2.0 * math.pi / c) if c else 0.0 for c in params.joint("encoder_counts")]
         self._half_plays = [0.5 * b for b in params.joint("backlash_rad")]
         self._noise = params.joint("noise_rad")
@@ -187,6 +207,7 @@ class ServoModel:
             raise ServoConfigError(f"servo reset needs 6 finite joint values, got {q0!r}")
         self.motor = q[:]
         self.link = q[:]
+        self._link_before = q[:]  # the link a period ago, for a dead time between whole periods
         self.vel = [0.0] * 6
         self.acc = [0.0] * 6
         self._fill_pipe(q)
@@ -237,6 +258,8 @@ class ServoModel:
         dt = self.dt
         kps, kds = self._kp, self._kd
         motor, vel, acc, link = self.motor, self.vel, self.acc, self.link
+        if self._any_late:
+            self._link_before = link[:]
         for j in range(6):
             a = kps[j] * (target[j] - motor[j]) - kds[j] * vel[j]
             am = self._amax[j]
@@ -280,6 +303,8 @@ class ServoModel:
 
     def _brake_step(self) -> None:
         dt = self.dt
+        if self._any_late:
+            self._link_before = self.link[:]
         for j in range(6):
             v = self.vel[j]
             dv = self._amax[j] * dt
@@ -298,6 +323,8 @@ class ServoModel:
     def measured(self) -> list[float]:
         """What the encoders report: link position with noise, then quantised."""
         out = self.link[:]
+        if self._any_late:
+            out = [x if not w else (1.0 - w) * x + w * b for x, w, b in zip(out, self._late, self._link_before)]
         if any(self._noise):
             g = self._rng.gauss
             out = [x + g(0.0, s) if s else x for x, s in zip(out, self._noise)]
@@ -346,10 +373,11 @@ def simulate_linear(
     x = np.empty((n, 6))
     v = np.empty((n, 6))
     u = np.empty((n, 6))
+    late = [0.0] * 6
     for j, (f, z, d) in enumerate(
         zip(params.joint("natural_hz"), params.joint("damping"), params.joint("dead_time_s"))
     ):
-        delay = round(d / dt)
+        delay, late[j] = delay_periods(d, dt)
         u[:, j] = np.concatenate([np.full(delay, q0a[j]), u_all[:, j]])[:n] if delay else u_all[:, j]
         A, B = loop_matrices(f, z, dt)
         rho = max(abs(np.linalg.eigvals(A)))
@@ -379,6 +407,9 @@ def simulate_linear(
     margin = 1e-9
     if np.any(np.abs(v) > vmax * (1 - margin)) or np.any(np.abs(a) > amax * (1 - margin)) or np.any(brake > -margin):
         return None
+    for j, w in enumerate(late):
+        if w:  # read a fraction of a period late, as ServoModel.measured
+            x[:, j] = (1.0 - w) * x[:, j] + w * np.concatenate([[q0a[j]], x[:-1, j]])
     for j, c in enumerate(params.joint("encoder_counts")):
         if c:
             st = 2.0 * math.pi / c

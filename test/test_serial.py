@@ -162,6 +162,37 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
         srv.close()
 
 
+def test_full_speed_moves_stay_under_the_controllers_speed_check_when_it_answers_late(ros):
+    """A controller that takes up some set-points late (here every 4th, 15 ms) sees the next one
+    come sooner than the driver's own cycle says; the driver's steps must still be slow enough
+    by the controller's clock, or it stops the arm with speed-limit-over."""
+    _, procs, probe = ros
+    ctrl = Controller()
+    srv = Server(ctrl, crc=True, faults=Faults(late_every=4, late_s=0.015), baud=115200)
+    path = srv.start_pty()
+    try:
+        procs.start("driver", "vs6577_driver.nodes.driver", mode="serial", port=path, baud=115200, start_enabled=True)
+        pub = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
+        states = probe.collect(JointState, "joint_states")
+        probe.spin_until(lambda: len(states) > 5 and pub.get_subscription_count() > 0, 20, "the serial driver")
+        cmd = JointState()
+        cmd.name = NAMES
+        # J1 and J5 back and forth over 2 rad: each move runs at velocity_scale (0.9) of their limits
+        for target in (1.2, -1.2, 1.2):
+            cmd.position = [target, 0.0, math.pi / 2, 0.0, target, 0.0]
+            end = time.monotonic() + 1.6
+            while time.monotonic() < end:
+                pub.publish(cmd)
+                probe.spin_for(0.05)
+        probe.spin_until(lambda: abs(states[-1].position[0] - 1.2) < 1e-3, 10, "J1 at 1.2 rad")
+        faults = {k: v for k, v in ctrl.counts.items() if k.startswith("error_")}
+        assert faults == {}, faults  # ERR_SPEED_LIMIT would be error_84201482
+        assert srv.requests > 200 and procs.alive("driver")
+    finally:
+        procs.stop_all()
+        srv.close()
+
+
 @pytest.mark.parametrize("bad", ["/dev/does-not-exist", "socket://127.0.0.1:1"])
 def test_serial_driver_reports_an_unreachable_controller_and_keeps_running(ros, bad):
     _, procs, probe = ros

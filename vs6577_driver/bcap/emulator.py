@@ -11,8 +11,9 @@ It behaves like the controller where a client can get it wrong:
   * errors latch (@ERROR_CODE reads them) until Controller_Execute ClearError; e-stop
     (``estop()`` or Robot_Halt) stops at once and turns the motor off;
   * HighCurJntEx answers [time ms, J1..J8] (degrees); TakeArm/GiveArm/Motor as on the arm.
-Fault injection: drop every n-th reply, corrupt every n-th reply, delay replies, close the
-link after n requests; ``baud`` makes replies take a serial line's time.
+Fault injection: drop every n-th reply, corrupt every n-th reply, delay replies, take up
+every n-th request late (a busy controller), close the link after n requests; ``baud`` makes
+replies take a serial line's time.
 """
 
 from __future__ import annotations
@@ -75,6 +76,8 @@ class Faults:
     executing_first: bool = False  # answer S_EXECUTING (0x900) before every real reply
     garbage_every: int = 0  # put line noise (including a stray SOH) before the n-th, 2n-th ... reply
     malformed_every: int = 0  # answer the n-th, 2n-th ... request S_OK but with a string for its values
+    late_every: int = 0  # take up the n-th, 2n-th ... request late_s after it came (a busy controller)
+    late_s: float = 0.0
 
 
 class Controller:
@@ -299,6 +302,8 @@ class Server:
                     self.faults.close_after = 0  # once: a reconnecting client finds the link again
                     close()
                     return
+                if self.faults.late_every and self.requests % self.faults.late_every == 0:
+                    time.sleep(self.faults.late_s)
                 code, ret = self.c.handle(pkt)
                 if self.faults.malformed_every and (self.requests % self.faults.malformed_every) == 0 and ret:
                     ret = ["not what the client asked for"]  # well framed, wrong content
@@ -413,6 +418,8 @@ def main(argv: list[str] | None = None) -> int:
         default=0,
         help="a well-framed reply with the wrong content for every n-th request",
     )
+    ap.add_argument("--late-every", type=int, default=0, help="take up every n-th request late (a busy controller)")
+    ap.add_argument("--late", type=float, default=0.0, help="how late (s), with --late-every")
     ap.add_argument(
         "--underrun",
         type=float,
@@ -437,6 +444,8 @@ def main(argv: list[str] | None = None) -> int:
         args.close_after,
         garbage_every=args.garbage_every,
         malformed_every=args.malformed_every,
+        late_every=args.late_every,
+        late_s=args.late,
     )
     ctrl = Controller(servo=servo, underrun_s=args.underrun)
     if args.pty:

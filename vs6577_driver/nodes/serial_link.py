@@ -147,7 +147,10 @@ class SerialLink:
                 n.diag.values["link"] = "e-stopped: closed until enable"
                 return
             now = time.monotonic()
-            dt = max(now - last, 1e-3)
+            # A late cycle moves no further than a punctual one: the controller takes a set-point's
+            # speed over the time since the last one came, and a cycle late because the controller
+            # answered late reaches it sooner after the last than the cycle's own length says.
+            dt = min(max(now - last, 1e-3), period)
             last = now
             if n.delay_ns or n.follow is not None:  # queued commands (command_delay_s) or a trajectory
                 n.take_due(n.get_clock().now().nanoseconds)

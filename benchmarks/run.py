@@ -247,8 +247,16 @@ def identify() -> None:
 
     from vs6577_eval.bag import synth
 
+    import hashlib
+
+    from vs6577_driver import servo as servo_model
+
     servo = synth.known_servo()
-    bag = Path(os.environ.get("VS6577_BENCH_DIR", tempfile.gettempdir())) / "vs6577_identify_bag" / "bag"
+    # the bag is kept between runs, under the hash of the code that made it: a bag the servo model
+    # made before a change would test the new fit against the old model's truth
+    made_by = hashlib.sha1(Path(synth.__file__).read_bytes() + Path(servo_model.__file__).read_bytes()).hexdigest()
+    cache = Path(os.environ.get("VS6577_BENCH_DIR", tempfile.gettempdir())) / f"vs6577_identify_bag_{made_by[:12]}"
+    bag = cache / "bag"
     if not (bag / "metadata.yaml").exists():
         bag.parent.mkdir(parents=True, exist_ok=True)
         synth.paper_bag(bag, "paper", servo=servo, step=True, tracking_error=False)

@@ -107,16 +107,15 @@ def test_resimulating_the_commands_reproduces_the_runs_circle_rmse_within_5_perc
     """The paper's question: does the calibrated simulation give the robot's numbers?"""
     from vs6577_eval import analyze
 
-    # The step run: every axis. The smooth run: x, y and 3-D; its z error (0.01 mm beside 2.2 mm in
-    # 3-D: encoder noise plus a second-order effect of how each joint's lag splits into bandwidth
-    # and delay, which a smooth run does not show; identify says so) is not reproduced to 5 %.
-    for bag, fit, axes in ((step_bag, step_fit, AXES), (smooth_bag, None, ("x", "y", "3d"))):
+    # Every axis of both runs, the smooth run's small z error too (0.03 mm beside 7 mm in 3-D: it
+    # follows the difference of the joints' lags, which a smooth run does show).
+    for bag, fit in ((step_bag, step_fit), (smooth_bag, None)):
         data = load(bag)
         fit = fit or identify.identify([load(bag, poses=False)], [str(bag)])
         robot = analyze.analyse(data, lag=False)["phases"]["circle"]["rmse_m"]
         sim = offline.replay(data, fit.servo()).report["phases"]["circle"]["rmse_m"]
         default = offline.replay(data, ServoParams()).report["phases"]["circle"]["rmse_m"]
-        for axis in axes:
+        for axis in AXES:
             assert rel(sim[axis], robot[axis]) < 0.05, (bag.name, axis, sim[axis], robot[axis])
         # and the default servo does not: the test can fail
         assert rel(default["3d"], robot["3d"]) > 0.2

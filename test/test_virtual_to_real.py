@@ -43,8 +43,9 @@ def test_the_loop_calibrates_the_simulation_to_the_emulated_robot(ros_domain, tm
     # the identified servo file is what the simulation ran with, and it is not the default servo
     servo = load_servo_file(out / "identified_servo.yaml")
     assert servo.joint("natural_hz") != (4.0,) * 6
-    # calibrated: the robot's circle RMSE within 5 % in x, y and 3-D; the default servo is far off
-    for axis in ("x", "y", "3d"):
+    # calibrated: the robot's circle RMSE within 5 % on every axis, z (0.06 mm beside 2.6) too;
+    # the default servo is far off
+    for axis in ("x", "y", "z", "3d"):
         assert abs(fig["sim-identified"]["circle"]["rmse_m"][axis]["ratio"] - 1.0) < 0.05, axis
         assert abs(fig["sim-default"]["circle"]["rmse_m"][axis]["ratio"] - 1.0) > 0.2, axis
     assert any(row["source"] == "paper Table 2, robot" for row in res["paper"])

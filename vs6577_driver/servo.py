@@ -183,7 +183,7 @@ class ServoModel:
         # A dead time of i + w periods: the command waits i whole periods, and the encoders report
         # the link w of a period late (interpolated between its last two positions). Rounding to
         # whole periods instead moved J2's lag against J3's by up to half a period, and the
-        # circle's small z error follows that difference (1 ms: ~13 % of it). The fraction on the
+        # circle's small z error follows that difference (1 ms: ~12 % of it). The fraction on the
         # reading, not on the command, delays the response exactly also while a limit acts - as
         # `vs6577 identify` models it.
         split = [delay_periods(d, dt) for d in params.joint("dead_time_s")]

@@ -240,16 +240,14 @@ def bcap() -> None:
 
 def identify() -> None:
     """`vs6577 identify` on a paper-length run (430 s, step reference) of a servo known exactly."""
+    import hashlib
     import os
     import subprocess
     import tempfile
     from pathlib import Path
 
-    from vs6577_eval.bag import synth
-
-    import hashlib
-
     from vs6577_driver import servo as servo_model
+    from vs6577_eval.bag import synth
 
     servo = synth.known_servo()
     # the bag is kept between runs, under the hash of the code that made it: a bag the servo model

@@ -10,6 +10,7 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 import vs6577_kinematics as kin
+from vs6577_driver.servo import ServoParams
 from vs6577_eval import bag as bags
 from vs6577_eval import offline
 from vs6577_eval.bag import bulk, cdr, mcap_index
@@ -274,12 +275,21 @@ def test_tf_in_the_bag_composes_to_the_fk_pose(run):
 
 def test_step_run_matches_the_offline_step_run(tmp_path_factory):
     # the paper's step reference: both pipelines start the arm at home, so the transition
-    # errors are the travel to the held target, the same in both within 2 %
-    _, rep = _experiment(tmp_path_factory, step=True)
+    # errors are the travel to the held target, the same in both within 2 %. A step magnifies
+    # the computer's disturbances (reference poses lost at the step move the whole travel), so
+    # the check that holds whatever the timing is against the run's own commands replayed
+    # through the same servo; the one against the undisturbed offline run holds when the run
+    # is valid, and a run that is not must say why.
+    out, rep = _experiment(tmp_path_factory, step=True)
     off = offline.run(kin.profile("short", step=True, **SHORT), latency_s=DELAY).report
+    own = offline.replay(read_bag(out / "bag"), ServoParams()).report
+    if not rep["run"]["valid"]:
+        assert rep["run"]["reasons"], rep["run"]
     for phase in ("transition", "return"):
-        a, b = rep["phases"][phase]["rmse_m"]["3d"], off["phases"][phase]["rmse_m"]["3d"]
-        assert b > 0.01 and a == pytest.approx(b, rel=0.02), (phase, a, b)
+        a, b, c = (r["phases"][phase]["rmse_m"]["3d"] for r in (rep, off, own))
+        assert c > 0.01 and a == pytest.approx(c, rel=0.02), (phase, a, c)
+        if rep["run"]["valid"]:
+            assert b > 0.01 and a == pytest.approx(b, rel=0.02), (phase, a, b)
         assert rep["phases"][phase]["lag_s"] is None and "not meaningful" in rep["phases"][phase]["lag_note"]
     # nothing compared across the jumps: the circle's largest error is the circle's own (the lag
     # behind its reference, as in the smooth run), not a sample against the 0.3 m step

@@ -613,6 +613,11 @@ def _one_blas_thread() -> None:
     """
     import ctypes
 
+    # scipy has an OpenBLAS of its own, mapped only once scipy.linalg is imported: before, this
+    # found numpy's alone, and the fit's SVDs ran two threads in each of two workers (6.8 s
+    # for the six joints of a paper-length run on two processes, 4.7 s with both set)
+    import scipy.linalg  # noqa: F401
+
     try:
         with open("/proc/self/maps") as f:
             paths = {line.split()[-1] for line in f if "openblas" in line.lower() and line.rstrip().endswith(".so")}

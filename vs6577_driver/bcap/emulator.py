@@ -428,6 +428,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--servo", metavar="FILE", help="servo YAML of the emulated arm (as the driver's servo_config)")
     args = ap.parse_args(argv)
+    if args.late_every < 0 or not (0.0 <= args.late <= 10.0):
+        ap.error(f"--late-every must be >= 0 and --late in [0, 10] s, got {args.late_every} and {args.late:g}")
     servo = None
     if args.servo:
         from vs6577_driver.servo import ServoConfigError, load_servo_file

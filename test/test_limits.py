@@ -82,9 +82,12 @@ def test_a_command_faster_than_allowed_is_followed_at_the_limit_then_caught_up()
     dt = 0.02
     speed = 2.0 * VS6577.velocity[0]  # twice what J1 may do, for 0.2 s (2.3 rad), then held
     q_prev, v_prev = np.array(lim.q), np.zeros(6)
+    fastest = 0.0
     for k in range(1, 300):
         target = [min(speed * k * dt, speed * 0.2), 0, 0, 0, 0, 0]
         q = np.array(lim.step(target, dt))
         _check_step(lim, q_prev, v_prev, q, dt)
         q_prev, v_prev = q, np.array(lim.v)
+        fastest = max(fastest, lim.v[0])
+    assert fastest == pytest.approx(VS6577.velocity[0])  # it ran at J1's limit on the way
     assert q[0] == pytest.approx(speed * 0.2) and lim.v[0] == pytest.approx(0.0)

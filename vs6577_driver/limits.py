@@ -20,10 +20,10 @@ class StepLimiter:
 
     A target the joint can reach this step within its limits, arriving at the target's own speed
     (so that it can go on following it), is taken exactly: a smooth command passes unchanged, no
-    lag added. Otherwise the step moves toward the target as fast as
-    allowed: speed at most vmax, speed change at most amax * dt, and never faster than it can
-    still stop at the target (so it does not overshoot a command that jumped). In both cases it
-    never moves faster than it can still stop inside the joint limits.
+    lag added. Otherwise the step moves toward the target as fast as allowed: speed at most vmax,
+    speed change at most amax * dt, and never faster than it can still stop at the target (so it
+    does not overshoot a command that jumped). In both cases it never moves faster than it can
+    still stop inside the joint limits.
     """
 
     def __init__(self, q0: Sequence[float], model: RobotModel = VS6577, velocity_scale: float = 1.0) -> None:

@@ -97,9 +97,11 @@ def test_runtime_parameters_take_effect(ros, tmp_path):
     diags = probe.collect(DiagnosticArray, "/diagnostics", 100)
     probe.spin_until(
         lambda: (
+            # joint_states: fk_publisher and the evaluator; fk_pose: fk_publisher and this probe
             ref.get_subscription_count() >= 2
-            and js_pub.get_subscription_count() >= 1
-            and all(probe.node.count_publishers(t) >= 1 for t in ("joint_command", "fk_pose", "tracking_error"))
+            and js_pub.get_subscription_count() >= 2
+            and probe.node.count_publishers("fk_pose") >= 2
+            and all(probe.node.count_publishers(t) >= 1 for t in ("joint_command", "tracking_error"))
         ),
         30,
         "the nodes",
@@ -143,12 +145,12 @@ def test_runtime_parameters_take_effect(ros, tmp_path):
     assert set_param(probe, "ik_solver", "quaternion_tolerance", 0.05).successful
     take(_pose(t + 5, far, frame="tool_plate", scale=1.01))
     # fk frame_id: the published poses carry the new frame
+    # sent again on every spin until the pose comes: a sample written before fk_publisher's
+    # reader has matched this writer is dropped by DDS (the writer's side can match first)
     js = JointState(name=NAMES, position=HOME)
-    js_pub.publish(js)
-    probe.spin_until(lambda: fks and fks[-1].header.frame_id == "base_link", 10, "an fk_pose")
+    probe.spin_until(lambda: js_pub.publish(js) or (fks and fks[-1].header.frame_id == "base_link"), 10, "an fk_pose")
     assert set_param(probe, "fk_publisher", "frame_id", "world").successful
-    js_pub.publish(js)
-    probe.spin_until(lambda: fks[-1].header.frame_id == "world", 10, "an fk_pose in world")
+    probe.spin_until(lambda: js_pub.publish(js) or fks[-1].header.frame_id == "world", 10, "an fk_pose in world")
 
     # evaluator publish_error: tracking_error stops when it is set false
     def pair(k: int) -> int:

@@ -96,3 +96,35 @@ def test_joint_stream_orders_by_name_and_says_what_is_wrong():
     assert got is None and "NaN" in why
     t, got, why = read(cdr.pack_joint_state(10, NAMES, [1e308, 1e308, 0, 0, 0, 0]))  # huge but finite
     assert list(got) == [1e308, 1e308, 0, 0, 0, 0] and why == ""
+
+
+def test_joint_log_keeps_arrival_order_across_layouts_and_refuses_what_it_cannot_read(rng):
+    from vs6577_eval.bag.joint_log import JointLog
+
+    log = JointLog()
+    want_t, want_q, want_rx = [], [], []
+    layouts = [(NAMES, ""), (NAMES[::-1], ""), (NAMES, "base_link"), (NAMES, "")]  # the 1st comes back
+    for k in range(200):
+        names, frame = layouts[(k // 7) % len(layouts)]
+        q = rng.uniform(-3, 3, 6)
+        in_msg = q if names == NAMES else q[::-1]
+        raw = cdr.pack_joint_state(10**9 + k, names, list(in_msg), [0.5] * 6, frame_id=frame)
+        assert log.add(raw, 5 * 10**9 + k) == ""
+        want_t.append(10**9 + k)
+        want_q.append(q)
+        want_rx.append(5 * 10**9 + k)
+    # refused as they come, with the reason; not kept
+    assert "missing ['joint_6']" in log.add(cdr.pack_joint_state(1, NAMES[:5], [0.0] * 5), 1)
+    assert "6 names but 5 positions" in log.add(cdr.pack_joint_state(1, NAMES, [0.0] * 5), 1)
+    whole = cdr.pack_joint_state(3, NAMES, [2.0] * 6)
+    assert log.add(whole[:-30], 1) != ""
+    # same size and names as the kept ones, a NaN inside: kept now, dropped (and counted) when decoded
+    assert log.add(cdr.pack_joint_state(7, NAMES, [math.nan, 0, 0, 0, 0, 0], [0.5] * 6), 9) == ""
+    assert len(log) == 201
+    got = log.decode()
+    assert got.stamps.tolist() == want_t and got.received.tolist() == want_rx
+    np.testing.assert_array_equal(got.positions, np.array(want_q))
+    assert got.non_finite == 1
+    assert log.decode() is got  # cached until the next message
+    log.add(whole, 10)
+    assert log.decode().stamps.tolist() == [*want_t, 3]

@@ -49,9 +49,9 @@ from vs6577_kinematics.nodes.rosutil import (
     STREAM_QOS,
     Diagnostics,
     JointStream,
+    NodeClock,
     Param,
     ParameterError,
-    clock_ns,
     declare,
     qos_profile,
     robot_model,
@@ -132,6 +132,7 @@ class Driver(Node):
     def __init__(self) -> None:
         super().__init__("driver")
         self.cfg = declare(self, PARAMS)
+        self.clock_ns = NodeClock(self)
         self.model = robot_model(self.cfg)
         q0 = [float(v) for v in self.cfg["initial_joints"]]
         if len(q0) != 6 or not self.model.within_limits(q0):
@@ -194,7 +195,7 @@ class Driver(Node):
 
     # -- commands -----------------------------------------------------------
     def _on_command(self, raw: bytes) -> None:
-        now = clock_ns(self)
+        now = self.clock_ns()
         try:
             stamp, q, why = self.read_command(raw)
         except cdr.CdrError as exc:
@@ -332,7 +333,7 @@ class Driver(Node):
 
     # -- servo cycle ------------------------------------------------------------
     def _tick(self) -> None:
-        now = clock_ns(self)
+        now = self.clock_ns()
         due = (now - self.t0_ns) // self.period_ns
         if due - self.cycles > 2048:  # far behind (suspended process): resynchronise, do not fast-forward
             self.diag.refuse("overrun", f"{due - self.cycles} servo cycles late; skipped")

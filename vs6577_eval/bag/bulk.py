@@ -74,7 +74,7 @@ def joint_block(block: np.ndarray, width: int = 6) -> tuple[np.ndarray, np.ndarr
 def _joint_fast(block: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray, list[str]] | None:
     first = block[0].tobytes()
     _t0, names, pos, _ = cdr.joint_state(first)
-    off = _position_offset(first)  # where the position array starts in this layout
+    off = position_offset(first)  # where the position array starts in this layout
     same_names = np.all(block[:, 12:off] == block[0, 12:off]) if off > 16 else True
     if not (same_names and len(pos) >= width):
         return None
@@ -91,7 +91,7 @@ def _joint_slow(raws: Sequence[bytes], width: int) -> tuple[np.ndarray, np.ndarr
     )
 
 
-def _position_offset(buf: bytes) -> int:
+def position_offset(buf: bytes) -> int:
     _, off = cdr.header_end(buf)
     off = cdr.align(off, 4)
     (count,) = cdr.U32.unpack_from(buf, off)

@@ -33,6 +33,7 @@ from rclpy.qos import QoSProfile
 
 from vs6577_eval import analyze, health, metrics, report
 from vs6577_eval.bag import cdr
+from vs6577_eval.bag.joint_log import JointLog, Joints
 from vs6577_eval.bag.read import BagData
 from vs6577_eval.bag.write import BagRecorder
 from vs6577_eval.topics import (
@@ -57,10 +58,9 @@ from vs6577_kinematics import frames, urdf
 from vs6577_kinematics.nodes.rosutil import (
     ROBOT_MODEL,
     STREAM_QOS,
-    JointStream,
+    NodeClock,
     Param,
     ParameterError,
-    clock_ns,
     declare,
     message_class,
     qos_profile,
@@ -82,6 +82,7 @@ class Evaluator(Node):
     def __init__(self) -> None:
         super().__init__("rmse_evaluator")
         self.cfg = declare(self, PARAMS)
+        self.clock_ns = NodeClock(self)
         self.model = robot_model(self.cfg)
         self.report_dir = Path(self.cfg["report_dir"]).expanduser()
         try:
@@ -101,30 +102,27 @@ class Evaluator(Node):
         self.ref_v = array("d")  # 7 per sample: position, quaternion
         self.out_t = array("q")
         self.out_v = array("d")
-        self.cmd_t = array("q")
-        self.cmd_v = array("d")  # 6 per sample
-        self.js_t = array("q")
-        self.js_v = array("d")
-        # header stamp and receipt time of every stream message, for the run's health
-        self.rx = {name: (array("q"), array("q")) for name in STREAMS}
+        # the joint streams as their bytes, decoded in bulk at the end (bag/joint_log.py)
+        self.joint_logs = {JOINT_COMMAND: JointLog(), JOINT_STATES: JointLog()}
+        # header stamp and receipt time of every pose stream message, for the run's health
+        self.rx = {name: (array("q"), array("q")) for name in STREAMS if name not in self.joint_logs}
         self.driver_status: list[dict[str, Any]] = []
         self.windows: dict[str, Any] | None = None
         self.phase_log: list[tuple[int, str]] = []
         self.bad: dict[str, int] = {}
         self.pending: deque[tuple[int, tuple[float, ...]]] = deque()
+        self._non_finite_told: set[str] = set()
         self.err_pub = self.create_publisher(Vector3Stamped, TRACKING_ERROR, STREAM_QOS)
         self.err_topic = self.err_pub.topic_name
         self._err_writer = cdr.Vector3StampedWriter(frames.BASE)
         if self.bag is not None:
             self.bag.add_topic(self.err_topic, TOPIC_TYPES[TRACKING_ERROR])
-        self._read_command = JointStream()
-        self._read_states = JointStream()
         self._subs = []
         handlers = {
             REFERENCE_POSE: self._on_reference,
             FK_POSE: self._on_fk,
-            JOINT_COMMAND: self._on_command,
-            JOINT_STATES: self._on_joint_states,
+            JOINT_COMMAND: None,  # kept by self.joint_logs
+            JOINT_STATES: None,
             TRAJECTORY_PHASE: self._on_phase,
             TRAJECTORY_WINDOWS: self._on_windows,
             DRIVER_STATUS: self._on_driver_status,
@@ -148,23 +146,38 @@ class Evaluator(Node):
 
     def _recorder(self, name: str, fn: Any) -> Any:
         rx = self.rx.get(name)
+        log = self.joint_logs.get(name)
+        bag, now_ns = self.bag, self.clock_ns
+
+        def record(raw: bytes) -> int:
+            now = now_ns()
+            if bag is not None and not bag.closed:
+                bag.write(self._topic_of[name], now, raw)
+            return now
+
+        def joints(raw: bytes) -> None:
+            assert log is not None
+            why = log.add(raw, record(raw))
+            if why:
+                self._unreadable(name, why)
 
         def callback(raw: bytes) -> None:
-            now = clock_ns(self)
-            if self.bag is not None and not self.bag.closed:
-                self.bag.write(self._topic_of[name], now, raw)
+            now = record(raw)
             if fn is not None:
                 try:
                     stamp = fn(raw)  # the stream handlers return the header stamp they decoded
                 except (cdr.CdrError, ValueError, IndexError, KeyError) as exc:
-                    self.bad[name] = self.bad.get(name, 0) + 1
-                    self.get_logger().warning(f"unreadable {name} message: {exc}", throttle_duration_sec=1.0)
+                    self._unreadable(name, str(exc))
                     return
                 if rx is not None:
                     rx[0].append(stamp)
                     rx[1].append(now)
 
-        return callback
+        return joints if log is not None else callback
+
+    def _unreadable(self, name: str, why: str, count: int = 1) -> None:
+        self.bad[name] = self.bad.get(name, 0) + count
+        self.get_logger().warning(f"unreadable {name} message: {why}", throttle_duration_sec=1.0)
 
     def _on_reference(self, raw: bytes) -> int:
         t, v = cdr.pose_stamped(raw)
@@ -220,23 +233,15 @@ class Evaluator(Node):
         raw = self._err_writer.pack(t, (v[0] - r[0], v[1] - r[1], v[2] - r[2]))
         self.err_pub.publish(raw)
         if self.bag is not None and not self.bag.closed:
-            self.bag.write(self.err_topic, clock_ns(self), raw)
+            self.bag.write(self.err_topic, self.clock_ns(), raw)
 
-    def _on_command(self, raw: bytes) -> int:
-        t, q, why = self._read_command(raw)
-        if q is None:
-            raise ValueError(why)  # counted as an unreadable message
-        self.cmd_t.append(t)
-        self.cmd_v.extend(q)
-        return t
-
-    def _on_joint_states(self, raw: bytes) -> int:
-        t, q, why = self._read_states(raw)
-        if q is None:
-            raise ValueError(why)
-        self.js_t.append(t)
-        self.js_v.extend(q)
-        return t
+    def _joints(self, name: str) -> Joints:
+        """The joint stream decoded; messages with NaN/Inf positions counted as unreadable, once."""
+        got = self.joint_logs[name].decode()
+        if got.non_finite and name not in self._non_finite_told:
+            self._non_finite_told.add(name)
+            self._unreadable(name, f"{got.non_finite} with NaN/Inf positions", got.non_finite)
+        return got
 
     def _on_phase(self, raw: bytes) -> None:
         self.phase_log.append((self.get_clock().now().nanoseconds, cdr.string(raw)))
@@ -258,18 +263,21 @@ class Evaluator(Node):
             return metrics.Track.of(np.frombuffer(t, dtype=np.int64), np.frombuffer(v, dtype=float).reshape(-1, width))
 
         windows = {k: (int(a), int(b)) for k, (a, b) in self.windows["windows_ns"].items()} if self.windows else {}
+        cmd, js = self._joints(JOINT_COMMAND), self._joints(JOINT_STATES)
+        streams = {
+            k: health.Stream.of(np.frombuffer(a, np.int64), np.frombuffer(b, np.int64)) for k, (a, b) in self.rx.items()
+        }
+        streams[JOINT_COMMAND] = health.Stream.of(cmd.stamps, cmd.received)
+        streams[JOINT_STATES] = health.Stream.of(js.stamps, js.received)
         data = BagData(
             reference=track(self.ref_t, self.ref_v, 7),
             output=track(self.out_t, self.out_v, 7),
-            command=track(self.cmd_t, self.cmd_v, 6) if len(self.cmd_t) >= 2 else None,
-            joints=track(self.js_t, self.js_v, 6) if self.js_t else None,
+            command=metrics.Track.of(cmd.stamps, cmd.positions) if len(cmd.stamps) >= 2 else None,
+            joints=metrics.Track.of(js.stamps, js.positions) if len(js.stamps) else None,
             windows_ns=windows,
             counts={},
             phases=self.phase_log,
-            streams={
-                k: health.Stream.of(np.frombuffer(a, np.int64), np.frombuffer(b, np.int64))
-                for k, (a, b) in self.rx.items()
-            },
+            streams={k: streams[k] for k in STREAMS},
             trajectory=self.windows,
             driver=self.driver_status,
         )
@@ -277,8 +285,8 @@ class Evaluator(Node):
         rep["counts"] = {
             REFERENCE_POSE: len(self.ref_t),
             FK_POSE: len(self.out_t),
-            JOINT_COMMAND: len(self.cmd_t),
-            JOINT_STATES: len(self.js_t),
+            JOINT_COMMAND: len(cmd.stamps),
+            JOINT_STATES: len(js.stamps),
         }
         if self.windows:
             rep["trajectory"] = {k: v for k, v in self.windows.items() if k != "windows_ns"}
@@ -304,14 +312,11 @@ class Evaluator(Node):
     def _record_tf(self) -> None:
         """/tf of every link at every joint state, computed in bulk when the run ends."""
         assert self.bag is not None
-        if not self.js_t:
+        js = self._joints(JOINT_STATES)
+        if not len(js.stamps):
             return
-        stamps = np.frombuffer(self.js_t, np.int64)
-        q = np.frombuffer(self.js_v, float).reshape(-1, 6)
-        received = np.frombuffer(self.rx[JOINT_STATES][1], np.int64)
-        log_times = received if received.shape == stamps.shape else stamps
-        block = cdr.pack_tf_messages(stamps, frames.MOVING, frames.moving_transforms(q, self.model))
-        for t, row in zip(log_times.tolist(), block):
+        block = cdr.pack_tf_messages(js.stamps, frames.MOVING, frames.moving_transforms(js.positions, self.model))
+        for t, row in zip(js.received.tolist(), block):
             self.bag.write(TF, t, row.tobytes())
 
     def on_shutdown(self) -> None:

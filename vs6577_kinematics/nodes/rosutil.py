@@ -333,13 +333,28 @@ def message_class(type_name: str) -> Any:
     return getattr(importlib.import_module(f"{package}.{kind}"), name)
 
 
-def clock_ns(node: Node) -> int:
-    """node's clock now, in ns, without building a Time object (~2 us less per call at 1 kHz).
+class NodeClock:
+    """A node's clock now, in ns, for callbacks at 1 kHz: time.time_ns() (what the node's ROS
+    clock reads) unless use_sim_time made that clock follow /clock.
 
-    The wall clock, which is what the node's ROS clock reads unless use_sim_time made it follow
-    /clock (checked on every call, so switching use_sim_time at run time takes effect)."""
-    clock: Any = node.get_clock()  # a ROSClock
-    return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
+    rclpy's ROSClock.now() builds a Time object and ros_time_is_active takes a lock and calls C
+    (~1 us a call, several calls a cycle); whether ROS time is active is read here only when
+    use_sim_time is set, so switching it at run time still takes effect at once."""
+
+    __slots__ = ("_clock", "_sim")
+    _clock: Any  # a ROSClock (its type says Clock)
+
+    def __init__(self, node: Node) -> None:
+        self._clock = node.get_clock()
+        self._sim = bool(self._clock.ros_time_is_active)
+        node.add_post_set_parameters_callback(self._on_set)
+
+    def _on_set(self, params: list[Any]) -> None:
+        if any(p.name == "use_sim_time" for p in params):
+            self._sim = bool(self._clock.ros_time_is_active)
+
+    def __call__(self) -> int:
+        return self._clock.now().nanoseconds if self._sim else time.time_ns()
 
 
 class JointStream:

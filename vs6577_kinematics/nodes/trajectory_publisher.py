@@ -31,9 +31,9 @@ from vs6577_kinematics.nodes.rosutil import (
     LATCHED_QOS,
     ROBOT_MODEL,
     STREAM_QOS,
+    NodeClock,
     Param,
     ParameterError,
-    clock_ns,
     declare,
     robot_model,
     run_node,
@@ -75,6 +75,7 @@ class TrajectoryPublisher(Node):
     def __init__(self) -> None:
         super().__init__("trajectory_publisher")
         self.cfg = declare(self, PARAMS)
+        self.clock_ns = NodeClock(self)
         model = robot_model(self.cfg)
         overrides = {k: self.cfg[k] for k in ("transition_s", "circle_s", "return_s") if self.cfg[k] > 0.0}
         try:
@@ -185,7 +186,7 @@ class TrajectoryPublisher(Node):
     def _tick(self) -> None:
         if self.done:
             return
-        now = clock_ns(self)
+        now = self.clock_ns()
         if self.t0_ns is None:
             if not self.cfg["autostart"]:
                 return

@@ -177,6 +177,7 @@ class Driver(Node):
         self.cycles = 0
         self.mode = self.cfg["mode"]
         self.serial_link: SerialLink | None = None
+        self.timer: Any = None
         if self.mode == "sim":
             self.cycle_hz = float(self.cfg["rate_hz"])
             self.timer = self.create_timer(min(0.001, 1.0 / self.cfg["rate_hz"]), self._tick)
@@ -240,6 +241,13 @@ class Driver(Node):
             self.watchdog_tripped = False
             self.get_logger().info("commands resumed")
             self._update_diag()
+        if self.timer is not None:
+            # The cycles due go out now, in the same burst of callbacks as the command, and the
+            # timer starts its period again: while commands stream at least as fast as it, it
+            # never fires. A timer event costs this process a wake-up of its own (~5 % of a core
+            # at 1 kHz in rclpy's EventsExecutor), more than the cycle it runs.
+            self._tick()
+            self.timer.reset()
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         now = self.get_clock().now().nanoseconds

@@ -55,3 +55,19 @@ def test_without_ros_one_line_says_what_is_missing(code):
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert "needs ROS 2 Jazzy" in proc.stderr and "rclpy" in proc.stderr and "requirements-ros.txt" in proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("argv", "one"),
+    [
+        ([], True),
+        (["--processes"], False),
+        (["--one-process"], True),
+        (["--emulator", "115200"], False),
+        (["--emulator", "115200", "--one-process"], True),
+    ],
+)
+def test_experiment_runs_in_one_process_unless_told_or_serial(argv, one):
+    from vs6577_eval import cli
+
+    assert cli.one_process(cli.build_parser().parse_args(["experiment", *argv])) is one

@@ -32,7 +32,7 @@ TIMING = [
     "trajectory_publisher.return_s=1.5",
 ]
 RATE = ["--set", "trajectory_publisher.rate_hz=256", "--set", "driver.rate_hz=256"]
-ONE_OR_FIVE = pytest.mark.parametrize("how", [[], ["--one-process"]], ids=["five_processes", "one_process"])
+ONE_OR_FIVE = pytest.mark.parametrize("how", [["--processes"], []], ids=["five_processes", "one_process"])
 
 
 def proc_table() -> dict[int, tuple[int, int]]:
@@ -177,7 +177,7 @@ def test_an_undisturbed_run_is_valid_and_analyze_gives_the_same_verdict(cli, tmp
 
 NODES = tuple(topics.NODES.values())  # matched in each process's command line
 # (how the nodes are deployed, the module matched in the stalled process's command line)
-STALLS = [([], n) for n in NODES] + [(["--one-process"], topics.ONE_PROCESS[1])]
+STALLS = [(["--processes"], n) for n in NODES] + [([], topics.ONE_PROCESS[1])]
 
 
 @pytest.mark.parametrize(("how", "node"), STALLS)

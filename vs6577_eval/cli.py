@@ -110,7 +110,7 @@ def _experiment(args: argparse.Namespace) -> int:
             overrides=overrides,
             settle_s=args.settle,
             emulator_baud=args.emulator,
-            one_process=args.one_process,
+            one_process=one_process(args),
         )
         rep, code = _runner_call("experiment", lambda s=settings: experiment.run(s, plots_too=not args.no_plots))
         if rep is None:
@@ -338,6 +338,13 @@ def _urdf(args: argparse.Namespace) -> int:
     return 0
 
 
+def one_process(args: argparse.Namespace) -> bool:
+    """`vs6577 experiment`'s deployment: one process unless --processes, or --emulator without
+    --one-process (the serial driver keeps a process of its own). One process costs about a third
+    of five on two cores (README, "ROS pipeline")."""
+    return not args.emulator if args.one_process is None else bool(args.one_process)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vs6577", description="Denso VS-6577 kinematics, experiment and analysis")
     sub = p.add_subparsers(dest="command", required=True)
@@ -373,11 +380,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--one-process",
         dest="one_process",
         action="store_true",
-        default=False,
-        help="the five nodes in one process and executor (experiment_nodes)",
+        default=None,
+        help="the five nodes in one process and executor (experiment_nodes); the default, but with --emulator",
     )
     how.add_argument(
-        "--processes", dest="one_process", action="store_false", help="each node in its own process (the default)"
+        "--processes",
+        dest="one_process",
+        action="store_false",
+        help="each node in its own process (the default with --emulator: the serial driver's b-CAP worker "
+        "never waits for the other nodes' Python)",
     )
     sp.set_defaults(func=_experiment)
 

@@ -7,8 +7,8 @@ In one run, one after the other on an isolated domain:
   bare5     five bare rclpy processes of the same topology, types, QoS, executor and rate
             doing no work (benchmarks/bare_chain.py): the floor of five processes
   bare1     the same five bare nodes in one process and executor
-  project5  `vs6577 experiment`: the five nodes in five processes
-  project1  `vs6577 experiment --one-process`: the same five nodes in one process
+  project5  `vs6577 experiment --processes`: the five nodes in five processes
+  project1  `vs6577 experiment` (its default): the same five nodes in one process
 Each project run is the short profile stretched to --seconds; its bag stores every message with
 its receive time, so latency = receive time - header stamp. CPU is user + system of every
 node process while the trajectory (or the bare source) streams, in % of one core; the ratios

@@ -71,8 +71,9 @@ class JointLog:
             _t, names, pos, _vel = cdr.joint_state(raw)
         except cdr.CdrError as exc:
             return str(exc)
-        if order_joints(names, pos)[0] is None:
-            return order_joints(names, pos)[1]
+        in_order, why = order_joints(names, pos)
+        if in_order is None:
+            return why
         prefix = bytes(raw[_HEADER : bulk.position_offset(raw)])
         for g in self._layouts:
             if g.size == len(raw) and g.prefix == prefix:

@@ -357,3 +357,26 @@ def test_the_parameter_file_applies_under_a_namespace(ros):
     from vs6577_driver.nodes.driver import PARAMS
 
     assert next(p.default for p in PARAMS if p.name == "command_delay_s") != pytest.approx(0.03)  # not the default
+
+
+def test_node_clock_follows_use_sim_time_set_at_run_time(ros_domain):
+    """NodeClock reads the wall clock, or the ROS clock once use_sim_time is set (and back)."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from vs6577_kinematics.nodes.rosutil import NodeClock
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("clock_probe", context=context)
+        now = NodeClock(node)
+        assert abs(now() - time.time_ns()) < 1e9  # the wall clock
+        assert node.set_parameters([Parameter("use_sim_time", value=True)])[0].successful
+        # simulated time with no /clock message yet reads 0: what the node's own clock says
+        assert now() == node.get_clock().now().nanoseconds == 0
+        assert node.set_parameters([Parameter("use_sim_time", value=False)])[0].successful
+        assert abs(now() - time.time_ns()) < 1e9
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)

@@ -15,9 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vs6577_kinematics.model import JOINT_NAMES, order_joints
+from vs6577_kinematics.model import order_joints
 
 from . import bulk, cdr
+from .read import joint_order
 
 _HEADER = 12  # CDR encapsulation (4) + stamp (8): what differs from message to message before the names
 
@@ -78,8 +79,7 @@ class JointLog:
         for g in self._layouts:
             if g.size == len(raw) and g.prefix == prefix:
                 return g
-        order = None if list(names) == list(JOINT_NAMES) else [names.index(n) for n in JOINT_NAMES]
-        g = _Layout(len(raw), prefix, order)
+        g = _Layout(len(raw), prefix, joint_order(names))
         self._layouts.append(g)
         return g
 

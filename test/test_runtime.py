@@ -223,30 +223,33 @@ def test_a_command_stamped_in_the_future_never_blocks_later_ones(ros, horizon):
         assert "future" not in json.loads(status[-1].data)["refused"]
 
 
-def test_a_serial_line_at_115200_baud_reads_the_joints_but_refuses_slave_mode(ros):
-    """Too slow for the 8 ms cycle: the link opens, the joints are read and published, nothing moves,
-    and enable says why (the round trip against the cycle)."""
+def test_a_serial_line_at_115200_baud_refuses_slave_mode_and_moves_through_via_points(ros):
+    """Too slow for the 8 ms cycle: the link opens and the joints are read; enabled, the commands
+    move the arm through via-points the controller interpolates, never faster than its limits."""
     from ros_harness import start_emulator
 
     _, procs, probe = ros
     emu, port = start_emulator("--pty", "--baud", "115200")
     try:
         assert port.startswith("/dev/"), port
-        procs.start("driver", NODES["driver"], mode="serial", port=port, baud=115200, start_enabled=True)
+        procs.start("driver", NODES["driver"], mode="serial", port=port, baud=115200, start_enabled=False)
         states = probe.collect(JointState, "joint_states")
         probe.spin_until(lambda: len(states) > 10, 30, "the joints read over the serial line")
         assert np.abs(np.array(states[-1].position) - HOME).max() < 1e-6
         res = probe.call(Trigger, "/driver/enable")
-        assert not res.success
-        assert "slave mode refused: a slvMove round trip at 115200 baud takes 19.6 ms" in res.message, res.message
+        assert res.success, res.message
         pub = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
         probe.spin_until(lambda: pub.get_subscription_count() > 0, 10, "the command subscription")
         n0 = len(states)
-        for _ in range(20):
+        end = time.monotonic() + 4.0
+        while time.monotonic() < end:
             pub.publish(_cmd([0.3, *HOME[1:]], time.time_ns()))
             probe.spin_for(0.02)
-        probe.spin_until(lambda: len(states) > n0 + 5, 10, "more joint states")
-        assert np.abs(np.array(states[-1].position) - HOME).max() < 1e-6  # nothing moved
+        probe.spin_until(lambda: abs(states[-1].position[0] - 0.3) < 0.01, 10, "J1 at 0.3 rad")
+        q = np.array([m.position for m in states[n0:]])
+        t = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in states[n0:]])
+        speed = np.abs(np.diff(q[:, 0])) / np.maximum(np.diff(t), 1e-3)
+        assert speed.max() <= kin.VS6577.velocity[0]  # a step command, ramped by the controller
         assert procs.alive("driver")
     finally:
         emu.terminate()

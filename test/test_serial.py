@@ -50,15 +50,29 @@ def test_experiment_in_ethernet_slave_mode_against_the_emulator(tmp_path, ros_do
     assert c["rmse_compensated_m"]["3d"] < 0.002
 
 
-def test_a_serial_line_too_slow_for_the_cycle_refuses_slave_mode_and_says_why(tmp_path, ros_domain):
-    with pytest.raises(experiment.ExperimentError) as err:
-        experiment.run(
-            experiment.Settings(out_dir=tmp_path / "run", env=ros_domain, quiet=True, emulator="115200"),
-            plots_too=False,
-        )
-    text = str(err.value)
-    assert "slave mode refused: a slvMove round trip at 115200 baud takes 19.6 ms" in text, text
-    assert "about 282 kbaud" in text and "socket://HOST:5007" in text
+def test_experiment_through_via_points_on_a_serial_line_too_slow_for_slave_mode(tmp_path, ros_domain):
+    short = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}
+    rep = experiment.run(
+        experiment.Settings(
+            out_dir=tmp_path / "run",
+            overrides={"trajectory_publisher": short},
+            env=ros_domain,
+            quiet=True,
+            emulator="115200",
+        ),
+        plots_too=False,
+    )
+    log = (tmp_path / "run" / "logs" / "driver.log").read_text()
+    assert "slave mode refused: a slvMove round trip at 115200 baud takes 19.6 ms" in log, log
+    assert "about 282 kbaud" in log and "via-points every 96 ms" in log
+    assert rep["run"]["valid"], rep["run"]["reasons"]
+    c = rep["phases"]["circle"]
+    # three joint polls per 96 ms period
+    assert 0.95 * short["circle_s"] * 3 / 0.096 <= c["n"] <= 1.02 * short["circle_s"] * 3 / 0.096
+    # the via-points are planned from commands 1.5 periods ahead (the experiment's lead): no lag
+    # beyond sim mode's (servo 80 ms + 30 ms command delay)
+    assert 0.09 < c["lag_s"] < 0.13
+    assert c["rmse_compensated_m"]["3d"] < 0.002
 
 
 def _diag(msgs) -> list:

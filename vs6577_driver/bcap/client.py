@@ -22,6 +22,7 @@ from .codec import (
     ID_CONTROLLER_GETROBOT,
     ID_CONTROLLER_GETVARIABLE,
     ID_ROBOT_EXECUTE,
+    ID_ROBOT_GETVARIABLE,
     ID_ROBOT_HALT,
     ID_ROBOT_MOVE,
     ID_ROBOT_RELEASE,
@@ -165,6 +166,9 @@ class BcapClient:
     def robot_execute(self, h: int, command: str, param: Any = None) -> Any:
         r = self.call(ID_ROBOT_EXECUTE, handle(h), command, param)
         return r[0] if r else None
+
+    def robot_get_variable(self, h: int, name: str, option: str = "") -> int:
+        return int(self.call(ID_ROBOT_GETVARIABLE, handle(h), name, option)[0])
 
     def robot_move(self, h: int, comp: int, pose: Any, option: str = "") -> None:
         self.call(ID_ROBOT_MOVE, handle(h), comp, pose, option)

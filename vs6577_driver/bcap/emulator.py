@@ -10,6 +10,9 @@ for an RC8 or an RC7M (``--controller``); nothing makes it more lenient:
     0x84201482; any error leaves slave mode. The reply is the joints, in degrees [J1..J8];
   * a command not allowed in slave mode (ClearError, Motor, TakeArm, GiveArm, Robot_Move) is
     0x83501032; slvMove outside slave mode is 0x83500121;
+  * outside slave mode, Robot_Move PTP to a joint pose (motion.py: SPEED, ACCEL, pass motion @P,
+    Next), scaled by the robot variables @EXTSPEED and @EXTACCEL, interpolated by the controller
+    each 8 ms cycle; a motion command's reply waits until the motion before it lets it start;
   * errors latch (@ERROR_CODE reads them) until ClearError; e-stop (``estop()`` or Robot_Halt)
     stops at once and turns the motors off;
   * HighCurJntEx answers [time ms, J1..J8] (degrees); TakeArm/GiveArm/Motor as on the arm.
@@ -28,7 +31,7 @@ import sys
 import threading
 import time
 import tty
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from vs6577_driver.realtime import fifo
@@ -47,6 +50,7 @@ from .codec import (
     ID_CONTROLLER_GETROBOT,
     ID_CONTROLLER_GETVARIABLE,
     ID_ROBOT_EXECUTE,
+    ID_ROBOT_GETVARIABLE,
     ID_ROBOT_HALT,
     ID_ROBOT_MOVE,
     ID_ROBOT_RELEASE,
@@ -62,6 +66,7 @@ from .codec import (
     Packet,
     Variant,
 )
+from .motion import Motion, MoveError, parse_move
 
 # what the controller refuses while in slave mode (pendant text, denso_robot_ros#42); assumed: which ones
 REFUSED_IN_SLAVE_MODE = ("ClearError", "Motor", "TakeArm", "GiveArm")
@@ -109,6 +114,9 @@ class Controller:
         self.error = 0
         self.target = self.servo.target
         self.counts: dict[str, int] = {}
+        self.motion: Motion | None = None  # Robot_Move's interpolation, while one runs
+        # the external speed and acceleration (%), robot variables a pendant sets (RC7M guide)
+        self.ext = {"@EXTSPEED": 100.0, "@EXTACCEL": 100.0, "@EXTDECEL": 100.0}
 
     @property
     def slave_mode(self) -> int:
@@ -129,6 +137,8 @@ class Controller:
                     self.cycles_run += 1
                     if self.slave is not None:
                         self._slave_cycle()
+                    elif self.motion is not None:
+                        self.target = list(self.motion.position(self.cycles_run * rc.CYCLE_S))
                 cmd = self.target if (self.motor and not self.error) else self.servo.target
                 self.servo.step(cmd)
             self.steps = due
@@ -152,6 +162,7 @@ class Controller:
             self.servo.halt()
             self.motor = False
             self.slave = None
+            self.motion = None
             self.error = rc.ESTOP
             self.target = self.servo.target
 
@@ -159,6 +170,7 @@ class Controller:
         # any error leaves slave mode and stops the arm (DENSO staff, denso_robot_ros#6)
         self.error = code
         self.slave = None
+        self.motion = None
         self.servo.brake()
         self.target = self.servo.target
         self.counts[f"error_{code:08X}"] = self.counts.get(f"error_{code:08X}", 0) + 1
@@ -174,6 +186,8 @@ class Controller:
         fid, a = pkt.code, pkt.args
         if fid == ID_ROBOT_EXECUTE and len(a) > 1 and str(a[1]) == "slvMove":
             self._hold_for_a_slot()
+        if fid == ID_ROBOT_MOVE:
+            return self._robot_move(a)
         with self.lock:
             self.advance()
             self.counts[str(fid)] = self.counts.get(str(fid), 0) + 1
@@ -192,6 +206,10 @@ class Controller:
                     return E_HANDLE, []
                 name = str(a[1]) if len(a) > 1 else ""
                 return S_OK, [self._new_handle("robot" if fid == ID_CONTROLLER_GETROBOT else f"var:{name}")]
+            if fid == ID_ROBOT_GETVARIABLE:
+                if self.handles.get(_int(a, 0)) != "robot":
+                    return E_HANDLE, []
+                return S_OK, [self._new_handle(f"var:{str(a[1]) if len(a) > 1 else ''}")]
             if fid in (ID_CONTROLLER_DISCONNECT, ID_ROBOT_RELEASE, ID_VARIABLE_RELEASE):
                 self.handles.pop(_int(a, 0), None)
                 return S_OK, []
@@ -215,8 +233,16 @@ class Controller:
                     return S_OK, ["VS-6577"]
                 if kind == "var:@VERSION":
                     return S_OK, [f"emulator ({self.generation.name})"]
+                if kind[4:] in self.ext:
+                    return S_OK, [self.ext[kind[4:]]]
                 return (E_HANDLE, []) if not kind.startswith("var:") else (S_OK, [0])
             if fid == ID_VARIABLE_PUTVALUE:
+                name = self.handles.get(_int(a, 0), "")[4:]
+                if name in self.ext:
+                    v = _first(a[1]) if len(a) > 1 else None
+                    if not isinstance(v, (int, float)) or not (0.0 < float(v) <= 100.0):
+                        return E_INVALIDARG, []
+                    self.ext[name] = float(v)
                 return S_OK, []
             if fid == ID_ROBOT_HALT:  # Robot_Halt: e-stop
                 self.estop()
@@ -225,9 +251,73 @@ class Controller:
                 if self.handles.get(_int(a, 0)) != "robot":
                     return E_HANDLE, []
                 return self._robot_execute(str(a[1]) if len(a) > 1 else "", a[2] if len(a) > 2 else None)
-            if fid == ID_ROBOT_MOVE:
-                return self._refused_in_slave() if self.slave_mode else (E_NOTIMPL, [])
             return E_NOTIMPL, []
+
+    def _clock(self) -> float:
+        """The controller's time (s since it started); its cycles run at multiples of 8 ms."""
+        return time.monotonic() - self.t0
+
+    def _robot_move(self, a: list[Any]) -> tuple[int, list[Any]]:
+        """Robot_Move: checked, held until the motion before it lets it start, started at a cycle."""
+        with self.lock:
+            self.advance()
+            self.counts[str(ID_ROBOT_MOVE)] = self.counts.get(str(ID_ROBOT_MOVE), 0) + 1
+            if not self.started:
+                return E_NOT_STARTED, []
+            if self.handles.get(_int(a, 0)) != "robot":
+                return E_HANDLE, []
+            if self.slave_mode:
+                return self._refused_in_slave()
+            if self.error:
+                return rc.IN_ERROR, []
+            if not self.arm_taken:
+                return rc.ARM_NOT_TAKEN, []
+            if not self.motor:
+                return rc.MOTOR_OFF, []
+            try:
+                move = parse_move(_int(a, 1), a[2] if len(a) > 2 else None, a[3] if len(a) > 3 else "")
+            except MoveError:
+                return E_INVALIDARG, []
+            lim = self.limits
+            for j, x in enumerate(move.target):
+                if not lim.lower[j] - 1e-9 <= x <= lim.upper[j] + 1e-9:
+                    self._fault(rc.software_limit(j))
+                    return rc.software_limit(j), []
+            if self.motion is None:
+                self.servo.release()
+                self.motion = Motion(self.target, lim.velocity, lim.acceleration)
+            motion = self.motion
+            arrived = self._clock()
+        if not self._wait(lambda: motion.free_at()):
+            return self.error or rc.IN_ERROR, []
+        with self.lock:
+            self.advance()
+            if self.motion is not motion:
+                return self.error or rc.IN_ERROR, []
+            # at the first cycle after it arrived and the motion before let it start (a move has made no
+            # progress at its start, so the cycle that just ran is as good); an older one is gone: the next
+            start = rc.next_cycle(max(arrived, motion.free_at()))
+            if start < self.cycles_run * rc.CYCLE_S - 1e-6:
+                start = rc.next_cycle(self._clock())
+            speed = move.speed_pct * self.ext["@EXTSPEED"] / 100.0
+            accel = move.accel_pct * self.ext["@EXTACCEL"] / 100.0
+            running = motion.start(replace(move, speed_pct=speed, accel_pct=accel), start)
+        # the reply comes once the motion has started (Next), or has let the next one start
+        if not self._wait(lambda: start if running is None or move.next_ else running.released):
+            return self.error or rc.IN_ERROR, []
+        return S_OK, []
+
+    def _wait(self, until: Any) -> bool:
+        """Hold a reply until the controller's clock reaches until() (False: the motion was stopped)."""
+        motion = self.motion
+        while True:
+            with self.lock:
+                self.advance()
+                if self.motion is not motion or self.error:
+                    return False
+                if self._clock() >= until():
+                    return True
+            time.sleep(HELD_POLL_S)
 
     def _hold_for_a_slot(self) -> None:
         """Mode 0x2**: the slvMove reply waits until the buffer has a free slot (the cycle frees one)."""
@@ -259,6 +349,7 @@ class Controller:
                 return rc.IN_ERROR, []
             self.motor = on
             if not on:
+                self.motion = None
                 self.servo.brake()
                 self.target = self.servo.target
             return S_OK, [0]
@@ -278,6 +369,8 @@ class Controller:
             if mode == 0:
                 self.slave = None
                 return S_OK, []
+            if self.motion is not None and self.motion.moving:
+                return rc.MOVING, []
             if self.generation.refuse_mode(mode):
                 return E_INVALIDARG, []
             if self.error:
@@ -287,6 +380,7 @@ class Controller:
             if not self.motor:
                 return rc.MOTOR_OFF, []
             self.servo.release()
+            self.motion = None
             here = self.servo.motor[:]
             self.target = here
             self.slave = rc.SlaveCycle(mode, here, self.limits)
@@ -359,6 +453,8 @@ class Server:
                     return
                 if self.faults.late_every and self.requests % self.faults.late_every == 0:
                     time.sleep(self.faults.late_s)
+                if self.baud:  # a serial request has arrived whole only after its time on the line
+                    time.sleep(10.0 * reader.last_len / self.baud)
                 code, ret = self.c.handle(pkt)
                 if self.faults.malformed_every and (self.requests % self.faults.malformed_every) == 0 and ret:
                     ret = ["not what the client asked for"]  # well framed, wrong content
@@ -368,7 +464,7 @@ class Server:
                     continue
                 if self.faults.corrupt_every and n % self.faults.corrupt_every == 0:
                     out[len(out) // 2] ^= 0x5A
-                wait = self.faults.delay_s + (10.0 * (len(out) + reader.last_len) / self.baud if self.baud else 0.0)
+                wait = self.faults.delay_s + (10.0 * len(out) / self.baud if self.baud else 0.0)
                 if wait:
                     time.sleep(wait)
                 try:

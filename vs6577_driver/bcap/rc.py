@@ -56,6 +56,7 @@ ARM_NOT_TAKEN = 0x83500001  # assumed: a motion command without TakeArm
 MOTOR_OFF = 0x83500002  # assumed: slave mode or motion with the motors off
 ESTOP = 0x81501004  # assumed: emergency stop (Robot_Halt), motors off
 IN_ERROR = 0x83500178  # assumed: refused while an error is latched (ClearError first)
+MOVING = 0x83500003  # assumed: slave mode asked for while a Robot_Move still runs
 
 
 def speed_over(joint: int) -> int:
@@ -85,6 +86,7 @@ CODE_NAMES = {
     MOTOR_OFF: "motors off",
     ESTOP: "emergency stop",
     IN_ERROR: "an error is latched (ClearError first)",
+    MOVING: "the arm is still moving (Robot_Move)",
     **{speed_over(j): f"J{j + 1} command speed over" for j in range(8)},
     **{acceleration_over(j): f"J{j + 1} command acceleration over" for j in range(8)},
     **{software_limit(j): f"J{j + 1} software motion limit over" for j in range(8)},
@@ -124,6 +126,11 @@ RC8 = Generation("rc8", _modes(BUFFERED, OVERWRITE, HELD))
 RC9 = Generation("rc9", _modes(BUFFERED, OVERWRITE, HELD))  # assumed: as RC8 (DENSO's rc9 driver is RC8's)
 RC7M = Generation("rc7m", _modes(BUFFERED, OVERWRITE))  # assumed: sync and async only, no held reply
 GENERATIONS = {g.name: g for g in (RC8, RC9, RC7M)}
+
+
+def next_cycle(t: float) -> float:
+    """The first cycle boundary at or after t (s); a time within a microsecond of one is on it."""
+    return math.ceil(t / CYCLE_S - 1e-6 / CYCLE_S) * CYCLE_S
 
 
 def link_cycle_ok(round_trip_s: float) -> bool:

@@ -7,6 +7,10 @@ Motor on, HighCurJntEx (the measured joints seed the command: no jump at start),
 GiveArm; closing: releases, Service_Stop. Angles on the wire are degrees. In slave mode the reply
 time-out is DENSO's (rc.py), outside it the client's own, as DENSO's driver switches them.
 
+Where a link cannot keep slave mode, the controller interpolates instead (``enter_motion``,
+``move_to``: Robot_Move PTP pass motions with the Next option, motion.py); leaving it: Motor off,
+GiveArm.
+
 Link budget: a slvMove request is 134 bytes with the CRC, its reply 92; at 10 bits a byte a round
 trip is 226 * 10 / baud s: 58.9 ms at 38400 baud, 19.6 ms at 115200. The controller's slave cycle
 is 8 ms, so a serial link below ~283 kbaud cannot keep slave mode (``slave_mode_refusal``).
@@ -17,9 +21,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
-from . import rc
+from . import motion, rc
 from .client import BcapClient
+from .codec import ID_ROBOT_EXECUTE, ID_ROBOT_MOVE, Packet, r8_array
 
 SLVMOVE_REQUEST_BYTES = 134
 SLVMOVE_REPLY_BYTES = 92
@@ -29,6 +35,33 @@ BITS_PER_BYTE = 10  # 8N1
 def link_rate_hz(baud: int) -> float:
     """slvMove round trips per second a serial line of ``baud`` can carry (8N1: 10 bits a byte)."""
     return baud / (BITS_PER_BYTE * (SLVMOVE_REQUEST_BYTES + SLVMOVE_REPLY_BYTES))
+
+
+def frame_bytes(fid: int, *args: object) -> int:
+    """A serial request's length on the wire (with its CRC)."""
+    return len(Packet(serial=1, code=fid, args=list(args)).encode(True))
+
+
+# replies: a Robot_Move's carries no value; HighCurJntEx's [time, J1..J8] as an R8 array
+MOVE_REPLY_BYTES = frame_bytes(0)
+POLL_REPLY_BYTES = frame_bytes(0, r8_array([0.0] * 9))
+
+
+def round_trip_s(request_bytes: int, reply_bytes: int, baud: int) -> float:
+    """A request and its reply on a serial line of ``baud`` (8N1)."""
+    return BITS_PER_BYTE * (request_bytes + reply_bytes) / baud
+
+
+def move_round_trip_s(baud: int) -> float:
+    """A Robot_Move (the driver's pose and option strings, at their longest) and its reply."""
+    pose = motion.pose_string([-3.2] * 6)
+    option = motion.option_string(100.0, 100.0)
+    return round_trip_s(frame_bytes(ID_ROBOT_MOVE, 1, motion.COMP_PTP, pose, option), MOVE_REPLY_BYTES, baud)
+
+
+def poll_round_trip_s(baud: int) -> float:
+    """A HighCurJntEx (the measured joints) and its reply."""
+    return round_trip_s(frame_bytes(ID_ROBOT_EXECUTE, 1, "HighCurJntEx", None), POLL_REPLY_BYTES, baud)
 
 
 def slave_mode_refusal(baud: int) -> str | None:
@@ -96,6 +129,42 @@ class BcapArm:
         if c.crc:
             c.retries = rc.RETRIES
         return q
+
+    def enter_motion(self) -> tuple[list[float], float, float]:
+        """Clear errors, take the arm, motors on, without slave mode: the controller interpolates.
+        Returns the measured joints (rad) and the external speed and acceleration (%)."""
+        assert self.h is not None
+        c, hr = self.c, self.h.robot
+        c.controller_execute(self.h.controller, "ClearError")
+        c.robot_execute(hr, "TakeArm", [0, 0])
+        c.robot_execute(hr, "Motor", [1, 0])
+        speed, accel = (float(self.robot_variable(name)) for name in ("@EXTSPEED", "@EXTACCEL"))
+        return self.measured(), speed, accel
+
+    def robot_variable(self, name: str) -> Any:
+        assert self.h is not None
+        hv = self.c.robot_get_variable(self.h.robot, name)
+        try:
+            return self.c.variable_get_value(hv)
+        finally:
+            self.c.variable_release(hv)
+
+    def move_to(self, q: Sequence[float], speed_pct: float, accel_pct: float) -> None:
+        """One PTP pass motion to q (rad) with Next: the reply comes once the controller started it."""
+        assert self.h is not None
+        pose = motion.pose_string(q, passing=True)
+        self.c.robot_move(self.h.robot, motion.COMP_PTP, pose, motion.option_string(speed_pct, accel_pct))
+
+    def leave_motion(self) -> None:
+        """Motors off, give the arm back; best effort."""
+        h, c = self.h, self.c
+        if h is None:
+            return
+        for step in (lambda: c.robot_execute(h.robot, "Motor", [0, 0]), lambda: c.robot_execute(h.robot, "GiveArm")):
+            try:
+                step()
+            except Exception:
+                pass
 
     def start(self) -> list[float]:
         """open, then enter_slave."""

@@ -1,7 +1,8 @@
 """driver: runs the arm from joint_command and publishes joint_states.
 
 mode sim: simulated servos. mode serial: a DENSO controller over b-CAP, in slave mode at its
-8 ms cycle over Ethernet (nodes/serial_link.py; docs/controller.md has what it relies on).
+8 ms cycle over Ethernet, or on a serial line too slow for that through via-points the controller
+interpolates (nodes/serial_link.py; docs/controller.md has what it relies on).
 
 Topics
   joint_command  sensor_msgs/JointState  (in) joint_1..joint_6 in any order, rad
@@ -37,6 +38,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from rclpy.node import Node
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -84,6 +86,14 @@ PARAMS = (
         "trip). In slave mode DENSO's figure applies: 16 ms x 3 (0x202), 8 ms x 3 (0x002)",
         0.0,
         10.0,
+    ),
+    Param(
+        "via_period_s",
+        0.0,
+        "serial mode, a line too slow for slave mode: one via-point (Robot_Move) per this many seconds; "
+        "0 = one Robot_Move and three joint polls at the line's rate, in whole 8 ms cycles",
+        0.0,
+        2.0,
     ),
     Param("retries", 3, "serial mode: attempts per call on a serial link", 1, 7),
     Param("velocity_scale", 0.9, "serial mode: fraction of the joint speed limits the set-points may use", 0.05, 1.0),
@@ -236,9 +246,6 @@ class Driver(Node):
         else:
             self.serial_link = SerialLink(LinkSettings.of(self.cfg, self.model), self)
             self.cycle_hz = self.serial_link.rate_hz
-            if self.serial_link.refusal:
-                self.enabled = False
-                self.diag.error(self.serial_link.refusal)
             self.create_timer(0.05, self._serial_watchdog)
         self.create_timer(1.0, self.publish_status)
         self._update_diag()  # publishes the first status too
@@ -412,10 +419,6 @@ class Driver(Node):
         # Hold the present position until the first new command: never resume toward one
         # given before the disable (or queued by command_delay_s).
         link = self.serial_link
-        if link is not None and link.refusal:
-            res.success, res.message = False, link.refusal
-            self.diag.refuse("enable", link.refusal)
-            return res
         with self.lock:
             self.queue.clear()
             self._drop_trajectory()
@@ -553,10 +556,10 @@ class Driver(Node):
     def now_ns(self) -> int:
         return self.clock_ns()
 
-    def publish_joints(self, q: Sequence[float], v: Sequence[float] | None) -> None:
+    def publish_joints(self, q: Sequence[float], v: Sequence[float] | None, age_ns: int = 0) -> None:
         msg = JointState()
         msg.name = list(JOINT_NAMES)
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = Time(nanoseconds=self.clock_ns() - age_ns).to_msg()
         msg.position = list(q)
         msg.velocity = list(v) if v is not None else []
         self.pub.publish(msg)

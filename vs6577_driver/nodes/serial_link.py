@@ -8,9 +8,13 @@ buffer is free, and that held reply paces this thread: no sleep, the buffer is f
 arm moves and kept full. In mode 0x002 (RC7M, no held reply) the thread keeps the buffer full on
 an absolute 8 ms schedule.
 
-Any controller error or lost link while in slave mode is reported, the driver is disabled, and
-slave mode is entered again only on ``~/enable``: it never reconnects and moves on its own. A
-serial line too slow for the cycle (below ~283 kbaud) never enters slave mode, and says why.
+A serial line too slow for the cycle (below ~283 kbaud) never enters slave mode, and says why.
+Enabled, it streams via-points the controller interpolates (via_points.py): one Robot_Move PTP
+pass motion per period, each sent shortly before the controller can take it (its reply is held
+until then), and between them polls the measured joints (HighCurJntEx) for joint_states.
+
+Any controller error or lost link while the arm can move is reported, the driver is disabled, and
+motion starts again only on ``~/enable``: it never reconnects and moves on its own.
 """
 
 from __future__ import annotations
@@ -24,9 +28,19 @@ from typing import Any, Protocol
 from vs6577_driver.bcap import rc
 from vs6577_driver.bcap.client import BcapClient, is_tcp
 from vs6577_driver.bcap.codec import E_TIMEOUT, BcapError
-from vs6577_driver.bcap.session import BcapArm, link_rate_hz, slave_mode_refusal
+from vs6577_driver.bcap.session import (
+    MOVE_REPLY_BYTES,
+    POLL_REPLY_BYTES,
+    BcapArm,
+    link_rate_hz,
+    move_round_trip_s,
+    poll_round_trip_s,
+    round_trip_s,
+    slave_mode_refusal,
+)
 from vs6577_driver.limits import StepLimiter
 from vs6577_driver.realtime import fifo
+from vs6577_driver.via_points import POLLS_PER_PERIOD, segment, via_period_s
 from vs6577_kinematics.model import RobotModel
 
 # reply time-out outside slave mode (Motor on takes a while on a real controller)
@@ -55,12 +69,14 @@ class LinkSettings:
     velocity_scale: float
     reconnect_s: float
     controller: str
+    via_period_s: float
     model: RobotModel
 
     @classmethod
     def of(cls, cfg: dict[str, Any], model: RobotModel) -> LinkSettings:
         names = ("port", "baud", "parity", "stopbits", "link_timeout_s", "retries", "velocity_scale", "reconnect_s")
-        return cls(**{k: cfg[k] for k in names}, controller=cfg["controller"], model=model)
+        extra = {k: cfg[k] for k in ("controller", "via_period_s")}
+        return cls(**{k: cfg[k] for k in names}, **extra, model=model)
 
 
 class LinkHost(Protocol):
@@ -77,7 +93,8 @@ class LinkHost(Protocol):
 
     def now_ns(self) -> int: ...
 
-    def publish_joints(self, q: Sequence[float], v: Sequence[float] | None) -> None: ...
+    def publish_joints(self, q: Sequence[float], v: Sequence[float] | None, age_ns: int = 0) -> None:
+        """The joints measured age_ns before now."""
 
     def fault(self, message: str) -> None:
         """The controller or the link failed while the arm could move: disable, report."""
@@ -124,6 +141,11 @@ class SerialLink:
         self.mode = slave_mode_for(self.generation)
         self.refusal = None if is_tcp(settings.port) else slave_mode_refusal(settings.baud)
         self.rate_hz = 1.0 / rc.CYCLE_S
+        self.via_period_s = 0.0
+        if self.refusal is not None:
+            b = settings.baud
+            self.via_period_s = settings.via_period_s or via_period_s(move_round_trip_s(b), poll_round_trip_s(b))
+            self.rate_hz = POLLS_PER_PERIOD / self.via_period_s  # joint_states: the polls of a period
         self.timeout_s = link_timeout(settings)
         self.estop = False
         self.connected = False
@@ -207,7 +229,11 @@ class SerialLink:
         self.host.report("link", f"connected ({self.reconnects} reconnects)")
         self.host.log(
             f"b-CAP link open on {s.port} ({self.generation.name}); "
-            + (self.refusal or f"slave mode 0x{self.mode:03X} on enable, one set-point per {1e3 * rc.CYCLE_S:g} ms")
+            + (
+                f"{self.refusal}; via-points every {1e3 * self.via_period_s:g} ms on enable"
+                if self.refusal
+                else f"slave mode 0x{self.mode:03X} on enable, one set-point per {1e3 * rc.CYCLE_S:g} ms"
+            )
         )
         return arm
 
@@ -218,8 +244,8 @@ class SerialLink:
                 self.estop = False
                 arm.stop()
                 h.report("link", "e-stopped (Robot_Halt); enable to move again")
-            if h.may_move() and self.refusal is None:
-                self._stream(arm)
+            if h.may_move():
+                self._stream(arm) if self.refusal is None else self._via(arm)
                 continue
             h.publish_joints(arm.measured(), None)
             self._stop.wait(POLL_S)
@@ -289,6 +315,71 @@ class SerialLink:
                 f"{1e3 * self.worst_gap_s:.2f} ms, longest joint_states publish {1e3 * self.worst_publish_s:.2f} ms"
             )
             arm.leave_slave()
+            h.state_changed()
+
+    def _via(self, arm: BcapArm) -> None:
+        """Via-points, from enabling to coming to rest (disabled) or a fault."""
+        h, s = self.host, self.s
+        period_ns = round(self.via_period_s * 1e9)
+        poll_ns = round(poll_round_trip_s(s.baud) * 1e9)
+        # a Robot_Move is sent so that it arrives a cycle before the controller can start it
+        lead_ns = round((move_round_trip_s(s.baud) - round_trip_s(0, MOVE_REPLY_BYTES, s.baud)) * 1e9) + rc.CYCLE_NS
+        # a reply's own time on the line: the joints it carries are this old when it arrives, and a
+        # held Robot_Move reply left the controller this long before
+        poll_age_ns = round(round_trip_s(0, POLL_REPLY_BYTES, s.baud) * 1e9)
+        move_age_ns = round(round_trip_s(0, MOVE_REPLY_BYTES, s.baud) * 1e9)
+        q0, ext_speed, ext_accel = arm.enter_motion()
+        h.hold_at(q0[:])
+        self.q = q0[:]
+        self.streaming = True
+        h.report("link", f"via-points every {1e3 * self.via_period_s:g} ms ({self.reconnects} reconnects)")
+        h.report("external_speed", f"{ext_speed:g} % speed, {ext_accel:g} % acceleration")
+        h.link_ok()
+        m = s.model
+        start_ns = h.now_ns()  # the next segment's start, on the node's clock
+        rest_ns = start_ns  # when the last segment sent has ended
+        sent = late = 0
+        try:
+            while not self._stop.is_set() and not self.estop:
+                now = h.now_ns()
+                if not h.may_move():
+                    if now >= rest_ns:
+                        return  # at rest at the last via-point
+                elif now >= start_ns - lead_ns:
+                    start_ns = max(start_ns, now)  # late: the segment starts when it arrives
+                    target = h.set_point_at(start_ns + period_ns * 3 // 2)
+                    seg = segment(self.q, target, self.via_period_s, m.velocity, m.acceleration,
+                                  s.velocity_scale, ext_speed, ext_accel)  # fmt: skip
+                    if seg is None:
+                        start_ns += period_ns
+                        continue
+                    try:
+                        arm.move_to(seg.target, seg.speed_pct, seg.accel_pct)
+                    except BcapError as exc:
+                        if exc.hresult == E_TIMEOUT:
+                            raise
+                        raise ControllerFaultError(self._cause(arm, exc)) from None
+                    self.q = list(seg.target)
+                    sent += 1
+                    # held until the controller took it: it started at the latest cycle before now
+                    began = h.now_ns() - move_age_ns
+                    if began > start_ns + rc.CYCLE_NS // 2:
+                        late += 1  # it arrived after the one before had begun to brake: no blend
+                    start_ns = max(start_ns, began)
+                    rest_ns = start_ns + round(seg.duration_s * 1e9)
+                    start_ns += round(seg.pass_s * 1e9)
+                    continue
+                if now + poll_ns <= start_ns - lead_ns or not h.may_move():
+                    h.publish_joints(arm.measured(), None, poll_age_ns)
+                else:
+                    self._stop.wait(max(0.0, (start_ns - lead_ns - now) / 1e9))
+        except ControllerFaultError as exc:
+            h.fault(f"controller error in via-point motion: {exc}; the arm stopped, disabled: call enable to resume")
+        finally:
+            h.report("via_points_late", f"{late} of {sent}")
+            h.log(f"via-points ended after {sent} segments, {late} of them late (started unblended)")
+            arm.leave_motion()
+            self.streaming = False  # once the motors are off and the arm given back
             h.state_changed()
 
     @staticmethod

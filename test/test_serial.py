@@ -4,6 +4,7 @@ real DDS and a real TCP link or pty."""
 from __future__ import annotations
 
 import math
+import re
 import time
 
 import numpy as np
@@ -64,11 +65,14 @@ def test_experiment_through_via_points_on_a_serial_line_too_slow_for_slave_mode(
     )
     log = (tmp_path / "run" / "logs" / "driver.log").read_text()
     assert "slave mode refused: a slvMove round trip at 115200 baud takes 19.6 ms" in log, log
-    assert "about 282 kbaud" in log and "via-points every 96 ms" in log
+    assert "about 282 kbaud" in log and "via-points every 104 ms" in log
     assert rep["run"]["valid"], rep["run"]["reasons"]
     c = rep["phases"]["circle"]
-    # three joint polls per 96 ms period
-    assert 0.95 * short["circle_s"] * 3 / 0.096 <= c["n"] <= 1.02 * short["circle_s"] * 3 / 0.096
+    # at least the three joint polls each 104 ms period holds
+    assert c["n"] >= 0.95 * short["circle_s"] * 3 / 0.104
+    # every segment reached the controller before the one before it began to brake: all blended
+    ended = re.search(r"via-points ended after (\d+) segments, (\d+) of them late", log)
+    assert ended is not None and int(ended[1]) > 0.95 * 8.0 / 0.104 and int(ended[2]) == 0, ended
     # the via-points are planned from commands 1.5 periods ahead (the experiment's lead): no lag
     # beyond sim mode's (servo 80 ms + 30 ms command delay)
     assert 0.09 < c["lag_s"] < 0.13

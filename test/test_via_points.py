@@ -19,8 +19,8 @@ from vs6577_driver.bcap import rc
 from vs6577_driver.bcap.client import BcapClient, open_link
 from vs6577_driver.bcap.emulator import Controller, Server
 from vs6577_driver.bcap.session import BcapArm, move_round_trip_s, poll_round_trip_s
-from vs6577_driver.nodes.serial_link import LinkSettings, SerialLink
-from vs6577_driver.via_points import POLLS_PER_PERIOD, segment, via_period_s
+from vs6577_driver.nodes.serial_link import LinkSettings, SerialLink, via_period_error
+from vs6577_driver.via_points import LEAD_CYCLES, POLLS_PER_PERIOD, segment, via_period_s
 from vs6577_kinematics.model import VS6577
 
 V, A = VS6577.velocity, VS6577.acceleration
@@ -136,9 +136,9 @@ def test_the_via_period_leaves_room_for_a_move_and_the_polls():
     for baud in (38400, 115200):
         T = via_period_s(move_round_trip_s(baud), poll_round_trip_s(baud))
         assert T / rc.CYCLE_S == pytest.approx(round(T / rc.CYCLE_S))
-        assert T >= move_round_trip_s(baud) + rc.CYCLE_S + POLLS_PER_PERIOD * poll_round_trip_s(baud)
-    assert via_period_s(move_round_trip_s(38400), poll_round_trip_s(38400)) == pytest.approx(0.264)
-    assert via_period_s(move_round_trip_s(115200), poll_round_trip_s(115200)) == pytest.approx(0.096)
+        assert T >= move_round_trip_s(baud) + LEAD_CYCLES * rc.CYCLE_S + POLLS_PER_PERIOD * poll_round_trip_s(baud)
+    assert via_period_s(move_round_trip_s(38400), poll_round_trip_s(38400)) == pytest.approx(0.272)
+    assert via_period_s(move_round_trip_s(115200), poll_round_trip_s(115200)) == pytest.approx(0.104)
 
 
 @st.composite
@@ -374,3 +374,17 @@ def test_the_link_follows_a_path_through_via_points_and_comes_to_rest_when_disab
     x = (2 * math.pi / 3.0) * link.via_period_s / 2
     smoothing = 0.2 * (1 - (math.sin(x) / x) ** 3) / math.sqrt(2)
     assert min(rms) <= 1.3 * smoothing + 0.001, (min(rms), smoothing)
+
+
+def test_a_via_period_the_line_cannot_keep_is_refused_with_the_least_it_can():
+    def settings(port: str, baud: int, period: float) -> LinkSettings:
+        return LinkSettings(
+            port=port, baud=baud, parity="N", stopbits=1, link_timeout_s=0.0, retries=3, velocity_scale=0.9,
+            reconnect_s=1.0, controller="rc8", via_period_s=period, model=VS6577,
+        )  # fmt: skip
+
+    why = via_period_error(settings("/dev/ttyUSB0", 38400, 0.05))
+    assert why is not None and "shorter than a Robot_Move at 38400 baud" in why and "0.108 s" in why
+    assert via_period_error(settings("/dev/ttyUSB0", 38400, 0.2)) is None
+    assert via_period_error(settings("/dev/ttyUSB0", 38400, 0.0)) is None  # 0: the line's own
+    assert via_period_error(settings("socket://10.0.0.1:5007", 38400, 0.05)) is None  # slave mode there

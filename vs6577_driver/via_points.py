@@ -22,6 +22,9 @@ from dataclasses import dataclass
 from vs6577_driver.bcap import rc
 from vs6577_driver.bcap.motion import leading_joint, ptp_profile, round_up
 
+# a Robot_Move arrives this many cycles before the controller can start it: room for the
+# sending thread to be late (a busy machine, the GIL) without losing the blend
+LEAD_CYCLES = 2
 # a displacement below this (rad) on every joint is no motion: nothing is sent
 STILL_RAD = 1e-7
 # polls of the measured joints the period leaves room for, beside its one Robot_Move, each with
@@ -31,8 +34,8 @@ POLL_SLACK = 0.15
 
 
 def via_period_s(move_round_trip_s: float, poll_round_trip_s: float) -> float:
-    """One Robot_Move sent a cycle ahead and POLLS_PER_PERIOD joint polls, in whole 8 ms cycles."""
-    need = move_round_trip_s + rc.CYCLE_S + POLLS_PER_PERIOD * (1.0 + POLL_SLACK) * poll_round_trip_s
+    """One Robot_Move sent LEAD_CYCLES ahead and POLLS_PER_PERIOD joint polls, in whole 8 ms cycles."""
+    need = move_round_trip_s + LEAD_CYCLES * rc.CYCLE_S + POLLS_PER_PERIOD * (1.0 + POLL_SLACK) * poll_round_trip_s
     return max(rc.CYCLE_S, rc.next_cycle(need))
 
 

@@ -28,10 +28,8 @@ Starts disabled unless start_enabled is true.
 
 from __future__ import annotations
 
-import bisect
 import json
 import sys
-import threading
 from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -45,8 +43,9 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 import vs6577_kinematics as kin
-from vs6577_driver.joint_trajectory import MAX_POINTS, NS, Plan, Prepared, TrajectoryError, join, prepare
-from vs6577_driver.nodes.serial_link import LinkSettings, SerialLink
+from vs6577_driver.command_path import CommandPath
+from vs6577_driver.joint_trajectory import MAX_POINTS, NS, TrajectoryError, prepare
+from vs6577_driver.nodes.serial_link import LinkSettings, SerialLink, via_period_error
 from vs6577_driver.planner import Planner
 from vs6577_driver.servo import SERVO_KEYS, ServoConfigError, ServoModel, ServoParams, load_servo_file
 from vs6577_eval.bag import cdr
@@ -87,14 +86,6 @@ PARAMS = (
         0.0,
         10.0,
     ),
-    Param(
-        "via_period_s",
-        0.0,
-        "serial mode, a line too slow for slave mode: one via-point (Robot_Move) per this many seconds; "
-        "0 = one Robot_Move and three joint polls at the line's rate, in whole 8 ms cycles",
-        0.0,
-        2.0,
-    ),
     Param("retries", 3, "serial mode: attempts per call on a serial link", 1, 7),
     Param("velocity_scale", 0.9, "serial mode: fraction of the joint speed limits the set-points may use", 0.05, 1.0),
     Param(
@@ -103,6 +94,14 @@ PARAMS = (
         "serial mode: wait before reconnecting after a lost link (nothing moves until enable)",
         0.05,
         60.0,
+    ),
+    Param(
+        "via_period_s",
+        0.0,
+        "serial mode, a line too slow for slave mode: one via-point (Robot_Move) per this many seconds; "
+        "0 = one Robot_Move and three joint polls at the line's rate, in whole 8 ms cycles",
+        0.0,
+        2.0,
     ),
     Param("rate_hz", 1024.0, "servo cycle and joint_states rate (Hz)", 10.0, 4000.0),
     Param("start_enabled", False, "accept commands from the start (else call the enable service)"),
@@ -170,14 +169,7 @@ class _Arrived:
     count: int
     offset: int  # of the first point in raw
     start_ns: int  # when it is to start (its header stamp, or its arrival)
-    epoch: int  # Driver.epoch when it arrived: a later command, stop or disable supersedes it
-
-
-@dataclass(frozen=True)
-class _Pending:
-    prep: Prepared
-    start_ns: int
-    count: int
+    epoch: int  # CommandPath.epoch when it arrived: a later command, stop or disable supersedes it
 
 
 class Driver(Node):
@@ -198,29 +190,26 @@ class Driver(Node):
         self.diag = Diagnostics(self, "driver")
         self.enabled = bool(self.cfg["start_enabled"])
         self.estopped = False
-        self.command = self.servo.target
         self.last_command_ns: int | None = None
         self.watchdog_tripped = False
         self.watchdog_trips_ns: list[int] = []
         self.delay_ns = round(self.cfg["command_delay_s"] * 1e9)
-        # (apply at, command) sorted by apply time, for command_delay_s > 0. The serial worker
-        # thread takes from it while executor callbacks add and clear: `lock` guards it and `command`.
-        self.queue: list[tuple[int, list[float]]] = []
-        self.follow: Plan | None = None  # a joint trajectory being followed (replaces streamed commands)
-        self.pending: _Pending | None = None  # a checked trajectory waiting for its start
-        # bumped by whatever ends a trajectory (a command, a newer trajectory, enable, disable,
-        # stop): a trajectory checked meanwhile by the planner is then not started
-        self.epoch = 0
+        self.path = CommandPath(
+            self.servo.target,
+            self.model,
+            self.delay_ns,
+            on_started=lambda n, s: self.get_logger().info(f"following a trajectory of {n} points over {s:.3f} s"),
+            on_refused=lambda why: self.diag.refuse("trajectory", f"trajectory refused, nothing moves: {why}"),
+            on_done=self._trajectory_done,
+        )
         self.planner: Planner[_Arrived] = Planner(
             self._prepare_trajectory, lambda why: self.diag.error(f"trajectory planner error, nothing moves: {why}")
         )
         self._last_q = list(self.servo.measured())  # the last finite joint state published
-        self.lock = threading.Lock()
         # stamps and lateness (arrival - stamp, ns) of the commands accepted since the last status
         self._late_stamps = array("q")
         self._late_ns = array("q")
         self.accepted = 0
-        self.trajectories = 0
         self.published_any = False
         self.pub = self.create_publisher(JointState, JOINT_STATES, STREAM_QOS)
         self.status_pub = self.create_publisher(String, DRIVER_STATUS, STATUS_QOS)
@@ -244,7 +233,11 @@ class Driver(Node):
             self.cycle_hz = float(self.cfg["rate_hz"])
             self.timer = self.create_timer(min(0.001, 1.0 / self.cfg["rate_hz"]), self._tick)
         else:
-            self.serial_link = SerialLink(LinkSettings.of(self.cfg, self.model), self)
+            settings = LinkSettings.of(self.cfg, self.model)
+            why = via_period_error(settings)
+            if why:
+                raise ParameterError(why)
+            self.serial_link = SerialLink(settings, self)
             self.cycle_hz = self.serial_link.rate_hz
             self.create_timer(0.05, self._serial_watchdog)
         self.create_timer(1.0, self.publish_status)
@@ -283,17 +276,7 @@ class Driver(Node):
             )
             return
         q = [min(max(v, lo), hi) for v, lo, hi in zip(q, self.lower, self.upper)]
-        with self.lock:
-            if self.follow is not None or self.pending is not None:
-                self._drop_trajectory()  # a streamed command takes over from a trajectory
-            if self.delay_ns:
-                item = (stamp + self.delay_ns, q)
-                if self.queue and item[0] < self.queue[-1][0]:
-                    bisect.insort(self.queue, item, key=lambda x: x[0])  # out of order: keep apply-time order
-                else:
-                    self.queue.append(item)
-            else:
-                self.command = q
+        self.path.stream(stamp, q, now)
         self.servo.release()
         self.accepted += 1
         self._late_stamps.append(stamp)
@@ -336,9 +319,7 @@ class Driver(Node):
         if why:
             self.diag.refuse("trajectory", f"trajectory refused, nothing moves: {why}")
             return
-        with self.lock:
-            self.epoch += 1
-            epoch = self.epoch
+        epoch = self.path.next_epoch()
         # a stamp of 0 (or past): start as soon as it is checked
         self.planner.submit(_Arrived(bytes(raw), names, count, offset, max(stamp, now), epoch))
 
@@ -350,80 +331,19 @@ class Driver(Node):
         except (TrajectoryError, cdr.CdrError) as exc:
             self.diag.refuse("trajectory", f"trajectory refused, nothing moves: {exc}")
             return
-        with self.lock:
-            if self.epoch != item.epoch or not self.enabled:
-                return  # superseded while it was checked
-            self.pending = _Pending(prep, item.start_ns, item.count)
-            self.last_command_ns = None  # a trajectory is no stream: the watchdog does not count it
+        if not self.enabled or not self.path.install(prep, item.start_ns, item.count, item.epoch):
+            return  # superseded while it was checked
+        self.last_command_ns = None  # a trajectory is no stream: the watchdog does not count it
 
-    def _start_pending(self, t_ns: int) -> None:
-        """Join the checked trajectory to the set-point at t_ns (its start); under self.lock."""
-        pending, self.pending = self.pending, None
-        assert pending is not None
-        follow = self.follow
-        here = follow.sample(t_ns) if follow is not None else list(self.command)
-        speed = follow.velocity(t_ns) if follow is not None else [0.0] * 6
-        try:
-            self.follow = join(pending.prep, here, speed, t_ns, self.model)
-        except TrajectoryError as exc:
-            self.diag.refuse("trajectory", f"trajectory refused, nothing moves: {exc}")
-            self.follow = None
-            self.command = here
-            return
-        self.command = here
-        self.trajectories += 1
-        self.get_logger().info(
-            f"following a trajectory of {pending.count} points over {(self.follow.end_ns - t_ns) / NS:.3f} s"
-        )
-
-    def _drop_trajectory(self) -> None:
-        """End a trajectory (followed or waiting) where the set-point is; under self.lock."""
-        if self.follow is not None:
-            self.command = self.follow.sample(self.clock_ns())
-        self.follow = None
-        self.pending = None
-        self.epoch += 1
-
-    @property
-    def scheduled(self) -> bool:
-        """Set-points come from a schedule (command_delay_s or a trajectory), not at once."""
-        return bool(self.delay_ns) or self.follow is not None or self.pending is not None
-
-    def take_due(self, t_ns: int) -> None:
-        """The set-point due at t_ns: the trajectory's sample, or the newest queued command due by then."""
-        pending = self.pending
-        if pending is not None and t_ns >= pending.start_ns:
-            with self.lock:
-                if self.pending is pending:
-                    self._start_pending(t_ns)
-        follow = self.follow
-        if follow is not None:
-            with self.lock:
-                self.command = follow.sample(t_ns)
-                if t_ns >= follow.end_ns and self.follow is follow:
-                    self.follow = None  # done: the arm holds the last point, which is no lost stream
-                    self.last_command_ns = None
-            return
-        queue = self.queue
-        if queue and queue[0][0] <= t_ns:
-            with self.lock:
-                k = 0
-                while k < len(queue) and queue[k][0] <= t_ns:
-                    k += 1
-                if k:
-                    self.command = queue[k - 1][1]
-                    del queue[:k]
+    def _trajectory_done(self) -> None:
+        self.last_command_ns = None  # the arm holds the last point, which is no lost stream
 
     # -- services -------------------------------------------------------------
     def _srv_enable(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         # Hold the present position until the first new command: never resume toward one
         # given before the disable (or queued by command_delay_s).
         link = self.serial_link
-        with self.lock:
-            self.queue.clear()
-            self._drop_trajectory()
-            if link is not None and link.q is not None:
-                self.command = link.q[:]
+        self.path.clear(self.clock_ns(), link.q if link is not None and link.q is not None else None)
         if not self.enabled:
             self.servo.brake()  # come to rest (if still moving) and hold there until the first command
         self.enabled = True
@@ -436,9 +356,7 @@ class Driver(Node):
 
     def _srv_disable(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         self.enabled = False
-        with self.lock:
-            self.queue.clear()
-            self._drop_trajectory()
+        self.path.clear(self.clock_ns())
         self.servo.brake()
         res.success, res.message = True, "disabled: braking to a stop, then holding"
         self._update_diag()
@@ -448,9 +366,7 @@ class Driver(Node):
         if self.serial_link is not None:
             self.serial_link.estop = True
         self.servo.halt()
-        with self.lock:
-            self.queue.clear()
-            self._drop_trajectory()
+        self.path.clear(self.clock_ns())
         self.enabled = False
         self.estopped = True
         self.diag.error("e-stop: halted; call enable to resume")
@@ -470,9 +386,8 @@ class Driver(Node):
         while self.cycles < due:
             self.cycles += 1
             stamp = self.t0_ns + self.cycles * self.period_ns
-            if self.scheduled:
-                self.take_due(stamp)
-            self.servo.step(self.command if self.enabled else self.servo.target)
+            command = self.path.set_point_at(stamp)
+            self.servo.step(command if self.enabled else self.servo.target)
             q, v = self.servo.measured(), self.servo.vel
             if not (finite(q) and finite(v)):
                 self._hold_nonfinite(q, v)
@@ -485,10 +400,7 @@ class Driver(Node):
         """A servo state that is not finite is never published: the arm holds at the last finite
         one, disabled, with an ERROR until enable."""
         self.servo.reset(self._last_q)
-        with self.lock:
-            self.queue.clear()
-            self._drop_trajectory()
-            self.command = self._last_q[:]
+        self.path.clear(self.clock_ns(), self._last_q)
         self.enabled = False
         self.diag.error(
             f"the servo state is not finite (positions {q}, velocities {v}); holding at the last finite "
@@ -533,9 +445,7 @@ class Driver(Node):
     def fault(self, message: str) -> None:
         """The controller or its link failed while moving: disabled, with an ERROR until enable."""
         self.enabled = False
-        with self.lock:
-            self.queue.clear()
-            self._drop_trajectory()
+        self.path.clear(self.clock_ns())
         self.diag.error(message)
         self._update_diag()
 
@@ -543,15 +453,10 @@ class Driver(Node):
         return self.enabled and not self.estopped
 
     def set_point_at(self, t_ns: int) -> list[float]:
-        if self.scheduled:
-            self.take_due(t_ns)
-        with self.lock:
-            return list(self.command)
+        return self.path.set_point_at(t_ns)
 
     def hold_at(self, q: list[float]) -> None:
-        with self.lock:
-            self.command = list(q)
-            self.queue.clear()
+        self.path.hold(q)
 
     def now_ns(self) -> int:
         return self.clock_ns()

@@ -40,7 +40,7 @@ from vs6577_driver.bcap.session import (
 )
 from vs6577_driver.limits import StepLimiter
 from vs6577_driver.realtime import fifo
-from vs6577_driver.via_points import POLLS_PER_PERIOD, segment, via_period_s
+from vs6577_driver.via_points import LEAD_CYCLES, POLLS_PER_PERIOD, segment, via_period_s
 from vs6577_kinematics.model import RobotModel
 
 # reply time-out outside slave mode (Motor on takes a while on a real controller)
@@ -125,6 +125,19 @@ def link_timeout(s: LinkSettings) -> float:
 def slave_mode_for(generation: rc.Generation) -> int:
     """The mode the driver runs: DENSO's 0x202 where the controller has it, else 0x002."""
     return rc.DENSO_DEFAULT_MODE if rc.DENSO_DEFAULT_MODE in generation.modes else rc.BUFFERED | rc.POSE_J
+
+
+def via_period_error(s: LinkSettings) -> str | None:
+    """Why ``via_period_s`` cannot be kept on this link, or None."""
+    if is_tcp(s.port) or s.via_period_s == 0.0:
+        return None
+    least = move_round_trip_s(s.baud) + LEAD_CYCLES * rc.CYCLE_S
+    if s.via_period_s >= least:
+        return None
+    return (
+        f"via_period_s {s.via_period_s:g} s is shorter than a Robot_Move at {s.baud} baud and its lead "
+        f"({least:.3f} s); give at least that, or 0 for one move and {POLLS_PER_PERIOD} joint polls a period"
+    )
 
 
 class ControllerFaultError(Exception):
@@ -322,8 +335,9 @@ class SerialLink:
         h, s = self.host, self.s
         period_ns = round(self.via_period_s * 1e9)
         poll_ns = round(poll_round_trip_s(s.baud) * 1e9)
-        # a Robot_Move is sent so that it arrives a cycle before the controller can start it
-        lead_ns = round((move_round_trip_s(s.baud) - round_trip_s(0, MOVE_REPLY_BYTES, s.baud)) * 1e9) + rc.CYCLE_NS
+        # a Robot_Move is sent so that it arrives LEAD_CYCLES before the controller can start it
+        lead_ns = round((move_round_trip_s(s.baud) - round_trip_s(0, MOVE_REPLY_BYTES, s.baud)) * 1e9)
+        lead_ns += LEAD_CYCLES * rc.CYCLE_NS
         # a reply's own time on the line: the joints it carries are this old when it arrives, and a
         # held Robot_Move reply left the controller this long before
         poll_age_ns = round(round_trip_s(0, POLL_REPLY_BYTES, s.baud) * 1e9)

@@ -1,0 +1,170 @@
+"""The driver's command path, one for its simulated and its controller modes: what the arm is to
+do at any time from what arrived.
+
+Streamed commands are used at once, or (``delay_ns`` > 0, a jitter buffer) at their stamp plus the
+delay, in stamp order. A checked joint trajectory waits for its start, is then joined to the
+set-point of that moment and followed; a streamed command takes over from it. ``set_point_at(t)``
+is the set-point due at t: the simulated servo loop asks for each of its cycles, the controller
+link for each 8 ms slave-mode step or for via-points ahead of time. Times only move forward:
+whatever is due by t is used up.
+
+Pure and thread-safe: executor callbacks add and clear, the servo loop or the link's thread takes.
+"""
+
+from __future__ import annotations
+
+import bisect
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from vs6577_driver.joint_trajectory import NS, Plan, Prepared, TrajectoryError, join
+from vs6577_kinematics.model import RobotModel
+
+
+@dataclass
+class _Pending:
+    prep: Prepared
+    start_ns: int
+    count: int
+
+
+def _ignore(*_: object) -> None:
+    pass
+
+
+class CommandPath:
+    def __init__(
+        self,
+        q0: Sequence[float],
+        model: RobotModel,
+        delay_ns: int = 0,
+        on_started: Callable[[int, float], None] = _ignore,
+        on_refused: Callable[[str], None] = _ignore,
+        on_done: Callable[[], None] = _ignore,
+    ) -> None:
+        """on_started(points, seconds): a trajectory started; on_refused(why): a trajectory could not
+        be joined to the set-point; on_done(): a trajectory ended at its last point."""
+        self.model = model
+        self.delay_ns = delay_ns
+        self.on_started, self.on_refused, self.on_done = on_started, on_refused, on_done
+        self.lock = threading.Lock()
+        self.command = list(q0)  # the set-point: the newest command due, or the trajectory's sample
+        self.queue: list[tuple[int, list[float]]] = []  # (apply at, command), by apply time (delay_ns > 0)
+        self.follow: Plan | None = None  # a joint trajectory being followed (replaces streamed commands)
+        self.pending: _Pending | None = None  # a checked trajectory waiting for its start
+        # bumped by whatever ends a trajectory (a command, a newer trajectory, clear): a trajectory
+        # checked meanwhile is then not installed
+        self.epoch = 0
+        self.started = 0  # trajectories started
+
+    # -- what arrives ------------------------------------------------------------------------
+    def stream(self, stamp_ns: int, q: Sequence[float], now_ns: int) -> None:
+        """A streamed command stamped stamp_ns; it ends any trajectory."""
+        q = list(q)
+        with self.lock:
+            if self.follow is not None or self.pending is not None:
+                self._drop(now_ns)
+            if self.delay_ns:
+                item = (stamp_ns + self.delay_ns, q)
+                if self.queue and item[0] < self.queue[-1][0]:
+                    bisect.insort(self.queue, item, key=lambda x: x[0])  # out of order: keep apply-time order
+                else:
+                    self.queue.append(item)
+            else:
+                self.command = q
+
+    def next_epoch(self) -> int:
+        """A trajectory arrived: whatever was checked before it is superseded."""
+        with self.lock:
+            self.epoch += 1
+            return self.epoch
+
+    def install(self, prep: Prepared, start_ns: int, count: int, epoch: int) -> bool:
+        """A checked trajectory of count points to start at start_ns; False where it was superseded."""
+        with self.lock:
+            if epoch != self.epoch:
+                return False
+            self.pending = _Pending(prep, start_ns, count)
+            return True
+
+    # -- what the arm does ---------------------------------------------------------------------
+    @property
+    def scheduled(self) -> bool:
+        """Set-points come from a schedule (a delay or a trajectory), not at once."""
+        return bool(self.delay_ns) or self.follow is not None or self.pending is not None
+
+    def set_point_at(self, t_ns: int) -> list[float]:
+        """The set-point due at t_ns (what is due by then is used up)."""
+        if self.scheduled:
+            self.take_due(t_ns)
+        with self.lock:
+            return list(self.command)
+
+    def take_due(self, t_ns: int) -> None:
+        """Make the set-point the one due at t_ns: the trajectory's sample, or the newest queued command due."""
+        pending = self.pending
+        if pending is not None and t_ns >= pending.start_ns:
+            with self.lock:
+                if self.pending is pending:
+                    self._start(t_ns)
+        follow = self.follow
+        if follow is not None:
+            done = False
+            with self.lock:
+                self.command = follow.sample(t_ns)
+                if t_ns >= follow.end_ns and self.follow is follow:
+                    self.follow = None  # the arm holds the last point
+                    done = True
+            if done:
+                self.on_done()
+            return
+        queue = self.queue
+        if queue and queue[0][0] <= t_ns:
+            with self.lock:
+                k = 0
+                while k < len(queue) and queue[k][0] <= t_ns:
+                    k += 1
+                if k:
+                    self.command = queue[k - 1][1]
+                    del queue[:k]
+
+    def _start(self, t_ns: int) -> None:
+        """Join the checked trajectory to the set-point at t_ns (its start); under self.lock."""
+        pending, self.pending = self.pending, None
+        assert pending is not None
+        follow = self.follow
+        here = follow.sample(t_ns) if follow is not None else list(self.command)
+        speed = follow.velocity(t_ns) if follow is not None else [0.0] * 6
+        self.command = here
+        try:
+            self.follow = join(pending.prep, here, speed, t_ns, self.model)
+        except TrajectoryError as exc:
+            self.follow = None
+            self.on_refused(str(exc))
+            return
+        self.started += 1
+        self.on_started(pending.count, (self.follow.end_ns - t_ns) / NS)
+
+    # -- ending it --------------------------------------------------------------------------
+    def _drop(self, now_ns: int) -> None:
+        """End a trajectory (followed or waiting) where the set-point is; under self.lock."""
+        if self.follow is not None:
+            self.command = self.follow.sample(now_ns)
+        self.follow = None
+        self.pending = None
+        self.epoch += 1
+
+    def clear(self, now_ns: int, hold: Sequence[float] | None = None) -> None:
+        """Nothing queued, no trajectory; the set-point stays where it is now, or becomes ``hold``."""
+        with self.lock:
+            self.queue.clear()
+            self._drop(now_ns)
+            if hold is not None:
+                self.command = list(hold)
+
+    def hold(self, q: Sequence[float]) -> None:
+        """Hold at q until the next command (queued commands are dropped)."""
+        with self.lock:
+            self.command = list(q)
+            self.queue.clear()

@@ -377,3 +377,28 @@ def test_slave_mode_starts_at_the_next_cycle_not_with_cycles_owed_from_before(em
         arm.move(q)
     assert c.error == 0, rc.describe(c.error)
     assert c.slave is not None and c.slave.cycles >= 47
+
+
+def test_udp_carries_slave_mode_and_a_resend_is_answered_not_done_twice():
+    """DENSO's driver runs slave mode over UDP (row 22): a lost reply is resent with the first try's
+    serial in the reserved field, as DENSO's client does, and the controller answers it again
+    without queueing the set-point a second time."""
+    c = Controller()
+    srv = Server(c, crc=False, faults=Faults(drop_every=5))
+    port = srv.start_udp("127.0.0.1", 0)
+    try:
+        client = BcapClient.connect(f"udp://127.0.0.1:{port}", timeout=0.3, retries=3)
+        assert client.resend and not client.crc
+        arm = BcapArm(client)
+        q = arm.start()
+        assert client.timeout == rc.TIMEOUT_SYNC_S and client.retries == rc.RETRIES  # DENSO's, a try each
+        sc = c.slave
+        assert sc is not None
+        for _ in range(40):
+            arm.move(q)
+        assert client.retried >= 5 and srv.resent == client.retried
+        assert sc.queued == 40  # each set-point once, its resends answered from the reply before
+        assert c.error == 0 and c.slave_mode == 0x202
+        arm.close()
+    finally:
+        srv.close()

@@ -23,7 +23,8 @@ from vs6577_kinematics.nodes.rosutil import STREAM_QOS
 NAMES = [f"joint_{i}" for i in range(1, 7)]
 
 
-def test_experiment_in_ethernet_slave_mode_against_the_emulator(tmp_path, ros_domain):
+@pytest.mark.parametrize("link", ["tcp", "udp"])
+def test_experiment_in_ethernet_slave_mode_against_the_emulator(tmp_path, ros_domain, link):
     short = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}
     rep = experiment.run(
         experiment.Settings(
@@ -31,7 +32,7 @@ def test_experiment_in_ethernet_slave_mode_against_the_emulator(tmp_path, ros_do
             overrides={"trajectory_publisher": short},
             env=ros_domain,
             quiet=True,
-            emulator="tcp",
+            emulator=link,
         ),
         plots_too=False,
     )

@@ -133,10 +133,10 @@ def _experiment(args: argparse.Namespace) -> int:
 
 
 def _emulator_link(text: str) -> str:
-    """`--emulator` / `--link`: tcp, or a baud rate ('' is no emulator: argparse passes the default through)."""
-    if text in ("", "tcp") or (text.isdigit() and 1200 <= int(text) <= 4_000_000):
+    """`--emulator` / `--link`: tcp, udp, or a baud rate ('' is no emulator: argparse passes the default through)."""
+    if text in ("", "tcp", "udp") or (text.isdigit() and 1200 <= int(text) <= 4_000_000):
         return text
-    raise argparse.ArgumentTypeError(f"takes tcp or a baud rate (1200 to 4000000), got {text!r}")
+    raise argparse.ArgumentTypeError(f"takes tcp, udp or a baud rate (1200 to 4000000), got {text!r}")
 
 
 def _distinct_bags(bags: Sequence[str]) -> None:
@@ -447,8 +447,8 @@ def build_parser() -> argparse.ArgumentParser:
         default="",
         metavar="LINK",
         type=_emulator_link,
-        help="drive the controller emulator (driver mode serial): over TCP in slave mode (LINK tcp, the "
-        "default), or over a pty at LINK baud",
+        help="drive the controller emulator (driver mode serial): in slave mode over TCP (LINK tcp, the "
+        "default) or UDP (udp, DENSO's slave-mode transport), or through via-points over a pty at LINK baud",
     )
     sp.add_argument(
         "--repeat", type=int, default=1, metavar="N", help="run N times (OUT/run_i): mean ± 95%% CI and AT/RT over them"
@@ -544,7 +544,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--link",
         default="tcp",
         type=_emulator_link,
-        help="the robot side's link to the emulator: tcp (Ethernet slave mode, the default) or a baud rate",
+        help="the robot side's link to the emulator: tcp (Ethernet slave mode, the default), udp, or a baud "
+        "rate (serial, via-points)",
     )
     sp.add_argument("--out", default="out/virtual_to_real", help="output directory (default out/virtual_to_real)")
     sp.add_argument("--no-plots", action="store_true", help="skip the PNG plots")

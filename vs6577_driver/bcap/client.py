@@ -43,9 +43,40 @@ from .codec import (
 )
 
 
-def is_tcp(port: str) -> bool:
-    """b-CAP over TCP (a controller's Ethernet port, no CRC), as opposed to a serial line."""
-    return str(port).startswith("socket://")
+def is_ethernet(port: str) -> bool:
+    """b-CAP on a controller's Ethernet port (TCP ``socket://`` or UDP ``udp://``, no CRC), as
+    opposed to a serial line."""
+    return str(port).startswith(("socket://", "udp://"))
+
+
+def is_udp(port: str) -> bool:
+    return str(port).startswith("udp://")
+
+
+class UdpLink:
+    """b-CAP over UDP, one packet a datagram, with the read/write a pyserial port offers."""
+
+    in_waiting = 0
+
+    def __init__(self, url: str, timeout: float) -> None:
+        import socket
+
+        host, _, port = url[len("udp://") :].rpartition(":")
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.connect((host, int(port or 5007)))
+        self.sock.settimeout(timeout)
+
+    def write(self, data: bytes) -> int:
+        return self.sock.send(data)
+
+    def read(self, n: int = 1) -> bytes:
+        try:
+            return self.sock.recv(65536)
+        except (TimeoutError, ConnectionRefusedError):  # nothing (yet), or no one listening
+            return b""
+
+    def close(self) -> None:
+        self.sock.close()
 
 
 def open_link(
@@ -56,7 +87,10 @@ def open_link(
     timeout: float = 0.02,
     exclusive: bool = True,
 ) -> Any:
-    """A pyserial port for a device path or URL; exclusive locks a real device against a second user."""
+    """A pyserial port for a device path or URL (udp:// a UdpLink); exclusive locks a real device
+    against a second user."""
+    if is_udp(port):
+        return UdpLink(port, timeout)
     import serial
 
     kw: dict[str, Any] = {
@@ -77,9 +111,12 @@ def handle(h: int) -> Variant:
 
 
 class BcapClient:
-    def __init__(self, link: Any, crc: bool, timeout: float = 0.5, retries: int = 3) -> None:
+    def __init__(self, link: Any, crc: bool, timeout: float = 0.5, retries: int = 3, datagram: bool = False) -> None:
         self.link = link
         self.crc = crc
+        # a serial line or UDP may lose a packet: a call is sent again (with the first try's serial
+        # in the reserved field), as DENSO's client does; over TCP never (DENSO's sets 1 try)
+        self.resend = crc or datagram
         self.timeout = timeout
         self.retries = max(1, retries)
         self.reader = FrameReader(crc)
@@ -98,7 +135,7 @@ class BcapClient:
         retries: int = 3,
     ) -> BcapClient:
         link = open_link(port, baudrate, parity, stopbits)
-        return cls(link, crc=not is_tcp(port), timeout=timeout, retries=retries)
+        return cls(link, crc=not is_ethernet(port), timeout=timeout, retries=retries, datagram=is_udp(port))
 
     def close(self) -> None:
         try:
@@ -114,10 +151,10 @@ class BcapClient:
     def call(self, fid: int, *args: Any) -> list[Any]:
         name = FUNCTION_NAMES.get(fid, f"function {fid}")
         first = self._serial
-        attempts = self.retries if self.crc else 1
+        attempts = self.retries if self.resend else 1
         for attempt in range(attempts):
             serial_no = self._next()
-            pkt = Packet(serial=serial_no, code=fid, args=list(args), reserved=first if self.crc else 0)
+            pkt = Packet(serial=serial_no, code=fid, args=list(args), reserved=first if self.resend else 0)
             self.link.write(pkt.encode(self.crc))
             deadline = time.monotonic() + self.timeout
             while time.monotonic() < deadline:

@@ -1,4 +1,4 @@
-"""A VS-6577 controller emulator serving b-CAP on a pseudo-terminal (serial framing) or TCP.
+"""A VS-6577 controller emulator serving b-CAP on a pseudo-terminal (serial framing), TCP or UDP.
 
 It holds to the controller as DENSO documents it (vs6577_driver/bcap/rc.py, docs/controller.md),
 for an RC8 or an RC7M (``--controller``); nothing makes it more lenient:
@@ -422,7 +422,7 @@ def _floats(param: Any) -> list[float]:
 
 
 class Server:
-    """Serves one Controller over a byte link (pty master fd or a TCP connection)."""
+    """Serves one Controller over a byte link (pty master fd or a TCP connection) or UDP."""
 
     def __init__(self, controller: Controller, crc: bool, faults: Faults | None = None, baud: int = 0) -> None:
         self.c = controller
@@ -432,6 +432,8 @@ class Server:
         self.stop = threading.Event()
         self.requests = 0
         self.replies = 0
+        self.resent = 0  # resends answered from the reply before
+        self._last: tuple[int, int, list[Any]] | None = None  # (first try's serial, code, values)
         self.threads: list[threading.Thread] = []
 
     def serve_fd(self, read: Any, write: Any, close: Any) -> None:
@@ -446,36 +448,50 @@ class Server:
             if data == b"":
                 return
             for pkt in reader.feed(data):
-                self.requests += 1
-                if self.faults.close_after and self.requests >= self.faults.close_after:
-                    self.faults.close_after = 0  # once: a reconnecting client finds the link again
-                    close()
+                if not self._serve(pkt, reader.last_len, write, close):
                     return
-                if self.faults.late_every and self.requests % self.faults.late_every == 0:
-                    time.sleep(self.faults.late_s)
-                if self.baud:  # a serial request has arrived whole only after its time on the line
-                    time.sleep(10.0 * reader.last_len / self.baud)
-                code, ret = self.c.handle(pkt)
-                if self.faults.malformed_every and (self.requests % self.faults.malformed_every) == 0 and ret:
-                    ret = ["not what the client asked for"]  # well framed, wrong content
-                out = bytearray(Packet(serial=pkt.serial, code=code, args=ret, reserved=pkt.reserved).encode(self.crc))
-                n = self.requests
-                if self.faults.drop_every and n % self.faults.drop_every == 0:
-                    continue
-                if self.faults.corrupt_every and n % self.faults.corrupt_every == 0:
-                    out[len(out) // 2] ^= 0x5A
-                wait = self.faults.delay_s + (10.0 * len(out) / self.baud if self.baud else 0.0)
-                if wait:
-                    time.sleep(wait)
-                try:
-                    if self.faults.garbage_every and n % self.faults.garbage_every == 0:
-                        write(b"\x00\xff\x01\x07\x00\x00\x00noise")
-                    if self.faults.executing_first:
-                        write(Packet(serial=pkt.serial, code=0x900, args=[], reserved=pkt.reserved).encode(self.crc))
-                    write(bytes(out))
-                except OSError:
-                    return
-                self.replies += 1
+
+    def _serve(self, pkt: Packet, in_len: int, write: Any, close: Any) -> bool:
+        """Answer one request; False once the link is closed."""
+        self.requests += 1
+        n = self.requests
+        if self.faults.close_after and n >= self.faults.close_after:
+            self.faults.close_after = 0  # once: a reconnecting client finds the link again
+            close()
+            return False
+        if self.faults.late_every and n % self.faults.late_every == 0:
+            time.sleep(self.faults.late_s)
+        if self.baud:  # a serial request has arrived whole only after its time on the line
+            time.sleep(10.0 * in_len / self.baud)
+        last = self._last
+        if pkt.reserved and pkt.reserved != pkt.serial and last is not None and last[0] == pkt.reserved:
+            # a resend (its reserved field is the first try's serial, as DENSO's client sends it):
+            # the reply was lost, not the request; answered again, not done twice (assumed)
+            code, ret = last[1], last[2]
+            self.resent += 1
+        else:
+            code, ret = self.c.handle(pkt)
+            self._last = (pkt.reserved or pkt.serial, code, ret)
+        if self.faults.malformed_every and (n % self.faults.malformed_every) == 0 and ret:
+            ret = ["not what the client asked for"]  # well framed, wrong content
+        out = bytearray(Packet(serial=pkt.serial, code=code, args=ret, reserved=pkt.reserved).encode(self.crc))
+        if self.faults.drop_every and n % self.faults.drop_every == 0:
+            return True
+        if self.faults.corrupt_every and n % self.faults.corrupt_every == 0:
+            out[len(out) // 2] ^= 0x5A
+        wait = self.faults.delay_s + (10.0 * len(out) / self.baud if self.baud else 0.0)
+        if wait:
+            time.sleep(wait)
+        try:
+            if self.faults.garbage_every and n % self.faults.garbage_every == 0:
+                write(b"\x00\xff\x01\x07\x00\x00\x00noise")
+            if self.faults.executing_first:
+                write(Packet(serial=pkt.serial, code=0x900, args=[], reserved=pkt.reserved).encode(self.crc))
+            write(bytes(out))
+        except OSError:
+            return False
+        self.replies += 1
+        return True
 
     # -- pseudo-terminal ---------------------------------------------------------------------
     def start_pty(self) -> str:
@@ -533,6 +549,30 @@ class Server:
         self.threads.append(t)
         return int(srv.getsockname()[1])
 
+    # -- UDP ----------------------------------------------------------------------------------
+    def start_udp(self, host: str = "127.0.0.1", port: int = 5007) -> int:
+        """Serve b-CAP over UDP, one packet a datagram (DENSO's slave-mode transport); returns the port."""
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind((host, port))
+        sock.settimeout(0.1)
+        self._udp = sock
+
+        def loop() -> None:
+            while not self.stop.is_set():
+                try:
+                    data, peer = sock.recvfrom(65536)
+                except TimeoutError:
+                    continue
+                except OSError:
+                    return
+                for pkt in FrameReader(False).feed(data):  # a datagram is one whole packet, or nothing
+                    self._serve(pkt, len(data), lambda b, to=peer: sock.sendto(b, to), lambda: None)
+
+        t = threading.Thread(target=loop, daemon=True)
+        t.start()
+        self.threads.append(t)
+        return int(sock.getsockname()[1])
+
     def close(self) -> None:
         self.stop.set()
         for t in self.threads:
@@ -544,6 +584,8 @@ class Server:
                 pass
         if hasattr(self, "_sock"):
             self._sock.close()
+        if hasattr(self, "_udp"):
+            self._udp.close()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -557,6 +599,7 @@ def main(argv: list[str] | None = None) -> int:
         "--pty", action="store_true", help="serve on a new pseudo-terminal (serial framing, CRC); prints its path"
     )
     g.add_argument("--tcp", metavar="HOST:PORT", help="serve b-CAP over TCP like an RC8 (port 5007 by default)")
+    g.add_argument("--udp", metavar="HOST:PORT", help="serve b-CAP over UDP like an RC8 (port 5007 by default)")
     ap.add_argument("--baud", type=int, default=0, help="emulate a serial line of this speed (reply delay), e.g. 38400")
     ap.add_argument("--drop-every", type=int, default=0)
     ap.add_argument("--corrupt-every", type=int, default=0)
@@ -608,9 +651,10 @@ def main(argv: list[str] | None = None) -> int:
         srv = Server(ctrl, crc=True, faults=faults, baud=args.baud)
         print(srv.start_pty(), flush=True)
     else:
-        host, _, port = args.tcp.rpartition(":")
+        host, _, port = (args.tcp or args.udp).rpartition(":")
         srv = Server(ctrl, crc=False, faults=faults, baud=args.baud)
-        print(f"{host or '127.0.0.1'}:{srv.start_tcp(host or '127.0.0.1', int(port or 5007))}", flush=True)
+        start = srv.start_tcp if args.tcp else srv.start_udp
+        print(f"{host or '127.0.0.1'}:{start(host or '127.0.0.1', int(port or 5007))}", flush=True)
     try:
         while True:
             time.sleep(0.5)

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, field
 
 from . import rc
-from .client import BcapClient, is_tcp
+from .client import BcapClient, is_ethernet
 from .codec import BcapError
 from .session import slave_mode_refusal
 
@@ -49,7 +49,7 @@ def probe(port: str, baud: int = 38400, generation: str = "rc8", timeout_s: floa
     """Read the controller; BcapError or OSError if the link or the controller fails."""
     gen = rc.GENERATIONS[generation]
     res = ProbeResult(port, gen.name, slave_modes=sorted(gen.modes))
-    res.slave_mode_refusal = None if is_tcp(port) else slave_mode_refusal(baud)
+    res.slave_mode_refusal = None if is_ethernet(port) else slave_mode_refusal(baud)
     client = BcapClient.connect(port, baud, timeout=timeout_s)
     handles: list[tuple[str, int]] = []
     try:

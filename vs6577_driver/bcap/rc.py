@@ -172,6 +172,7 @@ class SlaveCycle:
         self.active = True
         self.error = 0
         self.cycles = 0
+        self.queued = 0  # set-points taken into the buffer
 
     @property
     def free(self) -> int:
@@ -192,10 +193,12 @@ class SlaveCycle:
         if self.family == OVERWRITE:
             self.slots.clear()
             self.slots.append(sp)
+            self.queued += 1
             return S_OK
         if not self.free:
             return BUFFER_FULL
         self.slots.append(sp)
+        self.queued += 1
         return BUFFER_FULL_OK if not self.free and self.family == BUFFERED else S_OK
 
     def cycle(self) -> int:

@@ -93,11 +93,11 @@ class BcapArm:
         self.c = client
         self.slave_mode = slave_mode
         sync = slave_mode & rc.FAMILY_MASK == rc.HELD
-        # DENSO's driver: 16 ms (sync) or 8 ms (async) a try, 3 tries. A serial client resends (its
-        # own retries); over TCP a resend would send the set-point twice, so the client waits the
-        # same total for the one reply.
+        # DENSO's driver: 16 ms (sync) or 8 ms (async) a try, 3 tries. Over UDP (DENSO's transport
+        # for slave mode) or a serial line the client resends; over TCP, which loses nothing, the
+        # client waits the same total for the one reply.
         per = rc.TIMEOUT_SYNC_S if sync else rc.TIMEOUT_ASYNC_S
-        default = per if client.crc else per * rc.RETRIES
+        default = per if client.resend else per * rc.RETRIES
         self.slave_timeout_s = slave_timeout_s if slave_timeout_s is not None else default
         self.h: Handles | None = None
         self.in_slave = False
@@ -126,7 +126,7 @@ class BcapArm:
         self.in_slave = True
         self._normal_timeout, self._normal_retries = c.timeout, c.retries
         c.timeout = self.slave_timeout_s
-        if c.crc:
+        if c.resend:
             c.retries = rc.RETRIES
         return q
 

@@ -68,7 +68,11 @@ from vs6577_kinematics.nodes.rosutil import (
 
 PARAMS = (
     Param("mode", "sim", "sim: simulated servos; serial: a controller over b-CAP (port)", choices=("sim", "serial")),
-    Param("port", "/dev/ttyUSB0", "serial mode: device path or pyserial URL (socket://host:5007 = b-CAP over TCP)"),
+    Param(
+        "port",
+        "/dev/ttyUSB0",
+        "serial mode: device path or URL (socket://host:5007 = b-CAP over TCP, udp://host:5007 over UDP)",
+    ),
     Param("baud", 38400, "serial mode: baud rate", 1200, 921600),
     Param("parity", "N", "serial mode: parity", choices=("N", "E", "O")),
     Param("stopbits", 1, "serial mode: stop bits", 1, 2),

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from vs6577_driver.bcap import rc
-from vs6577_driver.bcap.client import BcapClient, is_tcp
+from vs6577_driver.bcap.client import BcapClient, is_ethernet
 from vs6577_driver.bcap.codec import E_TIMEOUT, BcapError
 from vs6577_driver.bcap.session import (
     MOVE_REPLY_BYTES,
@@ -117,7 +117,7 @@ def link_timeout(s: LinkSettings) -> float:
     """The reply time-out outside slave mode: as set, or (0) the default."""
     if s.link_timeout_s > 0:
         return float(s.link_timeout_s)
-    if is_tcp(s.port):
+    if is_ethernet(s.port):
         return NORMAL_TIMEOUT_S
     return max(NORMAL_TIMEOUT_S, 2.0 / link_rate_hz(s.baud) + 0.02)
 
@@ -129,7 +129,7 @@ def slave_mode_for(generation: rc.Generation) -> int:
 
 def via_period_error(s: LinkSettings) -> str | None:
     """Why ``via_period_s`` cannot be kept on this link, or None."""
-    if is_tcp(s.port) or s.via_period_s == 0.0:
+    if is_ethernet(s.port) or s.via_period_s == 0.0:
         return None
     least = move_round_trip_s(s.baud) + LEAD_CYCLES * rc.CYCLE_S
     if s.via_period_s >= least:
@@ -152,7 +152,7 @@ class SerialLink:
         self.host = host
         self.generation = rc.GENERATIONS[settings.controller]
         self.mode = slave_mode_for(self.generation)
-        self.refusal = None if is_tcp(settings.port) else slave_mode_refusal(settings.baud)
+        self.refusal = None if is_ethernet(settings.port) else slave_mode_refusal(settings.baud)
         self.rate_hz = 1.0 / rc.CYCLE_S
         self.via_period_s = 0.0
         if self.refusal is not None:

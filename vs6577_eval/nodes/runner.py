@@ -168,7 +168,7 @@ class Settings:
     python: str = sys.executable
     env: dict[str, str] | None = None
     quiet: bool = False
-    # the driver in mode serial against `vs6577 emulator`: "" none, "tcp" (Ethernet slave mode), or a
+    # the driver in mode serial against `vs6577 emulator`: "" none, "tcp" or "udp" (Ethernet slave mode), or a
     # baud rate as text (a pty at that baud; below ~283 kbaud the driver refuses slave mode)
     emulator: str = ""
     emulator_servo: str = ""  # the emulator's servo YAML (the "robot" of a virtual-to-real loop); '' = default
@@ -217,7 +217,7 @@ class Experiment:
             p["start_enabled"] = False
             if self.emulator_port:
                 p.update(mode="serial", port=self.emulator_port)
-                if self.s.emulator != "tcp":
+                if self.s.emulator not in ("tcp", "udp"):
                     p["baud"] = int(self.s.emulator)
         if node == "rmse_evaluator":
             p.update(report_dir=str(self.out), bag_path=str(self.bag))
@@ -257,17 +257,18 @@ class Experiment:
         env = dict(os.environ if self.s.env is None else self.s.env)
         env.setdefault("PYTHONUNBUFFERED", "1")
         if self.s.emulator:
-            tcp = self.s.emulator == "tcp"
-            link = ["--tcp", "127.0.0.1:0"] if tcp else ["--pty", "--baud", self.s.emulator]
+            net = self.s.emulator in ("tcp", "udp")
+            link = [f"--{self.s.emulator}", "127.0.0.1:0"] if net else ["--pty", "--baud", self.s.emulator]
             cmd = [self.s.python, "-m", "vs6577_eval.cli", "emulator", *link]
             if self.s.emulator_servo:
                 cmd += ["--servo", str(Path(self.s.emulator_servo).resolve())]
             self.emulator = self._spawn(cmd, env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             assert self.emulator.stdout is not None
             where = self.emulator.stdout.readline().strip()
-            if not (where.startswith("/dev/") or (tcp and where.startswith("127.0.0.1:"))):
+            if not (where.startswith("/dev/") or (net and where.startswith("127.0.0.1:"))):
                 raise ExperimentError(f"the emulator did not start: {where}")
-            self.emulator_port = f"socket://{where}" if tcp else where
+            scheme = {"tcp": "socket://", "udp": "udp://"}.get(self.s.emulator, "")
+            self.emulator_port = scheme + where
         if self.s.one_process:
             # one process, so each node's values go in a file keyed by node name (-p reaches every node)
             overrides = self.out / "logs" / "parameters.yaml"

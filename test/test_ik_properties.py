@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import example, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 import vs6577_kinematics as kin
@@ -43,8 +43,10 @@ def test_every_solution_round_trips_and_source_is_found(q):
 def test_solve_nearest_follows_a_small_step(q, dq):
     # From q, a pose a small joint step away is solved back to that step.
     q2 = np.clip(q + np.array(dq), LO, HI)
-    if abs(math.sin(q2[4])) < 0.05 or kin.singularity(q2).elbow < 0.05 or kin.singularity(q2).shoulder_m < 0.05:
-        return  # near singular sets "nearest" may legitimately be another branch
+    # near singular sets "nearest" may legitimately be another branch: hypothesis draws others
+    assume(
+        abs(math.sin(q2[4])) >= 0.05 and kin.singularity(q2).elbow >= 0.05 and kin.singularity(q2).shoulder_m >= 0.05
+    )
     got = kin.solve_nearest(kin.forward(q2), q)
     np.testing.assert_allclose(got, q2, atol=1e-8)
 

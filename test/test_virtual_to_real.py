@@ -26,17 +26,22 @@ def cli(env, *args, timeout=900):
 
 
 def test_the_loop_calibrates_the_simulation_to_the_emulated_robot(ros_domain, tmp_path):
-    out = tmp_path / "v2r"
-    r = cli(ros_domain, "virtual-to-real", "--out", out, "--no-plots")
-    assert r.returncode in (0, 3), r.stdout[-3000:] + r.stderr[-3000:]  # 3: a run was disturbed, said so
-    robot = json.loads((out / "robot" / "report.json").read_text())
-    if not (out / "identified_servo.yaml").exists():
-        # a busy machine disturbed the emulated robot (it shares the CPU, a real controller does not):
-        # the loop must stop there and say so, not identify the disturbance
+    # A busy machine can disturb the emulated robot (it shares the CPU, a real controller does
+    # not): the loop must then stop and say so, not identify the disturbance. That is checked
+    # where it happens, and the loop runs again: the calibration is checked every time, from the
+    # first undisturbed robot run of at most three.
+    for attempt in range(3):
+        out = tmp_path / f"v2r_{attempt}"
+        r = cli(ros_domain, "virtual-to-real", "--out", out, "--no-plots")
+        assert r.returncode in (0, 3), r.stdout[-3000:] + r.stderr[-3000:]  # 3: a run was disturbed, said so
+        if (out / "identified_servo.yaml").exists():
+            break
+        robot = json.loads((out / "robot" / "report.json").read_text())
         assert not robot["run"]["valid"]
         assert r.returncode == 3 and "the robot run was disturbed" in r.stderr
-        assert not (out / "identified_servo.yaml").exists() and (out / "robot" / "bag" / "metadata.yaml").exists()
-        return
+        assert (out / "robot" / "bag" / "metadata.yaml").exists()
+    else:
+        pytest.fail("three robot runs in a row were disturbed by the machine: nothing to calibrate from")
     res = json.loads((out / "comparison" / "comparison.json").read_text())
     assert [x["label"] for x in res["runs"]] == ["robot", "sim-identified", "sim-default"]
     fig = res["figures"]

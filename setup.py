@@ -12,7 +12,7 @@ from setuptools.command.install_scripts import install_scripts
 
 PACKAGE = "vs6577"
 # the node list and the CLI, from the one table (a plain-data module: nothing is imported with it)
-TOPICS = runpy.run_path(str(Path(__file__).resolve().parent / "vs6577_eval" / "topics.py"))
+TOPICS = runpy.run_path(str(Path(__file__).resolve().parent / "vs6577_common" / "topics.py"))
 # On PATH (pip): vs6577 and vs6577-<node>, nothing generic. In lib/vs6577 (colcon, where only
 # `ros2 run vs6577 <node>` looks): also the plain node names.
 ROS_SCRIPT_DIR = ("lib", PACKAGE)
@@ -52,7 +52,7 @@ class Develop(develop):
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=find_packages(include=["vs6577_kinematics*", "vs6577_driver*", "vs6577_eval*"]),
+    packages=find_packages(include=["vs6577_common*", "vs6577_kinematics*", "vs6577_driver*", "vs6577_eval*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -61,7 +61,12 @@ setup(
         (f"share/{PACKAGE}/urdf", glob("urdf/*.xacro")),
         (f"share/{PACKAGE}/rviz", glob("rviz/*.rviz")),
     ],
-    package_data={"vs6577_kinematics": ["py.typed"], "vs6577_driver": ["py.typed"], "vs6577_eval": ["py.typed"]},
+    package_data={
+        "vs6577_common": ["py.typed"],
+        "vs6577_kinematics": ["py.typed"],
+        "vs6577_driver": ["py.typed"],
+        "vs6577_eval": ["py.typed"],
+    },
     # ROS (rclpy, messages) is deliberately absent: on a ROS install it comes
     # from apt; here requirements-ros.txt brings the PyPI wheels.
     install_requires=["numpy>=1.26", "pyyaml>=6.0", "pyserial>=3.5", "rosbags>=0.10", "matplotlib>=3.6", "scipy>=1.11"],

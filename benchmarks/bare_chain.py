@@ -24,9 +24,9 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from vs6577_eval.bag import cdr
+from vs6577_common import cdr
+from vs6577_common.topics import FK_POSE, JOINT_COMMAND, JOINT_STATES, REFERENCE_POSE
 from vs6577_eval.nodes.runner import REQUIRED
-from vs6577_eval.topics import FK_POSE, JOINT_COMMAND, JOINT_STATES, REFERENCE_POSE
 from vs6577_kinematics.model import JOINT_NAMES
 from vs6577_kinematics.nodes.rosutil import STREAM_QOS, make_executor, spin_slice
 

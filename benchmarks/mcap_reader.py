@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 from common import paper_bag
 
+from vs6577_common.topics import JOINT_STATE, POSE_STAMPED
 from vs6577_eval.bag import bulk, mcap_index
-from vs6577_eval.topics import JOINT_STATE, POSE_STAMPED
 
 VARIANTS = ("ours", "mcap_records", "mcap_chunks")
 

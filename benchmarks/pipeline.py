@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 from rosbags.rosbag2 import Reader
 
-from vs6577_eval.bag import cdr
+from vs6577_common import cdr
 from vs6577_eval.nodes import runner as experiment
 
 TOPICS = ("/reference_pose", "/joint_command", "/joint_states", "/fk_pose")

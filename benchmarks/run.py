@@ -291,8 +291,8 @@ def identify() -> None:
 def trajectory() -> None:
     """The driver's trajectory follower: checking a trajectory (off the servo loop) and the set-point
     a servo cycle samples, against the number of points."""
+    from vs6577_common import cdr
     from vs6577_driver.joint_trajectory import NS, join, prepare
-    from vs6577_eval.bag import cdr
 
     home = np.array(kin.VS6577.home)
     for n in (100, 2_000, 20_000):

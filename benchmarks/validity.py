@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from vs6577_eval import topics
+from vs6577_common import topics
 from vs6577_eval.nodes.runner import die_with_parent
 
 NODES = topics.NODES  # executable -> module, matched in each process's command line

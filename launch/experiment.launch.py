@@ -26,7 +26,7 @@ from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
 from launch import LaunchDescription
-from vs6577_eval.topics import NODES, ONE_PROCESS
+from vs6577_common.topics import NODES, ONE_PROCESS
 
 ARGUMENTS = (
     ("mode", "sim", "driver: sim (simulated servos) or serial (a controller over b-CAP on port)"),
@@ -72,7 +72,7 @@ def generate_launch_description():
         },
         "trajectory_publisher": {"profile": arg["profile"]},
     }
-    # every node of the package, sinks first (the one node list: vs6577_eval/topics.py)
+    # every node of the package, sinks first (the one node list: vs6577_common/topics.py)
     separate = UnlessCondition(arg["one_process"])
     nodes = [
         Node(

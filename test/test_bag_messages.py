@@ -9,9 +9,10 @@ import shutil
 import pytest
 from conftest import BRIEF, run_cli
 
+from vs6577_common import cdr
 from vs6577_eval import analyze
 from vs6577_eval import bag as bags
-from vs6577_eval.bag import cdr, mcap_index, synth
+from vs6577_eval.bag import mcap_index, synth
 from vs6577_eval.bag.write import BagRecorder
 
 WINDOWS = "/trajectory_windows"

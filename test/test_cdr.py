@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from vs6577_eval.bag import cdr
+from vs6577_common import cdr
 from vs6577_eval.bag.write import TYPESTORE
 
 NAMES = [f"joint_{i}" for i in range(1, 7)]

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from conftest import REPO
 
-from vs6577_eval.topics import NODES, ONE_PROCESS
+from vs6577_common.topics import NODES, ONE_PROCESS
 
 EXES = ("trajectory_publisher", "ik_solver", "fk_publisher", "driver", "rmse_evaluator", ONE_PROCESS[0], "vs6577")
 

@@ -148,7 +148,7 @@ def test_the_driver_follows_a_trajectory_a_user_sends(ros):
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
 
-    from vs6577_eval.topics import NODES
+    from vs6577_common.topics import NODES
     from vs6577_kinematics.nodes.rosutil import qos_profile
 
     _, procs, probe = ros
@@ -200,7 +200,7 @@ def test_hostile_trajectories_are_refused_and_the_arm_holds(ros):
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from vs6577_eval.topics import NODES
+    from vs6577_common.topics import NODES
     from vs6577_kinematics.nodes.rosutil import qos_profile
 
     _, procs, probe = ros

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from conftest import REPO
 
-PACKAGES = ("vs6577_kinematics", "vs6577_driver", "vs6577_eval")
+PACKAGES = ("vs6577_common", "vs6577_kinematics", "vs6577_driver", "vs6577_eval")
 # the ROS client library and everything that only exists with it
 ROS_MODULES = re.compile(
     r"^(rclpy|rcl_interfaces|rosidl_\w+|builtin_interfaces|std_msgs|std_srvs|sensor_msgs|geometry_msgs"
@@ -116,8 +116,8 @@ def _constants(path: Path) -> list[tuple[object, int]]:
 
 def test_each_fact_is_defined_once():
     # fact -> (the one module allowed to spell it, the literals that spell it)
+    from vs6577_common import topics
     from vs6577_driver.bcap import codec, rc
-    from vs6577_eval import topics
 
     hresults = {v for k, v in vars(codec).items() if re.match(r"^(S|E|ERR)_[A-Z_]+$", k) and v > 0x900}
     controller = {v for k, v in vars(rc).items() if k.isupper() and isinstance(v, int) and v >= 0x0F000000}
@@ -125,11 +125,11 @@ def test_each_fact_is_defined_once():
     controller -= hresults  # b-CAP's own, which rc.py takes from codec.py
     facts = {
         "topic names": (
-            "vs6577_eval/topics.py",
+            "vs6577_common/topics.py",
             {v for k, v in vars(topics).items() if k.isupper() and isinstance(v, str) and "/" not in v},
         ),
-        "message types": ("vs6577_eval/topics.py", {v for v in topics.TOPIC_TYPES.values()}),
-        "node modules": ("vs6577_eval/topics.py", set(topics.NODES.values())),
+        "message types": ("vs6577_common/topics.py", {v for v in topics.TOPIC_TYPES.values()}),
+        "node modules": ("vs6577_common/topics.py", set(topics.NODES.values())),
         "phases": ("vs6577_kinematics/trajectory.py", {"transition", "return"}),
         "joint names": ("vs6577_kinematics/model.py", {f"joint_{i}" for i in range(1, 7)}),
         "b-CAP HRESULTs": ("vs6577_driver/bcap/codec.py", hresults),

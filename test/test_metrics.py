@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from vs6577_eval.bag import cdr
+from vs6577_common import cdr
 from vs6577_eval.bag.write import TYPESTORE
 from vs6577_eval.metrics import MetricsError, Track, axis_stats, estimate_lag, evaluate
 

@@ -301,8 +301,8 @@ def test_a_node_reports_the_peers_each_of_its_endpoints_has_matched(ros):
     # not the graph (which lists an endpoint before its peers have matched it)
     import json
 
+    from vs6577_common.topics import NODES
     from vs6577_eval.nodes.runner import MATCHED, REQUIRED
-    from vs6577_eval.topics import NODES
 
     _, procs, probe = ros
     procs.start("driver", NODES["driver"])
@@ -350,7 +350,7 @@ def test_a_servo_state_that_is_not_finite_is_never_published(ros_domain):
         time.sleep(0.01)
         node._tick()
         assert published, "no cycle ran"
-        from vs6577_eval.bag import cdr
+        from vs6577_common import cdr
 
         for raw in published:
             _t, _names, pos, vel = cdr.joint_state(bytes(raw))

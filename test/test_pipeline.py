@@ -10,15 +10,16 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 import vs6577_kinematics as kin
+from vs6577_common import cdr
+from vs6577_common.topics import JOINT_STATE, POSE_STAMPED, TOPIC_TYPES
 from vs6577_driver.servo import ServoParams
 from vs6577_eval import bag as bags
 from vs6577_eval import offline
-from vs6577_eval.bag import bulk, cdr, mcap_index
+from vs6577_eval.bag import bulk, mcap_index
 from vs6577_eval.bag import load as read_bag
 from vs6577_eval.bag.read import read_metadata
 from vs6577_eval.bag.write import TYPESTORE
 from vs6577_eval.nodes import runner as experiment
-from vs6577_eval.topics import JOINT_STATE, POSE_STAMPED, TOPIC_TYPES
 
 SHORT = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}
 N_REF = int(8.0 * 1024) + 1

@@ -7,7 +7,7 @@ import re
 
 from conftest import REPO
 
-from vs6577_eval.topics import CLI, NODES
+from vs6577_common.topics import CLI, NODES
 
 
 def test_every_parameter_is_documented_with_its_range():

@@ -18,7 +18,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 import vs6577_kinematics as kin
-from vs6577_eval.topics import NODES
+from vs6577_common.topics import NODES
 from vs6577_kinematics.nodes.rosutil import STATUS_QOS, STREAM_QOS, qos_profile
 
 HOME = list(kin.VS6577.home)

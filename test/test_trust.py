@@ -19,7 +19,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from vs6577_eval import analyze, topics
+from vs6577_common import topics
+from vs6577_eval import analyze
 from vs6577_eval import bag as bags
 
 REPO = Path(__file__).resolve().parents[1]

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from vs6577_common.topics import FK_POSE, JOINT_COMMAND, JOINT_STATES, REFERENCE_POSE
 from vs6577_kinematics.trajectory import PHASES
 
 from . import health, metrics, report
@@ -19,7 +20,6 @@ from .bag.read import AnalysisError, BagData
 from .metrics import Track
 from .outfile import atomic_open
 from .report import mm
-from .topics import FK_POSE, JOINT_COMMAND, JOINT_STATES, REFERENCE_POSE
 
 
 def analyse(data: BagData, lag: bool = True, partial: bool = False) -> dict[str, Any]:

@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 import vs6577_kinematics as kin
+from vs6577_common.topics import ROLES
 
 from . import report
 from .outfile import check_writable, write_text
-from .topics import ROLES
 
 if TYPE_CHECKING:
     from .bag.read import BagData

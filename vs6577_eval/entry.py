@@ -10,7 +10,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-from vs6577_eval.topics import NODES, ONE_PROCESS
+from vs6577_common.topics import NODES, ONE_PROCESS
 
 # executable -> module: the nodes, and the five in one process
 EXECUTABLES = {**NODES, ONE_PROCESS[0]: ONE_PROCESS[1]}

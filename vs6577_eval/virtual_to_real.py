@@ -18,10 +18,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from vs6577_common.topics import JOINT_STATES
 from vs6577_kinematics.share import share_file
 
 from .outfile import write_text
-from .topics import JOINT_STATES
 
 LABELS = ("robot", "sim-identified", "sim-default")
 # an invalid robot run is still identified from when it lost at most this share of its joint

@@ -43,13 +43,13 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 import vs6577_kinematics as kin
+from vs6577_common import cdr
+from vs6577_common.topics import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES, JOINT_TRAJECTORY
 from vs6577_driver.command_path import CommandPath
 from vs6577_driver.joint_trajectory import MAX_POINTS, NS, TrajectoryError, prepare
 from vs6577_driver.nodes.serial_link import LinkSettings, SerialLink, via_period_error
 from vs6577_driver.planner import Planner
 from vs6577_driver.servo import SERVO_KEYS, ServoConfigError, ServoModel, ServoParams, load_servo_file
-from vs6577_eval.bag import cdr
-from vs6577_eval.topics import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES, JOINT_TRAJECTORY
 from vs6577_kinematics.model import JOINT_NAMES, RobotModel, finite
 from vs6577_kinematics.nodes.rosutil import (
     ROBOT_MODEL,

@@ -12,9 +12,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from vs6577_common import cdr
 from vs6577_kinematics.model import joint_columns, order_joints
-
-from . import cdr
 
 
 def _stamps(block: np.ndarray) -> np.ndarray:

@@ -15,9 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vs6577_common import cdr
 from vs6577_kinematics.model import order_joints
 
-from . import bulk, cdr
+from . import bulk
 from .read import joint_order
 
 _HEADER = 12  # CDR encapsulation (4) + stamp (8): what differs from message to message before the names

@@ -17,10 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from vs6577_eval import health
-from vs6577_eval.health import Stream
-from vs6577_eval.metrics import Track
-from vs6577_eval.topics import (
+from vs6577_common import cdr
+from vs6577_common.topics import (
     DRIVER_STATUS,
     FK_POSE,
     JOINT_COMMAND,
@@ -32,9 +30,12 @@ from vs6577_eval.topics import (
     TRAJECTORY_PHASE,
     TRAJECTORY_WINDOWS,
 )
+from vs6577_eval import health
+from vs6577_eval.health import Stream
+from vs6577_eval.metrics import Track
 from vs6577_kinematics.model import JOINT_NAMES, joint_columns
 
-from . import bulk, cdr, mcap_index
+from . import bulk, mcap_index
 
 
 class AnalysisError(ValueError):

@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 from rosbags.rosbag2.enums import StoragePlugin
 
-from vs6577_eval.topics import TRAJECTORY_WINDOWS
+from vs6577_common import cdr
+from vs6577_common.topics import TRAJECTORY_WINDOWS
 
-from . import cdr, mcap_index
+from . import mcap_index
 from .read import AnalysisError, Source, locate, match_topic, scan_mcap
 from .write import TYPESTORE, close_writer, offered_qos, open_writer
 

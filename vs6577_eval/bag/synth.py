@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vs6577_driver.servo import ServoParams
-from vs6577_eval.topics import (
+from vs6577_common import cdr
+from vs6577_common.topics import (
     DRIVER_STATUS,
     FK_POSE,
     JOINT_COMMAND,
@@ -21,10 +21,10 @@ from vs6577_eval.topics import (
     TRAJECTORY_PHASE,
     TRAJECTORY_WINDOWS,
 )
+from vs6577_driver.servo import ServoParams
 from vs6577_kinematics.model import JOINT_NAMES
 from vs6577_kinematics.trajectory import ExperimentProfile
 
-from . import cdr
 from .write import BagRecorder
 
 NAMES = list(JOINT_NAMES)

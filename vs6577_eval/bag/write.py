@@ -17,7 +17,7 @@ from rosbags.rosbag2 import Writer
 from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.typesys import Stores, get_typestore
 
-from vs6577_eval.topics import QOS_CLASSES, TOPIC_QOS
+from vs6577_common.topics import QOS_CLASSES, TOPIC_QOS
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 

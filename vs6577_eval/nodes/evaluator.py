@@ -31,12 +31,8 @@ from geometry_msgs.msg import Vector3Stamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
-from vs6577_eval import analyze, health, metrics, report
-from vs6577_eval.bag import cdr
-from vs6577_eval.bag.joint_log import JointLog, Joints
-from vs6577_eval.bag.read import BagData
-from vs6577_eval.bag.write import BagRecorder
-from vs6577_eval.topics import (
+from vs6577_common import cdr
+from vs6577_common.topics import (
     DIAGNOSTICS,
     DRIVER_STATUS,
     FK_POSE,
@@ -54,6 +50,10 @@ from vs6577_eval.topics import (
     TRAJECTORY_PHASE,
     TRAJECTORY_WINDOWS,
 )
+from vs6577_eval import analyze, health, metrics, report
+from vs6577_eval.bag.joint_log import JointLog, Joints
+from vs6577_eval.bag.read import BagData
+from vs6577_eval.bag.write import BagRecorder
 from vs6577_kinematics import frames, urdf
 from vs6577_kinematics.nodes.rosutil import (
     ROBOT_MODEL,
@@ -67,6 +67,7 @@ from vs6577_kinematics.nodes.rosutil import (
     robot_model,
     run_node,
 )
+from vs6577_kinematics.pose import matrix_to_quaternion
 
 PARAMS = (
     Param("bag_path", "", "bag directory to create ('' = vs6577_<date-time> in report_dir)"),
@@ -76,6 +77,13 @@ PARAMS = (
     Param("publish_error", True, "publish tracking_error", dynamic=True),
     ROBOT_MODEL,
 )
+
+
+def _tf_messages(stamps_ns: Any, pairs: Any, transforms: Any) -> Any:
+    """TFMessage CDR rows for (N, K, 4, 4) transforms."""
+    T = np.asarray(transforms, dtype=float)
+    quaternions = matrix_to_quaternion(T.reshape(-1, 4, 4)).reshape(T.shape[0], T.shape[1], 4)
+    return cdr.pack_tf_messages(stamps_ns, pairs, T[..., :3, 3], quaternions)
 
 
 class Evaluator(Node):
@@ -307,7 +315,7 @@ class Evaluator(Node):
         else:
             self.bag.write(ROBOT_DESCRIPTION, now, cdr.pack_string(text))
         static = frames.static_transforms(self.model)[None]
-        self.bag.write(TF_STATIC, now, cdr.pack_tf_messages([now], frames.STATIC, static)[0].tobytes())
+        self.bag.write(TF_STATIC, now, _tf_messages([now], frames.STATIC, static)[0].tobytes())
 
     def _record_tf(self) -> None:
         """/tf of every link at every joint state, computed in bulk when the run ends."""
@@ -315,7 +323,7 @@ class Evaluator(Node):
         js = self._joints(JOINT_STATES)
         if not len(js.stamps):
             return
-        block = cdr.pack_tf_messages(js.stamps, frames.MOVING, frames.moving_transforms(js.positions, self.model))
+        block = _tf_messages(js.stamps, frames.MOVING, frames.moving_transforms(js.positions, self.model))
         for t, row in zip(js.received.tolist(), block):
             self.bag.write(TF, t, row.tobytes())
 

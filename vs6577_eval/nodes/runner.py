@@ -32,7 +32,7 @@ from typing import Any
 
 import yaml
 
-from vs6577_eval.topics import (
+from vs6577_common.topics import (
     FK_POSE,
     JOINT_COMMAND,
     JOINT_STATES,

@@ -18,7 +18,7 @@ import importlib
 import sys
 from typing import Any
 
-from vs6577_eval.topics import NODES
+from vs6577_common.topics import NODES
 
 
 def node_classes() -> list[Any]:

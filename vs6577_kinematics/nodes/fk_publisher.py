@@ -15,8 +15,8 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from vs6577_eval.bag import cdr
-from vs6577_eval.topics import FK_POSE, JOINT_STATES
+from vs6577_common import cdr
+from vs6577_common.topics import FK_POSE, JOINT_STATES
 from vs6577_kinematics.fk import forward_flat
 from vs6577_kinematics.nodes.rosutil import (
     ROBOT_MODEL,

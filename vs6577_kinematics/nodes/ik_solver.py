@@ -19,8 +19,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 import vs6577_kinematics as kin
-from vs6577_eval.bag import cdr
-from vs6577_eval.topics import JOINT_COMMAND, REFERENCE_POSE
+from vs6577_common import cdr
+from vs6577_common.topics import JOINT_COMMAND, REFERENCE_POSE
 from vs6577_kinematics.model import JOINT_NAMES, finite
 from vs6577_kinematics.nodes.rosutil import (
     ROBOT_MODEL,

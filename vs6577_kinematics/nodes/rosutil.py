@@ -23,12 +23,12 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 
-from vs6577_eval.topics import DIAGNOSTICS, QOS_CLASSES
+from vs6577_common.topics import DIAGNOSTICS, QOS_CLASSES
 from vs6577_kinematics.model import ModelError, RobotModel, default_model_path, finite, load_model, order_joints
 
 
 def qos_profile(kind: str) -> QoSProfile:
-    """The rclpy profile of a QoS class of vs6577_eval.topics (the one place the QoS is written)."""
+    """The rclpy profile of a QoS class of vs6577_common.topics (the one place the QoS is written)."""
     reliability, durability, depth = QOS_CLASSES[kind]
     return QoSProfile(
         reliability=ReliabilityPolicy.RELIABLE if reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT,
@@ -408,7 +408,7 @@ class JointStream:
     a node at 1 kHz pays for neither a Python message nor a name lookup per sample."""
 
     def __init__(self) -> None:
-        from vs6577_eval.bag import cdr
+        from vs6577_common import cdr
 
         self._read = cdr.JointPositions()
         self._names: list[str] | None = None

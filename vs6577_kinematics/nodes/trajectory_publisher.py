@@ -25,8 +25,8 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 import vs6577_kinematics as kin
-from vs6577_eval.bag import cdr
-from vs6577_eval.topics import DRIVER_STATUS, REFERENCE_POSE, TRAJECTORY_PHASE, TRAJECTORY_WINDOWS
+from vs6577_common import cdr
+from vs6577_common.topics import DRIVER_STATUS, REFERENCE_POSE, TRAJECTORY_PHASE, TRAJECTORY_WINDOWS
 from vs6577_kinematics.nodes.rosutil import (
     LATCHED_QOS,
     ROBOT_MODEL,

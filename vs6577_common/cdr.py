@@ -355,21 +355,20 @@ def _string_bytes(buf: bytearray, text: str) -> None:
     buf.extend(U32.pack(len(e)) + e)
 
 
-def pack_tf_messages(stamps_ns: Any, frames: Sequence[tuple[str, str]], transforms: Any) -> Any:
+def pack_tf_messages(stamps_ns: Any, frames: Sequence[tuple[str, str]], translations: Any, quaternions: Any) -> Any:
     """tf2_msgs/TFMessage CDR for N messages of K transforms each, in bulk: an (N, size) uint8 array.
 
-    frames: the K (parent, child) pairs, the same in every message; transforms: (N, K, 4, 4).
-    One message is laid out once; the stamps and the 7 numbers of each transform are then
-    written into every row at their offsets (all rows share the layout).
+    frames: the K (parent, child) pairs, the same in every message; translations (N, K, 3) and
+    quaternions (N, K, 4, x y z w). One message is laid out once; the stamps and the 7 numbers
+    of each transform are then written into every row at their offsets (all rows share the layout).
     """
     import numpy as np
 
-    from vs6577_kinematics.pose import matrix_to_quaternion
-
-    T = np.asarray(transforms, dtype=float)
-    n, k = T.shape[0], len(frames)
-    if T.shape[1:] != (k, 4, 4):
-        raise ValueError(f"transforms must be (N, {k}, 4, 4), got {T.shape}")
+    p = np.asarray(translations, dtype=float)
+    q = np.asarray(quaternions, dtype=float)
+    n, k = p.shape[0], len(frames)
+    if p.shape[1:] != (k, 3) or q.shape != (n, k, 4):
+        raise ValueError(f"translations must be (N, {k}, 3) and quaternions (N, {k}, 4), got {p.shape}, {q.shape}")
     b = bytearray(b"\x00\x01\x00\x00" + U32.pack(k))
     stamp_at, value_at = [], []
     for parent, child in frames:
@@ -387,8 +386,8 @@ def pack_tf_messages(stamps_ns: Any, frames: Sequence[tuple[str, str]], transfor
     stamp[:, 0] = (ns // 1_000_000_000).astype(np.int64).astype("<i4").view("<u4")
     stamp[:, 1] = ns % 1_000_000_000
     values = np.empty((n, k, 7), dtype="<f8")
-    values[..., :3] = T[..., :3, 3]
-    values[..., 3:] = matrix_to_quaternion(T.reshape(-1, 4, 4)).reshape(n, k, 4)
+    values[..., :3] = p
+    values[..., 3:] = q
     for j in range(k):
         block[:, stamp_at[j] : stamp_at[j] + 8] = stamp.view(np.uint8).reshape(n, 8)
         block[:, value_at[j] : value_at[j] + 56] = np.ascontiguousarray(values[:, j]).view(np.uint8).reshape(n, 56)

@@ -388,3 +388,31 @@ def test_a_via_period_the_line_cannot_keep_is_refused_with_the_least_it_can():
     assert via_period_error(settings("/dev/ttyUSB0", 38400, 0.2)) is None
     assert via_period_error(settings("/dev/ttyUSB0", 38400, 0.0)) is None  # 0: the line's own
     assert via_period_error(settings("socket://10.0.0.1:5007", 38400, 0.05)) is None  # slave mode there
+
+
+def test_an_estop_during_via_points_halts_the_controllers_motion():
+    ctrl = Controller()
+    srv = Server(ctrl, crc=True, baud=115200)
+    host = Host(_wave)
+    settings = LinkSettings(
+        port=srv.start_pty(), baud=115200, parity="N", stopbits=1, link_timeout_s=0.0, retries=3,
+        velocity_scale=0.9, reconnect_s=1.0, controller="rc8", via_period_s=0.0, model=VS6577,
+    )  # fmt: skip
+    link = SerialLink(settings, host)
+    try:
+        deadline = time.monotonic() + 10
+        while not (ctrl.motion is not None and ctrl.motion.moving) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert ctrl.motion is not None and ctrl.motion.moving  # following the wave
+        host.enabled = False  # as the driver's ~/stop: nothing may move, then the e-stop
+        link.estop = True
+        deadline = time.monotonic() + 5
+        while (link.streaming or ctrl.error != rc.ESTOP) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert ctrl.error == rc.ESTOP and ctrl.motion is None and not ctrl.motor and not link.streaming
+        assert "e-stopped" in host.values.get("link", "")
+        time.sleep(0.5)
+        assert not ctrl.motor and ctrl.error == rc.ESTOP  # and it stays so: nothing moves on its own
+    finally:
+        link.close()
+        srv.close()

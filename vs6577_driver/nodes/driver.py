@@ -367,12 +367,13 @@ class Driver(Node):
         return res
 
     def _srv_stop(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        # may_move() is false before the link sees the e-stop: it halts and never moves again on its own
+        self.enabled = False
+        self.estopped = True
         if self.serial_link is not None:
             self.serial_link.estop = True
         self.servo.halt()
         self.path.clear(self.clock_ns())
-        self.enabled = False
-        self.estopped = True
         self.diag.error("e-stop: halted; call enable to resume")
         res.success, res.message = True, "stopped"
         self._update_diag()

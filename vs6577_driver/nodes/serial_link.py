@@ -392,6 +392,11 @@ class SerialLink:
         finally:
             h.report("via_points_late", f"{late} of {sent}")
             h.log(f"via-points ended after {sent} segments, {late} of them late (started unblended)")
+            if self.estop:
+                try:
+                    arm.stop()  # halt the motion first; _serve reports the e-stop
+                except Exception:
+                    pass
             arm.leave_motion()
             self.streaming = False  # once the motors are off and the arm given back
             h.state_changed()

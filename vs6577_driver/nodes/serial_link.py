@@ -308,7 +308,7 @@ class SerialLink:
                         continue
                     if exc.hresult == E_TIMEOUT:  # the link, not the controller
                         raise
-                    raise ControllerFaultError(self._cause(arm, exc)) from None
+                    raise ControllerFaultError(self._cause(arm, exc, "slvMove")) from None
                 # 0x0**: a reply that the buffer is now full waits a cycle before the next; any other
                 # success sends the next at once, so the buffer fills before the arm moves and stays full
                 full = arm.c.last_code == rc.BUFFER_FULL_OK
@@ -372,7 +372,7 @@ class SerialLink:
                     except BcapError as exc:
                         if exc.hresult == E_TIMEOUT:
                             raise
-                        raise ControllerFaultError(self._cause(arm, exc)) from None
+                        raise ControllerFaultError(self._cause(arm, exc, "Robot_Move")) from None
                     self.q = list(seg.target)
                     sent += 1
                     # held until the controller took it: it started at the latest cycle before now
@@ -402,10 +402,10 @@ class SerialLink:
             h.state_changed()
 
     @staticmethod
-    def _cause(arm: BcapArm, exc: BcapError) -> str:
+    def _cause(arm: BcapArm, exc: BcapError, call: str) -> str:
         """The controller's own error (@ERROR_CODE) where the reply only says one is latched."""
         try:
             code = arm.error_code()
         except Exception:
             return str(exc)
-        return f"{rc.describe(code)} (slvMove: {rc.describe(exc.hresult)})" if code else str(exc)
+        return f"{rc.describe(code)} ({call}: {rc.describe(exc.hresult)})" if code else str(exc)

@@ -407,10 +407,14 @@ def test_an_estop_during_via_points_halts_the_controllers_motion():
         host.enabled = False  # as the driver's ~/stop: nothing may move, then the e-stop
         link.estop = True
         deadline = time.monotonic() + 5
-        while (link.streaming or ctrl.error != rc.ESTOP) and time.monotonic() < deadline:
+
+        def reported() -> bool:
+            return "e-stopped" in host.values.get("link", "")
+
+        while (link.streaming or ctrl.error != rc.ESTOP or not reported()) and time.monotonic() < deadline:
             time.sleep(0.02)
         assert ctrl.error == rc.ESTOP and ctrl.motion is None and not ctrl.motor and not link.streaming
-        assert "e-stopped" in host.values.get("link", "")
+        assert reported(), host.values
         time.sleep(0.5)
         assert not ctrl.motor and ctrl.error == rc.ESTOP  # and it stays so: nothing moves on its own
     finally:

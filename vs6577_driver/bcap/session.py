@@ -73,7 +73,8 @@ def slave_mode_refusal(baud: int) -> str | None:
     return (
         f"slave mode refused: a slvMove round trip at {baud} baud takes {1e3 * round_trip:.1f} ms, longer than "
         f"the controller's {1e3 * rc.CYCLE_S:g} ms cycle (it needs about {need / 1000:.0f} kbaud); "
-        "use the controller's Ethernet port (port socket://HOST:5007)"
+        "the controller interpolates via-points instead (Robot_Move); for slave mode use the controller's "
+        "Ethernet port (port socket://HOST:5007 or udp://HOST:5007)"
     )
 
 

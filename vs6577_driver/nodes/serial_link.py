@@ -353,6 +353,8 @@ class SerialLink:
         start_ns = h.now_ns()  # the next segment's start, on the node's clock
         rest_ns = start_ns  # when the last segment sent has ended
         sent = late = 0
+        worst_move_ns = worst_poll_gap_ns = 0  # the longest Robot_Move call, the longest time without a poll
+        last_poll_ns = start_ns
         try:
             while not self._stop.is_set() and not self.estop:
                 now = h.now_ns()
@@ -367,6 +369,7 @@ class SerialLink:
                     if seg is None:
                         start_ns += period_ns
                         continue
+                    t_call = h.now_ns()
                     try:
                         arm.move_to(seg.target, seg.speed_pct, seg.accel_pct)
                     except BcapError as exc:
@@ -376,6 +379,7 @@ class SerialLink:
                     self.q = list(seg.target)
                     sent += 1
                     # held until the controller took it: it started at the latest cycle before now
+                    worst_move_ns = max(worst_move_ns, h.now_ns() - t_call)
                     began = h.now_ns() - move_age_ns
                     if began > start_ns + rc.CYCLE_NS // 2:
                         late += 1  # it arrived after the one before had begun to brake: no blend
@@ -385,13 +389,22 @@ class SerialLink:
                     continue
                 if now + poll_ns <= start_ns - lead_ns or not h.may_move():
                     h.publish_joints(arm.measured(), None, poll_age_ns)
+                    t_poll = h.now_ns()
+                    worst_poll_gap_ns = max(worst_poll_gap_ns, t_poll - last_poll_ns)
+                    last_poll_ns = t_poll
                 else:
                     self._stop.wait(max(0.0, (start_ns - lead_ns - now) / 1e9))
         except ControllerFaultError as exc:
             h.fault(f"controller error in via-point motion: {exc}; the arm stopped, disabled: call enable to resume")
         finally:
             h.report("via_points_late", f"{late} of {sent}")
-            h.log(f"via-points ended after {sent} segments, {late} of them late (started unblended)")
+            h.report("robot_move_max_ms", f"{worst_move_ns / 1e6:.1f}")
+            h.report("poll_gap_max_ms", f"{worst_poll_gap_ns / 1e6:.1f}")
+            h.log(
+                f"via-points ended after {sent} segments, {late} of them late (started unblended); longest "
+                f"Robot_Move call {worst_move_ns / 1e6:.1f} ms, longest time between two joint polls "
+                f"{worst_poll_gap_ns / 1e6:.1f} ms"
+            )
             if self.estop:
                 try:
                     arm.stop()  # halt the motion first; _serve reports the e-stop

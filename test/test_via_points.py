@@ -420,3 +420,36 @@ def test_an_estop_during_via_points_halts_the_controllers_motion():
     finally:
         link.close()
         srv.close()
+
+
+def _crawl(t: float) -> list[float]:
+    """J1 creeping away from rest, as the paper's circle starts: micro-radians a period at first."""
+    t = max(0.0, t - 0.5)
+    return [HOME[0] + 2e-6 * t**3, *HOME[1:]]
+
+
+def test_a_crawl_keeps_the_polls_and_the_period():
+    """Near rest the SPEED and ACCEL a segment needs round up to the option's last decimal and the
+    segment ends early: the next one still waits for its period, so the joints are polled as usual."""
+    ctrl = Controller()
+    srv = Server(ctrl, crc=True, baud=38400)
+    host = Host(_crawl)
+    settings = LinkSettings(
+        port=srv.start_pty(), baud=38400, parity="N", stopbits=1, link_timeout_s=0.0, retries=3,
+        velocity_scale=0.9, reconnect_s=1.0, controller="rc8", via_period_s=0.0, model=VS6577,
+    )  # fmt: skip
+    link = SerialLink(settings, host)
+    try:
+        time.sleep(5.0)
+    finally:
+        host.enabled = False
+        link.close()
+        srv.close()
+    with host.lock:
+        t = np.array([s[0] for s in host.states], dtype=np.float64)
+    tt = (t - host.t0) / 1e9
+    tt = tt[(tt > 1.0) & (tt < 4.8)]
+    assert ctrl.counts.get("72", 0) > 5  # it moved
+    assert ctrl.counts.get("72", 0) <= 5.0 / link.via_period_s + 2  # one Robot_Move a period, no more
+    assert np.diff(tt).max() < 2.5 / link.rate_hz, np.diff(tt).max()
+    assert (tt.size - 1) / (tt[-1] - tt[0]) >= 0.9 * link.rate_hz

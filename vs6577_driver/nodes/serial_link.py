@@ -385,7 +385,9 @@ class SerialLink:
                         late += 1  # it arrived after the one before had begun to brake: no blend
                     start_ns = max(start_ns, began)
                     rest_ns = start_ns + round(seg.duration_s * 1e9)
-                    start_ns += round(seg.pass_s * 1e9)
+                    # never sooner than a period: a crawl (SPEED and ACCEL rounded up to the
+                    # option's last decimal) ends early and waits, and the polls keep their place
+                    start_ns += max(period_ns, round(seg.pass_s * 1e9))
                     continue
                 if now + poll_ns <= start_ns - lead_ns or not h.may_move():
                     h.publish_joints(arm.measured(), None, poll_age_ns)

@@ -73,9 +73,9 @@ def test_installed_nodes_run_the_installed_copy_and_read_its_robot_model(install
     site = next((installed / "lib").glob("python3*/site-packages"))
     env = dict(os.environ, PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(installed))
     code = (
-        "import vs6577_kinematics, vs6577_driver, vs6577_eval\n"
+        "import vs6577_common, vs6577_kinematics, vs6577_driver, vs6577_eval\n"
         "from vs6577_kinematics.model import default_model_path\n"
-        "print(vs6577_kinematics.__file__, vs6577_driver.__file__, vs6577_eval.__file__)\n"
+        "print(vs6577_common.__file__, vs6577_kinematics.__file__, vs6577_driver.__file__, vs6577_eval.__file__)\n"
         "print(default_model_path())"
     )
     probe = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd="/")
@@ -224,7 +224,7 @@ def test_package_xml_names_every_module_the_code_imports():
     exec_deps = {e.text for e in root.iter("exec_depend")}
     test_deps = {e.text for e in root.iter("test_depend")}
     assert {"python3-pytest", "python3-hypothesis"} <= test_deps
-    ours = {"vs6577_kinematics", "vs6577_driver", "vs6577_eval"}
+    ours = {"vs6577_common", "vs6577_kinematics", "vs6577_driver", "vs6577_eval"}
     files = [p for pkg in ours for p in (REPO / pkg).rglob("*.py")] + list((REPO / "launch").glob("*.py"))
     imported = set()
     for path in files:

@@ -375,7 +375,7 @@ class SerialLink:
                     except BcapError as exc:
                         if exc.hresult == E_TIMEOUT:
                             raise
-                        raise ControllerFaultError(self._cause(arm, exc, "Robot_Move")) from None
+                        raise ControllerFaultError(self._cause(arm, exc, exc.function)) from None
                     self.q = list(seg.target)
                     sent += 1
                     # held until the controller took it: it started at the latest cycle before now

@@ -23,23 +23,24 @@ from vs6577_kinematics.nodes.rosutil import STREAM_QOS
 NAMES = [f"joint_{i}" for i in range(1, 7)]
 
 
+SHORT = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}
+
+
+def _short_run(tmp_path, env, link: str) -> dict:
+    """The experiment on a short profile, the driver against the emulator over link."""
+    settings = experiment.Settings(
+        out_dir=tmp_path / "run", overrides={"trajectory_publisher": SHORT}, env=env, quiet=True, emulator=link
+    )
+    return experiment.run(settings, plots_too=False)
+
+
 @pytest.mark.parametrize("link", ["tcp", "udp"])
 def test_experiment_in_ethernet_slave_mode_against_the_emulator(tmp_path, ros_domain, link):
-    short = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}
-    rep = experiment.run(
-        experiment.Settings(
-            out_dir=tmp_path / "run",
-            overrides={"trajectory_publisher": short},
-            env=ros_domain,
-            quiet=True,
-            emulator=link,
-        ),
-        plots_too=False,
-    )
+    rep = _short_run(tmp_path, ros_domain, link)
     assert rep["run"]["valid"], rep["run"]["reasons"]
     c = rep["phases"]["circle"]
     # one joint state per controller cycle (8 ms), each the reply to that cycle's set-point
-    assert 0.95 * short["circle_s"] / rc.CYCLE_S <= c["n"] <= 1.02 * short["circle_s"] / rc.CYCLE_S
+    assert 0.95 * SHORT["circle_s"] / rc.CYCLE_S <= c["n"] <= 1.02 * SHORT["circle_s"] / rc.CYCLE_S
     a, b = rep["windows_ns"]["circle"]
     data = bags.load(tmp_path / "run" / "bag")
     js = data.joints
@@ -53,24 +54,14 @@ def test_experiment_in_ethernet_slave_mode_against_the_emulator(tmp_path, ros_do
 
 
 def test_experiment_through_via_points_on_a_serial_line_too_slow_for_slave_mode(tmp_path, ros_domain):
-    short = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}
-    rep = experiment.run(
-        experiment.Settings(
-            out_dir=tmp_path / "run",
-            overrides={"trajectory_publisher": short},
-            env=ros_domain,
-            quiet=True,
-            emulator="115200",
-        ),
-        plots_too=False,
-    )
+    rep = _short_run(tmp_path, ros_domain, "115200")
     log = (tmp_path / "run" / "logs" / "driver.log").read_text()
     assert "slave mode refused: a slvMove round trip at 115200 baud takes 19.6 ms" in log, log
     assert "about 282 kbaud" in log and "via-points every 104 ms" in log
     assert rep["run"]["valid"], rep["run"]["reasons"]
     c = rep["phases"]["circle"]
     # at least the three joint polls each 104 ms period holds
-    assert c["n"] >= 0.95 * short["circle_s"] * 3 / 0.104
+    assert c["n"] >= 0.95 * SHORT["circle_s"] * 3 / 0.104
     # every segment reached the controller before the one before it began to brake: all blended
     ended = re.search(r"via-points ended after (\d+) segments, (\d+) of them late", log)
     assert ended is not None and int(ended[1]) > 0.95 * 8.0 / 0.104 and int(ended[2]) == 0, ended

@@ -326,6 +326,21 @@ class Host:
         self.logs.append(message)
 
 
+def _settings(port: str, baud: int, period: float = 0.0) -> LinkSettings:
+    return LinkSettings(
+        port=port, baud=baud, parity="N", stopbits=1, link_timeout_s=0.0, retries=3, velocity_scale=0.9,
+        reconnect_s=1.0, controller="rc8", via_period_s=period, model=VS6577,
+    )  # fmt: skip
+
+
+def _on_pty(baud: int, path) -> tuple[Controller, Server, Host, SerialLink]:
+    """The emulator on a pty at baud, and the link following path through it."""
+    ctrl = Controller()
+    srv = Server(ctrl, crc=True, baud=baud)
+    host = Host(path)
+    return ctrl, srv, host, SerialLink(_settings(srv.start_pty(), baud), host)
+
+
 def _wave(t: float) -> list[float]:
     t = max(0.0, t - 0.5)
     w = 2 * math.pi / 3.0
@@ -334,14 +349,7 @@ def _wave(t: float) -> list[float]:
 
 @pytest.mark.parametrize("baud", [115200, 38400])
 def test_the_link_follows_a_path_through_via_points_and_comes_to_rest_when_disabled(baud):
-    ctrl = Controller()
-    srv = Server(ctrl, crc=True, baud=baud)
-    host = Host(_wave)
-    settings = LinkSettings(
-        port=srv.start_pty(), baud=baud, parity="N", stopbits=1, link_timeout_s=0.0, retries=3,
-        velocity_scale=0.9, reconnect_s=1.0, controller="rc8", via_period_s=0.0, model=VS6577,
-    )  # fmt: skip
-    link = SerialLink(settings, host)
+    ctrl, srv, host, link = _on_pty(baud, _wave)
     try:
         assert link.refusal is not None and "282 kbaud" in link.refusal
         time.sleep(6.0)
@@ -377,28 +385,15 @@ def test_the_link_follows_a_path_through_via_points_and_comes_to_rest_when_disab
 
 
 def test_a_via_period_the_line_cannot_keep_is_refused_with_the_least_it_can():
-    def settings(port: str, baud: int, period: float) -> LinkSettings:
-        return LinkSettings(
-            port=port, baud=baud, parity="N", stopbits=1, link_timeout_s=0.0, retries=3, velocity_scale=0.9,
-            reconnect_s=1.0, controller="rc8", via_period_s=period, model=VS6577,
-        )  # fmt: skip
-
-    why = via_period_error(settings("/dev/ttyUSB0", 38400, 0.05))
+    why = via_period_error(_settings("/dev/ttyUSB0", 38400, 0.05))
     assert why is not None and "shorter than a Robot_Move at 38400 baud" in why and "0.108 s" in why
-    assert via_period_error(settings("/dev/ttyUSB0", 38400, 0.2)) is None
-    assert via_period_error(settings("/dev/ttyUSB0", 38400, 0.0)) is None  # 0: the line's own
-    assert via_period_error(settings("socket://10.0.0.1:5007", 38400, 0.05)) is None  # slave mode there
+    assert via_period_error(_settings("/dev/ttyUSB0", 38400, 0.2)) is None
+    assert via_period_error(_settings("/dev/ttyUSB0", 38400, 0.0)) is None  # 0: the line's own
+    assert via_period_error(_settings("socket://10.0.0.1:5007", 38400, 0.05)) is None  # slave mode there
 
 
 def test_an_estop_during_via_points_halts_the_controllers_motion():
-    ctrl = Controller()
-    srv = Server(ctrl, crc=True, baud=115200)
-    host = Host(_wave)
-    settings = LinkSettings(
-        port=srv.start_pty(), baud=115200, parity="N", stopbits=1, link_timeout_s=0.0, retries=3,
-        velocity_scale=0.9, reconnect_s=1.0, controller="rc8", via_period_s=0.0, model=VS6577,
-    )  # fmt: skip
-    link = SerialLink(settings, host)
+    ctrl, srv, host, link = _on_pty(115200, _wave)
     try:
         deadline = time.monotonic() + 10
         while not (ctrl.motion is not None and ctrl.motion.moving) and time.monotonic() < deadline:
@@ -431,14 +426,7 @@ def _crawl(t: float) -> list[float]:
 def test_a_crawl_keeps_the_polls_and_the_period():
     """Near rest the SPEED and ACCEL a segment needs round up to the option's last decimal and the
     segment ends early: the next one still waits for its period, so the joints are polled as usual."""
-    ctrl = Controller()
-    srv = Server(ctrl, crc=True, baud=38400)
-    host = Host(_crawl)
-    settings = LinkSettings(
-        port=srv.start_pty(), baud=38400, parity="N", stopbits=1, link_timeout_s=0.0, retries=3,
-        velocity_scale=0.9, reconnect_s=1.0, controller="rc8", via_period_s=0.0, model=VS6577,
-    )  # fmt: skip
-    link = SerialLink(settings, host)
+    ctrl, srv, host, link = _on_pty(38400, _crawl)
     try:
         time.sleep(5.0)
     finally:

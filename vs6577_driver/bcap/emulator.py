@@ -253,6 +253,14 @@ class Controller:
                 return self._robot_execute(str(a[1]) if len(a) > 1 else "", a[2] if len(a) > 2 else None)
             return E_NOTIMPL, []
 
+    def _not_ready(self) -> int:
+        """Why the arm cannot be moved now (a latched error, the arm not taken, the motors off), or 0."""
+        if self.error:
+            return rc.IN_ERROR
+        if not self.arm_taken:
+            return rc.ARM_NOT_TAKEN
+        return 0 if self.motor else rc.MOTOR_OFF
+
     def _clock(self) -> float:
         """The controller's time (s since it started); its cycles run at multiples of 8 ms."""
         return time.monotonic() - self.t0
@@ -268,12 +276,8 @@ class Controller:
                 return E_HANDLE, []
             if self.slave_mode:
                 return self._refused_in_slave()
-            if self.error:
-                return rc.IN_ERROR, []
-            if not self.arm_taken:
-                return rc.ARM_NOT_TAKEN, []
-            if not self.motor:
-                return rc.MOTOR_OFF, []
+            if self._not_ready():
+                return self._not_ready(), []
             try:
                 move = parse_move(_int(a, 1), a[2] if len(a) > 2 else None, a[3] if len(a) > 3 else "")
             except MoveError:
@@ -373,12 +377,8 @@ class Controller:
                 return rc.MOVING, []
             if self.generation.refuse_mode(mode):
                 return E_INVALIDARG, []
-            if self.error:
-                return rc.IN_ERROR, []
-            if not self.arm_taken:
-                return rc.ARM_NOT_TAKEN, []
-            if not self.motor:
-                return rc.MOTOR_OFF, []
+            if self._not_ready():
+                return self._not_ready(), []
             self.servo.release()
             self.motion = None
             here = self.servo.motor[:]

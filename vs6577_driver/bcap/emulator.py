@@ -31,6 +31,7 @@ import sys
 import threading
 import time
 import tty
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -311,27 +312,34 @@ class Controller:
             return self.error or rc.IN_ERROR, []
         return S_OK, []
 
-    def _wait(self, until: Any) -> bool:
-        """Hold a reply until the controller's clock reaches until() (False: the motion was stopped)."""
-        motion = self.motion
+    def _hold(self, done: Callable[[], bool]) -> None:
+        """Hold a reply, the controller running meanwhile, until done() (asked under the lock)."""
         while True:
             with self.lock:
                 self.advance()
-                if self.motion is not motion or self.error:
-                    return False
-                if self._clock() >= until():
-                    return True
+                if done():
+                    return
             time.sleep(HELD_POLL_S)
+
+    def _wait(self, until: Callable[[], float]) -> bool:
+        """Hold a reply until the controller's clock reaches until() (False: the motion was stopped)."""
+        motion = self.motion
+
+        def stopped() -> bool:
+            return self.motion is not motion or bool(self.error)
+
+        self._hold(lambda: stopped() or self._clock() >= until())
+        with self.lock:
+            return not stopped()
 
     def _hold_for_a_slot(self) -> None:
         """Mode 0x2**: the slvMove reply waits until the buffer has a free slot (the cycle frees one)."""
-        while True:
-            with self.lock:
-                self.advance()
-                sc = self.slave
-                if sc is None or not sc.active or sc.family != rc.HELD or sc.free:
-                    return
-            time.sleep(HELD_POLL_S)
+
+        def free() -> bool:
+            sc = self.slave
+            return sc is None or not sc.active or sc.family != rc.HELD or bool(sc.free)
+
+        self._hold(free)
 
     def _refused_in_slave(self) -> tuple[int, list[Any]]:
         # refused, and as any error on the controller it ends slave mode

@@ -32,9 +32,14 @@ SLVMOVE_REPLY_BYTES = 92
 BITS_PER_BYTE = 10  # 8N1
 
 
+def line_s(n_bytes: int, baud: int) -> float:
+    """How long n_bytes take on a serial line of ``baud`` (8N1: 10 bits a byte)."""
+    return BITS_PER_BYTE * n_bytes / baud
+
+
 def link_rate_hz(baud: int) -> float:
-    """slvMove round trips per second a serial line of ``baud`` can carry (8N1: 10 bits a byte)."""
-    return baud / (BITS_PER_BYTE * (SLVMOVE_REQUEST_BYTES + SLVMOVE_REPLY_BYTES))
+    """slvMove round trips per second a serial line of ``baud`` can carry."""
+    return 1.0 / line_s(SLVMOVE_REQUEST_BYTES + SLVMOVE_REPLY_BYTES, baud)
 
 
 def frame_bytes(fid: int, *args: object) -> int:
@@ -48,8 +53,8 @@ POLL_REPLY_BYTES = frame_bytes(0, r8_array([0.0] * 9))
 
 
 def round_trip_s(request_bytes: int, reply_bytes: int, baud: int) -> float:
-    """A request and its reply on a serial line of ``baud`` (8N1)."""
-    return BITS_PER_BYTE * (request_bytes + reply_bytes) / baud
+    """A request and its reply on a serial line of ``baud``."""
+    return line_s(request_bytes + reply_bytes, baud)
 
 
 def move_round_trip_s(baud: int) -> float:

@@ -197,11 +197,10 @@ class Driver(Node):
         self.last_command_ns: int | None = None
         self.watchdog_tripped = False
         self.watchdog_trips_ns: list[int] = []
-        self.delay_ns = round(self.cfg["command_delay_s"] * 1e9)
         self.path = CommandPath(
             self.servo.target,
             self.model,
-            self.delay_ns,
+            round(self.cfg["command_delay_s"] * 1e9),
             on_started=lambda n, s: self.get_logger().info(f"following a trajectory of {n} points over {s:.3f} s"),
             on_refused=lambda why: self.diag.refuse("trajectory", f"trajectory refused, nothing moves: {why}"),
             on_done=self._trajectory_done,
@@ -286,7 +285,8 @@ class Driver(Node):
         self._late_stamps.append(stamp)
         self._late_ns.append(now - stamp)
         # buffered commands are still to come: the stream has stopped only when the newest is due
-        self.last_command_ns = max(now, stamp + self.delay_ns) if self.delay_ns else now
+        delay = self.path.delay_ns
+        self.last_command_ns = max(now, stamp + delay) if delay else now
         if self.watchdog_tripped:
             self.watchdog_tripped = False
             self.get_logger().info("commands resumed")

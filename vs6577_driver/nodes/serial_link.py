@@ -32,10 +32,10 @@ from vs6577_driver.bcap.session import (
     MOVE_REPLY_BYTES,
     POLL_REPLY_BYTES,
     BcapArm,
+    line_s,
     link_rate_hz,
     move_round_trip_s,
     poll_round_trip_s,
-    round_trip_s,
     slave_mode_refusal,
 )
 from vs6577_driver.limits import StepLimiter
@@ -336,12 +336,12 @@ class SerialLink:
         period_ns = round(self.via_period_s * 1e9)
         poll_ns = round(poll_round_trip_s(s.baud) * 1e9)
         # a Robot_Move is sent so that it arrives LEAD_CYCLES before the controller can start it
-        lead_ns = round((move_round_trip_s(s.baud) - round_trip_s(0, MOVE_REPLY_BYTES, s.baud)) * 1e9)
+        lead_ns = round((move_round_trip_s(s.baud) - line_s(MOVE_REPLY_BYTES, s.baud)) * 1e9)
         lead_ns += LEAD_CYCLES * rc.CYCLE_NS
         # a reply's own time on the line: the joints it carries are this old when it arrives, and a
         # held Robot_Move reply left the controller this long before
-        poll_age_ns = round(round_trip_s(0, POLL_REPLY_BYTES, s.baud) * 1e9)
-        move_age_ns = round(round_trip_s(0, MOVE_REPLY_BYTES, s.baud) * 1e9)
+        poll_age_ns = round(line_s(POLL_REPLY_BYTES, s.baud) * 1e9)
+        move_age_ns = round(line_s(MOVE_REPLY_BYTES, s.baud) * 1e9)
         q0, ext_speed, ext_accel = arm.enter_motion()
         h.hold_at(q0[:])
         self.q = q0[:]

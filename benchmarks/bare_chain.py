@@ -25,10 +25,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from vs6577_common import cdr
+from vs6577_common.nodes.qos import STREAM_QOS
+from vs6577_common.nodes.runtime import make_executor, spin_slice
 from vs6577_common.topics import FK_POSE, JOINT_COMMAND, JOINT_STATES, REFERENCE_POSE
 from vs6577_eval.nodes.runner import REQUIRED
 from vs6577_kinematics.model import JOINT_NAMES
-from vs6577_kinematics.nodes.rosutil import STREAM_QOS, make_executor, spin_slice
 
 ROLES = ("source", "ik", "driver", "fk", "sink")
 SINK_TOPICS = (REFERENCE_POSE, JOINT_COMMAND, JOINT_STATES, FK_POSE)

@@ -37,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from vs6577_kinematics.nodes.rosutil import STREAM_QOS, qos_profile
+    from vs6577_common.nodes.qos import STREAM_QOS, qos_profile
 
     limit = max(args.points)
     cmd = [sys.executable, "-m", "vs6577_driver.nodes.driver", "--ros-args", "-p", "start_enabled:=true"]

@@ -124,7 +124,7 @@ class Probe:
             self.executor.spin_once(timeout_sec=0.01)
 
     def collect(self, msg_type: Any, topic: str, qos: Any = None) -> list:
-        from vs6577_kinematics.nodes.rosutil import STREAM_QOS
+        from vs6577_common.nodes.qos import STREAM_QOS
 
         got: list = []
         self.node.create_subscription(msg_type, topic, got.append, qos or STREAM_QOS)

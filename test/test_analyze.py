@@ -212,7 +212,7 @@ def test_recovery_after_sigkill_of_the_evaluator(ros, tmp_path):
     from geometry_msgs.msg import PoseStamped
     from std_msgs.msg import String
 
-    from vs6577_kinematics.nodes.rosutil import LATCHED_QOS, STREAM_QOS
+    from vs6577_common.nodes.qos import LATCHED_QOS, STREAM_QOS
 
     _, procs, probe = ros
     bag = tmp_path / "bag"

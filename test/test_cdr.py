@@ -80,7 +80,7 @@ def test_the_cached_joint_reader_follows_name_changes_and_refuses_garbage():
 
 
 def test_joint_stream_orders_by_name_and_says_what_is_wrong():
-    from vs6577_kinematics.nodes.rosutil import JointStream
+    from vs6577_kinematics.nodes.arm import JointStream
 
     read = JointStream()
     q = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]

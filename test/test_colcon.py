@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 import os
 import re
 import runpy
@@ -15,6 +14,7 @@ from pathlib import Path
 import pytest
 from conftest import REPO
 
+from vs6577_common.nodes.base import node_class
 from vs6577_common.topics import NODES, ONE_PROCESS
 
 EXES = ("trajectory_publisher", "ik_solver", "fk_publisher", "driver", "rmse_evaluator", ONE_PROCESS[0], "vs6577")
@@ -152,7 +152,7 @@ def test_launch_file_starts_every_node_with_parameters_it_declares(installed, mo
     for n in recorded:
         kind = "UnlessCondition" if n["executable"] in NODES else "IfCondition"
         assert type(n["condition"]).__name__ == kind and n["condition"].predicate.name == "one_process"
-    declares = {exe: {p.name for p in importlib.import_module(m).PARAMS} for exe, m in NODES.items()}
+    declares = {exe: {p.name for p in node_class(m).PARAMS} for exe, m in NODES.items()}
     for n in recorded:
         assert n["package"] == "vs6577"
         assert (installed / "lib" / "vs6577" / n["executable"]).is_file()

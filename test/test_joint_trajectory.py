@@ -148,8 +148,8 @@ def test_the_driver_follows_a_trajectory_a_user_sends(ros):
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
 
+    from vs6577_common.nodes.qos import qos_profile
     from vs6577_common.topics import NODES
-    from vs6577_kinematics.nodes.rosutil import qos_profile
 
     _, procs, probe = ros
     procs.start("driver", NODES["driver"], start_enabled=True, rate_hz=250.0)
@@ -200,8 +200,8 @@ def test_hostile_trajectories_are_refused_and_the_arm_holds(ros):
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+    from vs6577_common.nodes.qos import qos_profile
     from vs6577_common.topics import NODES
-    from vs6577_kinematics.nodes.rosutil import qos_profile
 
     _, procs, probe = ros
     procs.start("driver", NODES["driver"], start_enabled=True, rate_hz=250.0, max_trajectory_points=1000)

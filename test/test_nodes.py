@@ -18,7 +18,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 import vs6577_kinematics as kin
-from vs6577_kinematics.nodes.rosutil import LATCHED_QOS, STREAM_QOS
+from vs6577_common.nodes.qos import LATCHED_QOS, STREAM_QOS
 
 HOME = list(kin.VS6577.home)
 NAMES = [f"joint_{i}" for i in range(1, 7)]

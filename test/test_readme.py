@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import importlib
 import re
 
 from conftest import REPO
 
+from vs6577_common.nodes.base import node_class
 from vs6577_common.topics import CLI, NODES
 
 
@@ -14,7 +14,7 @@ def test_every_parameter_is_documented_with_its_range():
     text = (REPO / "docs" / "nodes.md").read_text()
     for node, module in NODES.items():
         section = text.split(f"**`{node}`**", 1)[1].split("**`", 1)[0]
-        for p in importlib.import_module(module).PARAMS:
+        for p in node_class(module).PARAMS:
             row = next((line for line in section.splitlines() if line.startswith(f"| `{p.name}` |")), None)
             assert row is not None, f"{node}.{p.name} missing from docs/nodes.md"
             assert p.allowed() in row, f"{node}.{p.name}: docs/nodes.md does not say the allowed values {p.allowed()!r}"

@@ -18,8 +18,9 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 import vs6577_kinematics as kin
+from vs6577_common.nodes.base import node_class
+from vs6577_common.nodes.qos import STATUS_QOS, STREAM_QOS, qos_profile
 from vs6577_common.topics import NODES
-from vs6577_kinematics.nodes.rosutil import STATUS_QOS, STREAM_QOS, qos_profile
 
 HOME = list(kin.VS6577.home)
 NAMES = [f"joint_{i}" for i in range(1, 7)]
@@ -66,10 +67,9 @@ def test_every_parameter_is_settable_or_refused_as_read_only(ros, tmp_path):
     procs.start("rmse_evaluator", NODES["rmse_evaluator"], report_dir=str(tmp_path), record=False)
     for name in ("trajectory_publisher", "ik_solver", "driver", "fk_publisher"):
         procs.start(name, NODES[name], **({"autostart": False} if name == "trajectory_publisher" else {}))
-    import importlib
 
     for node, module in NODES.items():
-        for p in importlib.import_module(module).PARAMS:
+        for p in node_class(module).PARAMS:
             res = set_param(probe, node, p.name, p.default)
             if p.dynamic:
                 assert res.successful, (node, p.name, res.reason)
@@ -329,9 +329,10 @@ def test_the_parameter_file_applies_under_a_namespace(ros):
     procs.start("driver", NODES["driver"], params_file=cfg, namespace="/arm1")
     res = probe.call(GetParameters, "/arm1/driver/get_parameters", GetParameters.Request(names=["command_delay_s"]))
     assert res.values[0].double_value == pytest.approx(0.03)
-    from vs6577_driver.nodes.driver import PARAMS
+    from vs6577_driver.nodes.driver import Driver
 
-    assert next(p.default for p in PARAMS if p.name == "command_delay_s") != pytest.approx(0.03)  # not the default
+    default = next(p.default for p in Driver.PARAMS if p.name == "command_delay_s")
+    assert default != pytest.approx(0.03)  # not the default
 
 
 def test_node_clock_follows_use_sim_time_set_at_run_time(ros_domain):
@@ -339,7 +340,7 @@ def test_node_clock_follows_use_sim_time_set_at_run_time(ros_domain):
     import rclpy
     from rclpy.parameter import Parameter
 
-    from vs6577_kinematics.nodes.rosutil import NodeClock
+    from vs6577_common.nodes.clock import NodeClock
 
     context = rclpy.Context()
     rclpy.init(context=context)

@@ -276,7 +276,7 @@ def test_the_launch_files_defaults_give_a_valid_run(ros, tmp_path):
 
     from std_msgs.msg import String
 
-    from vs6577_kinematics.nodes.rosutil import LATCHED_QOS
+    from vs6577_common.nodes.qos import LATCHED_QOS
 
     _, procs, probe = ros
     # the launch file's ARGUMENTS table: (name, default, description); test_colcon checks that the

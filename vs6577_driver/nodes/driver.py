@@ -35,7 +35,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -44,6 +43,12 @@ from trajectory_msgs.msg import JointTrajectory
 
 import vs6577_kinematics as kin
 from vs6577_common import cdr
+from vs6577_common.nodes.base import VsNode
+from vs6577_common.nodes.clock import NodeClock
+from vs6577_common.nodes.diagnostics import Diagnostics
+from vs6577_common.nodes.qos import STATUS_QOS, STREAM_QOS, qos_profile
+from vs6577_common.nodes.runtime import run_node
+from vs6577_common.params import Param, ParameterError
 from vs6577_common.topics import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES, JOINT_TRAJECTORY
 from vs6577_driver.command_path import CommandPath
 from vs6577_driver.joint_trajectory import MAX_POINTS, NS, TrajectoryError, prepare
@@ -51,105 +56,7 @@ from vs6577_driver.nodes.serial_link import LinkSettings, SerialLink, via_period
 from vs6577_driver.planner import Planner
 from vs6577_driver.servo import SERVO_KEYS, ServoConfigError, ServoModel, ServoParams, load_servo_file
 from vs6577_kinematics.model import JOINT_NAMES, RobotModel, finite
-from vs6577_kinematics.nodes.rosutil import (
-    ROBOT_MODEL,
-    STATUS_QOS,
-    STREAM_QOS,
-    Diagnostics,
-    JointStream,
-    NodeClock,
-    Param,
-    ParameterError,
-    declare,
-    qos_profile,
-    robot_model,
-    run_node,
-)
-
-PARAMS = (
-    Param("mode", "sim", "sim: simulated servos; serial: a controller over b-CAP (port)", choices=("sim", "serial")),
-    Param(
-        "port",
-        "/dev/ttyUSB0",
-        "serial mode: device path or URL (socket://host:5007 = b-CAP over TCP, udp://host:5007 over UDP)",
-    ),
-    Param("baud", 38400, "serial mode: baud rate", 1200, 921600),
-    Param("parity", "N", "serial mode: parity", choices=("N", "E", "O")),
-    Param("stopbits", 1, "serial mode: stop bits", 1, 2),
-    Param(
-        "controller",
-        "rc8",
-        "serial mode: the controller generation (its slave modes: rc8/rc9 0x202, rc7m 0x002)",
-        choices=("rc8", "rc9", "rc7m"),
-    ),
-    Param(
-        "link_timeout_s",
-        0.0,
-        "serial mode: reply time-out outside slave mode (s); 0 = 3 s (a serial line: at least twice a round "
-        "trip). In slave mode DENSO's figure applies: 16 ms x 3 (0x202), 8 ms x 3 (0x002)",
-        0.0,
-        10.0,
-    ),
-    Param("retries", 3, "serial mode: attempts per call on a serial link", 1, 7),
-    Param("velocity_scale", 0.9, "serial mode: fraction of the joint speed limits the set-points may use", 0.05, 1.0),
-    Param(
-        "reconnect_s",
-        1.0,
-        "serial mode: wait before reconnecting after a lost link (nothing moves until enable)",
-        0.05,
-        60.0,
-    ),
-    Param(
-        "via_period_s",
-        0.0,
-        "serial mode, a line too slow for slave mode: one via-point (Robot_Move) per this many seconds; "
-        "0 = one Robot_Move and three joint polls at the line's rate, in whole 8 ms cycles",
-        0.0,
-        2.0,
-    ),
-    Param("rate_hz", 1024.0, "servo cycle and joint_states rate (Hz)", 10.0, 4000.0),
-    Param("start_enabled", False, "accept commands from the start (else call the enable service)"),
-    Param("watchdog_s", 0.5, "hold position when no command arrived for this long (s)", 0.01, 60.0, dynamic=True),
-    Param(
-        "command_horizon_s",
-        1.0,
-        "refuse a command stamped more than this far in the future (beyond command_delay_s), and a "
-        "trajectory whose header stamp starts it more than this far ahead: it would hold back every later command",
-        0.001,
-        60.0,
-        dynamic=True,
-    ),
-    Param(
-        "command_delay_s",
-        0.0,
-        "0: use each command as soon as it arrives; > 0: apply it at its header stamp + this delay "
-        "(a jitter buffer: transport delays below it do not change the motion)",
-        0.0,
-        1.0,
-    ),
-    Param(
-        "max_trajectory_points",
-        MAX_POINTS,
-        "refuse a joint_trajectory of more points than this (it is checked whole before it moves)",
-        1,
-        1_000_000,
-    ),
-    Param("initial_joints", list(kin.VS6577.home), "where the simulated arm starts (rad)"),
-    ROBOT_MODEL,
-    Param(
-        "servo_config",
-        "",
-        "YAML file with servo parameters (keys of ServoParams, one value or six per joint, as `vs6577 identify` "
-        "writes); '' = the parameters below",
-    ),
-    Param("natural_hz", 4.0, "servo position-loop bandwidth (Hz)", 0.1, 200.0),
-    Param("damping", 1.0, "servo damping ratio", 0.1, 10.0),
-    Param("dead_time_s", 0.0, "command dead time (s)", 0.0, 1.0),
-    Param("backlash_rad", 0.0, "gear backlash (rad)", 0.0, 0.1),
-    Param("encoder_counts", 0, "encoder counts per joint revolution (0 = no quantisation)", 0, 2**31 - 1),
-    Param("noise_rad", 0.0, "std of measurement noise (rad)", 0.0, 0.1),
-    Param("seed", 0, "noise seed", 0, 2**31 - 1),
-)
+from vs6577_kinematics.nodes.arm import ROBOT_MODEL, JointStream, robot_model
 
 
 def servo_params_from(cfg: dict[str, Any], model: RobotModel) -> ServoParams:
@@ -176,10 +83,99 @@ class _Arrived:
     epoch: int  # CommandPath.epoch when it arrived: a later command, stop or disable supersedes it
 
 
-class Driver(Node):
+class Driver(VsNode):
+    NAME = "driver"
+    PARAMS = (
+        Param(
+            "mode", "sim", "sim: simulated servos; serial: a controller over b-CAP (port)", choices=("sim", "serial")
+        ),
+        Param(
+            "port",
+            "/dev/ttyUSB0",
+            "serial mode: device path or URL (socket://host:5007 = b-CAP over TCP, udp://host:5007 over UDP)",
+        ),
+        Param("baud", 38400, "serial mode: baud rate", 1200, 921600),
+        Param("parity", "N", "serial mode: parity", choices=("N", "E", "O")),
+        Param("stopbits", 1, "serial mode: stop bits", 1, 2),
+        Param(
+            "controller",
+            "rc8",
+            "serial mode: the controller generation (its slave modes: rc8/rc9 0x202, rc7m 0x002)",
+            choices=("rc8", "rc9", "rc7m"),
+        ),
+        Param(
+            "link_timeout_s",
+            0.0,
+            "serial mode: reply time-out outside slave mode (s); 0 = 3 s (a serial line: at least twice a round "
+            "trip). In slave mode DENSO's figure applies: 16 ms x 3 (0x202), 8 ms x 3 (0x002)",
+            0.0,
+            10.0,
+        ),
+        Param("retries", 3, "serial mode: attempts per call on a serial link", 1, 7),
+        Param(
+            "velocity_scale", 0.9, "serial mode: fraction of the joint speed limits the set-points may use", 0.05, 1.0
+        ),
+        Param(
+            "reconnect_s",
+            1.0,
+            "serial mode: wait before reconnecting after a lost link (nothing moves until enable)",
+            0.05,
+            60.0,
+        ),
+        Param(
+            "via_period_s",
+            0.0,
+            "serial mode, a line too slow for slave mode: one via-point (Robot_Move) per this many seconds; "
+            "0 = one Robot_Move and three joint polls at the line's rate, in whole 8 ms cycles",
+            0.0,
+            2.0,
+        ),
+        Param("rate_hz", 1024.0, "servo cycle and joint_states rate (Hz)", 10.0, 4000.0),
+        Param("start_enabled", False, "accept commands from the start (else call the enable service)"),
+        Param("watchdog_s", 0.5, "hold position when no command arrived for this long (s)", 0.01, 60.0, dynamic=True),
+        Param(
+            "command_horizon_s",
+            1.0,
+            "refuse a command stamped more than this far in the future (beyond command_delay_s), and a "
+            "trajectory whose header stamp starts it more than this far ahead: it would hold back every later command",
+            0.001,
+            60.0,
+            dynamic=True,
+        ),
+        Param(
+            "command_delay_s",
+            0.0,
+            "0: use each command as soon as it arrives; > 0: apply it at its header stamp + this delay "
+            "(a jitter buffer: transport delays below it do not change the motion)",
+            0.0,
+            1.0,
+        ),
+        Param(
+            "max_trajectory_points",
+            MAX_POINTS,
+            "refuse a joint_trajectory of more points than this (it is checked whole before it moves)",
+            1,
+            1_000_000,
+        ),
+        Param("initial_joints", list(kin.VS6577.home), "where the simulated arm starts (rad)"),
+        ROBOT_MODEL,
+        Param(
+            "servo_config",
+            "",
+            "YAML file with servo parameters (keys of ServoParams, one value or six per joint, as `vs6577 identify` "
+            "writes); '' = the parameters below",
+        ),
+        Param("natural_hz", 4.0, "servo position-loop bandwidth (Hz)", 0.1, 200.0),
+        Param("damping", 1.0, "servo damping ratio", 0.1, 10.0),
+        Param("dead_time_s", 0.0, "command dead time (s)", 0.0, 1.0),
+        Param("backlash_rad", 0.0, "gear backlash (rad)", 0.0, 0.1),
+        Param("encoder_counts", 0, "encoder counts per joint revolution (0 = no quantisation)", 0, 2**31 - 1),
+        Param("noise_rad", 0.0, "std of measurement noise (rad)", 0.0, 0.1),
+        Param("seed", 0, "noise seed", 0, 2**31 - 1),
+    )
+
     def __init__(self, **node_kwargs: Any) -> None:
-        super().__init__("driver", **node_kwargs)  # e.g. context=, for a driver hosted beside others
-        self.cfg = declare(self, PARAMS)
+        super().__init__(**node_kwargs)
         self.clock_ns = NodeClock(self)
         self.model = robot_model(self.cfg)
         q0 = [float(v) for v in self.cfg["initial_joints"]]
@@ -533,9 +529,6 @@ class Driver(Node):
         v["watchdog_tripped"] = str(self.watchdog_tripped)
         if hasattr(self, "status_pub"):
             self.publish_status()  # a change of state goes out at once, not at the next second
-
-
-NODE = Driver  # the class `experiment_nodes` hosts beside the others (nodes/together.py)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import collections
 import json
 import struct
-import sys
 import threading
 import types
 import zlib
@@ -123,15 +122,12 @@ class BagRecorder:
     at 1 kHz never waits for the disk (page-cache writeback stalled the evaluator's
     callbacks for up to hundreds of ms on long runs). The thread takes what has queued
     every DRAIN_S instead of being woken per message: a wake-up per message cost the
-    evaluator more CPU than the writing.
+    evaluator more CPU than the writing. The thread keeps the GIL through a burst for up to the
+    process's switch interval, so a process that records at 1 kHz shortens it (the evaluator's
+    ``SWITCH_INTERVAL_S``).
     """
 
     DRAIN_S = 0.02
-    # The writer thread keeps the GIL through its burst until a waiting thread has asked for it
-    # for a switch interval (5 ms by default): a 1 kHz callback could wait that long. With 0.5 ms,
-    # five nodes in one process, three alternating pairs of runs: hop p99 1.53-1.62 ms against
-    # 1.52-1.74 ms, CPU 57-62 % against 62-67 % of a core (one earlier run: 1.7 against 4.3 ms).
-    SWITCH_INTERVAL_S = 0.0005
 
     def __init__(self, path: Path, storage: str = "mcap", threaded: bool = True) -> None:
         plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}.get(storage)
@@ -149,8 +145,6 @@ class BagRecorder:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         if threaded:
-            if sys.getswitchinterval() > self.SWITCH_INTERVAL_S:
-                sys.setswitchinterval(self.SWITCH_INTERVAL_S)
             self._queue = collections.deque()
             self._thread = threading.Thread(target=self._drain, name="bag-writer", daemon=True)
             self._thread.start()

@@ -28,10 +28,15 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import Vector3Stamped
-from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from vs6577_common import cdr
+from vs6577_common.nodes.base import VsNode
+from vs6577_common.nodes.clock import NodeClock
+from vs6577_common.nodes.messages import message_class
+from vs6577_common.nodes.qos import STREAM_QOS, qos_profile
+from vs6577_common.nodes.runtime import run_node
+from vs6577_common.params import Param, ParameterError
 from vs6577_common.topics import (
     DIAGNOSTICS,
     DRIVER_STATUS,
@@ -55,28 +60,8 @@ from vs6577_eval.bag.joint_log import JointLog, Joints
 from vs6577_eval.bag.read import BagData
 from vs6577_eval.bag.write import BagRecorder
 from vs6577_kinematics import frames, urdf
-from vs6577_kinematics.nodes.rosutil import (
-    ROBOT_MODEL,
-    STREAM_QOS,
-    NodeClock,
-    Param,
-    ParameterError,
-    declare,
-    message_class,
-    qos_profile,
-    robot_model,
-    run_node,
-)
+from vs6577_kinematics.nodes.arm import ROBOT_MODEL, robot_model
 from vs6577_kinematics.pose import matrix_to_quaternion
-
-PARAMS = (
-    Param("bag_path", "", "bag directory to create ('' = vs6577_<date-time> in report_dir)"),
-    Param("report_dir", ".", "where report.json and report.md go"),
-    Param("storage", "mcap", "bag storage", choices=("mcap", "sqlite3")),
-    Param("record", True, "write the bag (false: report only)"),
-    Param("publish_error", True, "publish tracking_error", dynamic=True),
-    ROBOT_MODEL,
-)
 
 
 def _tf_messages(stamps_ns: Any, pairs: Any, transforms: Any) -> Any:
@@ -86,10 +71,21 @@ def _tf_messages(stamps_ns: Any, pairs: Any, transforms: Any) -> Any:
     return cdr.pack_tf_messages(stamps_ns, pairs, T[..., :3, 3], quaternions)
 
 
-class Evaluator(Node):
+class Evaluator(VsNode):
+    NAME = "rmse_evaluator"
+    # its bag thread writes in bursts; a 1 kHz callback waits at most this long for the GIL
+    SWITCH_INTERVAL_S = 0.0005
+    PARAMS = (
+        Param("bag_path", "", "bag directory to create ('' = vs6577_<date-time> in report_dir)"),
+        Param("report_dir", ".", "where report.json and report.md go"),
+        Param("storage", "mcap", "bag storage", choices=("mcap", "sqlite3")),
+        Param("record", True, "write the bag (false: report only)"),
+        Param("publish_error", True, "publish tracking_error", dynamic=True),
+        ROBOT_MODEL,
+    )
+
     def __init__(self) -> None:
-        super().__init__("rmse_evaluator")
-        self.cfg = declare(self, PARAMS)
+        super().__init__()
         self.clock_ns = NodeClock(self)
         self.model = robot_model(self.cfg)
         self.report_dir = Path(self.cfg["report_dir"]).expanduser()
@@ -353,9 +349,6 @@ class Evaluator(Node):
                     f"bag closed: {self.bag.path} ({sum(self.bag.counts.values())} messages) in "
                     f"{time.perf_counter() - t0:.2f} s"
                 )
-
-
-NODE = Evaluator  # the class `experiment_nodes` hosts beside the others (nodes/together.py)
 
 
 def main(argv: list[str] | None = None) -> int:

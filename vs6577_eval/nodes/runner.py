@@ -18,7 +18,6 @@ SIGKILL of the runner leaves no node behind, and the evaluator still closes its 
 from __future__ import annotations
 
 import ctypes
-import importlib
 import json
 import os
 import signal
@@ -70,38 +69,26 @@ class KilledError(ExperimentError):
 
 def check_overrides(overrides: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """The overrides with each value as its parameter declares it, or SettingsError before anything starts."""
+    from vs6577_common.nodes.base import node_class  # the node modules import rclpy
+
     modules = NODES
     out: dict[str, dict[str, Any]] = {}
     for node, params in overrides.items():
         if node not in modules:
             raise SettingsError(f"--set {node}.*: no node {node!r}; the nodes are {', '.join(sorted(modules))}")
-        specs = {p.name: p for p in importlib.import_module(modules[node]).PARAMS}
+        specs = {p.name: p for p in node_class(modules[node]).PARAMS}
         for name, value in params.items():
             spec = specs.get(name)
             if spec is None:
                 raise SettingsError(
                     f"--set {node}.{name}: {node} has no parameter {name!r}; it has {', '.join(sorted(specs))}"
                 )
-            if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
-                value = float(value)  # 6 where 6.0 is meant
-            elif isinstance(spec.default, str) and not isinstance(value, str):
+            value = spec.coerce(value)
+            if isinstance(spec.default, str) and not isinstance(value, str):
                 value = json.dumps(value)  # a frame or port name that looks like a number
-            elif isinstance(spec.default, list) and isinstance(value, list):
-                value = [float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in value]
             why = spec.check(value)
-            if why is None and isinstance(spec.default, list) and not isinstance(value, list):
-                why = f"{name} takes a list of {len(spec.default)} numbers, e.g. [0,0,1.5708,0,0,0]"
-            if why is None and isinstance(spec.default, list) and len(value) != len(spec.default):
-                why = f"{name} takes {len(spec.default)} numbers, got {len(value)}"
             if why is None:
                 why = _node_check(node, name, value, {**overrides.get(node, {})})
-            if (
-                why is None
-                and isinstance(spec.default, int)
-                and not isinstance(spec.default, bool)
-                and not isinstance(value, int)
-            ):
-                why = f"{name} takes a whole number {spec.allowed()}, got {value!r}"
             if why:
                 raise SettingsError(f"--set {node}.{name}={value!r}: {why}")
             out.setdefault(node, {})[name] = value
@@ -327,7 +314,7 @@ class Experiment:
 
     def stop_all(self) -> None:
         """Upstream first, one at a time, so each node's queue drains into the next before it stops."""
-        if self.s.one_process:  # the process stops its nodes in that order itself (rosutil.run_nodes)
+        if self.s.one_process:  # run_nodes stops the process's nodes in that order itself
             self.stop([ONE_PROCESS[0]], 300.0)
         for name in ("trajectory_publisher", "ik_solver", "driver", "fk_publisher"):
             self.stop([name], 20.0)
@@ -355,7 +342,7 @@ class Experiment:
         from std_msgs.msg import String
         from std_srvs.srv import Trigger
 
-        from vs6577_kinematics.nodes.rosutil import LATCHED_QOS
+        from vs6577_common.nodes.qos import LATCHED_QOS
 
         context = None
         executor = None

@@ -14,20 +14,20 @@ everything in its bag) on SIGINT or SIGTERM.
 
 from __future__ import annotations
 
-import importlib
 import sys
 from typing import Any
 
+from vs6577_common.nodes.base import node_class
 from vs6577_common.topics import NODES
 
 
 def node_classes() -> list[Any]:
     """The node class of each executable, in NODES order (sinks first)."""
-    return [importlib.import_module(module).NODE for module in NODES.values()]
+    return [node_class(module) for module in NODES.values()]
 
 
 def main(argv: list[str] | None = None) -> int:
-    from vs6577_kinematics.nodes.rosutil import run_nodes
+    from vs6577_common.nodes.runtime import run_nodes
 
     return run_nodes(node_classes(), argv)
 

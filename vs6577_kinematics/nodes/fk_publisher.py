@@ -12,31 +12,26 @@ import sys
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from vs6577_common import cdr
+from vs6577_common.nodes.base import VsNode
+from vs6577_common.nodes.diagnostics import Diagnostics
+from vs6577_common.nodes.qos import STREAM_QOS
+from vs6577_common.nodes.runtime import run_node
+from vs6577_common.params import Param
 from vs6577_common.topics import FK_POSE, JOINT_STATES
 from vs6577_kinematics.fk import forward_flat
-from vs6577_kinematics.nodes.rosutil import (
-    ROBOT_MODEL,
-    STREAM_QOS,
-    Diagnostics,
-    JointStream,
-    Param,
-    declare,
-    robot_model,
-    run_node,
-)
+from vs6577_kinematics.nodes.arm import ROBOT_MODEL, JointStream, robot_model
 from vs6577_kinematics.pose import quaternion_of_flat
 
-PARAMS = (Param("frame_id", "base_link", "frame_id of the published poses", dynamic=True), ROBOT_MODEL)
 
+class FkPublisher(VsNode):
+    NAME = "fk_publisher"
+    PARAMS = (Param("frame_id", "base_link", "frame_id of the published poses", dynamic=True), ROBOT_MODEL)
 
-class FkPublisher(Node):
     def __init__(self) -> None:
-        super().__init__("fk_publisher")
-        self.cfg = declare(self, PARAMS)
+        super().__init__()
         self.model = robot_model(self.cfg)
         self.diag = Diagnostics(self, "fk")
         self.pub = self.create_publisher(PoseStamped, FK_POSE, STREAM_QOS)
@@ -61,9 +56,6 @@ class FkPublisher(Node):
         if self.model.has_tool:
             m = (np.array(m).reshape(4, 4) @ self.model.tool).ravel().tolist()
         self.pub.publish(self.writer.pack(t, (m[3], m[7], m[11], *quaternion_of_flat(m))))
-
-
-NODE = FkPublisher  # the class `experiment_nodes` hosts beside the others (nodes/together.py)
 
 
 def main(argv: list[str] | None = None) -> int:

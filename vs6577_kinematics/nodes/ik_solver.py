@@ -15,45 +15,42 @@ import math
 import sys
 
 from geometry_msgs.msg import PoseStamped
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 import vs6577_kinematics as kin
 from vs6577_common import cdr
+from vs6577_common.nodes.base import VsNode
+from vs6577_common.nodes.diagnostics import Diagnostics
+from vs6577_common.nodes.qos import STREAM_QOS
+from vs6577_common.nodes.runtime import run_node
+from vs6577_common.params import Param, ParameterError
 from vs6577_common.topics import JOINT_COMMAND, REFERENCE_POSE
 from vs6577_kinematics.model import JOINT_NAMES, finite
-from vs6577_kinematics.nodes.rosutil import (
-    ROBOT_MODEL,
-    STREAM_QOS,
-    Diagnostics,
-    Param,
-    ParameterError,
-    declare,
-    robot_model,
-    run_node,
-)
+from vs6577_kinematics.nodes.arm import ROBOT_MODEL, robot_model
 from vs6577_kinematics.pose import rows_of_pose
 
-PARAMS = (
-    Param(
-        "max_step_rad",
-        0.5,
-        "largest joint change allowed between consecutive commands (rad); 0 = no limit",
-        0.0,
-        7.0,
-        dynamic=True,
-    ),
-    Param("quaternion_tolerance", 1e-3, "allowed | |q| - 1 | of the reference orientation", 1e-9, 0.1, dynamic=True),
-    Param("frame_id", "base_link", "frame the reference must be in ('' accepts any)", dynamic=True),
-    Param("seed_joints", list(kin.VS6577.home), "configuration the first solution is chosen near (rad)"),
-    ROBOT_MODEL,
-)
 
+class IkSolver(VsNode):
+    NAME = "ik_solver"
+    PARAMS = (
+        Param(
+            "max_step_rad",
+            0.5,
+            "largest joint change allowed between consecutive commands (rad); 0 = no limit",
+            0.0,
+            7.0,
+            dynamic=True,
+        ),
+        Param(
+            "quaternion_tolerance", 1e-3, "allowed | |q| - 1 | of the reference orientation", 1e-9, 0.1, dynamic=True
+        ),
+        Param("frame_id", "base_link", "frame the reference must be in ('' accepts any)", dynamic=True),
+        Param("seed_joints", list(kin.VS6577.home), "configuration the first solution is chosen near (rad)"),
+        ROBOT_MODEL,
+    )
 
-class IkSolver(Node):
     def __init__(self) -> None:
-        super().__init__("ik_solver")
-        self.cfg = declare(self, PARAMS)
+        super().__init__()
         self.model = robot_model(self.cfg)
         seed = [float(v) for v in self.cfg["seed_joints"]]
         if len(seed) != 6 or not self.model.within_limits(seed):
@@ -108,9 +105,6 @@ class IkSolver(Node):
         self.pub.publish(self.writer.pack(t, ql))
         self.solved += 1
         self.diag.values["solved"] = str(self.solved)
-
-
-NODE = IkSolver  # the class `experiment_nodes` hosts beside the others (nodes/together.py)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,61 +20,59 @@ import time
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
-from rclpy.node import Node
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 import vs6577_kinematics as kin
 from vs6577_common import cdr
+from vs6577_common.nodes.base import VsNode
+from vs6577_common.nodes.clock import NodeClock
+from vs6577_common.nodes.qos import LATCHED_QOS, STREAM_QOS
+from vs6577_common.nodes.runtime import run_node
+from vs6577_common.params import Param, ParameterError
 from vs6577_common.topics import DRIVER_STATUS, REFERENCE_POSE, TRAJECTORY_PHASE, TRAJECTORY_WINDOWS
-from vs6577_kinematics.nodes.rosutil import (
-    LATCHED_QOS,
-    ROBOT_MODEL,
-    STREAM_QOS,
-    NodeClock,
-    Param,
-    ParameterError,
-    declare,
-    robot_model,
-    run_node,
-)
-
-PARAMS = (
-    Param("profile", "short", "timing profile", choices=tuple(sorted(kin.PROFILES))),
-    Param("rate_hz", 1024.0, "sampling rate of the reference (Hz)", 1.0, 10000.0),
-    Param("transition_s", 0.0, "transition duration (s); 0 keeps the profile's", 0.0, 3600.0),
-    Param("circle_s", 0.0, "circle duration (s); 0 keeps the profile's", 0.0, 3600.0),
-    Param("return_s", 0.0, "return duration (s); 0 keeps the profile's", 0.0, 3600.0),
-    Param("radius_m", 0.05, "circle radius (m)", 0.001, 0.5),
-    Param("step", False, "paper-style step reference in the point-to-point phases"),
-    Param("circle_law", "trapezoid", "time law on the circle", choices=("trapezoid", "quintic", "constant")),
-    Param("frame_id", "base_link", "frame of the reference poses", dynamic=True),
-    Param("autostart", True, "start by itself once wait_for_subscribers have matched (else call the start service)"),
-    Param("wait_for_subscribers", 1, "subscribers reference_pose must have before an autostart", 0, 100),
-    Param("start_delay_s", 0.5, "pause after the subscribers matched, so discovery settles before sample 0", 0.0, 60.0),
-    Param(
-        "lead_s",
-        0.0,
-        "publish each sample this long before its stamp (look-ahead streaming): with the driver's "
-        "command_delay_s, scheduling delays shorter than lead_s + command_delay_s change nothing",
-        0.0,
-        2.0,
-    ),
-    Param("exit_when_done", False, "shut the node down after the last sample"),
-    Param(
-        "wait_for_driver",
-        True,
-        "start only once the driver reports on driver_status that it accepts commands and publishes joint_states "
-        "(false: for a driver that has no driver_status)",
-    ),
-    ROBOT_MODEL,
-)
+from vs6577_kinematics.nodes.arm import ROBOT_MODEL, robot_model
 
 
-class TrajectoryPublisher(Node):
+class TrajectoryPublisher(VsNode):
+    NAME = "trajectory_publisher"
+    PARAMS = (
+        Param("profile", "short", "timing profile", choices=tuple(sorted(kin.PROFILES))),
+        Param("rate_hz", 1024.0, "sampling rate of the reference (Hz)", 1.0, 10000.0),
+        Param("transition_s", 0.0, "transition duration (s); 0 keeps the profile's", 0.0, 3600.0),
+        Param("circle_s", 0.0, "circle duration (s); 0 keeps the profile's", 0.0, 3600.0),
+        Param("return_s", 0.0, "return duration (s); 0 keeps the profile's", 0.0, 3600.0),
+        Param("radius_m", 0.05, "circle radius (m)", 0.001, 0.5),
+        Param("step", False, "paper-style step reference in the point-to-point phases"),
+        Param("circle_law", "trapezoid", "time law on the circle", choices=("trapezoid", "quintic", "constant")),
+        Param("frame_id", "base_link", "frame of the reference poses", dynamic=True),
+        Param(
+            "autostart", True, "start by itself once wait_for_subscribers have matched (else call the start service)"
+        ),
+        Param("wait_for_subscribers", 1, "subscribers reference_pose must have before an autostart", 0, 100),
+        Param(
+            "start_delay_s", 0.5, "pause after the subscribers matched, so discovery settles before sample 0", 0.0, 60.0
+        ),
+        Param(
+            "lead_s",
+            0.0,
+            "publish each sample this long before its stamp (look-ahead streaming): with the driver's "
+            "command_delay_s, scheduling delays shorter than lead_s + command_delay_s change nothing",
+            0.0,
+            2.0,
+        ),
+        Param("exit_when_done", False, "shut the node down after the last sample"),
+        Param(
+            "wait_for_driver",
+            True,
+            "start only once the driver reports on driver_status that it accepts commands and publishes joint_states "
+            "(false: for a driver that has no driver_status)",
+        ),
+        ROBOT_MODEL,
+    )
+
     def __init__(self) -> None:
-        super().__init__("trajectory_publisher")
-        self.cfg = declare(self, PARAMS)
+        super().__init__()
         self.clock_ns = NodeClock(self)
         model = robot_model(self.cfg)
         overrides = {k: self.cfg[k] for k in ("transition_s", "circle_s", "return_s") if self.cfg[k] > 0.0}
@@ -226,9 +224,6 @@ class TrajectoryPublisher(Node):
             self.timer.cancel()
             self.finished = True
             self.done = bool(self.cfg["exit_when_done"])  # run_node exits when set
-
-
-NODE = TrajectoryPublisher  # the class `experiment_nodes` hosts beside the others (nodes/together.py)
 
 
 def main(argv: list[str] | None = None) -> int:

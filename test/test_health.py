@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import copy
-
 import numpy as np
 import pytest
 
+from vs6577_common.driver_status import DriverStatus, Lateness, StatusError
 from vs6577_eval import health
 from vs6577_eval.metrics import Track
 
@@ -86,7 +85,7 @@ def assess(r: dict) -> dict:
                 "lead_s": r["lead_ns"] / 1e9,
             },
             phases=r["phases"],
-            driver=r["status"],
+            driver=[DriverStatus.from_mapping(st) for st in r["status"]],
             report_phases=r["report_phases"],
             bag_problems=r["problems"],
         )
@@ -248,7 +247,7 @@ def test_never_started():
             reference_track=None,
             trajectory=None,
             phases=[],
-            driver=copy.deepcopy(r["status"]),
+            driver=[DriverStatus.from_mapping(st) for st in r["status"]],
         )
     )
     assert not run["valid"] and run["interrupted"] and "never started" in " ".join(run["reasons"])
@@ -291,3 +290,29 @@ def test_a_serial_stream_is_expected_at_the_rate_its_link_gave():
     run = assess(serial_run(gap_s=0.3))  # but a 0.3 s hole in it is
     assert not run["valid"]
     assert run["topics"]["joint_states"]["lost"] >= 10 and any("circle:" in x for x in run["reasons"])
+
+
+def test_a_driver_status_reads_back_as_it_was_written_and_a_wrong_one_is_refused():
+    st = DriverStatus(stamp_ns=5, mode="serial", accepting=True, cycle_hz=125.0, refused={"limits": 2},
+                      watchdog_trips_ns=(1, 2), lateness=Lateness(10, [0, 1], [-3, 4]))  # fmt: skip
+    back = DriverStatus.from_json(st.to_json())
+    assert back.to_json() == st.to_json()
+    assert (back.mode, back.accepting, back.cycle_hz, back.refused, back.watchdog_trips_ns) == (
+        "serial",
+        True,
+        125.0,
+        {"limits": 2},
+        (1, 2),
+    )
+    assert list(back.lateness.stamps_us) == [0, 1] and list(back.lateness.late_us) == [-3, 4]
+    old = DriverStatus.from_json('{"stamp_ns": 7, "mode": "sim", "a_newer_field": 1}')  # fewer or more fields
+    assert old.stamp_ns == 7 and old.command_delay_s == 0.0 and not old.accepting
+    for text, why in [
+        ("not json", "not JSON"),
+        ('{"mode": "sim"}', "with stamp_ns"),
+        ('{"stamp_ns": 1, "accepting": "yes"}', "accepting must be true or false"),
+        ('{"stamp_ns": 1, "cycle_hz": "fast"}', "cycle_hz must be a number"),
+        ('{"stamp_ns": 1, "lateness": {"stamps_us": [1, 2], "late_us": [1]}}', "2 stamps but 1"),
+    ]:
+        with pytest.raises(StatusError, match=why):
+            DriverStatus.from_json(text)

@@ -28,13 +28,13 @@ no reported figure changes in its first significant digits.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from vs6577_common.driver_status import DriverStatus
 from vs6577_common.topics import FK_POSE, JOINT_COMMAND, JOINT_STATES, REFERENCE_POSE
 from vs6577_kinematics.trajectory import PHASES
 
@@ -70,17 +70,9 @@ class RunInputs:
     reference_track: Track | None  # sorted reference (positions first), for the path speed
     trajectory: Mapping[str, Any] | None  # the trajectory_windows content (t0_ns, rate_hz, samples, windows_ns)
     phases: Sequence[str]  # trajectory_phase messages in order
-    driver: Sequence[Mapping[str, Any]]  # driver_status messages in order
+    driver: Sequence[DriverStatus]  # driver_status messages in order
     report_phases: Mapping[str, Any] = field(default_factory=dict)  # metrics.evaluate()'s phases
     bag_problems: Sequence[str] = ()
-
-
-def parse_status(text: str) -> dict[str, Any] | None:
-    try:
-        st = json.loads(text)
-    except ValueError:
-        return None
-    return st if isinstance(st, dict) and "stamp_ns" in st else None
 
 
 def _unique_in(stamps: np.ndarray, lo: int, hi: int) -> np.ndarray:
@@ -114,15 +106,14 @@ def _path_speed(ref: Track | None, at: np.ndarray) -> np.ndarray:
     return np.maximum(v[k - 1], v[np.minimum(k, len(v) - 1)])
 
 
-def _lateness(driver: Sequence[Mapping[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+def _lateness(driver: Sequence[DriverStatus]) -> tuple[np.ndarray, np.ndarray]:
     """Every accepted command's stamp and lateness (arrival at the driver - stamp), ns, from the status chunks."""
     stamps, late = [], []
     for st in driver:
-        chunk = st.get("lateness") or {}
-        s = chunk.get("stamps_us") or []
-        if s:
-            stamps.append(int(chunk["stamp0_ns"]) + np.asarray(s, dtype=np.int64) * 1000)
-            late.append(np.asarray(chunk["late_us"], dtype=np.int64) * 1000)
+        chunk = st.lateness
+        if chunk.stamps_us:
+            stamps.append(chunk.stamp0_ns + np.asarray(chunk.stamps_us, dtype=np.int64) * 1000)
+            late.append(np.asarray(chunk.late_us, dtype=np.int64) * 1000)
     if not stamps:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     return np.concatenate(stamps), np.concatenate(late)
@@ -172,11 +163,11 @@ def assess(inp: RunInputs) -> dict[str, Any]:
     topics[JOINT_COMMAND] = _topic(want.size, np.intersect1d(want, cmd, assume_unique=True).size)
 
     # the driver's own account
-    statuses = [st for st in inp.driver if isinstance(st, Mapping)]
-    before = [st for st in statuses if int(st["stamp_ns"]) <= t0]
+    statuses = list(inp.driver)
+    before = [st for st in statuses if st.stamp_ns <= t0]
     final = statuses[-1] if statuses else None
-    cycle_hz = float(final.get("cycle_hz", 0.0)) if final else 0.0
-    regular = bool(final.get("regular_stamps", False)) if final else False
+    cycle_hz = final.cycle_hz if final else 0.0
+    regular = final.regular_stamps if final else False
     js_stamps = np.zeros(0, np.int64)
     if inp.joint_states is not None and inp.joint_states.stamps.size:
         js_stamps = np.unique(inp.joint_states.stamps)
@@ -222,7 +213,7 @@ def assess(inp: RunInputs) -> dict[str, Any]:
     # commands later than the driver's buffer
     late_section: dict[str, Any] | None = None
     if final is not None:
-        delay_s = float(final.get("command_delay_s", 0.0))
+        delay_s = final.command_delay_s
         buffer_ns = delay_s * 1e9 if delay_s > 0 else period_js
         st_c, late = _lateness(statuses)
         keep = (st_c >= t0) & (st_c <= t_end)
@@ -293,19 +284,15 @@ def assess(inp: RunInputs) -> dict[str, Any]:
 
     driver: dict[str, Any] | None = None
     if final is not None:
-        ready = bool(before[-1].get("accepting")) if before else False
-        trips = [int(t) for t in final.get("watchdog_trips_ns", []) if t0 <= int(t) <= t_end]
-        base = before[-1].get("refused", {}) if before else {}
-        refused = {
-            k: int(v) - int(base.get(k, 0))
-            for k, v in final.get("refused", {}).items()
-            if int(v) - int(base.get(k, 0)) > 0
-        }
+        ready = before[-1].accepting if before else False
+        trips = [t for t in final.watchdog_trips_ns if t0 <= t <= t_end]
+        base = before[-1].refused if before else {}
+        refused = {k: v - base.get(k, 0) for k, v in final.refused.items() if v - base.get(k, 0) > 0}
         driver = {
             "enabled_before_start": ready,
             "watchdog_trips": len(trips),
             "refused": refused,
-            "mode": final.get("mode"),
+            "mode": final.mode,
         }
         if not ready:
             reasons.append("driver: not accepting commands when the trajectory started (call its enable service first)")

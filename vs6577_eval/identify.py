@@ -158,7 +158,7 @@ def segment(data: BagData, name: str = "bag") -> Segment:
     cmd, js = data.command.between(lo - round(buffer_s * NS) - NS, hi), data.joints.between(lo, hi)
     if len(js) < 10 or len(cmd) < 10:
         raise IdentifyError(f"{name}: fewer than 10 joint_command or joint_states messages inside the run")
-    mode = next((str(st["mode"]) for st in data.driver if "mode" in st), "unknown")
+    mode = data.driver[0].mode if data.driver else "unknown"
     js_dt = float(np.median(np.diff(js.t))) / NS
     cmd_dt = float(np.median(np.diff(cmd.t))) / NS
     # A fast joint_states stream is the driver's own cycle (sim mode); a slow one (a controller

@@ -43,10 +43,7 @@ def held_commands(
 
 def command_delay(data: BagData) -> float:
     """The run's driver command_delay_s (from its driver_status); 0 when the bag has none."""
-    return next(
-        (float(st["command_delay_s"]) for st in data.driver if isinstance(st.get("command_delay_s"), (int, float))),
-        0.0,
-    )
+    return data.driver[0].command_delay_s if data.driver else 0.0
 
 
 @dataclass(frozen=True)

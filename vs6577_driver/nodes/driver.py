@@ -28,7 +28,6 @@ Starts disabled unless start_enabled is true.
 
 from __future__ import annotations
 
-import json
 import sys
 from array import array
 from collections.abc import Sequence
@@ -43,6 +42,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 import vs6577_kinematics as kin
 from vs6577_common import cdr
+from vs6577_common.driver_status import DriverStatus, Lateness
 from vs6577_common.nodes.base import VsNode
 from vs6577_common.nodes.clock import NodeClock
 from vs6577_common.nodes.diagnostics import Diagnostics
@@ -492,28 +492,23 @@ class Driver(VsNode):
         stamps, late = self._late_stamps, self._late_ns
         self._late_stamps, self._late_ns = array("q"), array("q")
         s0 = stamps[0] if stamps else 0
-        status = {
-            "stamp_ns": self.get_clock().now().nanoseconds,
-            "mode": self.mode,
-            "accepting": self.accepting,
-            "enabled": self.enabled,
-            "estop": self.estopped,
-            "publishing": self.published_any if self.serial_link is None else self.serial_link.connected,
-            "cycle_hz": self.cycle_hz,
-            "regular_stamps": self.mode == "sim",
-            "command_delay_s": self.cfg["command_delay_s"],
-            "command_horizon_s": self.cfg["command_horizon_s"],
-            "accepted": self.accepted,
-            "refused": {k: v for k, v in self.diag.counts.items() if k not in ("watchdog", "overrun")},
-            "watchdog_trips_ns": self.watchdog_trips_ns[-100:],
-            # microseconds keep the JSON small: ~1024 pairs a second at the experiment's rate
-            "lateness": {
-                "stamp0_ns": s0,
-                "stamps_us": [(t - s0) // 1000 for t in stamps],
-                "late_us": [v // 1000 for v in late],
-            },
-        }
-        self.status_pub.publish(String(data=json.dumps(status, separators=(",", ":"))))
+        status = DriverStatus(
+            stamp_ns=self.get_clock().now().nanoseconds,
+            mode=self.mode,
+            accepting=self.accepting,
+            enabled=self.enabled,
+            estop=self.estopped,
+            publishing=self.published_any if self.serial_link is None else self.serial_link.connected,
+            cycle_hz=self.cycle_hz,
+            regular_stamps=self.mode == "sim",
+            command_delay_s=self.cfg["command_delay_s"],
+            command_horizon_s=self.cfg["command_horizon_s"],
+            accepted=self.accepted,
+            refused={k: v for k, v in self.diag.counts.items() if k not in ("watchdog", "overrun")},
+            watchdog_trips_ns=self.watchdog_trips_ns[-100:],
+            lateness=Lateness(s0, [(t - s0) // 1000 for t in stamps], [v // 1000 for v in late]),
+        )
+        self.status_pub.publish(String(data=status.to_json()))
 
     def on_shutdown(self) -> None:
         self.planner.close()

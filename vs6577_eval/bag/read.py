@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import struct
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from vs6577_common import cdr
+from vs6577_common.driver_status import DriverStatus, StatusError
 from vs6577_common.topics import (
     DRIVER_STATUS,
     FK_POSE,
@@ -58,7 +59,7 @@ class BagData:
     # the driver's status messages, and what the bag reader could not trust
     streams: dict[str, Stream] = field(default_factory=dict)
     trajectory: dict[str, Any] | None = None
-    driver: list[dict[str, Any]] = field(default_factory=list)
+    driver: list[DriverStatus] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
     runs: int = 1  # trajectories recorded in the bag (its windows are the last one's)
 
@@ -291,8 +292,7 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
     ph_t = match_topic(available, TRAJECTORY_PHASE)
     phases = [(0, cdr.string(r)) for r in rows(raw[ph_t][1])] if ph_t else []
     ds_t = match_topic(available, DRIVER_STATUS)
-    statuses = (health.parse_status(cdr.string(r)) for r in rows(raw[ds_t][1])) if ds_t else ()
-    driver = [st for st in statuses if st is not None]
+    driver = _statuses(cdr.string(r) for r in rows(raw[ds_t][1])) if ds_t else []
     data = BagData(
         reference=pose_track(ref_t, REFERENCE_POSE),
         output=pose_track(out_t, FK_POSE),
@@ -328,3 +328,14 @@ def scan_mcap(mcap: Path, progress: bool = False) -> mcap_index.Scan:
     for line in sc.problems:
         print(f"warning: {mcap}: {line}", file=sys.stderr)
     return sc
+
+
+def _statuses(texts: Iterable[str]) -> list[DriverStatus]:
+    """The driver_status messages that read as one (a damaged one is skipped, as a lost one)."""
+    out = []
+    for text in texts:
+        try:
+            out.append(DriverStatus.from_json(text))
+        except StatusError:
+            continue
+    return out

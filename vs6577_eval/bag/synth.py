@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from vs6577_common import cdr
+from vs6577_common.driver_status import DriverStatus, Lateness
 from vs6577_common.topics import (
     DRIVER_STATUS,
     FK_POSE,
@@ -97,29 +98,23 @@ def write_bag(
         for k, name in enumerate((*sorted(windows_ns, key=lambda n: windows_ns[n][0]), "done")):
             items.append(("/" + TRAJECTORY_PHASE, t_first + k, cdr.pack_string(name)))
         cycle = 1e9 / float(np.median(np.diff(js_t if js_t is not None and len(js_t) > 1 else out_t)))
-        base = {
-            "mode": "sim",
-            "accepting": True,
-            "enabled": True,
-            "estop": False,
-            "publishing": True,
-            "cycle_hz": cycle,
-            "regular_stamps": True,
-            "command_delay_s": command_delay_s,
-            "refused": {},
-            "watchdog_trips_ns": [],
-        }
-        late = {
-            "stamp0_ns": int(ref_t[0]),
-            "stamps_us": ((ref_t - ref_t[0]) // 1000).tolist() if cmd_q is not None else [],
-            "late_us": [receive_delay_ns // 1000] * (len(ref_t) if cmd_q is not None else 0),
-        }
-        empty = {"stamp0_ns": 0, "stamps_us": [], "late_us": []}
-        for t, st in (
-            (t_first - 10**8, dict(base, stamp_ns=t_first - 10**8, lateness=empty)),
-            (t_last + 10**8, dict(base, stamp_ns=t_last + 10**8, lateness=late)),
-        ):
-            items.append(("/" + DRIVER_STATUS, t, cdr.pack_string(json.dumps(st))))
+        base = DriverStatus(
+            stamp_ns=t_first - 10**8,
+            mode="sim",
+            accepting=True,
+            enabled=True,
+            publishing=True,
+            cycle_hz=cycle,
+            regular_stamps=True,
+            command_delay_s=command_delay_s,
+        )
+        late = Lateness(
+            int(ref_t[0]),
+            ((ref_t - ref_t[0]) // 1000).tolist() if cmd_q is not None else [],
+            [receive_delay_ns // 1000] * (len(ref_t) if cmd_q is not None else 0),
+        )
+        for st in (base, replace(base, stamp_ns=t_last + 10**8, lateness=late)):
+            items.append(("/" + DRIVER_STATUS, st.stamp_ns, cdr.pack_string(st.to_json())))
 
     def add(topic: str, stamps: np.ndarray, raws: list[bytes]) -> None:
         items.extend(zip(["/" + topic] * len(raws), (stamps + receive_delay_ns).tolist(), raws))

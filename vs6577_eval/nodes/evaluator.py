@@ -31,6 +31,7 @@ from geometry_msgs.msg import Vector3Stamped
 from rclpy.qos import QoSProfile
 
 from vs6577_common import cdr
+from vs6577_common.driver_status import DriverStatus, StatusError
 from vs6577_common.nodes.base import VsNode
 from vs6577_common.nodes.clock import NodeClock
 from vs6577_common.nodes.messages import message_class
@@ -110,7 +111,7 @@ class Evaluator(VsNode):
         self.joint_logs = {JOINT_COMMAND: JointLog(), JOINT_STATES: JointLog()}
         # header stamp and receipt time of every pose stream message, for the run's health
         self.rx = {name: (array("q"), array("q")) for name in STREAMS if name not in self.joint_logs}
-        self.driver_status: list[dict[str, Any]] = []
+        self.driver_status: list[DriverStatus] = []
         self.windows: dict[str, Any] | None = None
         self.phase_log: list[tuple[int, str]] = []
         self.bad: dict[str, int] = {}
@@ -251,9 +252,10 @@ class Evaluator(VsNode):
         self.phase_log.append((self.get_clock().now().nanoseconds, cdr.string(raw)))
 
     def _on_driver_status(self, raw: bytes) -> None:
-        st = health.parse_status(cdr.string(raw))
-        if st is not None:
-            self.driver_status.append(st)
+        try:
+            self.driver_status.append(DriverStatus.from_json(cdr.string(raw)))
+        except StatusError as exc:
+            self._unreadable(DRIVER_STATUS, str(exc))
 
     def _on_windows(self, raw: bytes) -> None:
         self.windows = json.loads(cdr.string(raw))

@@ -25,6 +25,7 @@ from std_srvs.srv import Trigger
 
 import vs6577_kinematics as kin
 from vs6577_common import cdr
+from vs6577_common.driver_status import DriverStatus, StatusError
 from vs6577_common.nodes.base import VsNode
 from vs6577_common.nodes.clock import NodeClock
 from vs6577_common.nodes.qos import LATCHED_QOS, STREAM_QOS
@@ -120,16 +121,17 @@ class TrajectoryPublisher(VsNode):
 
     def _on_driver_status(self, msg: String) -> None:
         try:
-            st = json.loads(msg.data)
-            self.driver_ready = bool(st["accepting"]) and bool(st["publishing"])
-            self.driver_state = (
-                "ready"
-                if self.driver_ready
-                else ("disabled: call its enable service" if not st["enabled"] else "not streaming joint_states")
-            )
-        except (ValueError, KeyError, TypeError):
+            st = DriverStatus.from_json(msg.data)
+        except StatusError as exc:
             self.driver_ready = False
-            self.driver_state = "unreadable driver_status"
+            self.driver_state = f"unreadable driver_status: {exc}"
+            return
+        self.driver_ready = st.accepting and st.publishing
+        self.driver_state = (
+            "ready"
+            if self.driver_ready
+            else ("disabled: call its enable service" if not st.enabled else "not streaming joint_states")
+        )
 
     def _driver_blocks(self) -> str | None:
         """Why the trajectory must not start yet, or None."""

@@ -248,12 +248,14 @@ def identify() -> None:
     from pathlib import Path
 
     from vs6577_driver import servo as servo_model
+    from vs6577_driver import servo_params
     from vs6577_eval.bag import synth
 
     servo = synth.known_servo()
     # the bag is kept between runs, under the hash of the code that made it: a bag the servo model
     # made before a change would test the new fit against the old model's truth
-    made_by = hashlib.sha1(Path(synth.__file__).read_bytes() + Path(servo_model.__file__).read_bytes()).hexdigest()
+    code = b"".join(Path(m.__file__).read_bytes() for m in (synth, servo_model, servo_params))
+    made_by = hashlib.sha1(code).hexdigest()
     cache = Path(os.environ.get("VS6577_BENCH_DIR", tempfile.gettempdir())) / f"vs6577_identify_bag_{made_by[:12]}"
     bag = cache / "bag"
     if not (bag / "metadata.yaml").exists():

@@ -367,7 +367,7 @@ def test_probe_reads_the_controller_and_moves_nothing():
 def test_slave_mode_starts_at_the_next_cycle_not_with_cycles_owed_from_before(emu):
     # an emulator idle for a while, a robot whose measured joints are noisy (so the first set-point
     # moves the arm by the noise): the first cycles come 8 ms apart, and the buffer never runs dry
-    from vs6577_driver.servo import ServoParams
+    from vs6577_driver.servo_params import ServoParams
 
     c, _, client = emu(servo=ServoParams(noise_rad=1e-5, seed=3))
     time.sleep(0.5)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from conftest import BRIEF, run_cli
 
-from vs6577_driver.servo import ServoParams
+from vs6577_driver.servo_params import ServoParams
 from vs6577_eval import analyze, compare
 from vs6577_eval.bag import synth
 from vs6577_eval.bag.read import load

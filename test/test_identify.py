@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from conftest import BRIEF, run_cli
 
-from vs6577_driver.servo import ServoParams, load_servo_file, simulate
+from vs6577_driver.servo_params import ServoParams, load_servo_file
 from vs6577_eval import identify, offline
 from vs6577_eval.bag import synth
 from vs6577_eval.bag.read import load
@@ -127,31 +127,6 @@ def test_a_smooth_run_identifies_the_lag_of_every_moving_joint(smooth_bag):
         jf = fit.joints[j]
         truth = lag(ROBOT.joint("natural_hz")[j], ROBOT.joint("damping")[j], ROBOT.joint("dead_time_s")[j])
         assert rel(jf.lag_s, truth) < 0.03, (j, jf.lag_s, truth)
-
-
-def test_simulate_is_the_servo_model_with_its_limits():
-    """identify's fast simulation equals the driver's ServoModel joint for joint, limits acting."""
-    t = np.arange(12000) * DT
-    u = np.where(t < 0.5, 0.0, 1.2) + np.where(t > 6, 0.4 * np.sin(3 * (t - 6)), 0.0)
-    params = ServoParams(
-        natural_hz=(5.0, 3.0, 9.0, 0.7, 4.0, 4.0),
-        damping=(0.7, 1.2, 0.5, 2.0, 1.0, 1.0),
-        velocity_limit=(2.0, 1.0, 50.0, 0.3, 50.0, 50.0),
-        acceleration_limit=(20.0, 100.0, 5.0, 3.0, 100.0, 100.0),
-    )
-    ref, _ = simulate(params, DT, np.tile(u[:, None], (1, 6)).tolist(), [0.0] * 6)
-    ref = np.asarray(ref)
-    for j in range(4):
-        y, clipped = identify.simulate(
-            u,
-            params.joint("natural_hz")[j],
-            params.joint("damping")[j],
-            DT,
-            params.velocity_limit[j],
-            params.acceleration_limit[j],
-        )
-        assert clipped > 0
-        assert np.abs(y - ref[:, j]).max() < 1e-9, j
 
 
 def test_identify_command_writes_a_file_offline_loads(step_bag, tmp_path):

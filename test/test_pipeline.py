@@ -12,7 +12,7 @@ from rosbags.rosbag2 import Reader
 import vs6577_kinematics as kin
 from vs6577_common import cdr
 from vs6577_common.topics import JOINT_STATE, POSE_STAMPED, TOPIC_TYPES
-from vs6577_driver.servo import ServoParams
+from vs6577_driver.servo_params import ServoParams
 from vs6577_eval import bag as bags
 from vs6577_eval import offline
 from vs6577_eval.bag import bulk, mcap_index

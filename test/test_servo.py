@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import vs6577_kinematics as kin
-from vs6577_driver.servo import ServoConfigError, ServoModel, ServoParams, simulate, simulate_linear
+from vs6577_driver.servo import ServoModel, joint_response, simulate, simulate_linear
+from vs6577_driver.servo_params import ServoConfigError, ServoParams
 
 DT = 1.0 / 1024
 HOME = list(kin.VS6577.home)
@@ -118,7 +119,10 @@ def test_servo_params_from_yaml_dict_refuses_typos():
         ServoParams.from_dict({"natrual_hz": 6.0})
 
 
-def test_linear_fast_path_equals_the_step_by_step_model():
+def test_the_three_servo_forms_agree():
+    """ServoModel stepped (the definition), simulate_linear (convolution) and joint_response (IIR,
+    identify's) give the same positions: all three away from the limits, the stepped one and the
+    IIR one with the limits acting, where the convolution declines."""
     traj = kin.generate(kin.profile("short", transition_s=2.0, circle_s=3.0, return_s=2.0))
     for p in (
         ServoParams(),
@@ -130,12 +134,32 @@ def test_linear_fast_path_equals_the_step_by_step_model():
         fast = simulate_linear(p, DT, traj.q, traj.q[0])
         assert fast is not None
         assert np.abs(np.array(loop) - fast).max() < 1e-12
-    # where a limit would act, or backlash/noise need the step-by-step model, it declines
+        if not any(p.joint("dead_time_s")) and not any(p.joint("encoder_counts")):
+            for j in range(6):
+                f, z = p.joint("natural_hz")[j], p.joint("damping")[j]
+                y, clipped = joint_response(traj.q[:, j], f, z, DT, p.velocity_limit[j], p.acceleration_limit[j])
+                assert clipped == 0 and np.abs(y - np.array(loop)[:, j]).max() < 1e-9, j
+    # where a limit would act, or backlash/noise need the step-by-step model, the convolution declines
     step = np.tile(traj.q[-1], (2000, 1))
     step[:, 0] += 1.0
     assert simulate_linear(ServoParams(), DT, step, traj.q[-1]) is None
     assert simulate_linear(ServoParams(backlash_rad=0.001), DT, traj.q, traj.q[0]) is None
     assert simulate_linear(ServoParams(noise_rad=1e-5), DT, traj.q, traj.q[0]) is None
+    # ... and the IIR form steps the limits exactly as ServoModel does
+    t = np.arange(12000) * DT
+    u = np.where(t < 0.5, 0.0, 1.2) + np.where(t > 6, 0.4 * np.sin(3 * (t - 6)), 0.0)
+    params = ServoParams(
+        natural_hz=(5.0, 3.0, 9.0, 0.7, 4.0, 4.0),
+        damping=(0.7, 1.2, 0.5, 2.0, 1.0, 1.0),
+        velocity_limit=(2.0, 1.0, 50.0, 0.3, 50.0, 50.0),
+        acceleration_limit=(20.0, 100.0, 5.0, 3.0, 100.0, 100.0),
+    )
+    ref = np.asarray(simulate(params, DT, np.tile(u[:, None], (1, 6)).tolist(), [0.0] * 6)[0])
+    for j in range(4):
+        f, z = params.joint("natural_hz")[j], params.joint("damping")[j]
+        y, clipped = joint_response(u, f, z, DT, params.velocity_limit[j], params.acceleration_limit[j])
+        assert clipped > 0
+        assert np.abs(y - ref[:, j]).max() < 1e-9, j
 
 
 def test_per_joint_parameters_are_each_joints_own_servo():
@@ -169,7 +193,7 @@ def test_per_joint_parameters_are_each_joints_own_servo():
 
 
 def test_a_servo_file_cannot_raise_the_limits_above_the_arms(tmp_path):
-    from vs6577_driver.servo import ServoConfigError, load_servo_file
+    from vs6577_driver.servo_params import ServoConfigError, load_servo_file
 
     f = tmp_path / "fast.yaml"
     f.write_text(

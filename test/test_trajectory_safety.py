@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 import vs6577_kinematics as kin
 from vs6577_driver.joint_trajectory import NS, TrajectoryError, plan
-from vs6577_driver.servo import ServoModel, ServoParams
+from vs6577_driver.servo import ServoModel
+from vs6577_driver.servo_params import ServoParams
 
 MODEL = kin.VS6577
 NAMES = [f"joint_{i}" for i in range(1, 7)]

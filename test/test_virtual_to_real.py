@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from vs6577_driver.servo import load_servo_file
+from vs6577_driver.servo_params import load_servo_file
 
 REPO = Path(__file__).resolve().parents[1]
 

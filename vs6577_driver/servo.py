@@ -1,4 +1,13 @@
-"""Simulated joint servos: what the controller's position loop does to a command stream.
+"""Simulated joint servos: what the controller's position loop does to a command stream, in the
+three forms the package computes it in, side by side so that one test holds them equal
+(test_servo.py):
+
+- ``ServoModel.step`` (and ``simulate``): the servo stepped period by period, every effect on.
+  The driver's sim mode and the emulator run this; it is the definition.
+- ``simulate_linear``: the same for a whole command sequence at once by convolution, exact while
+  no limit acts (else None): the offline pipeline's fast path.
+- ``joint_response``: one joint as an IIR filter with its velocity and acceleration limits
+  stepped where they act: what ``vs6577 identify`` evaluates thousands of times while it fits.
 
 Per joint: a second-order position loop (natural frequency, damping) whose
 acceleration and velocity are clipped to the joint's limits, an optional
@@ -18,132 +27,15 @@ import math
 import random
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass, field, fields
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from vs6577_kinematics.model import VS6577, RobotModel
+from vs6577_kinematics.model import VS6577
+
+if TYPE_CHECKING:
+    import numpy as np
 
 from .limits import stopping_speed
-
-
-class ServoConfigError(ValueError):
-    """A servo parameter outside what is allowed."""
-
-
-PER_JOINT = ("natural_hz", "damping", "dead_time_s", "backlash_rad", "encoder_counts", "noise_rad")
-_RANGES = {
-    "natural_hz": (0.1, 200.0),
-    "damping": (0.1, 10.0),
-    "dead_time_s": (0.0, 1.0),
-    "backlash_rad": (0.0, 0.1),
-    "noise_rad": (0.0, 0.1),
-}
-
-
-# relative: a limit this close above the model's is the model's, printed with fewer digits
-ROUNDING = 1e-5
-
-
-@dataclass(frozen=True)
-class ServoParams:
-    """Servo model parameters. Angles rad, times s.
-
-    Each of PER_JOINT is one value for all six joints or a list of six (J1..J6): a servo
-    identified from a real arm (`vs6577 identify`) differs from joint to joint.
-    """
-
-    natural_hz: float | tuple[float, ...] = 4.0  # position-loop bandwidth; circle lag 2*zeta/(2 pi natural_hz)
-    damping: float | tuple[float, ...] = 1.0
-    dead_time_s: float | tuple[float, ...] = 0.0  # whole periods on the command, any fraction on the reading
-    backlash_rad: float | tuple[float, ...] = 0.0
-    encoder_counts: int | tuple[int, ...] = 0  # counts per revolution at the joint; 0 = no quantisation
-    noise_rad: float | tuple[float, ...] = 0.0  # std of Gaussian measurement noise
-    seed: int = 0
-    velocity_limit: tuple[float, ...] = field(default_factory=lambda: VS6577.velocity)
-    acceleration_limit: tuple[float, ...] = field(default_factory=lambda: VS6577.acceleration)
-
-    def __post_init__(self) -> None:
-        for name in PER_JOINT:
-            v = getattr(self, name)
-            if isinstance(v, (list, tuple)):
-                if len(v) != 6:
-                    raise ServoConfigError(f"{name} takes one value or a list of 6 (J1..J6), got {len(v)} values")
-                object.__setattr__(self, name, tuple(v))
-            for x in self.joint(name):
-                if name == "encoder_counts":
-                    if not (isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= 1 << 31):
-                        raise ServoConfigError(f"encoder_counts must be an integer in [0, 2^31] (0 = off), got {x!r}")
-                else:
-                    _check_range(name, x, *_RANGES[name])
-        for name in ("velocity_limit", "acceleration_limit"):
-            v = getattr(self, name)
-            if len(v) != 6 or not all(math.isfinite(x) and x > 0 for x in v):
-                raise ServoConfigError(f"{name} needs 6 positive finite values (rad/s or rad/s^2), got {v!r}")
-
-    def joint(self, name: str) -> tuple[Any, ...]:
-        """A PER_JOINT parameter as six values, J1..J6."""
-        v = getattr(self, name)
-        return tuple(v) if isinstance(v, tuple) else (v,) * 6
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any], model: RobotModel = VS6577) -> ServoParams:
-        """From a YAML mapping; unknown keys are refused so a typo cannot pass silently."""
-        allowed = {f.name for f in fields(cls)}
-        unknown = set(data) - allowed
-        if unknown:
-            raise ServoConfigError(f"unknown servo parameter(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
-        kw = dict(data)
-        kw.setdefault("velocity_limit", model.velocity)
-        kw.setdefault("acceleration_limit", model.acceleration)
-        for name, bound, unit in (
-            ("velocity_limit", model.velocity, "rad/s"),
-            ("acceleration_limit", model.acceleration, "rad/s^2"),
-        ):
-            given = kw[name]
-            if not isinstance(given, (list, tuple)) or len(given) != 6:
-                raise ServoConfigError(f"{name} needs 6 values (J1..J6, {unit}), got {given!r}")
-            # the model's own value written with fewer digits (as identify writes it) is the model's
-            values = [float(x) for x in given]
-            kw[name] = tuple(b if b < x <= b * (1 + ROUNDING) else x for x, b in zip(values, bound))
-            over = [j for j in range(6) if not kw[name][j] <= bound[j]]
-            if over:
-                j = over[0]
-                raise ServoConfigError(
-                    f"{name} of J{j + 1} is {kw[name][j]:g} {unit}, above the robot model's {bound[j]:.6g}: a "
-                    "servo never moves faster than the arm's limits (raise them in the robot model if the arm is)"
-                )
-        for name in PER_JOINT:
-            if isinstance(kw.get(name), list):
-                kw[name] = tuple(kw[name])
-        return cls(**kw)
-
-
-SERVO_KEYS = ("natural_hz", "damping", "dead_time_s", "backlash_rad", "encoder_counts", "noise_rad", "seed")
-
-
-def load_servo_file(path: str | Path, model: RobotModel = VS6577) -> ServoParams:
-    """ServoParams from a YAML file (a mapping, optionally under a `servo:` key); ServoConfigError saying
-    what is wrong with it. The driver's servo_config and `vs6577 offline --servo` read this."""
-    import yaml
-
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ServoConfigError(f"{path}: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise ServoConfigError(f"{path} is not valid YAML: {str(exc).splitlines()[0]}") from None
-    if isinstance(data, dict) and isinstance(data.get("servo"), dict):
-        data = data["servo"]
-    if not isinstance(data, dict):
-        raise ServoConfigError(f"{path} must hold a mapping of servo parameters ({', '.join(SERVO_KEYS)}, ...)")
-    try:
-        return ServoParams.from_dict(data, model)
-    except ServoConfigError as exc:
-        raise ServoConfigError(f"{path}: {exc}") from None
-    except (TypeError, ValueError) as exc:
-        raise ServoConfigError(f"{path}: a value has the wrong type ({exc})") from None
+from .servo_params import ServoConfigError, ServoParams
 
 
 def loop_gains(natural_hz: float, damping: float) -> tuple[float, float]:
@@ -172,11 +64,6 @@ def delay_periods(dead_time_s: float, dt: float) -> tuple[int, float]:
         return i, 0.0
     i = math.floor(x)
     return i, x - i
-
-
-def _check_range(name: str, value: float, lo: float, hi: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
-        raise ServoConfigError(f"{name} must be in [{lo:g}, {hi:g}], got {value!r}")
 
 
 class ServoModel:
@@ -434,3 +321,112 @@ def simulate_linear(
             st = 2.0 * math.pi / c
             x[:, j] = np.round(x[:, j] / st) * st
     return x
+
+
+def joint_filter(f: float, z: float, dt: float, k: int = 1) -> tuple[list[float], list[float]]:
+    """IIR coefficients (b, a) of the servo's position over k periods at once, the command held over
+    them: y after each block. From loop_matrices: position/command = z (zI - A^k)^-1 B_k."""
+    import numpy as np
+
+    A, B = loop_matrices(f, z, dt)
+    Ak, Bk = np.eye(2), np.zeros(2)
+    for _ in range(k):
+        Bk = A @ Bk + B
+        Ak = A @ Ak
+    tr, det = Ak[0, 0] + Ak[1, 1], Ak[0, 0] * Ak[1, 1] - Ak[0, 1] * Ak[1, 0]
+    b = [float(Bk[0]), float(Ak[0, 1] * Bk[1] - Ak[1, 1] * Bk[0])]
+    return b, [1.0, -float(tr), float(det)]
+
+
+def joint_response(
+    u: np.ndarray, f: float, z: float, dt: float, vmax: float = math.inf, amax: float = math.inf, lift: int = 1
+) -> tuple[np.ndarray, int]:
+    """One joint of ServoModel for held commands u, starting at rest at u[0]: its outputs and how
+    many periods a limit acted in.
+
+    Exactly the servo's step (acceleration clipped, then velocity), without the braking curve at
+    the joint limits. The whole run is one IIR filter pass; only where a limit acts is it stepped
+    in Python, and after each such stretch the linear solution is corrected by the decaying
+    response to the state difference, over the few samples until that is below 1e-16: a run
+    whose limits engage costs about as much as one that stays linear. An unstable loop gives inf.
+
+    lift > 1: u is on a grid of `lift` servo periods (dt), each the mean command over them; without
+    limits the servo is then exact over the block, with limits it is Euler at dt (a search aid only).
+    """
+    import numpy as np
+    from scipy.signal import lfilter, lfiltic
+
+    n = u.shape[0]
+    limited = math.isfinite(vmax) or math.isfinite(amax)
+    if lift > 1 and not limited:
+        # a coarse grid: the servo's exact map over `lift` periods, the command held over them
+        bl, al = joint_filter(f, z, dt / lift, lift)
+        if max(abs(np.roots(al))) >= 1.0:
+            return np.full(n, math.inf), 0
+        return u[0] + lfilter(bl, al, u - u[0]), 0
+    # one period: b[1] is 0 (position depends on the command only through the velocity step)
+    b1, a = joint_filter(f, z, dt)
+    b = b1[:1]
+    kp, kd = loop_gains(f, z)
+    rho = float(max(abs(np.roots(a))))
+    if rho >= 1.0:
+        return np.full(n, math.inf), 0
+    y = u[0] + lfilter(b, a, u - u[0])
+    if not limited:
+        return y, 0
+    decay = min(n, max(8, math.ceil(math.log(1e-16) / math.log(rho)) + 2)) if rho > 0 else 8
+
+    def violations(lo: int, hi: int) -> np.ndarray:
+        # periods k in [lo, hi) at which the unclipped loop would break a limit (before the start: at rest)
+        pad = 2 - min(lo, 2)
+        yy = np.concatenate([np.full(pad, u[0]), y[lo - 2 + pad : hi]]) if pad else y[lo - 2 : hi]
+        y1, y2 = yy[1:-1], yy[:-2]
+        acc = kp * (u[lo:hi] - y1) - kd * ((y1 - y2) / dt)
+        return (np.abs(acc) > amax) | (np.abs(yy[2:] - y1) > vmax * dt)
+
+    bad = violations(0, n)
+    clipped_total = 0
+    k = 0
+    while True:
+        hits = np.flatnonzero(bad[k:])
+        if hits.size == 0:
+            return y, clipped_total
+        k += int(hits[0])
+        m = float(y[k - 1]) if k >= 1 else float(u[0])
+        v = (m - float(y[k - 2])) / dt if k >= 2 else ((m - float(u[0])) / dt if k == 1 else 0.0)
+        calm = 0
+        old1 = old2 = math.nan  # the filter's values at the last two stepped periods
+        # step while a limit acts, and a while after, so that chatter at a limit's edge
+        # does not correct the filter solution every period
+        while k < n and calm < 20:
+            acc_k = kp * (u[k] - m) - kd * v
+            hit = False
+            if acc_k > amax:
+                acc_k, hit = amax, True
+            elif acc_k < -amax:
+                acc_k, hit = -amax, True
+            v2 = v + acc_k * dt
+            if v2 > vmax:
+                v2, hit = vmax, True
+            elif v2 < -vmax:
+                v2, hit = -vmax, True
+            v = v2
+            m += v * dt
+            old2, old1 = old1, float(y[k])
+            y[k] = m
+            k += 1
+            if hit:
+                clipped_total += 1
+                calm = 0
+            else:
+                calm += 1
+        if k >= n:
+            return y, clipped_total
+        # The linear solution from k on, from the stepped state instead of the filter's: the old
+        # one plus the free response to the difference, which has died out after `decay` samples.
+        hi = min(n, k + decay)
+        d1, d2 = float(y[k - 1]) - old1, float(y[k - 2]) - old2
+        y[k:hi] += lfilter(b, a, np.zeros(hi - k), zi=lfiltic(b, a, [d1, d2]))[0]
+        bad[k:hi] = violations(k, hi)
+        if hi + 2 <= n:
+            bad[hi : hi + 2] = violations(hi, hi + 2)  # their check reads y[hi-1], y[hi-2]

@@ -193,7 +193,7 @@ def _offline(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     servo = None
     if args.servo:
-        from vs6577_driver.servo import load_servo_file
+        from vs6577_driver.servo_params import load_servo_file
 
         servo = load_servo_file(args.servo)  # ServoConfigError is a ValueError: one line, exit 2
     res = offline.run(prof, servo=servo, latency_s=args.latency, estimate_lags=not args.no_lag)
@@ -330,7 +330,7 @@ def _virtual_to_real(args: argparse.Namespace) -> int:
     kin.profile(args.profile)
     _utf8_path(args.out)
     if args.robot_servo:
-        from vs6577_driver.servo import load_servo_file
+        from vs6577_driver.servo_params import load_servo_file
 
         load_servo_file(args.robot_servo)  # a bad file: one line, exit 2, before anything starts
     s = virtual_to_real.LoopSettings(

@@ -37,7 +37,8 @@ from typing import Any
 
 import numpy as np
 
-from vs6577_driver.servo import ServoParams, loop_gains, loop_matrices
+from vs6577_driver.servo import joint_response
+from vs6577_driver.servo_params import ServoParams
 from vs6577_kinematics.model import JOINT_NAMES, VS6577, RobotModel
 
 from .bag.read import AnalysisError, BagData
@@ -175,112 +176,6 @@ def segment(data: BagData, name: str = "bag") -> Segment:
     return Segment(dt, u, (js.t - t0) / NS, js.v.copy(), buffer_s, mode)
 
 
-def _filter(f: float, z: float, dt: float, k: int = 1) -> tuple[list[float], list[float]]:
-    """IIR coefficients (b, a) of the servo's position over k periods at once, the command held over
-    them: y after each block. From servo.loop_matrices: position/command = z (zI - A^k)^-1 B_k."""
-    A, B = loop_matrices(f, z, dt)
-    Ak, Bk = np.eye(2), np.zeros(2)
-    for _ in range(k):
-        Bk = A @ Bk + B
-        Ak = A @ Ak
-    tr, det = Ak[0, 0] + Ak[1, 1], Ak[0, 0] * Ak[1, 1] - Ak[0, 1] * Ak[1, 0]
-    b = [float(Bk[0]), float(Ak[0, 1] * Bk[1] - Ak[1, 1] * Bk[0])]
-    return b, [1.0, -float(tr), float(det)]
-
-
-def simulate(
-    u: np.ndarray, f: float, z: float, dt: float, vmax: float = math.inf, amax: float = math.inf, lift: int = 1
-) -> tuple[np.ndarray, int]:
-    """One joint of servo.ServoModel for held commands u, starting at rest at u[0]: its outputs and how
-    many periods a limit acted in.
-
-    Exactly the servo's step (acceleration clipped, then velocity), without the braking curve at
-    the joint limits. The whole run is one IIR filter pass; only where a limit acts is it stepped
-    in Python, and after each such stretch the linear solution is corrected by the decaying
-    response to the state difference, over the few samples until that is below 1e-16: a run
-    whose limits engage costs about as much as one that stays linear. An unstable loop gives inf.
-
-    lift > 1: u is on a grid of `lift` servo periods (dt), each the mean command over them; without
-    limits the servo is then exact over the block, with limits it is Euler at dt (a search aid only).
-    """
-    from scipy.signal import lfilter, lfiltic
-
-    n = u.shape[0]
-    limited = math.isfinite(vmax) or math.isfinite(amax)
-    if lift > 1 and not limited:
-        # a coarse grid: the servo's exact map over `lift` periods, the command held over them
-        bl, al = _filter(f, z, dt / lift, lift)
-        if max(abs(np.roots(al))) >= 1.0:
-            return np.full(n, math.inf), 0
-        return u[0] + lfilter(bl, al, u - u[0]), 0
-    # one period: b[1] is 0 (position depends on the command only through the velocity step)
-    b1, a = _filter(f, z, dt)
-    b = b1[:1]
-    kp, kd = loop_gains(f, z)
-    rho = float(max(abs(np.roots(a))))
-    if rho >= 1.0:
-        return np.full(n, math.inf), 0
-    y = u[0] + lfilter(b, a, u - u[0])
-    if not limited:
-        return y, 0
-    decay = min(n, max(8, math.ceil(math.log(1e-16) / math.log(rho)) + 2)) if rho > 0 else 8
-
-    def violations(lo: int, hi: int) -> np.ndarray:
-        # periods k in [lo, hi) at which the unclipped loop would break a limit (before the start: at rest)
-        pad = 2 - min(lo, 2)
-        yy = np.concatenate([np.full(pad, u[0]), y[lo - 2 + pad : hi]]) if pad else y[lo - 2 : hi]
-        y1, y2 = yy[1:-1], yy[:-2]
-        acc = kp * (u[lo:hi] - y1) - kd * ((y1 - y2) / dt)
-        return (np.abs(acc) > amax) | (np.abs(yy[2:] - y1) > vmax * dt)
-
-    bad = violations(0, n)
-    clipped_total = 0
-    k = 0
-    while True:
-        hits = np.flatnonzero(bad[k:])
-        if hits.size == 0:
-            return y, clipped_total
-        k += int(hits[0])
-        m = float(y[k - 1]) if k >= 1 else float(u[0])
-        v = (m - float(y[k - 2])) / dt if k >= 2 else ((m - float(u[0])) / dt if k == 1 else 0.0)
-        calm = 0
-        old1 = old2 = math.nan  # the filter's values at the last two stepped periods
-        # step while a limit acts, and a while after, so that chatter at a limit's edge
-        # does not correct the filter solution every period
-        while k < n and calm < 20:
-            acc_k = kp * (u[k] - m) - kd * v
-            hit = False
-            if acc_k > amax:
-                acc_k, hit = amax, True
-            elif acc_k < -amax:
-                acc_k, hit = -amax, True
-            v2 = v + acc_k * dt
-            if v2 > vmax:
-                v2, hit = vmax, True
-            elif v2 < -vmax:
-                v2, hit = -vmax, True
-            v = v2
-            m += v * dt
-            old2, old1 = old1, float(y[k])
-            y[k] = m
-            k += 1
-            if hit:
-                clipped_total += 1
-                calm = 0
-            else:
-                calm += 1
-        if k >= n:
-            return y, clipped_total
-        # The linear solution from k on, from the stepped state instead of the filter's: the old
-        # one plus the free response to the difference, which has died out after `decay` samples.
-        hi = min(n, k + decay)
-        d1, d2 = float(y[k - 1]) - old1, float(y[k - 2]) - old2
-        y[k:hi] += lfilter(b, a, np.zeros(hi - k), zi=lfiltic(b, a, [d1, d2]))[0]
-        bad[k:hi] = violations(k, hi)
-        if hi + 2 <= n:
-            bad[hi : hi + 2] = violations(hi, hi + 2)  # their check reads y[hi-1], y[hi-2]
-
-
 def _at(y: np.ndarray, t: np.ndarray, tau: float, dt: float, idx: np.ndarray | None = None) -> np.ndarray:
     """The grid response seen tau later, at times t (s from the grid start), linearly interpolated.
 
@@ -380,7 +275,7 @@ class _Problem:
     def sims(self, f: float, z: float, vmax: float, amax: float) -> tuple[list[np.ndarray], int]:
         out, clipped = [], 0
         for s, u in zip(self.segs, self.u):
-            y, c = simulate(u, f, z, s.dt, vmax, amax, s.lift)
+            y, c = joint_response(u, f, z, s.dt, vmax, amax, s.lift)
             out.append(y)
             clipped += c
         return out, clipped

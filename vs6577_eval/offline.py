@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 import vs6577_kinematics as kin
-from vs6577_driver.servo import ServoModel, ServoParams, simulate_linear
+from vs6577_driver.servo import ServoModel, simulate_linear
+from vs6577_driver.servo_params import ServoParams
 
 from .bag.read import AnalysisError, BagData
 from .metrics import Track, evaluate

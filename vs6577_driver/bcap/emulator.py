@@ -36,7 +36,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from vs6577_driver.realtime import fifo
-from vs6577_driver.servo import ServoModel, ServoParams
+from vs6577_driver.servo import ServoModel
+from vs6577_driver.servo_params import ServoParams
 from vs6577_kinematics.model import VS6577, RobotModel
 
 from . import rc
@@ -634,7 +635,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--late-every must be >= 0 and --late in [0, 10] s, got {args.late_every} and {args.late:g}")
     servo = None
     if args.servo:
-        from vs6577_driver.servo import ServoConfigError, load_servo_file
+        from vs6577_driver.servo_params import ServoConfigError, load_servo_file
 
         try:
             servo = load_servo_file(args.servo)

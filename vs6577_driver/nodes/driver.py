@@ -54,7 +54,8 @@ from vs6577_driver.command_path import CommandPath
 from vs6577_driver.joint_trajectory import MAX_POINTS, NS, TrajectoryError, prepare
 from vs6577_driver.nodes.serial_link import LinkSettings, SerialLink, via_period_error
 from vs6577_driver.planner import Planner
-from vs6577_driver.servo import SERVO_KEYS, ServoConfigError, ServoModel, ServoParams, load_servo_file
+from vs6577_driver.servo import ServoModel
+from vs6577_driver.servo_params import SERVO_KEYS, ServoConfigError, ServoParams, load_servo_file
 from vs6577_kinematics.model import JOINT_NAMES, RobotModel, finite
 from vs6577_kinematics.nodes.arm import ROBOT_MODEL, JointStream, robot_model
 

@@ -22,7 +22,7 @@ from vs6577_common.topics import (
     TRAJECTORY_PHASE,
     TRAJECTORY_WINDOWS,
 )
-from vs6577_driver.servo import ServoParams
+from vs6577_driver.servo_params import ServoParams
 from vs6577_kinematics.model import JOINT_NAMES
 from vs6577_kinematics.trajectory import ExperimentProfile
 

@@ -107,7 +107,7 @@ def _node_check(node: str, name: str, value: Any, given: dict[str, Any]) -> str 
     except (OSError, ModelError, ValueError) as exc:
         return f"robot_model: {exc}"
     if name == "servo_config" and value:
-        from vs6577_driver.servo import ServoConfigError, load_servo_file
+        from vs6577_driver.servo_params import ServoConfigError, load_servo_file
 
         try:
             load_servo_file(value, model)

@@ -17,6 +17,7 @@ from vs6577_driver.servo_params import ServoParams, load_servo_file
 from vs6577_eval import identify, offline
 from vs6577_eval.bag import synth
 from vs6577_eval.bag.read import load
+from vs6577_eval.blas import one_blas_thread
 from vs6577_eval.metrics import AXES
 from vs6577_kinematics.model import VS6577
 
@@ -26,6 +27,11 @@ ROBOT = synth.known_servo()  # J5's speed limited to 2 rad/s, J3's acceleration 
 # only smoothly (J1, J6 turn with the circle); J4 does not move at all
 STEPPED = (1, 2, 4)
 SMOOTH = (0, 5)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_blas_thread():
+    one_blas_thread()  # this test process fits, as `vs6577 identify` does
 
 
 def lag(f: float, z: float, tau: float) -> float:

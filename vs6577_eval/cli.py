@@ -211,6 +211,9 @@ def _identify(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from . import identify
+    from .blas import one_blas_thread
+
+    one_blas_thread()  # process-wide: this process fits
     from .bag.read import load
 
     topics = {role: getattr(args, f"{role}_topic") for role in ("command", "joints") if getattr(args, f"{role}_topic")}
@@ -326,7 +329,9 @@ def _virtual_to_real(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from . import virtual_to_real
+    from .blas import one_blas_thread
 
+    one_blas_thread()  # process-wide: this process fits
     kin.profile(args.profile)
     _utf8_path(args.out)
     if args.robot_servo:

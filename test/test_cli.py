@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import REPO
+from conftest import REPO, run_cli
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:
@@ -70,8 +70,9 @@ def test_without_ros_one_line_says_what_is_missing(code):
 )
 def test_experiment_runs_in_one_process_unless_told_or_serial(argv, one):
     from vs6577_eval import cli
+    from vs6577_eval.cli import experiment
 
-    assert cli.one_process(cli.build_parser().parse_args(["experiment", *argv])) is one
+    assert experiment.one_process(cli.build_parser().parse_args(["experiment", *argv])) is one
 
 
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
@@ -191,3 +192,13 @@ def test_ros_arguments_rcl_cannot_parse_are_one_line_and_exit_2():
         assert proc.returncode == 2, proc.stderr
         assert "Traceback" not in proc.stderr and f"Couldn't parse parameter override rule: '-p {bad}'" in proc.stderr
         assert "write [0.0, 0.0, 1.57], not [0, 0, 1.57]" in proc.stderr
+
+
+def test_the_command_delay_has_one_name_and_the_old_option_still_works_with_a_warning():
+    new = run_cli("offline", "--no-lag", "--json", "--command-delay", "0.01")
+    old = run_cli("offline", "--no-lag", "--json", "--latency", "0.01")
+    other = run_cli("offline", "--no-lag", "--json", "--command-delay", "0.05")
+    assert new.returncode == old.returncode == other.returncode == 0, new.stderr + old.stderr
+    assert "--latency is deprecated: write --command-delay" in old.stderr and "deprecated" not in new.stderr
+    figures = [json.loads(r.stdout.strip().splitlines()[-1]) for r in (new, old, other)]
+    assert figures[0] == figures[1] and figures[0] != figures[2]  # it takes effect, under either name

@@ -26,9 +26,9 @@ class Events:
         self.refused: list[str] = []
         self.done = 0
 
-    def path(self, delay_ns: int = 0) -> CommandPath:
+    def path(self, command_delay_ns: int = 0) -> CommandPath:
         return CommandPath(
-            HOME, VS6577, delay_ns,
+            HOME, VS6577, command_delay_ns,
             on_started=lambda n, s: self.started.append((n, s)),
             on_refused=self.refused.append,
             on_done=self._done,
@@ -46,7 +46,7 @@ def test_a_streamed_command_is_the_set_point_at_once_without_a_delay():
 
 
 def test_delayed_commands_apply_at_stamp_plus_delay_in_stamp_order():
-    p = Events().path(delay_ns=30_000_000)
+    p = Events().path(command_delay_ns=30_000_000)
     assert p.scheduled
     p.stream(100_000_000, at_j1(0.1), now_ns=0)
     p.stream(140_000_000, at_j1(0.3), now_ns=0)

@@ -138,7 +138,7 @@ def test_late_commands_bound_the_path_error():
     run = assess(r)
     assert not run["valid"]
     lc = run["late_commands"]
-    assert lc["count"] == 40 and lc["max_ms"] == 130.0 and lc["buffer_ms"] == 30.0
+    assert lc["count"] == 40 and lc["max_ms"] == 130.0 and lc["command_delay_ms"] == 30.0
     assert lc["path_error_bound_m"] == pytest.approx(0.1 * SPEED, rel=0.01)
     assert "40 commands later than the 30 ms buffer" in " ".join(run["reasons"])
 
@@ -157,7 +157,7 @@ def test_one_late_command_that_cannot_matter_keeps_the_run_valid():
 
 def test_with_no_buffer_one_servo_cycle_is_the_limit():
     r = make(delay_s=0.0, lead_ns=0)
-    assert assess(r)["late_commands"]["buffer_ms"] == pytest.approx(1e3 / RATE, abs=1e-3)
+    assert assess(r)["late_commands"]["command_delay_ms"] == pytest.approx(1e3 / RATE, abs=1e-3)
     late = np.asarray(r["status"][1]["lateness"]["late_us"])
     late[:] = 3_000  # every command 3 ms late: 2 ms past the cycle at 20 mm/s = 40 um
     r["status"][1]["lateness"]["late_us"] = late.tolist()

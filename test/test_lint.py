@@ -75,7 +75,8 @@ def test_rclpy_only_under_nodes():
 def test_pure_core_imports_without_ros():
     # every module outside nodes/, imported in a clean interpreter where rclpy cannot be found
     modules = [".".join(p.relative_to(REPO).with_suffix("").parts) for p in _sources() if "nodes" not in p.parts]
-    modules = [m.removesuffix(".__init__") for m in modules]
+    # (a __main__ module runs its program when imported: the CLI tests run it)
+    modules = [m.removesuffix(".__init__") for m in modules if not m.endswith(".__main__")]
     code = "import importlib, sys\nsys.modules['rclpy'] = None\n" + "".join(
         f"importlib.import_module({m!r})\n" for m in modules
     )

@@ -162,8 +162,8 @@ def test_step_runs_start_at_home_and_lag_is_not_a_saturated_number():
     import vs6577_kinematics as kin
     from vs6577_eval import offline
 
-    step = offline.run(kin.profile("short", step=True), latency_s=0.03).report["phases"]
-    smooth = offline.run(kin.profile("short"), latency_s=0.03).report["phases"]
+    step = offline.run(kin.profile("short", step=True), command_delay_s=0.03).report["phases"]
+    smooth = offline.run(kin.profile("short"), command_delay_s=0.03).report["phases"]
     # the arm starts at home while the step reference already holds the circle start
     home = np.array(kin.profile("short").home_xyz)
     start = np.array(kin.profile("short").start_xyz)

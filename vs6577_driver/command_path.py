@@ -1,7 +1,7 @@
 """The driver's command path, one for its simulated and its controller modes: what the arm is to
 do at any time from what arrived.
 
-Streamed commands are used at once, or (``delay_ns`` > 0, a jitter buffer) at their stamp plus the
+Streamed commands are used at once, or (``command_delay_ns`` > 0, a jitter buffer) at their stamp plus the
 delay, in stamp order. A checked joint trajectory waits for its start, is then joined to the
 set-point of that moment and followed; a streamed command takes over from it. ``set_point_at(t)``
 is the set-point due at t: the simulated servo loop asks for each of its cycles, the controller
@@ -38,7 +38,7 @@ class CommandPath:
         self,
         q0: Sequence[float],
         model: RobotModel,
-        delay_ns: int = 0,
+        command_delay_ns: int = 0,
         on_started: Callable[[int, float], None] = _ignore,
         on_refused: Callable[[str], None] = _ignore,
         on_done: Callable[[], None] = _ignore,
@@ -46,11 +46,11 @@ class CommandPath:
         """on_started(points, seconds): a trajectory started; on_refused(why): a trajectory could not
         be joined to the set-point; on_done(): a trajectory ended at its last point."""
         self.model = model
-        self.delay_ns = delay_ns
+        self.command_delay_ns = command_delay_ns
         self.on_started, self.on_refused, self.on_done = on_started, on_refused, on_done
         self.lock = threading.Lock()
         self.command = list(q0)  # the set-point: the newest command due, or the trajectory's sample
-        self.queue: list[tuple[int, list[float]]] = []  # (apply at, command), by apply time (delay_ns > 0)
+        self.queue: list[tuple[int, list[float]]] = []  # (apply at, command), by apply time (command_delay_ns > 0)
         self.follow: Plan | None = None  # a joint trajectory being followed (replaces streamed commands)
         self.pending: _Pending | None = None  # a checked trajectory waiting for its start
         # bumped by whatever ends a trajectory (a command, a newer trajectory, clear): a trajectory
@@ -65,8 +65,8 @@ class CommandPath:
         with self.lock:
             if self.follow is not None or self.pending is not None:
                 self._drop(now_ns)
-            if self.delay_ns:
-                item = (stamp_ns + self.delay_ns, q)
+            if self.command_delay_ns:
+                item = (stamp_ns + self.command_delay_ns, q)
                 if self.queue and item[0] < self.queue[-1][0]:
                     bisect.insort(self.queue, item, key=lambda x: x[0])  # out of order: keep apply-time order
                 else:
@@ -92,7 +92,7 @@ class CommandPath:
     @property
     def scheduled(self) -> bool:
         """Set-points come from a schedule (a delay or a trajectory), not at once."""
-        return bool(self.delay_ns) or self.follow is not None or self.pending is not None
+        return bool(self.command_delay_ns) or self.follow is not None or self.pending is not None
 
     def set_point_at(self, t_ns: int) -> list[float]:
         """The set-point due at t_ns (what is due by then is used up)."""

@@ -318,3 +318,18 @@ def write(result: dict[str, Any], runs: Sequence[Run], out: Path, plots_too: boo
 
         written += overlay(runs, out)
     return written
+
+
+def across_runs(named: Sequence[tuple[str, dict[str, Any]]], datas: Sequence[BagData]) -> dict[str, Any]:
+    """`vs6577 analyze` of several bags: their comparison table ("text", "runs"), and, when they are
+    runs of one reference, the mean ± 95 % CI of every figure ("mean_ci95", "stats_text") and AT/RT
+    on the circle ("repeatability"); "error" says why not otherwise."""
+    text, table_ = analyze.compare(named)
+    out: dict[str, Any] = {"text": text, "runs": table_, "repeatability": {}}
+    try:
+        check_same_reference([(f"{n} ({r['bag']})", d) for (n, r), d in zip(named, datas)])
+        stats = figures([Run("all", r["bag"], d, r) for (_, r), d in zip(named, datas)])["all"]
+        out.update(mean_ci95=stats, stats_text=stats_table(stats), repeatability=analyze.repeatability(datas))
+    except AnalysisError as exc:
+        out["error"] = str(exc)
+    return out

@@ -222,7 +222,7 @@ def assess(inp: RunInputs) -> dict[str, Any]:
         excess = (late[over] - buffer_ns) / 1e9
         bound = float(np.max(excess * _path_speed(inp.reference_track, st_c[over]))) if excess.size else 0.0
         late_section = {
-            "buffer_ms": round(buffer_ns / 1e6, 3),
+            "command_delay_ms": round(buffer_ns / 1e6, 3),
             "count": int(over.sum()),
             "p50_ms": _ms(np.percentile(late, 50)) if late.size else None,
             "p99_ms": _ms(np.percentile(late, 99)) if late.size else None,

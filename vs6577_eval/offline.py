@@ -2,8 +2,8 @@
 
 Timing is modelled as the ROS pipeline has it: the reference is sampled at
 rate_hz from t0; the driver cycles at driver_rate_hz and uses the newest
-command whose stamp is at least ``latency_s`` old; its outputs carry the cycle's
-stamp. That is exactly the driver's behaviour with command_delay_s = latency_s
+command whose stamp is at least ``command_delay_s`` old; its outputs carry the cycle's
+stamp. That is exactly the driver's behaviour with the same command_delay_s
 (> 0) whenever the transport is faster than the delay, so then the two reports
 agree to the driver's sub-period phase (see test_pipeline.py for the tolerance).
 """
@@ -34,11 +34,11 @@ class Replay:
 
 
 def held_commands(
-    cmd_t: np.ndarray, cmd_q: np.ndarray, cycle_t: np.ndarray, delay_s: float, q0: Sequence[float]
+    cmd_t: np.ndarray, cmd_q: np.ndarray, cycle_t: np.ndarray, command_delay_s: float, q0: Sequence[float]
 ) -> np.ndarray:
-    """What the driver's servo is told at each cycle: the newest command stamped at least delay_s
-    (its command_delay_s) before it; before the first, where the arm started."""
-    idx = np.searchsorted(cmd_t, cycle_t - round(delay_s * NS), side="right") - 1
+    """What the driver's servo is told at each cycle: the newest command stamped at least command_delay_s
+    (the driver's parameter) before it; before the first, where the arm started."""
+    idx = np.searchsorted(cmd_t, cycle_t - round(command_delay_s * NS), side="right") - 1
     return np.where((idx >= 0)[:, None], cmd_q[np.maximum(idx, 0)], np.asarray(q0, dtype=float))
 
 
@@ -56,7 +56,7 @@ def run(
     prof: kin.ExperimentProfile,
     servo: ServoParams | None = None,
     driver_rate_hz: float = 1024.0,
-    latency_s: float = 0.0,
+    command_delay_s: float = 0.0,
     settle_s: float = 1.0,
     lead_s: float = 0.5,
     estimate_lags: bool = True,
@@ -72,7 +72,7 @@ def run(
     # the arm starts at home, as the driver does (initial_joints): with the step reference the
     # first command is already the circle start, which the arm must travel to
     q0 = kin.solve_nearest(kin.pose_matrix(prof.home_xyz, rpy=prof.home_rpy)).tolist()
-    u = held_commands(ref_t, traj.q, cyc_t, latency_s, q0)
+    u = held_commands(ref_t, traj.q, cyc_t, command_delay_s, q0)
     out_q = _servo_response(servo, period / NS, u, q0)
     poses = kin.forward_batch(out_q)
     quat_out = kin.matrix_to_quaternion(poses)
@@ -90,25 +90,25 @@ def replay(
     data: BagData,
     servo: ServoParams,
     rate_hz: float = 1024.0,
-    buffer_s: float | None = None,
+    command_delay_s: float | None = None,
     estimate_lags: bool = False,
 ) -> Replay:
     """A bag's own commands through a simulated servo: what that servo would have done in that run.
 
     The driver's sim mode, offline: cycles at rate_hz from the first joint state, each using the
-    newest command stamped at least buffer_s (default: the run's command_delay_s) before it,
+    newest command stamped at least command_delay_s (default: the run's command_delay_s) before it,
     the arm starting where the run's arm started. Compared with the bag's reference and phases.
     """
     if data.command is None or data.joints is None or not len(data.command) or not len(data.joints):
         raise AnalysisError("replay needs joint_command and joint_states in the bag")
-    if buffer_s is None:
-        buffer_s = command_delay(data)
+    if command_delay_s is None:
+        command_delay_s = command_delay(data)
     cmd = data.command
     period = round(NS / rate_hz)
     start, end = int(data.joints.t[0]), int(data.joints.t[-1])
     cyc_t = start + np.arange((end - start) // period + 1, dtype=np.int64) * period
     q0 = data.joints.v[0].tolist()
-    u = held_commands(cmd.t, cmd.v, cyc_t, buffer_s, q0)
+    u = held_commands(cmd.t, cmd.v, cyc_t, command_delay_s, q0)
     out_q = _servo_response(servo, period / NS, u, q0)
     poses = kin.forward_batch(out_q)
     output = Track(cyc_t, np.hstack([poses[:, :3, 3], kin.matrix_to_quaternion(poses)]))

@@ -104,7 +104,8 @@ def markdown(report: dict[str, Any], title: str = "vs6577 tracking report") -> s
         if late:
             out += [
                 "",
-                f"Commands later than the {late['buffer_ms']:g} ms buffer: {late['count']} (p50 {late['p50_ms']} ms, "
+                f"Commands later than the {late['command_delay_ms']:g} ms buffer (the command delay): {late['count']} "
+                f"(p50 {late['p50_ms']} ms, "
                 f"p99 {late['p99_ms']} ms, max {late['max_ms']} ms after their stamps)",
             ]
     if "counts" in report:

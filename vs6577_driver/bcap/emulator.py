@@ -597,12 +597,8 @@ class Server:
             self._udp.close()
 
 
-def main(argv: list[str] | None = None) -> int:
-    import argparse
-
-    ap = argparse.ArgumentParser(
-        prog="vs6577 emulator", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+def add_arguments(ap: Any) -> None:
+    """The options of `vs6577 emulator`."""
     g = ap.add_mutually_exclusive_group(required=True)
     g.add_argument(
         "--pty", action="store_true", help="serve on a new pseudo-terminal (serial framing, CRC); prints its path"
@@ -630,9 +626,17 @@ def main(argv: list[str] | None = None) -> int:
         help="the controller generation to behave as (default rc8; the VS-6577 often ships with an RC7M)",
     )
     ap.add_argument("--servo", metavar="FILE", help="servo YAML of the emulated arm (as the driver's servo_config)")
-    args = ap.parse_args(argv)
+
+
+def serve(args: Any) -> int:
+    """Serve until SIGINT (or SIGTERM, which the caller makes a KeyboardInterrupt); 2 for bad options."""
     if args.late_every < 0 or not (0.0 <= args.late <= 10.0):
-        ap.error(f"--late-every must be >= 0 and --late in [0, 10] s, got {args.late_every} and {args.late:g}")
+        print(
+            f"vs6577 emulator: --late-every must be >= 0 and --late in [0, 10] s, got {args.late_every} and "
+            f"{args.late:g}",
+            file=sys.stderr,
+        )
+        return 2
     servo = None
     if args.servo:
         from vs6577_driver.servo_params import ServoConfigError, load_servo_file

@@ -282,7 +282,7 @@ class Driver(VsNode):
         self._late_stamps.append(stamp)
         self._late_ns.append(now - stamp)
         # buffered commands are still to come: the stream has stopped only when the newest is due
-        delay = self.path.delay_ns
+        delay = self.path.command_delay_ns
         self.last_command_ns = max(now, stamp + delay) if delay else now
         if self.watchdog_tripped:
             self.watchdog_tripped = False

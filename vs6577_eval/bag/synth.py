@@ -152,7 +152,7 @@ def paper_bag(
     path: Path,
     profile: str | ExperimentProfile = "paper",
     servo: ServoParams | None = None,
-    latency_s: float = 0.03,
+    command_delay_s: float = 0.03,
     step: bool = False,
     tracking_error: bool = True,
     js_names: Sequence[str] = NAMES,
@@ -163,7 +163,7 @@ def paper_bag(
     from vs6577_eval import offline
 
     prof = kin.profile(profile, step=step) if isinstance(profile, str) else replace(profile, step=step)
-    res = offline.run(prof, servo=servo, latency_s=latency_s, estimate_lags=False)
+    res = offline.run(prof, servo=servo, command_delay_s=command_delay_s, estimate_lags=False)
     traj = res.trajectory
     t0 = 10 * 1_000_000_000
     ref_t = t0 + np.round(traj.t * 1e9).astype(np.int64)
@@ -181,6 +181,6 @@ def paper_bag(
         js_t=res.out_t,
         js_q=res.out_q,
         tracking_error=tracking_error,
-        command_delay_s=latency_s,
+        command_delay_s=command_delay_s,
         js_names=js_names,
     )

@@ -23,7 +23,7 @@ class Identification:
     joints: list[JointFit]
     sources: list[str]
     modes: list[str]
-    buffer_s: list[float]
+    command_delay_s: list[float]
     seconds: float = 0.0
 
     def servo(self, model: RobotModel = VS6577) -> ServoParams:
@@ -64,6 +64,6 @@ def identify(
         joints=fits,
         sources=list(names),
         modes=[s.mode for s in segs],
-        buffer_s=[s.buffer_s for s in segs],
+        command_delay_s=[s.command_delay_s for s in segs],
         seconds=time.perf_counter() - t0,
     )

@@ -129,4 +129,4 @@ def decimate(s: Segment, k: int) -> Segment:
     kk = s.u.shape[0] // k
     u = s.u[: kk * k].reshape(kk, k, 6).mean(axis=1)
     t = s.t_meas[k - 1 :: k] - (k - 1) * s.dt
-    return Segment(s.dt * k, u, t, s.y_meas[k - 1 :: k], s.buffer_s, s.mode, lift=k)
+    return Segment(s.dt * k, u, t, s.y_meas[k - 1 :: k], s.command_delay_s, s.mode, lift=k)

@@ -38,7 +38,7 @@ def table(ident: Identification) -> str:
         "± one standard error (residual autocorrelation accounted for). lag = 2 zeta/omega_n + dead time, what "
         "a ramp lags by. v/a lim (rad/s, rad/s^2): fitted where the data shows the limit acting, '-' where it "
         "never did. Dead time is what follows the driver's command_delay_s "
-        f"({', '.join(f'{b:g}' for b in ident.buffer_s)} s). Backlash is not fitted."
+        f"({', '.join(f'{b:g}' for b in ident.command_delay_s)} s). Backlash is not fitted."
     )
     return "\n".join(lines)
 
@@ -54,7 +54,7 @@ def as_dict(ident: Identification) -> dict[str, Any]:
     return {
         "sources": ident.sources,
         "modes": ident.modes,
-        "command_delay_s": ident.buffer_s,
+        "command_delay_s": ident.command_delay_s,
         "seconds": ident.seconds,
         "joints": [_finite(asdict(j)) for j in ident.joints],
     }

@@ -23,7 +23,7 @@ class Segment:
     u: np.ndarray  # (K, 6) held commands on the grid
     t_meas: np.ndarray  # (M,) measurement times, s from the grid start
     y_meas: np.ndarray  # (M, 6)
-    buffer_s: float  # the driver's command_delay_s, applied before the servo
+    command_delay_s: float  # the driver's command_delay_s, applied before the servo
     mode: str
     lift: int = 1  # > 1: a coarse copy for the search, `lift` servo periods per grid step
 
@@ -58,9 +58,9 @@ def segment(data: BagData, name: str = "bag") -> Segment:
         raise IdentifyError(f"{name}: no joint_command messages: identify needs what the arm was told")
     if data.joints is None or len(data.joints) < 10:
         raise IdentifyError(f"{name}: no joint_states messages: identify needs what the arm did")
-    buffer_s = command_delay(data)
+    command_delay_s = command_delay(data)
     lo, hi = run_span(data)
-    cmd, js = data.command.between(lo - round(buffer_s * NS) - NS, hi), data.joints.between(lo, hi)
+    cmd, js = data.command.between(lo - round(command_delay_s * NS) - NS, hi), data.joints.between(lo, hi)
     if len(js) < 10 or len(cmd) < 10:
         raise IdentifyError(f"{name}: fewer than 10 joint_command or joint_states messages inside the run")
     mode = data.driver[0].mode if data.driver else "unknown"
@@ -76,5 +76,5 @@ def segment(data: BagData, name: str = "bag") -> Segment:
     t0 = int(js.t[0])
     k = int((int(js.t[-1]) - t0) / (dt * NS)) + 1
     grid = t0 + np.round(np.arange(k) * dt * NS).astype(np.int64)
-    u = held_commands(cmd.t, cmd.v, grid, buffer_s, js.v[0])
-    return Segment(dt, u, (js.t - t0) / NS, js.v.copy(), buffer_s, mode)
+    u = held_commands(cmd.t, cmd.v, grid, command_delay_s, js.v[0])
+    return Segment(dt, u, (js.t - t0) / NS, js.v.copy(), command_delay_s, mode)

@@ -1,0 +1,76 @@
+"""What several subcommands share: option types and checks, and the runner's errors as exit codes."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import vs6577_kinematics as kin
+
+
+def profile_args(sp: argparse.ArgumentParser) -> None:
+    """--profile and --step, as the experiment, offline and trajectory take them."""
+    sp.add_argument("--profile", default="short", choices=sorted(kin.PROFILES), help="timing profile (default: short)")
+    sp.add_argument("--step", action="store_true", help="paper-style step reference in the point-to-point phases")
+
+
+def parse_set(items: Sequence[str]) -> dict[str, dict[str, object]]:
+    out: dict[str, dict[str, object]] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        node, dot, param = key.partition(".")
+        if not sep or not dot or not node or not param:
+            raise ValueError(f"--set takes NODE.PARAM=VALUE (e.g. driver.natural_hz=6.0), got {item!r}")
+        try:
+            parsed: object = json.loads(value)
+        except json.JSONDecodeError:
+            parsed = value
+        out.setdefault(node, {})[param] = parsed
+    return out
+
+
+def runner_call(who: str, fn: Any) -> tuple[Any, int]:
+    """fn()'s result, or None and the exit status for the runner's errors: 130 killed, 1 not made."""
+    from ..nodes import runner
+
+    try:
+        return fn(), 0
+    except runner.KilledError as exc:
+        print(f"vs6577 {who}: {exc}", file=sys.stderr)
+        return None, 130
+    except runner.ExperimentError as exc:
+        print(f"vs6577 {who}: {exc}", file=sys.stderr)
+        return None, 1
+
+
+def emulator_link(text: str) -> str:
+    """`--emulator` / `--link`: tcp, udp, or a baud rate ('' is no emulator: argparse passes the default through)."""
+    if text in ("", "tcp", "udp") or (text.isdigit() and 1200 <= int(text) <= 4_000_000):
+        return text
+    raise argparse.ArgumentTypeError(f"takes tcp, udp or a baud rate (1200 to 4000000), got {text!r}")
+
+
+def distinct_bags(bags: Sequence[str]) -> None:
+    """ValueError for a bag given twice: it would count as two repeated trials of one run."""
+    from pathlib import Path
+
+    seen: dict[Path, str] = {}
+    for b in bags:
+        key = Path(b).resolve()
+        if key in seen:
+            raise ValueError(f"{b} is given twice (as {seen[key]!r} too): each repeated trial needs a run of its own")
+        seen[key] = b
+
+
+def utf8_path(path: Any) -> None:
+    """ValueError for a path ROS cannot carry: parameters (bag_path, report_dir) are UTF-8."""
+    try:
+        str(path).encode("utf-8")
+    except UnicodeEncodeError:
+        raise ValueError(
+            f"--out {str(path).encode('utf-8', 'surrogateescape')!r} is not valid UTF-8, which ROS parameters "
+            "need: choose another name"
+        ) from None

@@ -1,0 +1,119 @@
+"""`vs6577 experiment`: the paper's experiment over DDS, once or --repeat N times."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+import vs6577_kinematics as kin
+
+from .common import emulator_link, parse_set, profile_args, runner_call, utf8_path
+
+
+def register(sub: Any) -> argparse.ArgumentParser:
+    sp = sub.add_parser("experiment", help="run the paper's experiment: five nodes over DDS, bag + report + plots")
+    profile_args(sp)
+    sp.add_argument("--out", help="output directory (default out/experiment_<profile>_<time>)")
+    sp.add_argument(
+        "--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override a node parameter (repeatable)"
+    )
+    sp.add_argument(
+        "--settle", type=float, default=1.0, help="seconds to keep recording after the trajectory ends (default 1)"
+    )
+    sp.add_argument(
+        "--emulator",
+        nargs="?",
+        const="tcp",
+        default="",
+        metavar="LINK",
+        type=emulator_link,
+        help="drive the controller emulator (driver mode serial): in slave mode over TCP (LINK tcp, the "
+        "default) or UDP (udp, DENSO's slave-mode transport), or through via-points over a pty at LINK baud",
+    )
+    sp.add_argument(
+        "--repeat", type=int, default=1, metavar="N", help="run N times (OUT/run_i): mean ± 95%% CI and AT/RT over them"
+    )
+    sp.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    how = sp.add_mutually_exclusive_group()
+    how.add_argument(
+        "--one-process",
+        dest="one_process",
+        action="store_true",
+        default=None,
+        help="the five nodes in one process and executor (experiment_nodes); the default, but with --emulator",
+    )
+    how.add_argument(
+        "--processes",
+        dest="one_process",
+        action="store_false",
+        help="each node in its own process (the default with --emulator: the serial driver's b-CAP worker "
+        "never waits for the other nodes' Python)",
+    )
+    return sp
+
+
+def one_process(args: argparse.Namespace) -> bool:
+    """The deployment: one process unless --processes, or --emulator without --one-process (the
+    serial driver keeps a process of its own). One process costs about a third of five on two
+    cores (docs/benchmarks.md, "ROS pipeline")."""
+    return not args.emulator if args.one_process is None else bool(args.one_process)
+
+
+def run(args: argparse.Namespace) -> int:
+    from datetime import datetime
+    from pathlib import Path
+
+    from ..nodes import runner as experiment
+
+    kin.profile(args.profile)  # refuse an unknown profile before starting anything
+    out = Path(args.out) if args.out else Path("out") / f"experiment_{args.profile}_{datetime.now():%Y%m%d_%H%M%S}"
+    utf8_path(out)
+    try:
+        overrides = experiment.check_overrides(parse_set(args.set))
+    except experiment.SettingsError as exc:
+        print(f"vs6577 experiment: {exc}", file=sys.stderr)
+        return 2
+    if args.repeat < 1:
+        raise ValueError(f"--repeat takes a number of runs >= 1, got {args.repeat}")
+    reps: list[dict[str, Any]] = []
+    for i in range(args.repeat):
+        settings = experiment.Settings(
+            out_dir=out / f"run_{i + 1}" if args.repeat > 1 else out,
+            profile=args.profile,
+            step=args.step,
+            overrides=overrides,
+            settle_s=args.settle,
+            emulator=args.emulator,
+            one_process=one_process(args),
+        )
+        rep, code = runner_call("experiment", lambda s=settings: experiment.run(s, plots_too=not args.no_plots))
+        if rep is None:
+            return code
+        if experiment.interrupted(rep):
+            done = f"; the {i} runs before it are summarised" if i > 1 else ""
+            print(f"vs6577 experiment: interrupted during run {i + 1} of {args.repeat}: no more runs{done}")
+            if i > 1:
+                _print_summary(out, reps)
+            return 3
+        reps.append(rep)
+    if args.repeat > 1:
+        _print_summary(out, reps)
+    # 3: a run finished but its figures cannot be trusted (the banner above says why)
+    return 0 if all(rep["run"]["valid"] for rep in reps) else 3
+
+
+def _print_summary(out: Any, reps: list[dict[str, Any]]) -> None:
+    from .. import repeat
+
+    summary, text = repeat.summarise(out, reps)
+    n = len(reps)
+    print(f"\nover the {n} runs, mean ± 95 % CI (mm):\n{text}")
+    print(
+        f"repeatability on the circle: path accuracy AT {1e3 * summary['path_accuracy_AT_m']:.4f} mm, "
+        f"path repeatability RT {1e3 * summary['path_repeatability_RT_m']:.4f} mm"
+    )
+    invalid = [i + 1 for i, rep in enumerate(reps) if not rep["run"]["valid"]]
+    if invalid:
+        print(f"runs {invalid} are INVALID (see their reports): their figures are in these statistics")
+    print(f"summary: {out / 'repeat.json'}, {out / 'repeat.md'}")

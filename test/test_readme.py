@@ -10,16 +10,25 @@ from vs6577_common.nodes.base import node_class
 from vs6577_common.topics import CLI, NODES
 
 
-def test_every_parameter_is_documented_with_its_range():
+def test_the_parameter_tables_are_what_the_code_declares():
+    from vs6577_eval.nodes import doc
+
     text = (REPO / "docs" / "nodes.md").read_text()
-    for node, module in NODES.items():
+    assert doc.render(text) == text, "docs/nodes.md is stale: run python -m vs6577_eval.nodes.doc"
+    for node, module in NODES.items():  # and the generator leaves nothing out
         section = text.split(f"**`{node}`**", 1)[1].split("**`", 1)[0]
         for p in node_class(module).PARAMS:
             row = next((line for line in section.splitlines() if line.startswith(f"| `{p.name}` |")), None)
-            assert row is not None, f"{node}.{p.name} missing from docs/nodes.md"
-            assert p.allowed() in row, f"{node}.{p.name}: docs/nodes.md does not say the allowed values {p.allowed()!r}"
-            when = "settable" if p.dynamic else "read-only"
-            assert f"| {when} |" in row, f"{node}.{p.name}: docs/nodes.md must say it is {when} at run time"
+            assert row is not None and p.allowed() in row, f"{node}.{p.name}"
+            assert f"| {'settable' if p.dynamic else 'read-only'} |" in row, f"{node}.{p.name}"
+
+
+def test_a_stale_table_is_seen():
+    from vs6577_eval.nodes import doc
+
+    text = (REPO / "docs" / "nodes.md").read_text()
+    stale = text.replace("| `watchdog_s` | `0.5` |", "| `watchdog_s` | `0.7` |")
+    assert stale != text and doc.render(stale) != stale and doc.render(stale) == text
 
 
 def test_ci_runs_the_readme_test_command():

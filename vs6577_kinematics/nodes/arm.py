@@ -46,7 +46,11 @@ _IDENTITY6 = list(range(6))
 
 # Every node that computes with the arm takes it from this file (read-only: the arm does not
 # change while a node runs); the default is the installed config/vs6577_model.yaml.
-ROBOT_MODEL = Param("robot_model", str(default_model_path()), "robot model YAML (DH, joint limits, speed bounds)")
+ROBOT_MODEL = Param(
+    "robot_model",
+    str(default_model_path()),
+    "robot model YAML: DH, joint limits, speed bounds (a file with another arm's numbers, same format)",
+)
 
 
 def robot_model(cfg: dict[str, Any]) -> RobotModel:

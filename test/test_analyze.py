@@ -185,7 +185,7 @@ def test_truncated_bag_is_read_up_to_the_cut_and_recovered(tmp_path):
 
 
 def test_bulk_decoding_equals_rosbags_on_every_message(tmp_path):
-    from vs6577_eval.bag.write import TYPESTORE
+    from vs6577_eval.bag.rosbag2_write import TYPESTORE
 
     bag = _bag(tmp_path / "b", noise=1e-4)
     data = bags.load(bag)

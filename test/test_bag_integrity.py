@@ -158,29 +158,70 @@ def test_metadata_names_jazzy_and_each_topics_offered_qos(bag):
     assert by_topic["/joint_states"][0].reliability == QosReliability.RELIABLE
 
 
-def test_the_fast_message_writer_writes_what_rosbags_writes(bag, tmp_path):
-    # write.py packs each MCAP message record itself (rosbags' writer, five BytesIO writes per
-    # message, cost the evaluator ~2 us more per message): the files must be byte for byte rosbags'
+def test_rosbags_the_mcap_library_and_the_package_read_the_same_messages(bag):
+    """The MCAP the package writes (its own writer, mcap_write.py) as three readers see it: rosbags,
+    the mcap library with every CRC checked (chunks, data section, summary), and mcap_index."""
+    from mcap.reader import make_reader
+    from rosbags.rosbag2 import Reader
+
+    from vs6577_eval.bag import mcap_index
+
+    with Reader(bag) as r:
+        by_rosbags = sorted((c.topic, t, bytes(raw)) for c, t, raw in r.messages())
+        assert r.message_count == len(by_rosbags) and r.ros_distro == "jazzy"
+    with mcap_of(bag).open("rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        header = reader.get_header()
+        by_mcap = sorted((ch.topic, m.log_time, bytes(m.data)) for _, ch, m in reader.iter_messages())
+        summary = reader.get_summary()
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert header.profile == "ros2"
+    assert summary is not None and summary.statistics.message_count == len(by_mcap)
+    assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
+    assert all("offered_qos_profiles" in ch.metadata for ch in summary.channels.values())
+    assert "ros_distro: jazzy" in meta["rosbag2"]["serialized_metadata"]
+    scan = mcap_index.scan(mcap_of(bag))
+    assert not scan.problems, scan.problems
+    ours = sorted((t, int(ts), raw) for t, top in scan.topics.items() for ts, raw in zip(top.log_time, top.raw()))
+    assert len(by_rosbags) > 10_000 and by_rosbags == by_mcap == ours
+
+
+def test_a_damaged_chunk_fails_the_mcap_library_s_crc_check(bag, tmp_path):
+    from mcap.reader import make_reader
+    from mcap.stream_reader import CRCValidationError
+
+    bad = copy(bag, tmp_path)
+    data = bytearray(mcap_of(bad).read_bytes())
+    chunk = next(b for op, _, b, _ in records(data) if op == 0x06)
+    data[chunk + 200] ^= 0x01  # inside the first chunk's records
+    mcap_of(bad).write_bytes(bytes(data))
+    with mcap_of(bad).open("rb") as f, pytest.raises(CRCValidationError, match="Chunk"):
+        list(make_reader(f, validate_crcs=True).iter_messages())
+
+
+def test_a_sqlite3_bag_reads_back_through_rosbags_with_its_metadata(tmp_path):
     from rosbags.rosbag2 import Reader
 
     from vs6577_eval.bag.write import BagRecorder
 
-    with Reader(bag) as reader:
-        conns = list(reader.connections)
-        msgs = [(c.topic, t, raw) for c, t, raw in reader.messages()][:40000]  # several 1 MiB chunks
-    files = []
-    for fast in (True, False):
-        rec = BagRecorder(tmp_path / f"fast_{fast}" / "bag", threaded=False)  # one name: metadata holds it
-        if not fast:
-            del rec.writer.storage.write  # rosbags' own McapWriter.write again
-        for c in conns:
-            rec.add_topic(c.topic, c.msgtype)
-        for topic, t, raw in msgs:
-            rec.write(topic, t, raw)
-        rec.close()
-        files.append(b"".join(p.read_bytes() for p in sorted((tmp_path / f"fast_{fast}" / "bag").glob("*.mcap"))))
-    assert len(files[0]) > 2**21
-    assert files[0] == files[1]
+    rec = BagRecorder(tmp_path / "db", "sqlite3", threaded=False)
+    rec.add_topic("/trajectory_phase", "std_msgs/msg/String")
+    rec.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+    from vs6577_common import cdr
+
+    for k, phase in enumerate(("transition", "circle", "done")):
+        rec.write("/trajectory_phase", 10 + k, cdr.pack_string(phase))
+    rec.set_custom("vs6577_windows", "{}")
+    rec.close()
+    with Reader(tmp_path / "db") as r:
+        assert r.ros_distro == "jazzy" and r.message_count == 3
+        conn = next(c for c in r.connections if c.topic == "/trajectory_phase")
+        assert conn.ext.offered_qos_profiles[0].depth == 1 and conn.digest.startswith("RIHS01_")
+        assert [cdr.string(raw) for _, _, raw in r.messages()] == ["transition", "circle", "done"]
+    from vs6577_eval.bag.read import read_metadata
+
+    info = read_metadata(tmp_path / "db" / "metadata.yaml")
+    assert info["storage_identifier"] == "sqlite3" and info["custom_data"] == {"vs6577_windows": "{}"}
 
 
 def test_a_cut_at_any_record_boundary_of_the_last_chunks_loses_nothing_on_disk(bag, tmp_path):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from vs6577_common import cdr
-from vs6577_eval.bag.write import TYPESTORE
+from vs6577_eval.bag.rosbag2_write import TYPESTORE
 from vs6577_eval.metrics import MetricsError, Track, axis_stats, estimate_lag, evaluate
 
 NS = 1_000_000_000

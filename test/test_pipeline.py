@@ -18,7 +18,7 @@ from vs6577_eval import offline
 from vs6577_eval.bag import bulk, mcap_index
 from vs6577_eval.bag import load as read_bag
 from vs6577_eval.bag.read import read_metadata
-from vs6577_eval.bag.write import TYPESTORE
+from vs6577_eval.bag.rosbag2_write import TYPESTORE
 from vs6577_eval.nodes import runner as experiment
 
 SHORT = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}

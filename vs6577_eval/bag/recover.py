@@ -7,14 +7,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from rosbags.rosbag2.enums import StoragePlugin
 
 from vs6577_common import cdr
 from vs6577_common.topics import TRAJECTORY_WINDOWS
 
 from . import mcap_index
 from .read import AnalysisError, Source, locate, match_topic, scan_mcap
-from .write import TYPESTORE, close_writer, offered_qos, open_writer
+from .rosbag2_write import TYPESTORE, Rosbag2Writer
 
 
 def recover(path: Path, out: Path | None = None) -> tuple[Path, dict[str, int], mcap_index.Scan]:
@@ -52,15 +51,13 @@ def recover(path: Path, out: Path | None = None) -> tuple[Path, dict[str, int], 
 
 def _rebuild(dest: Path, src: Source, sc: mcap_index.Scan) -> dict[str, int]:
     assert src.mcap is not None
-    writer = open_writer(dest, StoragePlugin.MCAP)
+    writer = Rosbag2Writer(dest, "mcap")
     counts: dict[str, int] = {}
     conns = {}
     for topic, top in sc.topics.items():
         if top.channel.msgtype not in TYPESTORE.types:
             continue
-        conns[topic] = writer.add_connection(
-            topic, top.channel.msgtype, typestore=TYPESTORE, offered_qos_profiles=offered_qos(topic)
-        )
+        conns[topic] = writer.add_connection(topic, top.channel.msgtype)
     # write in time order across topics, as a recorder would have
     order: list[tuple[np.ndarray, np.ndarray]] = []
     for topic, top in sc.topics.items():
@@ -79,7 +76,7 @@ def _rebuild(dest: Path, src: Source, sc: mcap_index.Scan) -> dict[str, int]:
         counts[t] = counts.get(t, 0) + 1
     wt = match_topic(names, TRAJECTORY_WINDOWS)
     if wt is not None:
-        writer.set_custom_data("vs6577_windows", cdr.string(raws[wt].raw()[-1]))
-    writer.set_custom_data("vs6577_recovered_from", str(src.mcap))
-    close_writer(writer)
+        writer.set_custom("vs6577_windows", cdr.string(raws[wt].raw()[-1]))
+    writer.set_custom("vs6577_recovered_from", str(src.mcap))
+    writer.close()
     return counts

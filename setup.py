@@ -69,7 +69,15 @@ setup(
     },
     # ROS (rclpy, messages) is deliberately absent: on a ROS install it comes
     # from apt; here requirements-ros.txt brings the PyPI wheels.
-    install_requires=["numpy>=1.26", "pyyaml>=6.0", "pyserial>=3.5", "rosbags>=0.11.9,<0.12", "matplotlib>=3.6", "scipy>=1.11"],
+    # rosbags: the type store (message definitions, type hashes) and the reader, as tested
+    install_requires=[
+        "numpy>=1.26",
+        "pyyaml>=6.0",
+        "pyserial>=3.5",
+        "rosbags>=0.11.9,<0.12",
+        "matplotlib>=3.6",
+        "scipy>=1.11",
+    ],
     # `colcon test` runs the suite with pytest when pytest is a test dependency
     extras_require={"test": ["pytest", "hypothesis"]},
     python_requires=">=3.10",

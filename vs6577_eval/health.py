@@ -119,85 +119,134 @@ def _lateness(driver: Sequence[DriverStatus]) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(stamps), np.concatenate(late)
 
 
+@dataclass(frozen=True)
+class _Span:
+    """The trajectory's time span as its windows give it."""
+
+    t0: int
+    t_end: int
+    windows: dict[str, tuple[int, int]]
+    period_ref: float  # ns between reference samples
+    completed: bool
+
+
 def assess(inp: RunInputs) -> dict[str, Any]:
     """The `run` section of a report; see the module docstring for what makes a run invalid."""
     reasons: list[str] = list(inp.bag_problems)
     completed = "done" in inp.phases
-    interrupted = not completed
-    if interrupted:
+    if not completed:
         reasons.append("interrupted: the trajectory did not reach 'done'")
-    tr = inp.trajectory
     topics: dict[str, dict[str, int]] = {}
-    run: dict[str, Any] = {"valid": False, "reasons": reasons, "interrupted": interrupted, "topics": topics}
-    if tr is None:
+    run: dict[str, Any] = {"valid": False, "reasons": reasons, "interrupted": not completed, "topics": topics}
+    if inp.trajectory is None:
         reasons.append("the trajectory never started (no trajectory_windows recorded)")
-        run["late_commands"] = None
-        run["driver"] = None
-        run["lag_at_search_limit"] = False
+        run.update(late_commands=None, driver=None, lag_at_search_limit=False)
         return run
+    span = _span(inp, completed)
+    statuses = list(inp.driver)
+    final = statuses[-1] if statuses else None
+    _reference_and_commands(inp, span, topics)
+    js, period_js, regular = _joint_states(inp, final, span)
+    _outputs(inp, span, js, period_js, regular, topics, reasons)
+    _unrecorded_and_lost(inp, topics, reasons)
+    run["late_commands"] = _late_commands(inp, statuses, span, period_js, topics, reasons)
+    run["delivery_max_ms"] = _delivery(inp, span, reasons)
+    run["phase_coverage"] = _coverage(inp, span, period_js, reasons)
+    run["driver"] = _driver(statuses, span, reasons)
+    at_limit = [
+        name for name, ph in inp.report_phases.items() if ph.get("lag_at_search_limit") or lag_at_limit(ph.get("lag_s"))
+    ]
+    run["lag_at_search_limit"] = bool(at_limit)
+    if at_limit:
+        reasons.append(
+            "lag estimate at its search limit in " + ", ".join(at_limit) + ": output and reference do not match in time"
+        )
+    run["valid"] = not reasons
+    return run
+
+
+def _span(inp: RunInputs, completed: bool) -> _Span:
+    tr = inp.trajectory
+    assert tr is not None
     windows = {k: (int(a), int(b)) for k, (a, b) in tr["windows_ns"].items()}
     t0 = int(tr.get("t0_ns", min(a for a, _ in windows.values())))
-    t_end = max(b for _, b in windows.values())
     if "rate_hz" in tr:
         period_ref = 1e9 / float(tr["rate_hz"])
     else:  # windows written by another tool: the reference's own spacing
         st = np.unique(inp.reference.stamps)
         period_ref = float(np.median(np.diff(st))) if st.size > 1 else 1e9
+    return _Span(t0, max(b for _, b in windows.values()), windows, period_ref, completed)
 
-    # reference_pose: samples t0 + i / rate
+
+def _reference_and_commands(inp: RunInputs, span: _Span, topics: dict[str, dict[str, int]]) -> None:
+    """reference_pose: samples t0 + i / rate; joint_command: one per reference sample, with its stamp."""
+    tr = inp.trajectory
+    assert tr is not None
+    t0, t_end, period_ref = span.t0, span.t_end, span.period_ref
     ref = _unique_in(inp.reference.stamps, t0, t_end + int(period_ref))
     idx = np.round((ref - t0) / period_ref).astype(np.int64)
-    if completed:
+    if span.completed:
         expected_ref = int(tr["samples"]) if "samples" in tr else round((t_end - t0) / period_ref) + 1
     else:
         expected_ref = int(idx.max()) + 1 if idx.size else 0
     topics[REFERENCE_POSE] = _topic(expected_ref, np.unique(idx[idx < expected_ref]).size)
-
-    # joint_command: one per reference sample, with its stamp
     cmd = (
         _unique_in(inp.command.stamps, t0, t_end + int(period_ref))
         if inp.command is not None
         else np.zeros(0, np.int64)
     )
-    want = ref if completed or cmd.size == 0 else ref[ref <= cmd.max()]
+    want = ref if span.completed or cmd.size == 0 else ref[ref <= cmd.max()]
     topics[JOINT_COMMAND] = _topic(want.size, np.intersect1d(want, cmd, assume_unique=True).size)
 
-    # the driver's own account
-    statuses = list(inp.driver)
-    before = [st for st in statuses if st.stamp_ns <= t0]
-    final = statuses[-1] if statuses else None
+
+def _joint_states(inp: RunInputs, final: DriverStatus | None, span: _Span) -> tuple[np.ndarray, float, bool]:
+    """The joint states inside the trajectory, the period they should come at (ns; 0: unknown) and
+    whether their stamps are a regular grid (the driver's own account, else their own rhythm)."""
     cycle_hz = final.cycle_hz if final else 0.0
     regular = final.regular_stamps if final else False
     js_stamps = np.zeros(0, np.int64)
     if inp.joint_states is not None and inp.joint_states.stamps.size:
         js_stamps = np.unique(inp.joint_states.stamps)
         if (cycle_hz <= 0.0 or not regular) and js_stamps.size > 1:
-            # a link's round trips set a serial stream's rate, not the rate asked of it (115200 baud
-            # gives ~44 Hz here for a nominal 51): expect its own steady interval; a stall still
-            # leaves a gap, counted below
+            # a link's round trips set a serial stream's rate, not the rate asked of it (a 115200
+            # baud line runs below its nominal rate): expect its own steady interval; a stall
+            # still leaves a gap, counted by the caller
             d = np.diff(js_stamps)
             steady = d[d <= IRREGULAR_GAP_PERIODS * float(np.median(d))]  # its rhythm, without the gaps
             measured = 1e9 / float(np.mean(steady))
             cycle_hz = min(cycle_hz, measured) if cycle_hz > 0.0 else measured
     period_js = 1e9 / cycle_hz if cycle_hz > 0 else 0.0
+    return js_stamps, period_js, regular
 
-    # joint_states: one per servo cycle (sim) or per link round trip (serial)
+
+def _outputs(
+    inp: RunInputs,
+    span: _Span,
+    js_stamps: np.ndarray,
+    period_js: float,
+    regular: bool,
+    topics: dict[str, dict[str, int]],
+    reasons: list[str],
+) -> None:
+    """joint_states: one per servo cycle (sim) or per link round trip (serial); fk_pose: one per
+    joint state, with its stamp."""
+    t0, t_end = span.t0, span.t_end
     js = js_stamps[(js_stamps >= t0) & (js_stamps <= t_end)]
     if period_js > 0:
-        hi = t_end if completed or js.size == 0 else int(js[-1])
+        hi = t_end if span.completed or js.size == 0 else int(js[-1])
         missing = _missing_cycles(js, t0, hi, period_js, 1.5 if regular else IRREGULAR_GAP_PERIODS)
         topics[JOINT_STATES] = _topic(js.size + missing, js.size)
     else:
         topics[JOINT_STATES] = _topic(0, 0)
         if js_stamps.size:
             reasons.append("no joint_states during the trajectory: the arm's motion was not recorded")
-
-    # fk_pose: one per joint state, with its stamp
     fk = _unique_in(inp.fk_pose.stamps, t0, t_end) if inp.fk_pose is not None else np.zeros(0, np.int64)
-    want = js if completed or fk.size == 0 else js[js <= fk.max()]
+    want = js if span.completed or fk.size == 0 else js[js <= fk.max()]
     topics[FK_POSE] = _topic(want.size, np.intersect1d(want, fk, assume_unique=True).size)
 
-    # a topic with no message in the bag was not recorded: that, not a loss, is the reason
+
+def _unrecorded_and_lost(inp: RunInputs, topics: dict[str, dict[str, int]], reasons: list[str]) -> None:
+    """A topic with no message in the bag was not recorded: that, not a loss, is the reason."""
     unrecorded = {
         name
         for name, stream in ((JOINT_COMMAND, inp.command), (JOINT_STATES, inp.joint_states), (FK_POSE, inp.fk_pose))
@@ -210,41 +259,53 @@ def assess(inp: RunInputs) -> dict[str, Any]:
         elif tp["lost"]:
             reasons.append(f"{name}: {tp['lost']} of {tp['expected']} lost")
 
-    # commands later than the driver's buffer
-    late_section: dict[str, Any] | None = None
-    if final is not None:
-        delay_s = final.command_delay_s
-        buffer_ns = delay_s * 1e9 if delay_s > 0 else period_js
-        st_c, late = _lateness(statuses)
-        keep = (st_c >= t0) & (st_c <= t_end)
-        st_c, late = st_c[keep], late[keep]
-        over = late > buffer_ns
-        excess = (late[over] - buffer_ns) / 1e9
-        bound = float(np.max(excess * _path_speed(inp.reference_track, st_c[over]))) if excess.size else 0.0
-        late_section = {
-            "command_delay_ms": round(buffer_ns / 1e6, 3),
-            "count": int(over.sum()),
-            "p50_ms": _ms(np.percentile(late, 50)) if late.size else None,
-            "p99_ms": _ms(np.percentile(late, 99)) if late.size else None,
-            "max_ms": _ms(late.max()) if late.size else None,
-            "measured": int(late.size),
-            "path_error_bound_m": bound,
-        }
-        if bound > LATE_ERROR_LIMIT_M:
-            reasons.append(
-                f"joint_command: {int(over.sum())} commands later than the {buffer_ns / 1e6:g} ms buffer "
-                f"(max {late.max() / 1e6:.0f} ms): they could have moved the arm {1e3 * bound:.3f} mm off the path "
-                f"(limit {1e6 * LATE_ERROR_LIMIT_M:g} um)"
-            )
-        accepted = topics[JOINT_COMMAND]["received"]
-        if late.size < MIN_PHASE_COVERAGE * accepted:
-            reasons.append(f"driver_status accounts for {late.size} of {accepted} commands: their timing is unknown")
-    else:
-        reasons.append("no driver_status recorded: whether the driver accepted the commands in time is unknown")
 
-    # delivery to the evaluator, after publication: a stalled process shows as a stream arriving late
+def _late_commands(
+    inp: RunInputs,
+    statuses: list[DriverStatus],
+    span: _Span,
+    period_js: float,
+    topics: dict[str, dict[str, int]],
+    reasons: list[str],
+) -> dict[str, Any] | None:
+    """Commands later than the driver's command delay (its buffer), and how far they could have
+    moved the arm off the path."""
+    if not statuses:
+        reasons.append("no driver_status recorded: whether the driver accepted the commands in time is unknown")
+        return None
+    delay_s = statuses[-1].command_delay_s
+    buffer_ns = delay_s * 1e9 if delay_s > 0 else period_js
+    st_c, late = _lateness(statuses)
+    keep = (st_c >= span.t0) & (st_c <= span.t_end)
+    st_c, late = st_c[keep], late[keep]
+    over = late > buffer_ns
+    excess = (late[over] - buffer_ns) / 1e9
+    bound = float(np.max(excess * _path_speed(inp.reference_track, st_c[over]))) if excess.size else 0.0
+    if bound > LATE_ERROR_LIMIT_M:
+        reasons.append(
+            f"joint_command: {int(over.sum())} commands later than the {buffer_ns / 1e6:g} ms buffer "
+            f"(max {late.max() / 1e6:.0f} ms): they could have moved the arm {1e3 * bound:.3f} mm off the path "
+            f"(limit {1e6 * LATE_ERROR_LIMIT_M:g} um)"
+        )
+    accepted = topics[JOINT_COMMAND]["received"]
+    if late.size < MIN_PHASE_COVERAGE * accepted:
+        reasons.append(f"driver_status accounts for {late.size} of {accepted} commands: their timing is unknown")
+    return {
+        "command_delay_ms": round(buffer_ns / 1e6, 3),
+        "count": int(over.sum()),
+        "p50_ms": _ms(np.percentile(late, 50)) if late.size else None,
+        "p99_ms": _ms(np.percentile(late, 99)) if late.size else None,
+        "max_ms": _ms(late.max()) if late.size else None,
+        "measured": int(late.size),
+        "path_error_bound_m": bound,
+    }
+
+
+def _delivery(inp: RunInputs, span: _Span, reasons: list[str]) -> dict[str, float]:
+    """Delivery to the evaluator, after publication: a stalled process shows as a stream arriving late."""
+    assert inp.trajectory is not None
     delivery: dict[str, float] = {}
-    lead_ns = round(float(tr.get("lead_s", 0.0)) * 1e9)
+    lead_ns = round(float(inp.trajectory.get("lead_s", 0.0)) * 1e9)
     streams = (
         (REFERENCE_POSE, inp.reference, lead_ns),
         (JOINT_COMMAND, inp.command, lead_ns),
@@ -254,7 +315,7 @@ def assess(inp: RunInputs) -> dict[str, Any]:
     for name, stream, ahead in streams:
         if stream is None or stream.stamps.size == 0:
             continue
-        m = (stream.stamps >= t0) & (stream.stamps <= t_end)
+        m = (stream.stamps >= span.t0) & (stream.stamps <= span.t_end)
         if m.any():
             worst = float(np.max(stream.received[m] - (stream.stamps[m] - ahead)))
             delivery[name] = _ms(worst)
@@ -263,58 +324,47 @@ def assess(inp: RunInputs) -> dict[str, Any]:
                     f"{name}: delivered up to {worst / 1e6:.0f} ms after it was published (a process stalled; "
                     f"limit {STALL_LIMIT_S * 1e3:g} ms)"
                 )
-    run["delivery_max_ms"] = delivery
+    return delivery
 
-    # each phase's share of the output samples its window should hold
+
+def _coverage(inp: RunInputs, span: _Span, period_js: float, reasons: list[str]) -> dict[str, float]:
+    """Each phase's share of the output samples its window should hold."""
     coverage: dict[str, float] = {}
-    if period_js > 0:
-        for name in PHASES:
-            if name not in windows or name not in inp.report_phases:
-                continue
-            a, b = windows[name]
-            expected = max(1, int((b - a) / period_js))
-            n = int(inp.report_phases[name]["n"])
-            coverage[name] = round(n / expected, 4)
-            if n < MIN_PHASE_COVERAGE * expected:
-                reasons.append(
-                    f"{name}: {n} of ~{expected} output samples ({100 * n / expected:.1f} %; at least "
-                    f"{100 * MIN_PHASE_COVERAGE:g} % needed)"
-                )
-    run["phase_coverage"] = coverage
-
-    driver: dict[str, Any] | None = None
-    if final is not None:
-        ready = before[-1].accepting if before else False
-        trips = [t for t in final.watchdog_trips_ns if t0 <= t <= t_end]
-        base = before[-1].refused if before else {}
-        refused = {k: v - base.get(k, 0) for k, v in final.refused.items() if v - base.get(k, 0) > 0}
-        driver = {
-            "enabled_before_start": ready,
-            "watchdog_trips": len(trips),
-            "refused": refused,
-            "mode": final.mode,
-        }
-        if not ready:
-            reasons.append("driver: not accepting commands when the trajectory started (call its enable service first)")
-        if trips:
+    if period_js <= 0:
+        return coverage
+    for name in PHASES:
+        if name not in span.windows or name not in inp.report_phases:
+            continue
+        a, b = span.windows[name]
+        expected = max(1, int((b - a) / period_js))
+        n = int(inp.report_phases[name]["n"])
+        coverage[name] = round(n / expected, 4)
+        if n < MIN_PHASE_COVERAGE * expected:
             reasons.append(
-                f"driver: the watchdog fired {len(trips)} time(s) during the trajectory (commands stopped for "
-                f"watchdog_s)"
+                f"{name}: {n} of ~{expected} output samples ({100 * n / expected:.1f} %; at least "
+                f"{100 * MIN_PHASE_COVERAGE:g} % needed)"
             )
-        if refused:
-            reasons.append(
-                "driver: refused commands during the run: " + ", ".join(f"{k} {v}" for k, v in sorted(refused.items()))
-            )
-    run["late_commands"] = late_section
-    run["driver"] = driver
+    return coverage
 
-    at_limit = [
-        name for name, ph in inp.report_phases.items() if ph.get("lag_at_search_limit") or lag_at_limit(ph.get("lag_s"))
-    ]
-    run["lag_at_search_limit"] = bool(at_limit)
-    if at_limit:
+
+def _driver(statuses: list[DriverStatus], span: _Span, reasons: list[str]) -> dict[str, Any] | None:
+    """The driver's own account of the run: ready before the start, watchdog trips, refusals."""
+    if not statuses:
+        return None
+    final = statuses[-1]
+    before = [st for st in statuses if st.stamp_ns <= span.t0]
+    ready = before[-1].accepting if before else False
+    trips = [t for t in final.watchdog_trips_ns if span.t0 <= t <= span.t_end]
+    base = before[-1].refused if before else {}
+    refused = {k: v - base.get(k, 0) for k, v in final.refused.items() if v - base.get(k, 0) > 0}
+    if not ready:
+        reasons.append("driver: not accepting commands when the trajectory started (call its enable service first)")
+    if trips:
         reasons.append(
-            "lag estimate at its search limit in " + ", ".join(at_limit) + ": output and reference do not match in time"
+            f"driver: the watchdog fired {len(trips)} time(s) during the trajectory (commands stopped for watchdog_s)"
         )
-    run["valid"] = not reasons
-    return run
+    if refused:
+        reasons.append(
+            "driver: refused commands during the run: " + ", ".join(f"{k} {v}" for k, v in sorted(refused.items()))
+        )
+    return {"enabled_before_start": ready, "watchdog_trips": len(trips), "refused": refused, "mode": final.mode}

@@ -181,6 +181,54 @@ def _progress_bar(label: str) -> Callable[[int, int], None]:
     return show
 
 
+@dataclass
+class _Messages:
+    """One bag's messages by topic, as its storage gave them."""
+
+    path: Path
+    raw: dict[str, tuple[str, list[bytes] | np.ndarray]] = field(default_factory=dict)  # topic -> (type, messages)
+    log_times: dict[str, np.ndarray] = field(default_factory=dict)  # topic -> receipt (log) time of each
+    counts: dict[str, int] = field(default_factory=dict)
+    problems: list[str] = field(default_factory=list)
+    streams: dict[str, health.Stream] = field(default_factory=dict)  # filled as tracks are made
+
+    def rows(self, t: str) -> list[bytes]:
+        msgs = self.raw[t][1]
+        return [r.tobytes() for r in msgs] if isinstance(msgs, np.ndarray) else msgs
+
+    def pick(self, names: dict[str, str], role: str, msgtype: str, required: bool) -> str | None:
+        available = sorted(self.raw)
+        t = match_topic(available, names[role])
+        if t is None:
+            if required:
+                raise AnalysisError(
+                    f"{self.path}: no topic {names[role]!r} ({role}); the bag has {available}. "
+                    f"Choose it with --{role}-topic"
+                )
+            return None
+        if self.raw[t][0] != msgtype:
+            raise AnalysisError(f"{self.path}: topic {t} is {self.raw[t][0]}, expected {msgtype} for the {role}")
+        return t
+
+    def pose_track(self, t: str | None, role: str) -> Track:
+        if t is None:
+            return Track.of(np.empty(0, dtype=np.int64), np.empty((0, 7)))
+        msgs = self.raw[t][1]
+        ts, vals = bulk.pose_block(msgs) if isinstance(msgs, np.ndarray) else bulk.pose_stamped(msgs)
+        self.streams[role] = health.Stream.of(ts, self.log_times[t])
+        return Track.of(ts, vals)
+
+    def joints(self, t: str | None, role: str) -> Track | None:
+        if t is None or self.counts.get(t, 0) == 0:
+            return None
+        try:
+            ts, vals = bulk.arm_joints(self.raw[t][1])
+        except ValueError as exc:
+            raise AnalysisError(f"{self.path}: {t}: {exc}") from None
+        self.streams[role] = health.Stream.of(ts, self.log_times[t])
+        return Track.of(ts, vals)
+
+
 def load(path: Path, topics: dict[str, str] | None = None, progress: bool = False, poses: bool = True) -> BagData:
     """The experiment's topics of one bag as stamped tracks (bulk-decoded), with what run health needs.
 
@@ -189,130 +237,106 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
     """
     names = dict(ROLES, **(topics or {}))
     src = locate(Path(path))
-    raw: dict[str, tuple[str, list[bytes] | np.ndarray]] = {}  # topic -> (msgtype, messages)
-    log_times: dict[str, np.ndarray] = {}  # topic -> receipt (log) time of each message
-    counts: dict[str, int] = {}
-    problems: list[str] = []
-    if src.mcap is not None:
-        sc = scan_mcap(src.mcap, progress)
-        for t, top in sc.topics.items():
-            raw[t] = (top.channel.msgtype, top.block if top.block is not None and top.block.size else top.raw())
-            log_times[t] = top.log_time
-            counts[t] = len(top)
-        problems += [f"bag: {line}" for line in sc.skipped]
-        if not sc.complete:
-            print(
-                f"note: {src.mcap} ends early (a killed run?); using its {sc.messages} complete messages. "
-                f"`vs6577 recover` rebuilds a full bag.",
-                file=sys.stderr,
-            )
-    else:
-        from rosbags.rosbag2 import Reader
-
-        assert src.bag_dir is not None  # locate() gives an SQLite3 bag its directory
-        try:
-            with Reader(src.bag_dir) as reader:
-                buckets: dict[str, list[bytes]] = {c.topic: [] for c in reader.connections}
-                stamps: dict[str, list[int]] = {c.topic: [] for c in reader.connections}
-                types = {c.topic: c.msgtype for c in reader.connections}
-                for conn, t_ns, payload in reader.messages():
-                    buckets[conn.topic].append(bytes(payload))
-                    stamps[conn.topic].append(t_ns)
-        except Exception as exc:  # rosbags raises its own error types for damaged databases
-            raise AnalysisError(f"{src.bag_dir}: cannot read the SQLite3 bag: {exc}") from None
-        raw = {t: (types[t], b) for t, b in buckets.items()}
-        log_times = {t: np.asarray(v, dtype=np.int64) for t, v in stamps.items()}
-        counts = {t: len(b) for t, b in buckets.items()}
-    available = sorted(raw)
-
-    def pick(role: str, msgtype: str, required: bool) -> str | None:
-        t = match_topic(available, names[role])
-        if t is None:
-            if required:
-                raise AnalysisError(
-                    f"{path}: no topic {names[role]!r} ({role}); the bag has {available}. Choose it with --{role}-topic"
-                )
-            return None
-        if raw[t][0] != msgtype:
-            raise AnalysisError(f"{path}: topic {t} is {raw[t][0]}, expected {msgtype} for the {role}")
-        return t
-
-    def rows(msgs: list[bytes] | np.ndarray) -> list[bytes]:
-        return [r.tobytes() for r in msgs] if isinstance(msgs, np.ndarray) else msgs
-
-    streams: dict[str, health.Stream] = {}
-
-    def pose_track(t: str | None, role: str) -> Track:
-        if t is None:
-            return Track.of(np.empty(0, dtype=np.int64), np.empty((0, 7)))
-        msgs = raw[t][1]
-        ts, vals = bulk.pose_block(msgs) if isinstance(msgs, np.ndarray) else bulk.pose_stamped(msgs)
-        streams[role] = health.Stream.of(ts, log_times[t])
-        return Track.of(ts, vals)
-
-    def joints(t: str | None, role: str) -> Track | None:
-        if t is None or counts.get(t, 0) == 0:
-            return None
-        msgs = raw[t][1]
-        try:
-            ts, vals = bulk.arm_joints(msgs)
-        except ValueError as exc:
-            raise AnalysisError(f"{path}: {t}: {exc}") from None
-        streams[role] = health.Stream.of(ts, log_times[t])
-        return Track.of(ts, vals)
-
+    m = _read_mcap(path, src.mcap, progress) if src.mcap is not None else _read_sqlite3(path, src)
     # without poses they are not even looked for: `identify` reads only the joints
-    ref_t = pick("reference", POSE_STAMPED, True) if poses else None
-    out_t = pick("output", POSE_STAMPED, True) if poses else None
-    cmd_t = pick("command", JOINT_STATE, not poses)
-    js_t = pick("joints", JOINT_STATE, not poses)
+    ref_t = m.pick(names, "reference", POSE_STAMPED, True) if poses else None
+    out_t = m.pick(names, "output", POSE_STAMPED, True) if poses else None
+    cmd_t = m.pick(names, "command", JOINT_STATE, not poses)
+    js_t = m.pick(names, "joints", JOINT_STATE, not poses)
     try:
         custom = read_custom_data(src.bag_dir) if src.bag_dir is not None else {}
     except ValueError as exc:
         raise AnalysisError(str(exc)) from None
-    trajectory: dict[str, Any] | None = None
-    wt = match_topic(available, TRAJECTORY_WINDOWS)
-    try:
-        if "vs6577_windows" in custom:
-            trajectory = json.loads(custom["vs6577_windows"])
-        elif wt is not None and counts.get(wt):
-            trajectory = json.loads(cdr.string(rows(raw[wt][1])[-1]))
-        windows = {k: (int(a), int(b)) for k, (a, b) in trajectory["windows_ns"].items()} if trajectory else {}
-        # each run publishes its windows once: several trajectories' windows are several runs
-        starts = {json.loads(cdr.string(r)).get("t0_ns") for r in rows(raw[wt][1])} if wt and counts.get(wt) else set()
-    except (ValueError, KeyError, TypeError, AttributeError, cdr.CdrError) as exc:
-        raise AnalysisError(f"{path}: unreadable phase windows (vs6577_windows / trajectory_windows): {exc}") from None
-    if trajectory is not None and not windows:
-        raise AnalysisError(f"{path}: the phase windows record (vs6577_windows / trajectory_windows) holds no windows")
-    if len(starts) > 1:
-        problems.append(
-            f"bag: it holds {len(starts)} runs (trajectory_windows of {len(starts)} trajectories); only the last is "
-            "analysed, with every message in its windows: record one run per bag"
-        )
+    trajectory, windows, runs = _windows(m, custom)
+    available = sorted(m.raw)
     ph_t = match_topic(available, TRAJECTORY_PHASE)
-    phases = [(0, cdr.string(r)) for r in rows(raw[ph_t][1])] if ph_t else []
     ds_t = match_topic(available, DRIVER_STATUS)
-    driver = _statuses(cdr.string(r) for r in rows(raw[ds_t][1])) if ds_t else []
     data = BagData(
-        reference=pose_track(ref_t, REFERENCE_POSE),
-        output=pose_track(out_t, FK_POSE),
-        command=joints(cmd_t, JOINT_COMMAND),
-        joints=joints(js_t, JOINT_STATES),
+        reference=m.pose_track(ref_t, REFERENCE_POSE),
+        output=m.pose_track(out_t, FK_POSE),
+        command=m.joints(cmd_t, JOINT_COMMAND),
+        joints=m.joints(js_t, JOINT_STATES),
         windows_ns=windows,
-        counts=counts,
+        counts=m.counts,
         custom=custom,
-        phases=phases,
-        streams=streams,
+        phases=[(0, cdr.string(r)) for r in m.rows(ph_t)] if ph_t else [],
+        streams=m.streams,
         trajectory=trajectory,
-        driver=driver,
-        problems=problems,
-        runs=max(1, len(starts)),
+        driver=_statuses(cdr.string(r) for r in m.rows(ds_t)) if ds_t else [],
+        problems=m.problems,
+        runs=runs,
     )
     if not data.windows_ns and len(data.reference):
         # a bag from elsewhere: the whole reference span is one window
         data.windows_ns = {"circle": (int(data.reference.t[0]), int(data.reference.t[-1]))}
         print(f"note: {path} has no phase windows (trajectory_windows); analysing it as one phase", file=sys.stderr)
     return data
+
+
+def _read_mcap(path: Path, mcap: Path, progress: bool) -> _Messages:
+    m = _Messages(Path(path))
+    sc = scan_mcap(mcap, progress)
+    for t, top in sc.topics.items():
+        m.raw[t] = (top.channel.msgtype, top.block if top.block is not None and top.block.size else top.raw())
+        m.log_times[t] = top.log_time
+        m.counts[t] = len(top)
+    m.problems += [f"bag: {line}" for line in sc.skipped]
+    if not sc.complete:
+        print(
+            f"note: {mcap} ends early (a killed run?); using its {sc.messages} complete messages. "
+            f"`vs6577 recover` rebuilds a full bag.",
+            file=sys.stderr,
+        )
+    return m
+
+
+def _read_sqlite3(path: Path, src: Source) -> _Messages:
+    from rosbags.rosbag2 import Reader
+
+    assert src.bag_dir is not None  # locate() gives an SQLite3 bag its directory
+    try:
+        with Reader(src.bag_dir) as reader:
+            buckets: dict[str, list[bytes]] = {c.topic: [] for c in reader.connections}
+            stamps: dict[str, list[int]] = {c.topic: [] for c in reader.connections}
+            types = {c.topic: c.msgtype for c in reader.connections}
+            for conn, t_ns, payload in reader.messages():
+                buckets[conn.topic].append(bytes(payload))
+                stamps[conn.topic].append(t_ns)
+    except Exception as exc:  # rosbags raises its own error types for damaged databases
+        raise AnalysisError(f"{src.bag_dir}: cannot read the SQLite3 bag: {exc}") from None
+    m = _Messages(Path(path))
+    m.raw = {t: (types[t], b) for t, b in buckets.items()}
+    m.log_times = {t: np.asarray(v, dtype=np.int64) for t, v in stamps.items()}
+    m.counts = {t: len(b) for t, b in buckets.items()}
+    return m
+
+
+def _windows(m: _Messages, custom: dict[str, str]) -> tuple[dict[str, Any] | None, dict[str, tuple[int, int]], int]:
+    """The run's trajectory_windows (from the bag's custom data, else its last message), its phase
+    windows, and how many runs the bag holds (each run publishes its windows once)."""
+    wt = match_topic(sorted(m.raw), TRAJECTORY_WINDOWS)
+    trajectory: dict[str, Any] | None = None
+    try:
+        if "vs6577_windows" in custom:
+            trajectory = json.loads(custom["vs6577_windows"])
+        elif wt is not None and m.counts.get(wt):
+            trajectory = json.loads(cdr.string(m.rows(wt)[-1]))
+        windows = {k: (int(a), int(b)) for k, (a, b) in trajectory["windows_ns"].items()} if trajectory else {}
+        starts = {json.loads(cdr.string(r)).get("t0_ns") for r in m.rows(wt)} if wt and m.counts.get(wt) else set()
+    except (ValueError, KeyError, TypeError, AttributeError, cdr.CdrError) as exc:
+        raise AnalysisError(
+            f"{m.path}: unreadable phase windows (vs6577_windows / trajectory_windows): {exc}"
+        ) from None
+    if trajectory is not None and not windows:
+        raise AnalysisError(
+            f"{m.path}: the phase windows record (vs6577_windows / trajectory_windows) holds no windows"
+        )
+    if len(starts) > 1:
+        m.problems.append(
+            f"bag: it holds {len(starts)} runs (trajectory_windows of {len(starts)} trajectories); only the last is "
+            "analysed, with every message in its windows: record one run per bag"
+        )
+    return trajectory, windows, max(1, len(starts))
 
 
 def scan_mcap(mcap: Path, progress: bool = False) -> mcap_index.Scan:

@@ -204,7 +204,8 @@ def bcap() -> None:
     """slvMove round trips against the emulator: pty at 38400 / 115200 emulated baud, and TCP. In mode
     0x102 (one slot, overwritten, the reply at once): the link's own round trip, not the cycle's pace."""
     from vs6577_driver.bcap.client import BcapClient, open_link
-    from vs6577_driver.bcap.emulator import Controller, Server
+    from vs6577_driver.bcap.controller import Controller
+    from vs6577_driver.bcap.emulator import Server
     from vs6577_driver.bcap.session import BcapArm, link_rate_hz
 
     for label, baud in (("pty_38400", 38400), ("pty_115200", 115200), ("pty_unthrottled", 0), ("tcp", None)):

@@ -16,7 +16,8 @@ from hypothesis import strategies as st
 from vs6577_driver.bcap import codec as bc
 from vs6577_driver.bcap import rc
 from vs6577_driver.bcap.client import BcapClient, open_link
-from vs6577_driver.bcap.emulator import Controller, Faults, Server
+from vs6577_driver.bcap.controller import Controller
+from vs6577_driver.bcap.emulator import Faults, Server
 from vs6577_driver.bcap.session import BcapArm, link_rate_hz
 
 # -- codec -------------------------------------------------------------------------------

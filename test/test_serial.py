@@ -16,7 +16,8 @@ from std_srvs.srv import Trigger
 import vs6577_kinematics as kin
 from vs6577_common.nodes.qos import STREAM_QOS
 from vs6577_driver.bcap import rc
-from vs6577_driver.bcap.emulator import Controller, Faults, Server
+from vs6577_driver.bcap.controller import Controller
+from vs6577_driver.bcap.emulator import Faults, Server
 from vs6577_eval import bag as bags
 from vs6577_eval.nodes import runner as experiment
 

@@ -17,7 +17,8 @@ from vs6577_driver.bcap import codec as bc
 from vs6577_driver.bcap import motion as mo
 from vs6577_driver.bcap import rc
 from vs6577_driver.bcap.client import BcapClient, open_link
-from vs6577_driver.bcap.emulator import Controller, Server
+from vs6577_driver.bcap.controller import Controller
+from vs6577_driver.bcap.emulator import Server
 from vs6577_driver.bcap.session import BcapArm, move_round_trip_s, poll_round_trip_s
 from vs6577_driver.nodes.serial_link import LinkSettings, SerialLink, via_period_error
 from vs6577_driver.via_points import LEAD_CYCLES, POLLS_PER_PERIOD, segment, via_period_s

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import vs6577_kinematics as kin
-from vs6577_kinematics.ik import geometry
+from vs6577_kinematics.ik_geometry import geometry
 
 HOME = np.array([0.0, 0.0, math.pi / 2, 0.0, 0.0, 0.0])
 TWO_PI = 2 * math.pi

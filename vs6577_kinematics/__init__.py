@@ -6,7 +6,8 @@ default and take ``model=`` for another OPW-class arm.
 """
 
 from .fk import dh_chain, forward, forward_batch, forward_dh, wrist_centre
-from .ik import BRANCH_NAMES, branches, inverse, inverse_batch
+from .ik import BRANCH_NAMES, branches, inverse
+from .ik_batch import inverse_batch
 from .jacobian import Singularity, jacobian, manipulability, singularity
 from .model import JOINT_NAMES, VS6577, DHRow, ModelError, RobotModel, load_model, model_from_dict
 from .pose import (

@@ -23,112 +23,15 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
+from .ik_geometry import REACH_TOL, SHOULDER_EPS, TWO_PI, WRIST_EPS, Geometry, copies, geometry
 from .model import VS6577, RobotModel
 from .pose import ORTHO_TOL, PoseError, check_transform
 
-TWO_PI = 2.0 * math.pi
-# |D| may exceed 1 by rounding for a pose exactly at the reach boundary
-# (stretched or folded elbow); 1e-10 in D is ~4e-11 m of reach.
-REACH_TOL = 1e-10
-# Below this |sin(theta5)| the wrist is treated as singular: only theta4 +
-# theta6 is defined and theta4 is taken from the hint (or 0).
-WRIST_EPS = 1e-12
-# Below this hypot(wx, wy) (m) the wrist centre is on the J1 axis: theta1 is free.
-SHOULDER_EPS = 1e-12
-# a joint value this close outside its limit is the limit (rounding), clamped onto it
-COPY_TOL = 1e-12
-
 BRANCH_NAMES = tuple(f"{s}/{e}/{w}" for s in ("front", "back") for e in ("up", "down") for w in ("noflip", "flip"))
-
-
-@dataclass(frozen=True)
-class _Geo:
-    d1: float
-    a1: float
-    a2: float
-    L: float
-    phi: float
-    d4: float
-    d6: float
-    k_num: float  # a2^2 + L^2
-    k_den: float  # 2 a2 L
-    off: tuple[float, ...]
-    lower: tuple[float, ...]
-    upper: tuple[float, ...]
-    tool_inv: np.ndarray | None
-    narrow: tuple[bool, ...]  # joint range under a turn: a value inside it is its only copy
-    # a principal value outside (cut_lo, cut_hi) has no in-limit copy: the range lies strictly
-    # inside (-pi, pi) (padded by _copies' tolerance); +-inf where that does not hold
-    cut_lo: tuple[float, ...]
-    cut_hi: tuple[float, ...]
-    # for inverse's fast path (the usual shape, _usual_wrist): l1..l6, h1..h6, J4's and J6's
-    # limits padded by COPY_TOL; None for any other shape of limits
-    fast: tuple[float, ...] | None
-
-
-# the usual arm: J1-J3 and J5 within one turn, the wrist rolls J4 and J6 beyond it
-_ONLY_J4_J6_WIDE = (True, True, True, False, True, False)
-
-
-@lru_cache(maxsize=32)
-def geometry(model: RobotModel) -> _Geo:
-    L = math.hypot(model.a3, model.d4)
-    tool_inv = np.linalg.inv(model.tool) if model.has_tool else None
-    narrow = tuple(hi - lo < TWO_PI for lo, hi in zip(model.lower, model.upper))
-    # the multiples of 2 pi a principal value of each joint may need to land inside its limits
-    turns = tuple(
-        tuple(
-            k * TWO_PI
-            for k in range(
-                math.ceil((lo - COPY_TOL - math.pi) / TWO_PI), math.floor((hi + COPY_TOL + math.pi) / TWO_PI) + 1
-            )
-        )
-        for lo, hi in zip(model.lower, model.upper)
-    )
-    lo, hi = model.lower, model.upper
-    fast = (
-        (*lo, *hi, lo[3] - COPY_TOL, hi[3] + COPY_TOL, lo[5] - COPY_TOL, hi[5] + COPY_TOL)
-        if narrow == _ONLY_J4_J6_WIDE and all(_usual_wrist(lo[j], hi[j], turns[j]) for j in (3, 5))
-        else None
-    )
-    return _Geo(
-        d1=model.d1,
-        a1=model.a1,
-        a2=model.a2,
-        L=L,
-        phi=math.atan2(model.d4, model.a3),
-        d4=model.d4,
-        d6=model.d6,
-        k_num=model.a2**2 + L**2,
-        k_den=2.0 * model.a2 * L,
-        off=model.offsets,
-        lower=model.lower,
-        upper=model.upper,
-        tool_inv=tool_inv,
-        narrow=narrow,
-        cut_lo=tuple(
-            lo - COPY_TOL if _inside_one_turn(lo, hi) else -math.inf for lo, hi in zip(model.lower, model.upper)
-        ),
-        cut_hi=tuple(
-            hi + COPY_TOL if _inside_one_turn(lo, hi) else math.inf for lo, hi in zip(model.lower, model.upper)
-        ),
-        fast=fast,
-    )
-
-
-def _usual_wrist(lo: float, hi: float, turns: tuple[float, ...]) -> bool:
-    """Every principal value is inside [lo, hi], and only its copies a turn below and above can be."""
-    return lo <= -math.pi and math.pi <= hi and turns == (-TWO_PI, 0.0, TWO_PI)
-
-
-def _inside_one_turn(lo: float, hi: float) -> bool:
-    return -math.pi + 1e-9 < lo and hi < math.pi - 1e-9
 
 
 _LAST_ROW = [0.0, 0.0, 0.0, 1.0]
@@ -191,7 +94,7 @@ def branches(T: Any, model: RobotModel = VS6577, hint: Sequence[float] | None = 
 
 
 def branches_rows(
-    rows: list[list[float]], g: _Geo, hint: Sequence[float] | None, prune: bool = False
+    rows: list[list[float]], g: Geometry, hint: Sequence[float] | None, prune: bool = False
 ) -> list[tuple[float, ...] | None]:
     """branches() on validated rows; ``prune`` leaves None where a joint kept within one turn
     is outside its limits (``inverse`` then skips the rest of that branch's trigonometry)."""
@@ -294,19 +197,6 @@ def branches_rows(
     return out
 
 
-def _copies(value: float, lo: float, hi: float, tol: float = COPY_TOL) -> list[float]:
-    """value + 2 pi k for every k that lands inside [lo, hi]."""
-    k = math.ceil((lo - tol - value) / TWO_PI)
-    k_hi = math.floor((hi + tol - value) / TWO_PI)
-    out = []
-    while k <= k_hi:  # a loop, not a comprehension: this runs several times per IK call
-        x = value + k * TWO_PI
-        out.append(lo if x < lo else hi if x > hi else x)
-        k += 1
-    return out
-
-
-# below this |sin q5| rounding can put q4 or q6 past a limit by more than _copies' 1e-12 tolerance
 # (1e-13 / |sin q5| > 1e-12)
 WRIST_SPLIT_SIN = 0.1
 # |sin q5| < WRIST_SPLIT_SIN for a principal q5, without the sine
@@ -325,7 +215,7 @@ def _wrist_splits_at_limits(b: Sequence[float], model: RobotModel) -> list[tuple
     # how far outside a limit rounding can put q4 or q6 at this q5 (no cut-off in q5: the
     # recovered q5 itself carries rounding, so a fixed threshold loses configurations just past it)
     s5 = abs(math.sin(b[4]))
-    if s5 >= WRIST_SPLIT_SIN:  # well conditioned: _copies' own tolerance covers it
+    if s5 >= WRIST_SPLIT_SIN:  # well conditioned: copies' own tolerance covers it
         return []
     tol = min(1e-13 / max(s5, 1e-300), 1e-3)
     sign = -1.0 if math.cos(b[4]) > 0 else 1.0
@@ -348,11 +238,11 @@ def _coincide(a: Sequence[float], b: Sequence[float]) -> bool:
     return all(abs(rem(x - y, TWO_PI)) < 1e-9 for x, y in zip(a, b))
 
 
-def _expand(b: Sequence[float], g: _Geo, flat: list[float]) -> None:
+def _expand(b: Sequence[float], g: Geometry, flat: list[float]) -> None:
     """Append every in-limit 2 pi copy of branch b (any joint limits), six floats each."""
     per_joint = []
     for v, lo, hi, nar in zip(b, g.lower, g.upper, g.narrow):
-        c = [v] if nar and lo <= v <= hi else _copies(v, lo, hi)
+        c = [v] if nar and lo <= v <= hi else copies(v, lo, hi)
         if not c:
             return
         per_joint.append(c)
@@ -390,7 +280,7 @@ def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
         if fast and l1 <= q1 <= h1 and l2 <= q2 <= h2 and l3 <= q3 <= h3 and l5 <= q5 <= h5:
             # the usual shape: J1-J3 and J5 inside one turn; J4 and J6 hold every principal value
             # and maybe its copy a turn below or above (put onto a limit it is within rounding
-            # of). _copies for q4 and q6 written out, in ascending order: most of inverse's time
+            # of). copies for q4 and q6 written out, in ascending order: most of inverse's time
             c_lo, c_hi = q6 - TWO_PI, q6 + TWO_PI
             cs: tuple[float, ...]
             if c_lo >= lt6:
@@ -418,7 +308,7 @@ def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
         # so its solutions are compared one by one with those found
         if -WRIST_SPLIT_Q < q5 < WRIST_SPLIT_Q or not -WRIST_SPLIT_QPI < q5 < WRIST_SPLIT_QPI:
             for split in _wrist_splits_at_limits(b, model):
-                per_joint = [_copies(split[j], g.lower[j], g.upper[j]) for j in range(6)]
+                per_joint = [copies(split[j], g.lower[j], g.upper[j]) for j in range(6)]
                 for combo in itertools.product(*per_joint):
                     if not any(
                         max(abs(x - y) for x, y in zip(combo, flat[j : j + 6])) < 1e-9 for j in range(0, len(flat), 6)
@@ -427,180 +317,3 @@ def inverse(T: Any, model: RobotModel = VS6577) -> np.ndarray:
     out = np.fromiter(flat, float, len(flat))  # a little faster than np.array for a flat list
     out.shape = (-1, 6)
     return out
-
-
-CHUNK = 4096  # poses per block: keeps the temporaries in cache (~2x faster than whole arrays)
-
-
-def inverse_batch(T: Any, model: RobotModel = VS6577, hint: Any = None) -> np.ndarray:
-    """Vectorised IK: (N, 4, 4) poses -> (N, 8, 6), NaN where a branch is invalid.
-
-    Invalid means unreachable, or some joint has no 2 pi copy inside its
-    limits. Of the copies, the principal value (-pi, pi] is kept when it fits,
-    else the nearest one that does. ``hint`` ((N, 6) or (6,)) fills the free
-    angles at singularities as in ``branches``. Input is validated like
-    ``check_transform`` (finite, orthonormal, det +1, last row 0 0 0 1).
-    """
-    Ta = np.asarray(T, dtype=float)
-    if Ta.ndim == 2:
-        Ta = Ta[None]
-    if Ta.ndim != 3 or Ta.shape[1:] != (4, 4):
-        check_transform(Ta)  # raises with the shape
-    g = geometry(model)
-    if g.tool_inv is not None:
-        Ta = Ta @ g.tool_inv
-    n = Ta.shape[0]
-    h = None if hint is None else np.broadcast_to(np.asarray(hint, dtype=float), (n, 6))
-    out = np.empty((n, 8, 6))
-    buf = np.empty((8, 6, min(n, CHUNK)))  # contiguous per joint; one transposing copy per block
-    for a in range(0, n, CHUNK):
-        b = min(a + CHUNK, n)
-        blk = buf[:, :, : b - a]
-        _ik_chunk(Ta[a:b], g, None if h is None else h[a:b], blk, a)
-        out[a:b] = blk.transpose(2, 0, 1)
-    return out
-
-
-def _ik_chunk(Ta: np.ndarray, g: _Geo, h: np.ndarray | None, out: np.ndarray, first_index: int) -> None:
-    """Solve one block into out, shaped (8 branches, 6 joints, block size)."""
-    off = np.asarray(g.off)
-    lower = np.asarray(g.lower)
-    upper = np.asarray(g.upper)
-    pi = math.pi
-    r00, r01, r02, px = Ta[:, 0, 0], Ta[:, 0, 1], Ta[:, 0, 2], Ta[:, 0, 3]
-    r10, r11, r12, py = Ta[:, 1, 0], Ta[:, 1, 1], Ta[:, 1, 2], Ta[:, 1, 3]
-    r20, r21, r22, pz = Ta[:, 2, 0], Ta[:, 2, 1], Ta[:, 2, 2], Ta[:, 2, 3]
-    _check_chunk(Ta, (r00, r10, r20), (r01, r11, r21), (r02, r12, r22), first_index)
-    wx = px - g.d6 * r02
-    wy = py - g.d6 * r12
-    wz = pz - g.d6 * r22
-    rxy = np.hypot(wx, wy)
-    on_axis = rxy < SHOULDER_EPS
-    t1f = np.arctan2(wy, wx)
-    safe = np.where(on_axis, 1.0, rxy)
-    c1f, s1f = wx / safe, wy / safe
-    if np.any(on_axis):
-        t_free = (h[:, 0] if h is not None else 0.0) + off[0] + np.zeros_like(rxy)
-        t1f = np.where(on_axis, t_free, t1f)
-        c1f = np.where(on_axis, np.cos(t_free), c1f)
-        s1f = np.where(on_axis, np.sin(t_free), s1f)
-    Y = g.d1 - wz
-    Y2 = Y * Y
-    for sh in (0, 1):
-        if sh == 0:
-            t1, c1, s1, X = t1f, c1f, s1f, rxy - g.a1
-        else:
-            t1, c1, s1, X = t1f + pi, -c1f, -s1f, -rxy - g.a1
-        D = (X * X + Y2 - g.k_num) / g.k_den
-        reach = np.abs(D) <= 1.0 + REACH_TOL
-        D = np.clip(D, -1.0, 1.0)
-        u0 = c1 * r00 + s1 * r10
-        u2 = c1 * r02 + s1 * r12
-        v0 = s1 * r00 - c1 * r10
-        v2 = s1 * r02 - c1 * r12
-        sq = np.sqrt(1.0 - D * D)
-        atan_xy = np.arctan2(Y, X)
-        q1 = _wrap_arr(t1 - off[0])
-        LD = g.a2 + g.L * D
-        for el in (0, 1):
-            sp = sq if el == 0 else -sq
-            t3 = np.arctan2(sp, D) - g.phi
-            t2 = atan_xy - np.arctan2(g.L * sp, LD)
-            t23 = t2 + t3
-            c23, s23 = np.cos(t23), np.sin(t23)
-            m00 = c23 * u0 - s23 * r20
-            m02 = c23 * u2 - s23 * r22
-            m20 = -s23 * u0 - c23 * r20
-            m22 = -s23 * u2 - c23 * r22
-            s5 = np.hypot(m02, v2)
-            t5 = np.arctan2(s5, m22)
-            t4 = np.arctan2(-v2, -m02)
-            singular = s5 < WRIST_EPS
-            s5safe = np.where(singular, 1.0, s5)
-            c4, s4, c5 = -m02 / s5safe, -v2 / s5safe, m22
-            if np.any(singular):
-                base4 = (h[:, 3] if h is not None else 0.0) + off[3] + np.zeros_like(s5)
-                if h is not None:
-                    sigma_prev = h[:, 3] + off[3] + h[:, 5] + off[5]
-                    split = base4 + 0.5 * _wrap_any(np.arctan2(v0, m00) - sigma_prev)
-                    base4 = np.where(m22 > 0, split, base4)
-                t5 = np.where(singular, np.where(m22 > 0, 0.0, pi), t5)
-                t4 = np.where(singular, _wrap_any(base4), t4)
-                c4 = np.where(singular, np.cos(t4), c4)
-                s4 = np.where(singular, np.sin(t4), s4)
-                c5 = np.where(singular, np.sign(m22), c5)
-                s5 = np.where(singular, 0.0, s5)
-            t6 = np.arctan2(c4 * v0 - s4 * m00, c5 * (c4 * m00 + s4 * v0) + s5 * m20)
-            q2 = _wrap_arr(t2 - off[1])
-            q3 = _wrap_arr(t3 - off[2])
-            ok_arm = reach & (q1 >= lower[0]) & (q1 <= upper[0]) & (q2 >= lower[1]) & (q2 <= upper[1])
-            ok_arm &= (q3 >= lower[2]) & (q3 <= upper[2])
-            bi = sh * 4 + el * 2
-            for wr in (0, 1):
-                if wr == 0:
-                    q4, q5, q6 = _wrap_arr(t4 - off[3]), _wrap_arr(t5 - off[4]), _wrap_arr(t6 - off[5])
-                else:
-                    q4, q5, q6 = _wrap_arr(t4 + pi - off[3]), _wrap_arr(-t5 - off[4]), _wrap_arr(t6 + pi - off[5])
-                q4, ok4 = _into_limits(q4, lower[3], upper[3])
-                q5, ok5 = _into_limits(q5, lower[4], upper[4])
-                q6, ok6 = _into_limits(q6, lower[5], upper[5])
-                dst = out[bi + wr]
-                for j, qj in enumerate((q1, q2, q3, q4, q5, q6)):
-                    dst[j] = qj
-                dst[:, ~(ok_arm & ok4 & ok5 & ok6)] = np.nan
-
-
-def _into_limits(q: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
-    """Move q by 2 pi where that brings it inside [lo, hi] (e.g. J6 +-360 deg); return q and the in-limits mask."""
-    if lo < -pi_ or hi > pi_:
-        q = np.where(q < lo, q + TWO_PI, np.where(q > hi, q - TWO_PI, q))
-    return q, (q >= lo) & (q <= hi)
-
-
-pi_ = math.pi
-
-
-Column = tuple[np.ndarray, np.ndarray, np.ndarray]
-
-
-def _check_chunk(Ta: np.ndarray, c0: Column, c1: Column, c2: Column, first_index: int) -> None:
-    def dot(a: Column, b: Column) -> np.ndarray:
-        d: np.ndarray = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-        return d
-
-    with np.errstate(invalid="ignore", over="ignore"):  # Inf * 0 and the like: refused below, not warned
-        err = np.maximum.reduce(
-            [
-                np.abs(dot(c0, c0) - 1.0),
-                np.abs(dot(c1, c1) - 1.0),
-                np.abs(dot(c2, c2) - 1.0),
-                np.abs(dot(c0, c1)),
-                np.abs(dot(c0, c2)),
-                np.abs(dot(c1, c2)),
-                np.abs(Ta[:, 3, 0]) + np.abs(Ta[:, 3, 1]) + np.abs(Ta[:, 3, 2]) + np.abs(Ta[:, 3, 3] - 1.0),
-            ]
-        )
-        position = Ta[:, 0, 3] + Ta[:, 1, 3] + Ta[:, 2, 3]
-    # NaN compares False, so test the negation to catch NaN/Inf as well.
-    bad = ~(err <= ORTHO_TOL) | ~np.isfinite(position)
-    if np.any(bad):
-        i = int(np.argmax(bad))
-        check_transform(Ta[i], name=f"T[{first_index + i}]")
-    det = (
-        (c0[1] * c1[2] - c0[2] * c1[1]) * c2[0]
-        + (c0[2] * c1[0] - c0[0] * c1[2]) * c2[1]
-        + (c0[0] * c1[1] - c0[1] * c1[0]) * c2[2]
-    )
-    if np.any(det < 0):
-        i = int(np.argmax(det < 0))
-        raise PoseError(f"T[{first_index + i}]: rotation has determinant -1 (a reflection, not a rotation)")
-
-
-def _wrap_arr(x: np.ndarray) -> np.ndarray:
-    """Wrap to (-pi, pi] for inputs within (-3 pi, 3 pi], the range the solver produces."""
-    x = np.where(x > pi_, x - TWO_PI, x)
-    return np.where(x <= -pi_, x + TWO_PI, x)
-
-
-def _wrap_any(x: np.ndarray) -> np.ndarray:
-    return pi_ - np.mod(pi_ - x, TWO_PI)

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from .fk import dh_chain
-from .ik import geometry
+from .ik_geometry import geometry
 from .model import VS6577, RobotModel
 from .pose import as_joint_vector
 

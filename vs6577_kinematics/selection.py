@@ -8,7 +8,9 @@ from typing import Any
 
 import numpy as np
 
-from .ik import TWO_PI, branches_rows, geometry, inverse_batch, rows_checked
+from .ik import branches_rows, rows_checked
+from .ik_batch import inverse_batch
+from .ik_geometry import TWO_PI, geometry
 from .model import VS6577, RobotModel
 from .pose import PoseError, as_joint_vector, check_transform
 

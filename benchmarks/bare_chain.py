@@ -28,7 +28,7 @@ from vs6577_common import cdr
 from vs6577_common.nodes.qos import STREAM_QOS
 from vs6577_common.nodes.runtime import make_executor, spin_slice
 from vs6577_common.topics import FK_POSE, JOINT_COMMAND, JOINT_STATES, REFERENCE_POSE
-from vs6577_eval.nodes.runner import REQUIRED
+from vs6577_eval.experiment.graph import REQUIRED
 from vs6577_kinematics.model import JOINT_NAMES
 
 ROLES = ("source", "ik", "driver", "fk", "sink")

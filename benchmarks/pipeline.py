@@ -34,7 +34,7 @@ import numpy as np
 from rosbags.rosbag2 import Reader
 
 from vs6577_common import cdr
-from vs6577_eval.nodes import runner as experiment
+from vs6577_eval import experiment
 
 TOPICS = ("/reference_pose", "/joint_command", "/joint_states", "/fk_pose")
 # receipt - stamp spans one DDS hop on these (the project's command and fk_pose carry an upstream stamp)

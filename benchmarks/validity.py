@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from vs6577_common import topics
-from vs6577_eval.nodes.runner import die_with_parent
+from vs6577_eval.experiment import die_with_parent
 
 NODES = topics.NODES  # executable -> module, matched in each process's command line
 ONE_NAME, ONE_MODULE = topics.ONE_PROCESS

@@ -17,7 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from vs6577_eval.nodes.runner import ros_value
+from vs6577_eval.experiment import ros_value
 
 REPO = Path(__file__).resolve().parents[1]
 _BASE = 1 + (os.getpid() * 7) % 180

@@ -152,7 +152,7 @@ def test_an_out_that_ros_cannot_carry_is_refused_before_anything_is_made(tmp_pat
 
 
 def test_a_string_parameter_keeps_a_hash_and_a_quote_on_the_ros_command_line():
-    from vs6577_eval.nodes.runner import ros_value
+    from vs6577_eval.experiment import ros_value
 
     # rcl reads each -p value as YAML: '#' would start a comment, a leading digit make a number
     assert ros_value("/tmp/a #b") == "'/tmp/a #b'"

@@ -302,7 +302,7 @@ def test_a_node_reports_the_peers_each_of_its_endpoints_has_matched(ros):
     import json
 
     from vs6577_common.topics import NODES
-    from vs6577_eval.nodes.runner import MATCHED, REQUIRED
+    from vs6577_eval.experiment.graph import MATCHED, REQUIRED
 
     _, procs, probe = ros
     procs.start("driver", NODES["driver"])

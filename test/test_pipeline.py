@@ -14,12 +14,11 @@ from vs6577_common import cdr
 from vs6577_common.topics import JOINT_STATE, POSE_STAMPED, TOPIC_TYPES
 from vs6577_driver.servo_params import ServoParams
 from vs6577_eval import bag as bags
-from vs6577_eval import offline
+from vs6577_eval import experiment, offline
 from vs6577_eval.bag import bulk, mcap_index
 from vs6577_eval.bag import load as read_bag
 from vs6577_eval.bag.read import read_metadata
 from vs6577_eval.bag.rosbag2_write import TYPESTORE
-from vs6577_eval.nodes import runner as experiment
 
 SHORT = {"transition_s": 2.0, "circle_s": 4.0, "return_s": 2.0}
 N_REF = int(8.0 * 1024) + 1

@@ -19,7 +19,7 @@ from vs6577_driver.bcap import rc
 from vs6577_driver.bcap.controller import Controller
 from vs6577_driver.bcap.emulator import Faults, Server
 from vs6577_eval import bag as bags
-from vs6577_eval.nodes import runner as experiment
+from vs6577_eval import experiment
 
 NAMES = [f"joint_{i}" for i in range(1, 7)]
 

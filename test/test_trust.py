@@ -265,7 +265,7 @@ def test_bad_overrides_are_refused_before_anything_starts(ros_domain, tmp_path):
     r = run("--set", "driver.seed=1.5")
     assert r.returncode == 2 and "whole number" in r.stderr
     assert not (tmp_path / "x").exists()  # nothing started
-    from vs6577_eval.nodes.runner import check_overrides
+    from vs6577_eval.experiment import check_overrides
 
     assert check_overrides({"driver": {"natural_hz": 6}}) == {"driver": {"natural_hz": 6.0}}
 

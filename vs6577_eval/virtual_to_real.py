@@ -54,8 +54,8 @@ class LoopSettings:
 def run(s: LoopSettings) -> tuple[dict[str, Any], bool]:
     """The loop; returns (comparison result, every run valid). Raises the runner's errors."""
     from . import compare, identify
+    from . import experiment as runner
     from .bag.read import load
-    from .nodes import runner
 
     out = s.out_dir
     robot_servo = s.robot_servo or str(share_file("config", "robot_servo_example.yaml"))

@@ -34,7 +34,7 @@ def parse_set(items: Sequence[str]) -> dict[str, dict[str, object]]:
 
 def runner_call(who: str, fn: Any) -> tuple[Any, int]:
     """fn()'s result, or None and the exit status for the runner's errors: 130 killed, 1 not made."""
-    from ..nodes import runner
+    from .. import experiment as runner
 
     try:
         return fn(), 0

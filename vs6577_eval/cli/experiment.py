@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     from datetime import datetime
     from pathlib import Path
 
-    from ..nodes import runner as experiment
+    from .. import experiment
 
     kin.profile(args.profile)  # refuse an unknown profile before starting anything
     out = Path(args.out) if args.out else Path("out") / f"experiment_{args.profile}_{datetime.now():%Y%m%d_%H%M%S}"

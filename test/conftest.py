@@ -41,18 +41,19 @@ def run_cli(*args: object) -> subprocess.CompletedProcess:
     return subprocess.CompletedProcess(["vs6577", *argv], code, out.getvalue(), err.getvalue())
 
 
-# modules whose every test is about ROS itself: test_pipeline's module fixture runs the five nodes
-# over DDS; test_colcon builds the ROS package with colcon and runs what `ros2 run` would
-ROS_MODULES = {"test_pipeline", "test_colcon"}
+INTEGRATION = Path(__file__).resolve().parent / "integration"
+ROS_FIXTURES = {"ros", "ros_domain"}
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Mark `ros` every test that starts DDS nodes, talks over DDS or builds the ROS package with colcon:
-    `-m "not ros"` is the pure suite (the core, the bags, the command line, the b-CAP link, lint)."""
+    """Mark `ros` every test under test/integration/ (nodes over DDS, processes, colcon): `-m "not ros"`
+    is the pure suite, test/unit/ and test/repo/. A test elsewhere that asks for a DDS domain is
+    in the wrong directory, and says so."""
     for item in items:
-        fixtures = set(getattr(item, "fixturenames", ()))
-        if fixtures & {"ros", "ros_domain"} or item.module.__name__ in ROS_MODULES:  # type: ignore[attr-defined]
+        if INTEGRATION in item.path.parents:
             item.add_marker(pytest.mark.ros)
+        elif ROS_FIXTURES & set(getattr(item, "fixturenames", ())):
+            raise pytest.UsageError(f"{item.nodeid} uses a DDS domain: it belongs under test/integration/")
 
 
 @pytest.fixture(scope="session")

@@ -4,7 +4,7 @@
     python -m vs6577_eval.nodes.doc --check    exit 1 if they differ from the code
 
 The tables sit between the markers BEGIN and END; the prose around them is written by hand.
-`test/test_readme.py` checks that the file holds exactly what this generates.
+`test/repo/test_readme.py` checks that the file holds exactly what this generates.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ import pytest
 
 from vs6577_driver.servo_params import load_servo_file
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def cli(env, *args, timeout=900):

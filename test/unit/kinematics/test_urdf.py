@@ -14,7 +14,7 @@ import vs6577_kinematics as kin
 from vs6577_kinematics import urdf
 from vs6577_kinematics.model import load_model
 
-REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
+REPO = __import__("pathlib").Path(__file__).resolve().parents[3]
 
 
 def load(text: str):

@@ -1,4 +1,4 @@
-"""Parameter specs (vs6577_common.params) and the node class every node derives from."""
+"""Parameter specs (vs6577_common.params): loose values coerced, bad ones refused with what is allowed."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ import math
 import pytest
 
 from vs6577_common.params import Param
-from vs6577_common.topics import NODES
 
 
 @pytest.mark.parametrize(
@@ -43,34 +42,3 @@ def test_coerce_writes_a_loose_value_as_the_parameter_s_type(spec, given, expect
 )
 def test_check_names_what_is_wrong_and_what_is_allowed(spec, value, reason):
     assert reason in (spec.check(value) or "")
-
-
-@pytest.mark.ros
-@pytest.mark.parametrize("executable", sorted(NODES))
-def test_each_node_module_defines_one_node_class_named_as_its_executable(executable):
-    from vs6577_common.nodes.base import VsNode, node_class
-
-    cls = node_class(NODES[executable])
-    assert issubclass(cls, VsNode) and cls.NAME == executable
-    assert len({p.name for p in cls.PARAMS}) == len(cls.PARAMS)
-
-
-@pytest.mark.ros
-def test_the_process_loop_sets_the_smallest_switch_interval_its_nodes_ask_for():
-    import sys
-
-    from vs6577_common.nodes.runtime import set_switch_interval
-
-    class Asks:
-        def __init__(self, s):
-            self.SWITCH_INTERVAL_S = s
-
-    before = sys.getswitchinterval()
-    try:
-        sys.setswitchinterval(0.005)
-        set_switch_interval([Asks(None), Asks(0.002), Asks(0.0005)])
-        assert sys.getswitchinterval() == pytest.approx(0.0005)
-        set_switch_interval([Asks(0.002)])  # never lengthened by a node that asks for less
-        assert sys.getswitchinterval() == pytest.approx(0.0005)
-    finally:
-        sys.setswitchinterval(before)

@@ -23,7 +23,7 @@ from vs6577_common import topics
 from vs6577_eval import analyze
 from vs6577_eval import bag as bags
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 TIMING = [
     "--set",
     "trajectory_publisher.transition_s=1.5",

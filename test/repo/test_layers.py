@@ -15,7 +15,7 @@ import pytest
 
 from vs6577_common import topics
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 LAYERS = ("vs6577_common", "vs6577_kinematics", "vs6577_driver", "vs6577_eval")
 
 

@@ -254,8 +254,9 @@ def test_colcon_test_runs_the_suite_and_reports_its_counts(installed):
     colcon = shutil.which("colcon") or str(Path(sys.executable).parent / "colcon")
     ws = installed.parents[1]
     args = ["--base-paths", "src", "--build-base", "build", "--install-base", "install"]
+    tests = ["test/unit/kinematics/test_model.py", "test/unit/kinematics/test_errata.py"]
     proc = subprocess.run(
-        [colcon, "test", *args, "--pytest-args", "test/test_model.py", "test/test_errata.py"],
+        [colcon, "test", *args, "--pytest-args", *tests],
         cwd=ws, capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stdout + proc.stderr

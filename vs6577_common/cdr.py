@@ -5,6 +5,7 @@ readers take the stamp and the numbers with struct at the layout's offsets.
 Checked against rosbags' deserialiser in the tests.
 """
 
+# long: the fixed layout of every message the nodes send and read, a reader or writer each
 from __future__ import annotations
 
 import struct

@@ -90,6 +90,26 @@ def prepare(
     v = _block("velocities", velocities, n, order, required=False)
     a = _block("accelerations", accelerations, n, order, required=False)
     assert q is not None
+    _check_values(t, q, v, a, model)
+    _check_times(t, v)
+    derived = v is None
+    if v is None:
+        v = np.zeros_like(q)
+        if n > 2:
+            v[1:-1] = _monotone_slopes(t, q)
+    else:
+        v = v.copy()
+    v[-1] = 0.0
+    # segments that do not depend on the arm: all but start -> 0, and 0 -> 1 when v[0] is derived
+    first = 1 if derived else 0
+    _check_segments(
+        t[first:], q[first:], v[first:], model, lambda k: f"between point {first + k} and point {first + k + 1}"
+    )
+    return Prepared(t, q, v, derived, t.tolist(), _coefficients(t[1:], q[1:], v[1:]))
+
+
+def _check_values(t: np.ndarray, q: np.ndarray, v: np.ndarray | None, a: np.ndarray | None, model: RobotModel) -> None:
+    """Every number finite; positions, velocities and accelerations inside the arm's limits."""
     bad = ~np.isfinite(t)
     for arr in (q, v, a):
         if arr is not None:
@@ -116,6 +136,11 @@ def prepare(
             t,
             "{name} acceleration {x:.4g} rad/s^2 beyond its limit {hi:.3f} rad/s^2",
         )
+
+
+def _check_times(t: np.ndarray, v: np.ndarray | None) -> None:
+    """Times from start not negative and increasing; the last point at rest."""
+    n = t.shape[0]
     if t[0] < 0.0:
         raise TrajectoryError(f"{_where(0, float(t[0]))}: times from start must not be negative")
     steps = np.diff(t)
@@ -131,20 +156,6 @@ def prepare(
             f"{_where(n - 1, float(t[-1]))}: the last point must be at rest (the arm holds it), but "
             f"{JOINT_NAMES[j]} has velocity {v[-1, j]:.4g} rad/s"
         )
-    derived = v is None
-    if v is None:
-        v = np.zeros_like(q)
-        if n > 2:
-            v[1:-1] = _monotone_slopes(t, q)
-    else:
-        v = v.copy()
-    v[-1] = 0.0
-    # segments that do not depend on the arm: all but start -> 0, and 0 -> 1 when v[0] is derived
-    first = 1 if derived else 0
-    _check_segments(
-        t[first:], q[first:], v[first:], model, lambda k: f"between point {first + k} and point {first + k + 1}"
-    )
-    return Prepared(t, q, v, derived, t.tolist(), _coefficients(t[1:], q[1:], v[1:]))
 
 
 def _block(

@@ -21,6 +21,7 @@ grows with speed on the circle (a type-1 loop follows a ramp 2*zeta/wn
 behind) and large transients when the command steps.
 """
 
+# long: the servo's three forms side by side, as one equivalence test holds them
 from __future__ import annotations
 
 import math
@@ -338,6 +339,7 @@ def joint_filter(f: float, z: float, dt: float, k: int = 1) -> tuple[list[float]
     return b, [1.0, -float(tr), float(det)]
 
 
+# long: the filter pass and its correction after each limited stretch share one state
 def joint_response(
     u: np.ndarray, f: float, z: float, dt: float, vmax: float = math.inf, amax: float = math.inf, lift: int = 1
 ) -> tuple[np.ndarray, int]:

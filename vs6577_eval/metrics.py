@@ -255,31 +255,7 @@ def evaluate(
             res["joint_rmse_rad"] = [float(v) for v in np.sqrt(np.mean(je * je, axis=0))]
             res["joint_max_abs_rad"] = [float(v) for v in np.abs(je).max(axis=0)]
         if estimate_lags and mask.sum() >= 10:
-            sel = output.t[inside][mask]
-            sub = Track(sel, output.v[inside][mask])
-            if win is not None:
-                # the reference of this window only: a shift must not reach across a phase
-                # boundary (a step reference jumps there, and the estimate ran to its limit)
-                k = (reference.t >= win[0]) & (reference.t <= win[1])
-                ref_sub = Track(reference.t[k], reference.v[k]) if k.sum() >= 2 else reference
-            else:
-                ref_sub = reference
-            moves = float(np.ptp(ref_sub.v[:, :3], axis=0).max()) > LAG_MIN_MOTION_M
-            lag, _ = estimate_lag(ref_sub, sub) if moves else (math.nan, math.nan)
-            if not moves or lag_at_limit(lag):
-                # no motion to time against (a held step target), or no minimum inside the search
-                res["lag_s"] = None
-                res["lag_at_search_limit"] = moves
-                res["lag_note"] = (
-                    "not meaningful: the reference does not move in this phase"
-                    if not moves
-                    else f"not meaningful: the best shift is at the search limit (+-{MAX_LAG_S:g} s)"
-                )
-            else:
-                shifted, ok = interpolate(ref_sub, sub.t, lag * 1e9, cols=3)
-                comp = axis_stats(sub.v[ok, :3] - shifted[ok])
-                res["lag_s"] = lag
-                res["rmse_compensated_m"] = comp["rmse_m"]
+            res.update(_lag_figures(reference, Track(output.t[inside][mask], output.v[inside][mask]), win))
         return res
 
     phases: dict[str, Any] = {}
@@ -300,6 +276,29 @@ def evaluate(
         "windows_ns": {k: [int(a), int(b)] for k, (a, b) in windows.items()},
         "error_convention": "output - reference, metres, base_link; reference interpolated at output stamps",
     }
+
+
+def _lag_figures(reference: Track, sub: Track, win: tuple[int, int] | None) -> dict[str, Any]:
+    """A phase's lag behind its reference, and its RMSE once that lag is taken out; or why not."""
+    if win is not None:
+        # the reference of this window only: a shift must not reach across a phase
+        # boundary (a step reference jumps there, and the estimate ran to its limit)
+        k = (reference.t >= win[0]) & (reference.t <= win[1])
+        ref_sub = Track(reference.t[k], reference.v[k]) if k.sum() >= 2 else reference
+    else:
+        ref_sub = reference
+    moves = float(np.ptp(ref_sub.v[:, :3], axis=0).max()) > LAG_MIN_MOTION_M
+    lag, _ = estimate_lag(ref_sub, sub) if moves else (math.nan, math.nan)
+    if not moves or lag_at_limit(lag):
+        # no motion to time against (a held step target), or no minimum inside the search
+        note = (
+            "not meaningful: the reference does not move in this phase"
+            if not moves
+            else f"not meaningful: the best shift is at the search limit (+-{MAX_LAG_S:g} s)"
+        )
+        return {"lag_s": None, "lag_at_search_limit": moves, "lag_note": note}
+    shifted, ok = interpolate(ref_sub, sub.t, lag * 1e9, cols=3)
+    return {"lag_s": lag, "rmse_compensated_m": axis_stats(sub.v[ok, :3] - shifted[ok])["rmse_m"]}
 
 
 def error_series(

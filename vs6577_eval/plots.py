@@ -92,9 +92,16 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path, keep: list[An
     ref = Track(*_thin(data.reference.t, data.reference.v))
     out = Track(*_thin(data.output.t, data.output.v))
     t0 = int(ref.t[0])
+    figures = [
+        ("path_3d.png", _path_3d(plt, ref, out)),
+        ("xyz_reference_vs_output.png", _xyz(plt, data, ref, out, t0)),
+        ("error_over_time.png", _error(plt, data, t0)),
+        ("rmse_per_phase.png", _rmse_bars(plt, report)),
+    ]
+    if data.joints is not None:
+        figures.append(("joint_angles.png", _joint_angles(plt, data, t0)))
     paths = []
-
-    def save(fig: Any, name: str) -> None:
+    for name, fig in figures:
         p = out_dir / name
         fig.tight_layout()
         fig.savefig(p, dpi=110)
@@ -103,17 +110,21 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path, keep: list[An
         else:
             keep.append(fig)
         paths.append(p)
+    return paths
 
-    # 3-D path
+
+def _path_3d(plt: Any, ref: Any, out: Any) -> Any:
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
     # the reference wide and pale under the output, so both show where they overlap
     ax.plot(ref.v[:, 0], ref.v[:, 1], ref.v[:, 2], color="tab:red", lw=3.0, alpha=0.45, label="reference")
     ax.plot(out.v[:, 0], out.v[:, 1], out.v[:, 2], color="tab:blue", lw=0.9, label="output (FK of joint_states)")
     _path_axes(ax, ref.v, out.v)
-    save(fig, "path_3d.png")
+    return fig
 
-    # per axis, reference vs output, phases shaded
+
+def _xyz(plt: Any, data: BagData, ref: Any, out: Any, t0: int) -> Any:
+    """Per axis, reference against output, the phases shaded."""
     fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
     for k, axis in enumerate("xyz"):
         a = axes[k]
@@ -123,9 +134,10 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path, keep: list[An
         a.set_ylabel(f"{axis} (m)")
     axes[0].legend(loc="upper right", ncol=5, fontsize=8)
     axes[-1].set_xlabel("time since the first reference sample (s)")
-    save(fig, "xyz_reference_vs_output.png")
+    return fig
 
-    # error over time
+
+def _error(plt: Any, data: BagData, t0: int) -> Any:
     te, e = _thin(*error_series(data.reference, data.output, data.windows_ns))
     fig, ax = plt.subplots(figsize=(10, 4))
     _shade(ax, data.windows_ns, t0)
@@ -136,9 +148,10 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path, keep: list[An
     ax.set_xlabel("time (s)")
     ax.legend(ncol=7, fontsize=8)
     ax.set_title("tracking error: output - reference")
-    save(fig, "error_over_time.png")
+    return fig
 
-    # per-phase RMSE bars
+
+def _rmse_bars(plt: Any, report: dict[str, Any]) -> Any:
     fig, ax = plt.subplots(figsize=(8, 4))
     names = [p for p in (*PHASES, "overall") if p in report["phases"] and report["phases"][p]["n"]]
     width = 0.2
@@ -153,26 +166,27 @@ def make_all(data: BagData, report: dict[str, Any], out_dir: Path, keep: list[An
     ax.set_ylim(0, ax.get_ylim()[1] * 1.1)
     ax.legend()
     ax.set_title("RMSE per phase and axis")
-    save(fig, "rmse_per_phase.png")
+    return fig
 
-    # joint angles: command vs measured
-    if data.joints is not None:
-        fig, axes = plt.subplots(6, 1, figsize=(10, 11), sharex=True)
-        for j in range(6):
-            a = axes[j]
-            _shade(a, data.windows_ns, t0)
-            if data.command is not None:
-                ct, cv = _thin(data.command.t, data.command.v[:, j])
-                a.plot((ct - t0) / 1e9, np.degrees(cv), color="tab:red", lw=1.0, label=JOINT_COMMAND)
-            jt, jv = _thin(data.joints.t, data.joints.v[:, j])
-            a.plot((jt - t0) / 1e9, np.degrees(jv), color="tab:blue", lw=0.8, label=JOINT_STATES)
-            drawn = [np.degrees(jv)] + ([np.degrees(data.command.v[:, j])] if data.command is not None else [])
-            a.set_ylim(*joint_ylim(*drawn))
-            a.set_ylabel(f"J{j + 1} (deg)")
-        axes[0].legend(loc="upper right", ncol=5, fontsize=8)
-        axes[-1].set_xlabel("time (s)")
-        save(fig, "joint_angles.png")
-    return paths
+
+def _joint_angles(plt: Any, data: BagData, t0: int) -> Any:
+    """Each joint's command against its measured angle."""
+    assert data.joints is not None
+    fig, axes = plt.subplots(6, 1, figsize=(10, 11), sharex=True)
+    for j in range(6):
+        a = axes[j]
+        _shade(a, data.windows_ns, t0)
+        if data.command is not None:
+            ct, cv = _thin(data.command.t, data.command.v[:, j])
+            a.plot((ct - t0) / 1e9, np.degrees(cv), color="tab:red", lw=1.0, label=JOINT_COMMAND)
+        jt, jv = _thin(data.joints.t, data.joints.v[:, j])
+        a.plot((jt - t0) / 1e9, np.degrees(jv), color="tab:blue", lw=0.8, label=JOINT_STATES)
+        drawn = [np.degrees(jv)] + ([np.degrees(data.command.v[:, j])] if data.command is not None else [])
+        a.set_ylim(*joint_ylim(*drawn))
+        a.set_ylabel(f"J{j + 1} (deg)")
+    axes[0].legend(loc="upper right", ncol=5, fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    return fig
 
 
 def overlay(runs: Sequence[Any], out_dir: Path) -> list[Path]:

@@ -93,6 +93,7 @@ def branches(T: Any, model: RobotModel = VS6577, hint: Sequence[float] | None = 
     return branches_rows(rows, g, hint)
 
 
+# long: the closed form in one piece, in the order of the module docstring's derivation
 def branches_rows(
     rows: list[list[float]], g: Geometry, hint: Sequence[float] | None, prune: bool = False
 ) -> list[tuple[float, ...] | None]:

@@ -44,6 +44,7 @@ def inverse_batch(T: Any, model: RobotModel = VS6577, hint: Any = None) -> np.nd
     return out
 
 
+# long: the closed form of ik.branches_rows on arrays, step for step beside it
 def _ik_chunk(Ta: np.ndarray, g: Geometry, h: np.ndarray | None, out: np.ndarray, first_index: int) -> None:
     """Solve one block into out, shaped (8 branches, 6 joints, block size)."""
     off = np.asarray(g.off)

@@ -33,6 +33,7 @@ def _nearest_copy(v: float, ref: float, lo: float, hi: float) -> float | None:
     return best
 
 
+# long: solve, choose the nearest, check the step: one pass that reads top to bottom
 def solve_nearest(
     T: Any,
     q_prev: Sequence[float] | np.ndarray | None = None,

@@ -26,6 +26,7 @@ that jumps is approached smoothly; with no command for watchdog_s the arm holds.
 Starts disabled unless start_enabled is true.
 """
 
+# long: the node: its parameter table, and the streams, services and link host it serves
 from __future__ import annotations
 
 import sys

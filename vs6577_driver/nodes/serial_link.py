@@ -17,6 +17,7 @@ Any controller error or lost link while the arm can move is reported, the driver
 motion starts again only on ``~/enable``: it never reconnects and moves on its own.
 """
 
+# long: the link's worker: connecting, slave mode and via-points share its state and thread
 from __future__ import annotations
 
 import threading
@@ -330,6 +331,7 @@ class SerialLink:
             arm.leave_slave()
             h.state_changed()
 
+    # long: one schedule: a move sent ahead of its start, moves a period apart, polls between
     def _via(self, arm: BcapArm) -> None:
         """Via-points, from enabling to coming to rest (disabled) or a fault."""
         h, s = self.host, self.s

@@ -142,6 +142,7 @@ def scan(path: Path, progress: Callable[[int, int], None] | None = None) -> Scan
             pass
 
 
+# long: one walk over the file's records, which a killed writer can end anywhere
 def _scan(path: Path, data: mmap.mmap, view: memoryview, progress: Callable[[int, int], None] | None) -> Scan:
     if not data[: len(MAGIC)] == MAGIC:
         raise McapError(f"{path}: not an MCAP file (bad magic)")

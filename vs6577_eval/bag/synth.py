@@ -94,27 +94,7 @@ def write_bag(
     }
     items.append(("/" + TRAJECTORY_WINDOWS, t_first, cdr.pack_string(json.dumps(info))))
     if healthy:
-        t_last = int(max(ref_t[-1], out_t[-1]))
-        for k, name in enumerate((*sorted(windows_ns, key=lambda n: windows_ns[n][0]), "done")):
-            items.append(("/" + TRAJECTORY_PHASE, t_first + k, cdr.pack_string(name)))
-        cycle = 1e9 / float(np.median(np.diff(js_t if js_t is not None and len(js_t) > 1 else out_t)))
-        base = DriverStatus(
-            stamp_ns=t_first - 10**8,
-            mode="sim",
-            accepting=True,
-            enabled=True,
-            publishing=True,
-            cycle_hz=cycle,
-            regular_stamps=True,
-            command_delay_s=command_delay_s,
-        )
-        late = Lateness(
-            int(ref_t[0]),
-            ((ref_t - ref_t[0]) // 1000).tolist() if cmd_q is not None else [],
-            [receive_delay_ns // 1000] * (len(ref_t) if cmd_q is not None else 0),
-        )
-        for st in (base, replace(base, stamp_ns=t_last + 10**8, lateness=late)):
-            items.append(("/" + DRIVER_STATUS, st.stamp_ns, cdr.pack_string(st.to_json())))
+        items += _health_records(windows_ns, ref_t, out_t, js_t, cmd_q is not None, receive_delay_ns, command_delay_s)
 
     def add(topic: str, stamps: np.ndarray, raws: list[bytes]) -> None:
         items.extend(zip(["/" + topic] * len(raws), (stamps + receive_delay_ns).tolist(), raws))
@@ -184,3 +164,40 @@ def paper_bag(
         command_delay_s=command_delay_s,
         js_names=js_names,
     )
+
+
+def _health_records(
+    windows_ns: dict[str, tuple[int, int]],
+    ref_t: np.ndarray,
+    out_t: np.ndarray,
+    js_t: np.ndarray | None,
+    commanded: bool,
+    receive_delay_ns: int,
+    command_delay_s: float,
+) -> list[tuple[str, int, bytes]]:
+    """What an undisturbed run records for its health: the phases up to "done", and a driver_status
+    ready before the start and one after the end that saw every command on time."""
+    t_first, t_last = int(min(ref_t[0], out_t[0])), int(max(ref_t[-1], out_t[-1]))
+    items = [
+        ("/" + TRAJECTORY_PHASE, t_first + k, cdr.pack_string(name))
+        for k, name in enumerate((*sorted(windows_ns, key=lambda n: windows_ns[n][0]), "done"))
+    ]
+    cycle = 1e9 / float(np.median(np.diff(js_t if js_t is not None and len(js_t) > 1 else out_t)))
+    base = DriverStatus(
+        stamp_ns=t_first - 10**8,
+        mode="sim",
+        accepting=True,
+        enabled=True,
+        publishing=True,
+        cycle_hz=cycle,
+        regular_stamps=True,
+        command_delay_s=command_delay_s,
+    )
+    late = Lateness(
+        int(ref_t[0]),
+        ((ref_t - ref_t[0]) // 1000).tolist() if commanded else [],
+        [receive_delay_ns // 1000] * (len(ref_t) if commanded else 0),
+    )
+    for st in (base, replace(base, stamp_ns=t_last + 10**8, lateness=late)):
+        items.append(("/" + DRIVER_STATUS, st.stamp_ns, cdr.pack_string(st.to_json())))
+    return items

@@ -35,6 +35,7 @@ from rosbags.rosbag2 import Reader
 
 from vs6577_common import cdr
 from vs6577_eval import experiment
+from vs6577_eval.experiment.processes import process_cpu_s
 
 TOPICS = ("/reference_pose", "/joint_command", "/joint_states", "/fk_pose")
 # receipt - stamp spans one DDS hop on these (the project's command and fk_pose carry an upstream stamp)
@@ -120,12 +121,12 @@ def bare_run(one_process: bool, seconds: float, rate: float, env: dict[str, str]
         assert src.stdout is not None
         if src.stdout.readline().strip() != "start":
             raise RuntimeError("the bare chain did not start")
-        cpu0 = {r: experiment.process_cpu_s(p.pid) or 0.0 for r, p in procs.items()}
+        cpu0 = {r: process_cpu_s(p.pid) or 0.0 for r, p in procs.items()}
         t0 = time.time()
         if src.stdout.readline().strip() != "done":
             raise RuntimeError("the bare source did not finish")
         wall = time.time() - t0
-        cpu = {r: (experiment.process_cpu_s(p.pid) or 0.0) - cpu0[r] for r, p in procs.items()}
+        cpu = {r: (process_cpu_s(p.pid) or 0.0) - cpu0[r] for r, p in procs.items()}
         time.sleep(0.5)  # the last messages reach the sink
     finally:
         for p in procs.values():

@@ -16,6 +16,7 @@ import statistics
 import sys
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -71,14 +72,18 @@ def opw_peer(Tl: list[np.ndarray], Ql: list[list[float]], prev: list[list[float]
     except ImportError:
         emit("ik_peer", float("nan"), "", note="py-opw-kinematics not installed (requirements-dev.txt)")
         return
+    def six(q: Any) -> tuple[float, float, float, float, float, float]:
+        a, b, c, d, e, f = (float(x) for x in q)
+        return a, b, c, d, e, f
+
     # the VS-6577 in OPW form: FK equals ours to ~4e-16 with these (a2 < 0: the elbow offset side)
     m = po.KinematicModel(a1=0.075, a2=-0.09, b=0.0, c1=0.335, c2=0.365, c3=0.405, c4=0.118)
     robot = po.Robot(m, degrees=False)
-    assert max(float(np.abs(robot.forward(tuple(q)).as_matrix() - kin.forward(q)).max()) for q in Ql[:50]) < 1e-12
+    assert max(float(np.abs(robot.forward(six(q)).as_matrix() - kin.forward(q)).max()) for q in Ql[:50]) < 1e-12
     poses = [RigidTransform.from_matrix(T) for T in Tl]
     ours_inv, peer_inv, r_inv = paired_us(lambda i: kin.inverse(Tl[i]), lambda i: robot.inverse(poses[i]), len(Tl))
     ours_near, peer_near, r_near = paired_us(
-        lambda i: kin.solve_nearest(Tl[i], prev[i]), lambda i: robot.inverse(poses[i], tuple(prev[i])), len(Tl)
+        lambda i: kin.solve_nearest(Tl[i], prev[i]), lambda i: robot.inverse(poses[i], six(prev[i])), len(Tl)
     )
     emit("ik_peer_inverse", peer_inv, "us/pose", note="py-opw-kinematics Robot.inverse, prebuilt RigidTransform")
     emit("ik_peer_inverse_ranked", peer_near, "us/pose", note="py-opw-kinematics Robot.inverse with current_joints")
@@ -255,7 +260,7 @@ def identify() -> None:
     servo = synth.known_servo()
     # the bag is kept between runs, under the hash of the code that made it: a bag the servo model
     # made before a change would test the new fit against the old model's truth
-    code = b"".join(Path(m.__file__).read_bytes() for m in (synth, servo_model, servo_params))
+    code = b"".join(Path(str(m.__file__)).read_bytes() for m in (synth, servo_model, servo_params))
     made_by = hashlib.sha1(code).hexdigest()
     cache = Path(os.environ.get("VS6577_BENCH_DIR", tempfile.gettempdir())) / f"vs6577_identify_bag_{made_by[:12]}"
     bag = cache / "bag"

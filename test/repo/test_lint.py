@@ -55,8 +55,9 @@ def test_ruff_clean():
 
 
 def test_mypy_clean():
-    # strictness per package is in mypy.ini (strict on vs6577_kinematics)
-    proc = subprocess.run([_tool("mypy"), *PACKAGES], capture_output=True, text=True, cwd=REPO)
+    # strictness per package is in mypy.ini (strict on vs6577_kinematics); the benchmarks too, which
+    # no test runs: a name they use that the code no longer has is found here
+    proc = subprocess.run([_tool("mypy"), *PACKAGES, "benchmarks"], capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 
@@ -46,7 +46,13 @@ class DriverStatus:
     lateness: Lateness = field(default_factory=Lateness)
 
     def to_json(self) -> str:
-        return json.dumps(asdict(self), separators=(",", ":"))
+        # the fields one level deep by hand: dataclasses.asdict copies every element of the
+        # lateness lists recursively, which cost the driver's executor milliseconds a status
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        la = self.lateness
+        d["lateness"] = {"stamp0_ns": la.stamp0_ns, "stamps_us": la.stamps_us, "late_us": la.late_us}
+        d["refused"] = dict(self.refused)
+        return json.dumps(d, separators=(",", ":"))
 
     @classmethod
     def from_json(cls, text: str) -> DriverStatus:

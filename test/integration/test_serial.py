@@ -35,15 +35,33 @@ def _short_run(tmp_path, env, link: str) -> dict:
     return experiment.run(settings, plots_too=False)
 
 
+# What a stall of this machine does to a run (the emulator shares the CPU with the nodes; a real
+# controller does not): cycles without a joint state, streams delivered late, commands late.
+STALL = re.compile(
+    r"(joint_states: \d+ of \d+ lost|\w+: delivered up to \d+ ms after|joint_command: \d+ commands later than"
+    r"|\w+: \d+ of ~\d+ output samples)"
+)
+
+
+def _undisturbed_run(tmp_path, env, link: str) -> tuple[dict, object]:
+    """The short run and its directory; run again (at most three times in all) when the machine
+    stalled it, which run health must have said, and said alone: any other reason fails."""
+    for attempt in range(3):
+        rep = _short_run(tmp_path / f"try_{attempt}", env, link)
+        if rep["run"]["valid"]:
+            return rep, tmp_path / f"try_{attempt}" / "run"
+        assert rep["run"]["reasons"] and all(STALL.match(r) for r in rep["run"]["reasons"]), rep["run"]["reasons"]
+    pytest.fail("three runs in a row were stalled by the machine")
+
+
 @pytest.mark.parametrize("link", ["tcp", "udp"])
 def test_experiment_in_ethernet_slave_mode_against_the_emulator(tmp_path, ros_domain, link):
-    rep = _short_run(tmp_path, ros_domain, link)
-    assert rep["run"]["valid"], rep["run"]["reasons"]
+    rep, run_dir = _undisturbed_run(tmp_path, ros_domain, link)
     c = rep["phases"]["circle"]
     # one joint state per controller cycle (8 ms), each the reply to that cycle's set-point
     assert 0.95 * SHORT["circle_s"] / rc.CYCLE_S <= c["n"] <= 1.02 * SHORT["circle_s"] / rc.CYCLE_S
     a, b = rep["windows_ns"]["circle"]
-    data = bags.load(tmp_path / "run" / "bag")
+    data = bags.load(run_dir / "bag")
     js = data.joints
     assert js is not None
     ref_t = data.reference.t

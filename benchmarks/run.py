@@ -72,6 +72,7 @@ def opw_peer(Tl: list[np.ndarray], Ql: list[list[float]], prev: list[list[float]
     except ImportError:
         emit("ik_peer", float("nan"), "", note="py-opw-kinematics not installed (requirements-dev.txt)")
         return
+
     def six(q: Any) -> tuple[float, float, float, float, float, float]:
         a, b, c, d, e, f = (float(x) for x in q)
         return a, b, c, d, e, f

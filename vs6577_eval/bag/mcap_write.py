@@ -83,9 +83,6 @@ class McapWriter:
         self.f.write(data)
         self._crc = zlib.crc32(data, self._crc)
 
-    def _tell(self) -> int:
-        return self.f.tell()
-
     def add_channel(self, topic: str, msgtype: str, msgdef: str, metadata: Mapping[str, str]) -> Channel:
         if msgtype not in self._schemas:
             sid = len(self._schemas) + 1
@@ -116,7 +113,7 @@ class McapWriter:
 
     def add_metadata(self, name: str, values: Mapping[str, str]) -> None:
         self._close_chunk()
-        start = self._tell()
+        start = self.f.tell()
         rec = _record(OP_METADATA, _str(name) + _map(values))
         self._write(rec)
         self._metadata_indexes.append(_record(OP_METADATA_INDEX, struct.pack("<QQ", start, len(rec)) + _str(name)))
@@ -126,16 +123,16 @@ class McapWriter:
             return
         records = bytes(self._chunk)
         t0, t1 = self._chunk_t if self._index else (0, 0)
-        start = self._tell()
+        start = self.f.tell()
         body = struct.pack("<QQQI", t0, t1, len(records), zlib.crc32(records)) + _str("")
         self._write(_record(OP_CHUNK, body + struct.pack("<Q", len(records)) + records))
-        end = self._tell()
+        end = self.f.tell()
         offsets = {}
         for cid, entries in sorted(self._index.items()):
-            offsets[cid] = self._tell()
+            offsets[cid] = self.f.tell()
             arr = b"".join(struct.pack("<QQ", t, o) for t, o in entries)
             self._write(_record(OP_MESSAGE_INDEX, struct.pack("<HI", cid, len(arr)) + arr))
-        index_len = self._tell() - end
+        index_len = self.f.tell() - end
         offs = b"".join(struct.pack("<HQ", cid, o) for cid, o in offsets.items())
         self._chunk_indexes.append(
             _record(
@@ -158,7 +155,7 @@ class McapWriter:
         """The last chunk, the data section's end and the summary: the file is complete after this."""
         self._close_chunk()
         self._write(_record(OP_DATA_END, struct.pack("<I", self._crc)))
-        summary_start = self._tell()
+        summary_start = self.f.tell()
         groups: list[tuple[int, bytes]] = [
             (OP_SCHEMA, b"".join(rec for _, rec in self._schemas.values())),
             (OP_CHANNEL, b"".join(rec for _, rec in self._channels)),

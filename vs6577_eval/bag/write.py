@@ -30,7 +30,6 @@ class BagRecorder:
         self.path = path
         self.writer = Rosbag2Writer(path, storage)
         self.connections: dict[str, Connection] = {}
-        self.counts: dict[str, int] = {}
         self.closed = False
         self.error: BaseException | None = None
         self._queue: collections.deque | None = None  # append and popleft are atomic across threads
@@ -45,11 +44,9 @@ class BagRecorder:
         # Connections are added before any write (the writer thread only writes).
         if topic not in self.connections:
             self.connections[topic] = self.writer.add_connection(topic, msgtype)
-            self.counts[topic] = 0
 
     def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
         conn = self.connections[topic]
-        self.counts[topic] += 1
         if self._queue is not None:
             self._queue.append((conn, timestamp_ns, data))
         else:

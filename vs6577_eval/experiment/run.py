@@ -27,8 +27,12 @@ class Experiment:
         self.cpu_s: dict[str, float] = {}  # CPU seconds per node while the trajectory ran
         self.wall_s = 0.0
         self.signals = 0  # SIGINT/SIGTERM/SIGHUP received
-        self.interrupted = False
         self.killed = False
+
+    @property
+    def interrupted(self) -> bool:
+        """A signal came: the trajectory and the nodes are being stopped in order."""
+        return self.procs.stopping
 
     def say(self, text: str) -> None:
         if not self.s.quiet:
@@ -37,7 +41,7 @@ class Experiment:
     def on_signal(self, signum: int, frame: Any) -> None:
         self.signals += 1
         if self.signals == 1:
-            self.interrupted = self.procs.stopping = True
+            self.procs.stopping = True
             self.say(
                 f"\n{signal.Signals(signum).name}: stopping the trajectory and the nodes in order (again: kill at once)"
             )

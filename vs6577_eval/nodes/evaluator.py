@@ -348,7 +348,7 @@ class Evaluator(VsNode):
                 finally:
                     self.bag.close()
                 self.get_logger().info(
-                    f"bag closed: {self.bag.path} ({sum(self.bag.counts.values())} messages) in "
+                    f"bag closed: {self.bag.path} ({sum(c.count for c in self.bag.connections.values())} messages) in "
                     f"{time.perf_counter() - t0:.2f} s"
                 )
 

@@ -107,7 +107,6 @@ class TrajectoryPublisher(VsNode):
         self.next_index = 0
         self.phase = -1
         self.finished = False
-        self.done = False
         self._matched_at: int | None = None
         self.timer = self.create_timer(0.001, self._tick)
         self.get_logger().info(

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 import vs6577_kinematics as kin
+from vs6577_eval import reference
 
 
 def emit(name: str, value: float, unit: str, **extra: object) -> None:
@@ -136,9 +137,9 @@ def kinematics() -> None:
         "ik_batch", best_rate(lambda: kin.inverse_batch(Tb), n), "poses/s", n=n, note="all 8 branches, validated input"
     )
 
-    prof = kin.profile("paper")
+    prof = reference.profile("paper")
     t0 = time.perf_counter()
-    traj = kin.generate(prof)
+    traj = reference.generate(prof)
     emit("paper_trajectory_generate_and_ik", time.perf_counter() - t0, "s", samples=len(traj), rate_hz=prof.rate_hz)
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import vs6577_kinematics as kin
+from vs6577_eval import reference
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
@@ -21,7 +21,7 @@ SHARED_REFERENCE = REPO.parent / "shared" / "reference" / "fk_vectors.json"
 
 # The short profile's shape in 10 s instead of 30 s, for tests that need a whole run but not its
 # length (synthetic bags for compare, plots and bag integrity).
-BRIEF = kin.ExperimentProfile(name="brief", transition_s=2.0, circle_s=6.0, return_s=2.0)
+BRIEF = reference.ExperimentProfile(name="brief", transition_s=2.0, circle_s=6.0, return_s=2.0)
 
 
 def run_cli(*args: object) -> subprocess.CompletedProcess:

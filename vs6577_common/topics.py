@@ -88,7 +88,7 @@ NODES = {
     "fk_publisher": "vs6577_kinematics.nodes.fk_publisher",
     "driver": "vs6577_driver.nodes.driver",
     "ik_solver": "vs6577_kinematics.nodes.ik_solver",
-    "trajectory_publisher": "vs6577_kinematics.nodes.trajectory_publisher",
+    "trajectory_publisher": "vs6577_eval.nodes.trajectory_publisher",
 }
 # the five nodes in one process and executor (`vs6577 experiment --one-process`, launch one_process:=true)
 ONE_PROCESS = ("experiment_nodes", "vs6577_eval.nodes.together")

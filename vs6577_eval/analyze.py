@@ -13,12 +13,12 @@ from typing import Any
 import numpy as np
 
 from vs6577_common.topics import FK_POSE, JOINT_COMMAND, JOINT_STATES, REFERENCE_POSE
-from vs6577_kinematics.trajectory import PHASES
 
 from . import health, metrics, report
 from .bag.read import AnalysisError, BagData
 from .metrics import Track
 from .outfile import atomic_open
+from .reference import PHASES
 from .report import mm
 
 

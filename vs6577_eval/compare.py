@@ -19,12 +19,11 @@ from typing import Any
 
 import numpy as np
 
-from vs6577_kinematics.trajectory import PHASES
-
 from . import analyze, metrics
 from .bag.read import AnalysisError, BagData
 from .metrics import AXES, Track
 from .outfile import atomic_open, write_text
+from .reference import PHASES
 from .report import mm
 
 ORDER = (*PHASES, "overall")

@@ -36,9 +36,9 @@ import numpy as np
 
 from vs6577_common.driver_status import DriverStatus
 from vs6577_common.topics import FK_POSE, JOINT_COMMAND, JOINT_STATES, REFERENCE_POSE
-from vs6577_kinematics.trajectory import PHASES
 
 from .metrics import Track, lag_at_limit
+from .reference import PHASES
 
 LATE_ERROR_LIMIT_M = 20e-6
 # A 0.5 s stop of any process delays what it publishes, or receives, by at least 0.5 s.

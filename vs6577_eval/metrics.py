@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from vs6577_kinematics.trajectory import PHASES
+from .reference import PHASES
 
 AXES = ("x", "y", "z", "3d")
 

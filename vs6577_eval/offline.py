@@ -19,6 +19,7 @@ import vs6577_kinematics as kin
 from vs6577_driver.servo import ServoModel, simulate_linear
 from vs6577_driver.servo_params import ServoParams
 
+from . import reference
 from .bag.read import AnalysisError, BagData
 from .metrics import Track, evaluate
 
@@ -49,11 +50,11 @@ def command_delay(data: BagData) -> float:
 
 @dataclass(frozen=True)
 class OfflineResult(Replay):
-    trajectory: kin.Trajectory
+    trajectory: reference.Trajectory
 
 
 def run(
-    prof: kin.ExperimentProfile,
+    prof: reference.ExperimentProfile,
     servo: ServoParams | None = None,
     driver_rate_hz: float = 1024.0,
     command_delay_s: float = 0.0,
@@ -62,7 +63,7 @@ def run(
     estimate_lags: bool = True,
 ) -> OfflineResult:
     servo = servo or ServoParams()
-    traj = kin.generate(prof)
+    traj = reference.generate(prof)
     t0 = 10 * NS  # any origin: only differences matter
     ref_t = t0 + np.round(traj.t * NS).astype(np.int64)
     period = round(NS / driver_rate_hz)
@@ -77,12 +78,12 @@ def run(
     poses = kin.forward_batch(out_q)
     quat_out = kin.matrix_to_quaternion(poses)
     quat_ref = kin.matrix_to_quaternion(traj.poses)
-    reference = Track(ref_t, np.hstack([traj.positions, quat_ref]))
+    ref_track = Track(ref_t, np.hstack([traj.positions, quat_ref]))
     output = Track(cyc_t, np.hstack([poses[:, :3, 3], quat_out]))
     windows = {name: (t0 + round(a * NS), t0 + round(b * NS)) for name, (a, b) in traj.windows.items()}
     command = Track(ref_t, traj.q)
     joints = Track(cyc_t, out_q)
-    rep = evaluate(reference, output, windows, command, joints, estimate_lags=estimate_lags)
+    rep = evaluate(ref_track, output, windows, command, joints, estimate_lags=estimate_lags)
     return OfflineResult(report=rep, trajectory=traj, out_t=cyc_t, out_q=out_q, out_pose=poses)
 
 

@@ -9,10 +9,10 @@ from typing import Any
 import numpy as np
 
 from vs6577_common.topics import JOINT_COMMAND, JOINT_STATES
-from vs6577_kinematics.trajectory import PHASES
 
 from .bag.read import BagData
 from .metrics import error_series
+from .reference import PHASES
 
 # shading of the phases, in PHASES order
 COLORS = dict(zip(PHASES, ("#f2e1c1", "#d6ead6", "#d9e2f3")))

@@ -6,10 +6,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from vs6577_kinematics.trajectory import PHASES
-
 from .metrics import AXES
 from .outfile import write_text
+from .reference import PHASES
 
 ORDER = (*PHASES, "overall")
 

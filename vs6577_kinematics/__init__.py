@@ -1,4 +1,4 @@
-"""Denso VS-6577 kinematics: model, exact FK, analytic IK, trajectory.
+"""Denso VS-6577 kinematics: model, exact FK, analytic IK, Jacobian.
 
 Pure Python + numpy; no ROS imports here, so the core runs and is tested
 without a ROS install. The module-level functions use the VS-6577 model by
@@ -21,30 +21,23 @@ from .pose import (
     rpy_to_matrix,
 )
 from .selection import NoSolutionError, solve_nearest, solve_path
-from .trajectory import PHASES, PROFILES, ExperimentProfile, ProfileError, Trajectory, generate, profile
 
 __all__ = [
     "BRANCH_NAMES",
     "JOINT_NAMES",
-    "PHASES",
-    "PROFILES",
     "VS6577",
     "DHRow",
-    "ExperimentProfile",
     "ModelError",
     "NoSolutionError",
     "PoseError",
-    "ProfileError",
     "RobotModel",
     "Singularity",
-    "Trajectory",
     "branches",
     "check_transform",
     "dh_chain",
     "forward",
     "forward_batch",
     "forward_dh",
-    "generate",
     "inverse",
     "inverse_batch",
     "jacobian",
@@ -54,7 +47,6 @@ __all__ = [
     "matrix_to_rpy",
     "model_from_dict",
     "pose_matrix",
-    "profile",
     "quaternion_to_matrix",
     "rotation_angle",
     "rpy_to_matrix",

@@ -19,6 +19,7 @@ from std_srvs.srv import Trigger
 
 import vs6577_kinematics as kin
 from vs6577_common.nodes.qos import LATCHED_QOS, STREAM_QOS
+from vs6577_eval import reference
 
 HOME = list(kin.VS6577.home)
 NAMES = [f"joint_{i}" for i in range(1, 7)]
@@ -91,7 +92,7 @@ def test_ik_solver_publishes_valid_poses_with_their_stamps(ros):
     pub = probe.node.create_publisher(PoseStamped, "reference_pose", STREAM_QOS)
     got = probe.collect(JointState, "joint_command")
     _wait_matched(probe, pub)
-    traj = kin.generate(kin.profile("short", transition_s=1.0, circle_s=1.0, return_s=1.0, rate_hz=100.0))
+    traj = reference.generate(reference.profile("short", transition_s=1.0, circle_s=1.0, return_s=1.0, rate_hz=100.0))
     quat = kin.matrix_to_quaternion(traj.poses)
     bad_at = {50, 120, 200}
     for i in range(len(traj)):
@@ -284,7 +285,7 @@ def test_parameters_out_of_range_are_refused(ros):
     assert p.wait(30) == 2
     log = procs.log("driver_bad")
     assert "rate_hz" in log and "[10, 4000]" in log
-    p = procs.start("tp_bad", "vs6577_kinematics.nodes.trajectory_publisher", profile="fast")
+    p = procs.start("tp_bad", "vs6577_eval.nodes.trajectory_publisher", profile="fast")
     assert p.wait(30) == 2
     assert "profile" in procs.log("tp_bad") and "paper" in procs.log("tp_bad")
     # at run time too: set_parameters answers with the reason

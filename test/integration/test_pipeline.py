@@ -14,7 +14,7 @@ from vs6577_common import cdr
 from vs6577_common.topics import JOINT_STATE, POSE_STAMPED, TOPIC_TYPES
 from vs6577_driver.servo_params import ServoParams
 from vs6577_eval import bag as bags
-from vs6577_eval import experiment, offline
+from vs6577_eval import experiment, offline, reference
 from vs6577_eval.bag import bulk, mcap_index
 from vs6577_eval.bag import load as read_bag
 from vs6577_eval.bag.read import read_metadata
@@ -169,7 +169,7 @@ def test_report_matches_the_offline_pipeline(run):
     # command delay, no ROS. What remains is the driver's cycle phase against the
     # reference grid (< 1 ms) and any transport delay beyond the buffer:
     # RMSE agrees within 2 % + 0.02 mm per axis.
-    off = offline.run(kin.profile("short", **SHORT), command_delay_s=DELAY).report
+    off = offline.run(reference.profile("short", **SHORT), command_delay_s=DELAY).report
     rows = []
     for phase in ("transition", "circle", "return", "overall"):
         for axis in ("x", "y", "z", "3d"):
@@ -281,7 +281,7 @@ def test_step_run_matches_the_offline_step_run(tmp_path_factory):
     # through the same servo; the one against the undisturbed offline run holds when the run
     # is valid, and a run that is not must say why.
     out, rep = _experiment(tmp_path_factory, step=True)
-    off = offline.run(kin.profile("short", step=True, **SHORT), command_delay_s=DELAY).report
+    off = offline.run(reference.profile("short", step=True, **SHORT), command_delay_s=DELAY).report
     own = offline.replay(read_bag(out / "bag"), ServoParams()).report
     if not rep["run"]["valid"]:
         assert rep["run"]["reasons"], rep["run"]
@@ -293,6 +293,6 @@ def test_step_run_matches_the_offline_step_run(tmp_path_factory):
         assert rep["phases"][phase]["lag_s"] is None and "not meaningful" in rep["phases"][phase]["lag_note"]
     # nothing compared across the jumps: the circle's largest error is the circle's own (the lag
     # behind its reference, as in the smooth run), not a sample against the 0.3 m step
-    smooth = offline.run(kin.profile("short", **SHORT), command_delay_s=DELAY).report
+    smooth = offline.run(reference.profile("short", **SHORT), command_delay_s=DELAY).report
     bound = smooth["phases"]["circle"]["max_abs_m"]["3d"]
     assert rep["phases"]["circle"]["max_abs_m"]["3d"] <= 1.05 * bound + 2e-5, (rep["phases"]["circle"], bound)

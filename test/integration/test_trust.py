@@ -305,7 +305,7 @@ def test_the_launch_files_defaults_give_a_valid_run(ros, tmp_path):
         ("ik_solver", "vs6577_kinematics.nodes.ik_solver", {}),
         (
             "trajectory_publisher",
-            "vs6577_kinematics.nodes.trajectory_publisher",
+            "vs6577_eval.nodes.trajectory_publisher",
             {"profile": defaults["profile"], **timing},
         ),
     ]

@@ -132,7 +132,7 @@ def test_each_fact_is_defined_once():
         ),
         "message types": ("vs6577_common/topics.py", {v for v in topics.TOPIC_TYPES.values()}),
         "node modules": ("vs6577_common/topics.py", set(topics.NODES.values())),
-        "phases": ("vs6577_kinematics/trajectory.py", {"transition", "return"}),
+        "phases": ("vs6577_eval/reference.py", {"transition", "return"}),
         "joint names": ("vs6577_kinematics/model.py", {f"joint_{i}" for i in range(1, 7)}),
         "b-CAP HRESULTs": ("vs6577_driver/bcap/codec.py", hresults),
         "controller codes": ("vs6577_driver/bcap/rc.py", controller),

@@ -24,8 +24,8 @@ from vs6577_common.topics import (
 )
 from vs6577_driver.servo_params import ServoParams
 from vs6577_kinematics.model import JOINT_NAMES
-from vs6577_kinematics.trajectory import ExperimentProfile
 
+from .. import reference
 from .write import BagRecorder
 
 NAMES = list(JOINT_NAMES)
@@ -130,7 +130,7 @@ def write_bag(
 
 def paper_bag(
     path: Path,
-    profile: str | ExperimentProfile = "paper",
+    profile: str | reference.ExperimentProfile = "paper",
     servo: ServoParams | None = None,
     command_delay_s: float = 0.03,
     step: bool = False,
@@ -142,7 +142,7 @@ def paper_bag(
     import vs6577_kinematics as kin
     from vs6577_eval import offline
 
-    prof = kin.profile(profile, step=step) if isinstance(profile, str) else replace(profile, step=step)
+    prof = reference.profile(profile, step=step) if isinstance(profile, str) else replace(profile, step=step)
     res = offline.run(prof, servo=servo, command_delay_s=command_delay_s, estimate_lags=False)
     traj = res.trajectory
     t0 = 10 * 1_000_000_000

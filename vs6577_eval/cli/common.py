@@ -8,12 +8,14 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-import vs6577_kinematics as kin
+from .. import reference
 
 
 def profile_args(sp: argparse.ArgumentParser) -> None:
     """--profile and --step, as the experiment, offline and trajectory take them."""
-    sp.add_argument("--profile", default="short", choices=sorted(kin.PROFILES), help="timing profile (default: short)")
+    sp.add_argument(
+        "--profile", default="short", choices=sorted(reference.PROFILES), help="timing profile (default: short)"
+    )
     sp.add_argument("--step", action="store_true", help="paper-style step reference in the point-to-point phases")
 
 

@@ -6,8 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-import vs6577_kinematics as kin
-
+from .. import reference
 from .common import emulator_link, parse_set, profile_args, runner_call, utf8_path
 
 
@@ -66,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
 
     from .. import experiment
 
-    kin.profile(args.profile)  # refuse an unknown profile before starting anything
+    reference.profile(args.profile)  # refuse an unknown profile before starting anything
     out = Path(args.out) if args.out else Path("out") / f"experiment_{args.profile}_{datetime.now():%Y%m%d_%H%M%S}"
     utf8_path(out)
     try:

@@ -8,8 +8,7 @@ import sys
 import time
 from typing import Any
 
-import vs6577_kinematics as kin
-
+from .. import reference
 from .common import profile_args
 
 
@@ -45,7 +44,7 @@ def register(sub: Any) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from .. import offline, report
 
-    prof = kin.profile(args.profile, step=args.step)
+    prof = reference.profile(args.profile, step=args.step)
     t0 = time.perf_counter()
     servo = None
     if args.servo:

@@ -12,6 +12,7 @@ import numpy as np
 
 import vs6577_kinematics as kin
 
+from .. import reference
 from .common import profile_args
 
 
@@ -24,9 +25,9 @@ def register(sub: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    prof = kin.profile(args.profile, step=args.step, rate_hz=args.rate)
+    prof = reference.profile(args.profile, step=args.step, rate_hz=args.rate)
     t0 = time.perf_counter()
-    traj = kin.generate(prof)
+    traj = reference.generate(prof)
     elapsed = time.perf_counter() - t0
     q = traj.q
     dt = 1.0 / prof.rate_hz
@@ -34,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     back = kin.forward_batch(q)
     fk_err = float(np.abs(back[:, :3, 3] - traj.positions).max())
     rows = []
-    for i, name in enumerate(kin.PHASES):
+    for i, name in enumerate(reference.PHASES):
         m = traj.phase == i
         start, end = traj.windows[name]
         rows.append((name, start, end, int(m.sum())))

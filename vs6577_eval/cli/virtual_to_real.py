@@ -7,8 +7,7 @@ import argparse
 import sys
 from typing import Any
 
-import vs6577_kinematics as kin
-
+from .. import reference
 from .common import emulator_link, runner_call, utf8_path
 
 
@@ -17,7 +16,9 @@ def register(sub: Any) -> argparse.ArgumentParser:
         "virtual-to-real",
         help="the paper's loop: a run against the emulated robot, identify its servo, rerun the simulation, compare",
     )
-    sp.add_argument("--profile", default="short", choices=sorted(kin.PROFILES), help="timing profile (default: short)")
+    sp.add_argument(
+        "--profile", default="short", choices=sorted(reference.PROFILES), help="timing profile (default: short)"
+    )
     sp.add_argument(
         "--step", action="store_true", help="the paper's step reference in the point-to-point phases (default smooth)"
     )
@@ -45,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     from ..blas import one_blas_thread
 
     one_blas_thread()  # process-wide: this process fits
-    kin.profile(args.profile)
+    reference.profile(args.profile)
     utf8_path(args.out)
     if args.robot_servo:
         from vs6577_driver.servo_params import load_servo_file

@@ -10,6 +10,7 @@ import pytest
 
 import vs6577_kinematics as kin
 from vs6577_driver.bcap import rc
+from vs6577_eval import reference
 
 MODEL = kin.VS6577
 LIMITS = rc.CycleLimits(MODEL.lower, MODEL.upper, MODEL.velocity, MODEL.acceleration)
@@ -70,7 +71,7 @@ def test_an_empty_buffer_at_rest_is_no_error():
 def test_the_paper_profile_at_8_ms_with_the_buffer_kept_full_raises_nothing():
     # 430.6 s of the paper's real-robot run, its joint path sampled every 8 ms, three set-points
     # always waiting: not one error, and every set-point executed
-    traj = kin.generate(kin.profile("paper"))
+    traj = reference.generate(reference.profile("paper"))
     t = np.arange(0.0, traj.t[-1], rc.CYCLE_S)
     q = np.column_stack([np.interp(t, traj.t, traj.q[:, j]) for j in range(6)])
     sc = rc.SlaveCycle(0x202, tuple(q[0]), LIMITS)

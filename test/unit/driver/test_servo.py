@@ -10,6 +10,7 @@ import pytest
 import vs6577_kinematics as kin
 from vs6577_driver.servo import ServoModel, joint_response, simulate, simulate_linear
 from vs6577_driver.servo_params import ServoConfigError, ServoParams
+from vs6577_eval import reference
 
 DT = 1.0 / 1024
 HOME = list(kin.VS6577.home)
@@ -123,7 +124,7 @@ def test_the_three_servo_forms_agree():
     """ServoModel stepped (the definition), simulate_linear (convolution) and joint_response (IIR,
     identify's) give the same positions: all three away from the limits, the stepped one and the
     IIR one with the limits acting, where the convolution declines."""
-    traj = kin.generate(kin.profile("short", transition_s=2.0, circle_s=3.0, return_s=2.0))
+    traj = reference.generate(reference.profile("short", transition_s=2.0, circle_s=3.0, return_s=2.0))
     for p in (
         ServoParams(),
         ServoParams(dead_time_s=0.02, encoder_counts=2**20),  # 20.48 periods: the fractional part too

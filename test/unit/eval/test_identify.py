@@ -147,8 +147,9 @@ def test_identify_command_writes_a_file_offline_loads(step_bag, tmp_path):
 
 def test_a_bag_without_commands_is_refused_with_the_reason(tmp_path):
     import vs6577_kinematics as kin
+    from vs6577_eval import reference
 
-    traj = kin.generate(BRIEF)
+    traj = reference.generate(BRIEF)
     t = 10**9 + np.round(traj.t * 1e9).astype(np.int64)
     pose = np.hstack([traj.positions, kin.matrix_to_quaternion(traj.poses)])
     bag = synth.write_bag(tmp_path / "poses", t, pose, t, pose, {"circle": (int(t[0]), int(t[-1]))}, healthy=False)

@@ -159,14 +159,13 @@ def test_no_interpolation_across_a_phase_boundary():
 
 
 def test_step_runs_start_at_home_and_lag_is_not_a_saturated_number():
-    import vs6577_kinematics as kin
-    from vs6577_eval import offline
+    from vs6577_eval import offline, reference
 
-    step = offline.run(kin.profile("short", step=True), command_delay_s=0.03).report["phases"]
-    smooth = offline.run(kin.profile("short"), command_delay_s=0.03).report["phases"]
+    step = offline.run(reference.profile("short", step=True), command_delay_s=0.03).report["phases"]
+    smooth = offline.run(reference.profile("short"), command_delay_s=0.03).report["phases"]
     # the arm starts at home while the step reference already holds the circle start
-    home = np.array(kin.profile("short").home_xyz)
-    start = np.array(kin.profile("short").start_xyz)
+    home = np.array(reference.profile("short").home_xyz)
+    start = np.array(reference.profile("short").start_xyz)
     assert step["transition"]["max_abs_m"]["3d"] == pytest.approx(np.linalg.norm(home - start), rel=1e-6)
     assert step["transition"]["rmse_m"]["3d"] > 0.01
     # the circle is the same circle: no sample compared across the circle->return jump

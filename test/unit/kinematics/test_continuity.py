@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import vs6577_kinematics as kin
+from vs6577_eval import reference
 
 
 def _true_path(n: int) -> np.ndarray:
@@ -55,7 +56,7 @@ def test_solve_path_equals_chained_solve_nearest_through_singularity():
 
 
 def test_solve_path_fast_branch_equals_chained_solve_nearest():
-    traj = kin.generate(kin.profile("short", rate_hz=200.0))
+    traj = reference.generate(reference.profile("short", rate_hz=200.0))
     circle = traj.phase == 1
     T = traj.poses[circle]
     q0 = traj.q[np.argmax(circle) - 1]

@@ -9,15 +9,16 @@ import numpy as np
 import pytest
 
 import vs6577_kinematics as kin
-from vs6577_kinematics.trajectory import QUINTIC_PEAK_SPEED
+from vs6577_eval import reference
+from vs6577_eval.reference import QUINTIC_PEAK_SPEED
 
 HOME_T = kin.pose_matrix((0.598, 0.0, 0.790), rpy=(0.0, math.pi / 2, 0.0))
 P1_T = kin.pose_matrix((0.35, 0.0, 0.60), rpy=(0.0, math.pi, 0.0))
 
 
 @functools.cache
-def generated(name: str) -> kin.Trajectory:
-    return kin.generate(name)  # the paper's 441k samples once for the module
+def generated(name: str) -> reference.Trajectory:
+    return reference.generate(name)  # the paper's 441k samples once for the module
 
 
 @pytest.fixture(scope="module", params=["short", "paper"])
@@ -33,7 +34,7 @@ def test_sampling_and_phases(traj):
     assert abs(traj.t[-1] - prof.duration_s) <= dt
     assert list(np.unique(traj.phase)) == [0, 1, 2]
     assert np.all(np.diff(traj.phase) >= 0)  # phases in order, each once
-    for i, name in enumerate(kin.PHASES):
+    for i, name in enumerate(reference.PHASES):
         start, end = traj.windows[name]
         ts = traj.t[traj.phase == i]
         assert start <= ts[0] < start + dt and end - dt <= ts[-1] <= end
@@ -45,7 +46,7 @@ def test_paper_profile_timing():
     traj = generated("paper")
     assert len(traj) == 440_981
     assert traj.t[-1] == pytest.approx(430.645, abs=1 / 1024)
-    names = np.array(kin.PHASES)[traj.phase]
+    names = np.array(reference.PHASES)[traj.phase]
     for boundary, before, after in ((22.465, "transition", "circle"), (391.331, "circle", "return")):
         assert set(names[(traj.t > boundary - 0.01) & (traj.t < boundary - 1 / 1024)]) == {before}
         assert set(names[(traj.t > boundary + 1 / 1024) & (traj.t < boundary + 0.01)]) == {after}
@@ -99,7 +100,7 @@ def test_no_joint_jump_beyond_the_time_law(traj):
 
 
 def test_step_reference_jumps_to_the_target():
-    tr = kin.generate(kin.profile("short", step=True))
+    tr = reference.generate(reference.profile("short", step=True))
     trans = tr.phase == 0
     ret = tr.phase == 2
     assert np.abs(tr.poses[trans] - P1_T).max() < 1e-12
@@ -118,10 +119,10 @@ def test_step_reference_jumps_to_the_target():
     ],
 )
 def test_bad_profiles_are_refused(kw, fragment):
-    with pytest.raises(kin.ProfileError, match=fragment):
-        kin.profile("short", **kw)
+    with pytest.raises(reference.ProfileError, match=fragment):
+        reference.profile("short", **kw)
 
 
 def test_unknown_profile_lists_the_choices():
-    with pytest.raises(kin.ProfileError, match="paper"):
-        kin.profile("fast")
+    with pytest.raises(reference.ProfileError, match="paper"):
+        reference.profile("fast")

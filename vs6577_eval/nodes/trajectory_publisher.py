@@ -34,11 +34,13 @@ from vs6577_common.params import Param, ParameterError
 from vs6577_common.topics import DRIVER_STATUS, REFERENCE_POSE, TRAJECTORY_PHASE, TRAJECTORY_WINDOWS
 from vs6577_kinematics.nodes.arm import ROBOT_MODEL, robot_model
 
+from .. import reference
+
 
 class TrajectoryPublisher(VsNode):
     NAME = "trajectory_publisher"
     PARAMS = (
-        Param("profile", "short", "timing profile", choices=tuple(sorted(kin.PROFILES))),
+        Param("profile", "short", "timing profile", choices=tuple(sorted(reference.PROFILES))),
         Param("rate_hz", 1024.0, "sampling rate of the reference (Hz)", 1.0, 10000.0),
         Param("transition_s", 0.0, "transition duration (s); 0 keeps the profile's", 0.0, 3600.0),
         Param("circle_s", 0.0, "circle duration (s); 0 keeps the profile's", 0.0, 3600.0),
@@ -78,7 +80,7 @@ class TrajectoryPublisher(VsNode):
         model = robot_model(self.cfg)
         overrides = {k: self.cfg[k] for k in ("transition_s", "circle_s", "return_s") if self.cfg[k] > 0.0}
         try:
-            prof = kin.profile(
+            prof = reference.profile(
                 self.cfg["profile"],
                 rate_hz=self.cfg["rate_hz"],
                 radius_m=self.cfg["radius_m"],
@@ -86,8 +88,8 @@ class TrajectoryPublisher(VsNode):
                 circle_law=self.cfg["circle_law"],
                 **overrides,
             )
-            self.traj = kin.generate(prof, model)
-        except (kin.ProfileError, kin.NoSolutionError) as exc:
+            self.traj = reference.generate(prof, model)
+        except (reference.ProfileError, kin.NoSolutionError) as exc:
             raise ParameterError(str(exc)) from None
         quat = kin.matrix_to_quaternion(self.traj.poses)
         # (px, py, pz, qx, qy, qz, qw) per sample as floats, as the CDR writer takes them
@@ -215,7 +217,7 @@ class TrajectoryPublisher(VsNode):
             i = self.next_index
             if phases[i] != self.phase:
                 self.phase = int(phases[i])
-                self.phase_pub.publish(String(data=kin.PHASES[self.phase]))
+                self.phase_pub.publish(String(data=reference.PHASES[self.phase]))
             # written straight as CDR bytes: no Python message per sample
             self.pub.publish(pack(self.t0_ns + round(i * self._period_ns), self._pose[i]))
             self.next_index += 1

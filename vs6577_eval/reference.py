@@ -14,10 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from .fk import forward_batch
-from .model import VS6577, RobotModel
-from .pose import pose_matrix
-from .selection import solve_nearest, solve_path
+from vs6577_kinematics.fk import forward_batch
+from vs6577_kinematics.model import VS6577, RobotModel
+from vs6577_kinematics.pose import pose_matrix
+from vs6577_kinematics.selection import solve_nearest, solve_path
 
 PHASES = ("transition", "circle", "return")
 CIRCLE_LAWS = ("trapezoid", "quintic", "constant")

@@ -22,6 +22,7 @@ from vs6577_driver.servo_params import ServoParams
 from . import reference
 from .bag.read import AnalysisError, BagData
 from .metrics import Track, evaluate
+from .paths.sample import Trajectory
 
 NS = 1_000_000_000
 
@@ -50,11 +51,11 @@ def command_delay(data: BagData) -> float:
 
 @dataclass(frozen=True)
 class OfflineResult(Replay):
-    trajectory: reference.Trajectory
+    trajectory: Trajectory
 
 
 def run(
-    prof: reference.ExperimentProfile,
+    prof: reference.ExperimentProfile | Trajectory,
     servo: ServoParams | None = None,
     driver_rate_hz: float = 1024.0,
     command_delay_s: float = 0.0,
@@ -62,17 +63,18 @@ def run(
     lead_s: float = 0.5,
     estimate_lags: bool = True,
 ) -> OfflineResult:
+    """The run offline: the experiment of a profile, or any checked reference (``reference.load``)."""
     servo = servo or ServoParams()
-    traj = reference.generate(prof)
+    traj = prof if isinstance(prof, Trajectory) else reference.generate(prof)
     t0 = 10 * NS  # any origin: only differences matter
     ref_t = t0 + np.round(traj.t * NS).astype(np.int64)
     period = round(NS / driver_rate_hz)
     first = t0 - round(lead_s * NS)
     n_cycles = int((ref_t[-1] + round(settle_s * NS) - first) // period)
     cyc_t = first + (np.arange(1, n_cycles + 1, dtype=np.int64)) * period
-    # the arm starts at home, as the driver does (initial_joints): with the step reference the
-    # first command is already the circle start, which the arm must travel to
-    q0 = kin.solve_nearest(kin.pose_matrix(prof.home_xyz, rpy=prof.home_rpy)).tolist()
+    # the arm starts where the path does, as the driver does (initial_joints): with the step
+    # reference the first command is already the first target, which the arm must travel to
+    q0 = traj.start_q.tolist()
     u = held_commands(ref_t, traj.q, cyc_t, command_delay_s, q0)
     out_q = _servo_response(servo, period / NS, u, q0)
     poses = kin.forward_batch(out_q)

@@ -1,26 +1,29 @@
-"""The paper's experiment as a sampled reference: home -> circle start -> 5 cm circle -> home.
+"""The reference a run follows: the paper's experiment (home -> circle start -> 5 cm circle ->
+home) by its timing profiles, or any path file, through the one engine of ``paths``.
 
-Point-to-point phases move in joint space with a quintic time law and their
-reference pose is the FK of that joint path, so the reference is exactly
-trackable. ``step=True`` instead holds the *target* as the reference for the
-whole phase, as the paper's reference did (its ~0.2 m transition "errors").
+The point-to-point phases move in joint space with a quintic time law and their reference pose
+is the FK of that joint path, so the reference is exactly trackable. ``step=True`` instead holds
+the *target* as the reference for the whole phase, as the paper's reference did (its ~0.2 m
+transition "errors").
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from vs6577_kinematics.fk import forward_batch
 from vs6577_kinematics.model import VS6577, RobotModel
-from vs6577_kinematics.pose import pose_matrix
-from vs6577_kinematics.selection import solve_nearest, solve_path
+from vs6577_kinematics.selection import NoSolutionError
+
+from .paths.check import check
+from .paths.laws import LAWS
+from .paths.sample import Trajectory, sample
+from .paths.spec import PathError, PathSpec, Pose, Segment, load_path
 
 PHASES = ("transition", "circle", "return")
-CIRCLE_LAWS = ("trapezoid", "quintic", "constant")
+CIRCLE_LAWS = LAWS
 
 
 class ProfileError(ValueError):
@@ -92,106 +95,71 @@ def profile(name: str, **overrides: Any) -> ExperimentProfile:
     return replace(base, **overrides) if overrides else base
 
 
-@dataclass(frozen=True)
-class Trajectory:
-    t: np.ndarray  # (N,) s from the start
-    poses: np.ndarray  # (N, 4, 4) reference TCP poses in base_link
-    q: np.ndarray  # (N, 6) joint path (rad) that realises the reference
-    phase: np.ndarray  # (N,) index into PHASES
-    windows: dict[str, tuple[float, float]]  # phase -> (start, end) s
-    profile: ExperimentProfile
-
-    def __len__(self) -> int:
-        return int(self.t.shape[0])
-
-    @property
-    def positions(self) -> np.ndarray:
-        return self.poses[:, :3, 3]
-
-
-def quintic(tau: np.ndarray) -> np.ndarray:
-    """Rest-to-rest time law s(tau), tau in [0, 1]: zero velocity and acceleration at both ends."""
-    t = np.clip(tau, 0.0, 1.0)
-    s: np.ndarray = t * t * t * (10.0 + t * (-15.0 + 6.0 * t))
-    return s
-
-
-QUINTIC_PEAK_SPEED = 1.875  # max ds/dtau of the quintic
-
-
-def smooth_trapezoid(tau: np.ndarray, ramp: float) -> np.ndarray:
-    """Constant speed with (1 - cos) velocity ramps of length ``ramp`` (fraction of the duration)."""
-    t: np.ndarray = np.clip(tau, 0.0, 1.0)
-    if ramp <= 0.0:
-        return t
-    v = 1.0 / (1.0 - ramp)
-
-    def up(x: np.ndarray) -> np.ndarray:
-        return v * (0.5 * x - ramp / (2.0 * math.pi) * np.sin(math.pi * x / ramp))
-
-    return np.where(t < ramp, up(t), np.where(t > 1.0 - ramp, 1.0 - up(1.0 - t), v * (0.5 * ramp + (t - ramp))))
-
-
-def circle_angle(tau: np.ndarray, prof: ExperimentProfile) -> np.ndarray:
-    if prof.circle_law == "quintic":
-        s = quintic(tau)
-    elif prof.circle_law == "constant":
-        s = np.clip(tau, 0.0, 1.0)
-    else:
-        s = smooth_trapezoid(tau, prof.ramp_fraction)
-    return 2.0 * math.pi * s
-
-
-def circle_poses(angle: np.ndarray, prof: ExperimentProfile) -> np.ndarray:
+def paper_path(prof: ExperimentProfile) -> PathSpec:
+    """The experiment as a path: the file ``config/paths/paper.yaml`` holds the same, with the
+    three named profiles' durations (a test holds the two equal)."""
     cx, cy, cz = prof.centre_xyz
-    T = np.broadcast_to(pose_matrix(prof.start_xyz, rpy=prof.start_rpy), (angle.shape[0], 4, 4)).copy()
-    T[:, 0, 3] = cx + prof.radius_m * np.cos(angle)
-    T[:, 1, 3] = cy + prof.radius_m * np.sin(angle)
-    T[:, 2, 3] = cz
-    return T
+    return PathSpec(
+        name=prof.name,
+        start=Pose(prof.home_xyz, prof.home_rpy),
+        rate_hz=prof.rate_hz,
+        segments=(
+            Segment(
+                PHASES[0],
+                "move_pose",
+                pose=Pose(prof.start_xyz, prof.start_rpy),
+                law="quintic",
+                duration_s=prof.transition_s,
+            ),
+            Segment(
+                PHASES[1],
+                "arc",
+                centre=(cx, cy, cz),
+                normal=(0.0, 0.0, 1.0),
+                radius=prof.radius_m,
+                angle=2.0 * math.pi,
+                law=prof.circle_law,
+                ramp=prof.ramp_fraction,
+                duration_s=prof.circle_s,
+            ),
+            Segment(PHASES[2], "move_joint", joints="start", law="quintic", duration_s=prof.return_s),
+        ),
+    )
 
 
 def generate(prof: ExperimentProfile | str = "short", model: RobotModel = VS6577) -> Trajectory:
     """Sample the experiment at ``prof.rate_hz``."""
     if isinstance(prof, str):
         prof = profile(prof)
-    T_home = pose_matrix(prof.home_xyz, rpy=prof.home_rpy)
-    T_start = pose_matrix(prof.start_xyz, rpy=prof.start_rpy)
-    q_home = solve_nearest(T_home, None, model=model)
-    q_start = solve_nearest(T_start, q_home, model=model)
+    return sample(paper_path(prof), model, step=prof.step, name=prof.name)
 
-    t1 = prof.transition_s
-    t2 = t1 + prof.circle_s
-    t_end = t2 + prof.return_s
-    n = round(t_end * prof.rate_hz) + 1
-    t = np.arange(n) / prof.rate_hz
-    phase = np.where(t < t1, 0, np.where(t < t2, 1, 2)).astype(np.int8)
-    i1 = int(np.searchsorted(t, t1))
-    i2 = int(np.searchsorted(t, t2))
 
-    q = np.empty((n, 6))
-    poses = np.empty((n, 4, 4))
-
-    # circle: IK of the geometric path, continuity from the circle start
-    ang = circle_angle((t[i1:i2] - t1) / prof.circle_s, prof)
-    poses[i1:i2] = circle_poses(ang, prof)
-    q[i1:i2] = solve_path(poses[i1:i2], q_start, model=model)
-    q_circle_end = solve_nearest(
-        circle_poses(np.array([2.0 * math.pi]), prof)[0], q[i2 - 1] if i2 > i1 else q_start, model=model
-    )
-
-    if prof.step:
-        q[:i1] = q_start
-        poses[:i1] = T_start
-        q[i2:] = q_home
-        poses[i2:] = T_home
+def load(
+    path: str | Path | None = None,
+    profile_name: str | None = None,
+    step: bool = False,
+    model: RobotModel = VS6577,
+    rate_hz: float | None = None,
+    **overrides: Any,
+) -> Trajectory:
+    """The reference a run follows, checked whole: the path file's (with its named profile's
+    durations, else its own), or without a file the paper's experiment by profile (default short),
+    with ``overrides`` of its fields. ``rate_hz``: the sampling rate, if not the path's own.
+    PathError or ProfileError says what is wrong; nothing has started."""
+    if path is None:
+        rate = {} if rate_hz is None else {"rate_hz": rate_hz}
+        traj = generate(profile(profile_name or "short", step=step, **rate, **overrides), model)
     else:
-        s = quintic(t[:i1] / t1)[:, None]
-        q[:i1] = q_home + s * (q_start - q_home)
-        s = quintic((t[i2:] - t2) / prof.return_s)[:, None]
-        q[i2:] = q_circle_end + s * (q_home - q_circle_end)
-        poses[:i1] = forward_batch(q[:i1], model)
-        poses[i2:] = forward_batch(q[i2:], model)
-
-    windows = {"transition": (0.0, t1), "circle": (t1, t2), "return": (t2, t_end)}
-    return Trajectory(t=t, poses=poses, q=q, phase=phase, windows=windows, profile=prof)
+        if overrides:
+            raise PathError(f"{sorted(overrides)} set the paper's experiment; a path file holds its own values")
+        spec = load_path(path)
+        if profile_name:
+            spec = spec.with_profile(profile_name)
+        if rate_hz is not None:
+            spec = replace(spec, rate_hz=rate_hz)
+        try:
+            traj = sample(spec, model, step=step, name=spec.name + (f" ({profile_name})" if profile_name else ""))
+        except NoSolutionError as exc:
+            raise PathError(f"{path}: {exc}") from None
+    check(traj, model)
+    return traj

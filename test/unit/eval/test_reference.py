@@ -10,7 +10,7 @@ import pytest
 
 import vs6577_kinematics as kin
 from vs6577_eval import reference
-from vs6577_eval.reference import QUINTIC_PEAK_SPEED
+from vs6577_eval.paths.laws import QUINTIC_PEAK_SPEED
 
 HOME_T = kin.pose_matrix((0.598, 0.0, 0.790), rpy=(0.0, math.pi / 2, 0.0))
 P1_T = kin.pose_matrix((0.35, 0.0, 0.60), rpy=(0.0, math.pi, 0.0))
@@ -27,9 +27,10 @@ def traj(request):
 
 
 def test_sampling_and_phases(traj):
-    prof = traj.profile
+    prof = reference.profile(traj.name)
     dt = 1.0 / prof.rate_hz
-    assert prof.rate_hz == 1024.0
+    assert traj.rate_hz == prof.rate_hz == 1024.0
+    assert traj.phases == reference.PHASES
     np.testing.assert_allclose(np.diff(traj.t), dt, rtol=0, atol=1e-9)
     assert abs(traj.t[-1] - prof.duration_s) <= dt
     assert list(np.unique(traj.phase)) == [0, 1, 2]
@@ -80,7 +81,7 @@ def test_start_end_and_circle_poses(traj):
 
 
 def test_no_joint_jump_beyond_the_time_law(traj):
-    prof = traj.profile
+    prof = reference.profile(traj.name)
     dt = 1.0 / prof.rate_hz
     steps = np.abs(np.diff(traj.q, axis=0))
     i1 = int(np.argmax(traj.phase == 1))

@@ -18,7 +18,6 @@ from . import health, metrics, report
 from .bag.read import AnalysisError, BagData
 from .metrics import Track
 from .outfile import atomic_open
-from .reference import PHASES
 from .report import mm
 
 
@@ -106,10 +105,7 @@ def compare(named: Sequence[tuple[str, dict[str, Any]]]) -> tuple[str, dict[str,
     table: dict[str, Any] = {}
     for name, rep in named:
         table[name] = {}
-        for phase in (*PHASES, "overall"):
-            ph = rep["phases"].get(phase)
-            if ph is None:
-                continue
+        for phase, ph in rep["phases"].items():
             table[name][phase] = {"rmse_m": ph["rmse_m"], "max_abs_m": ph["max_abs_m"], "lag_s": ph.get("lag_s")}
             r = ph["rmse_m"]
             lag = f"{1e3 * ph['lag_s']:.1f}" if ph.get("lag_s") is not None else ""
@@ -118,8 +114,9 @@ def compare(named: Sequence[tuple[str, dict[str, Any]]]) -> tuple[str, dict[str,
     return "\n".join(lines) + "\n", table
 
 
-def repeatability(datas: Sequence[BagData], phase: str = "circle", points: int = 720) -> dict[str, Any]:
-    """Path accuracy AT and path repeatability RT on one phase, in the spirit of ISO 9283 (m).
+def repeatability(datas: Sequence[BagData], phase: str | None = None, points: int = 720) -> dict[str, Any]:
+    """Path accuracy AT and path repeatability RT on one phase (default: the longest, the paper's
+    circle), in the spirit of ISO 9283 (m).
 
     Each run's phase is resampled at the same fractions of its window; the mean of the
     runs is the barycentre path. AT = max distance of the barycentre from the reference;
@@ -127,6 +124,8 @@ def repeatability(datas: Sequence[BagData], phase: str = "circle", points: int =
     """
     if len(datas) < 2:
         raise AnalysisError("repeatability needs at least two runs of the same path")
+    if phase is None:
+        phase = max(datas[0].windows_ns, key=lambda k: datas[0].windows_ns[k][1] - datas[0].windows_ns[k][0])
     paths = []
     ref_path = None
     s = np.linspace(0.0, 1.0, points)

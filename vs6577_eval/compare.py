@@ -23,10 +23,17 @@ from . import analyze, metrics
 from .bag.read import AnalysisError, BagData
 from .metrics import AXES, Track
 from .outfile import atomic_open, write_text
-from .reference import PHASES
 from .report import mm
 
-ORDER = (*PHASES, "overall")
+
+def _phases(reports: Any) -> list[str]:
+    """The phases of several reports, each once, in the order they first appear ("overall" last)."""
+    seen: dict[str, None] = {}
+    for rep in reports:
+        seen.update(dict.fromkeys(k for k in rep["phases"] if k != "overall"))
+    return [*seen, "overall"]
+
+
 # The paper's Table 2 ("The maximum RMSE values"), mm, as printed.
 PAPER_TABLE2_MM = {"simulation": {"x": 1.85, "y": 0.49, "z": 0.054}, "robot": {"x": 3.125, "y": 1.318, "z": 0.089}}
 PAPER_NOTE = (
@@ -126,7 +133,7 @@ def figures(runs: Sequence[Run]) -> dict[str, Any]:
     table: dict[str, Any] = {}
     for label, members in gs.items():
         table[label] = {}
-        for phase in ORDER:
+        for phase in _phases(m.report for m in members):
             if not all(phase in m.report["phases"] and m.report["phases"][phase].get("n") for m in members):
                 continue
             entry: dict[str, Any] = {}
@@ -163,7 +170,7 @@ def output_difference(runs: Sequence[Run]) -> dict[str, Any]:
         diff = pb[ok] - pa[ok]
         masks = metrics.phase_masks(t_ns[ok], wb)
         res: dict[str, Any] = {}
-        for phase in ORDER:
+        for phase in (*masks, "overall"):
             m = masks.get(phase) if phase != "overall" else np.ones(diff.shape[0], dtype=bool)
             if m is None or not m.any():
                 continue
@@ -177,6 +184,8 @@ def paper_rows(runs: Sequence[Run]) -> list[dict[str, Any]]:
     """The paper's Table 2 beside each group's circle-phase RMSE and circle-phase max |error| (mm)."""
     rows = [{"source": f"paper Table 2, {k}", "values_mm": v} for k, v in PAPER_TABLE2_MM.items()]
     for label, members in groups(runs).items():
+        if not all("circle" in m.report["phases"] for m in members):
+            continue  # a run of another path: the paper has nothing to compare it with
         for stat, what in (("rmse_m", "circle RMSE"), ("max_abs_m", "circle max \\|e\\|")):
             vals = {a: 1e3 * float(np.mean([m.report["phases"]["circle"][stat][a] for m in members])) for a in "xyz"}
             rows.append({"source": f"{label}: {what}", "values_mm": vals})
@@ -184,7 +193,8 @@ def paper_rows(runs: Sequence[Run]) -> list[dict[str, Any]]:
 
 
 def repeatability_by_group(runs: Sequence[Run]) -> dict[str, Any]:
-    """ISO 9283-style AT/RT on the circle for each group of two or more runs (same reference: checked)."""
+    """ISO 9283-style AT/RT on the longest phase (the paper's circle) for each group of two or more
+    runs (same reference: checked)."""
     out: dict[str, Any] = {}
     for label, members in groups(runs).items():
         if len(members) >= 2:
@@ -195,7 +205,7 @@ def repeatability_by_group(runs: Sequence[Run]) -> dict[str, Any]:
 def stats_table(stats: dict[str, Any]) -> str:
     """One label's figures as console lines: per phase, RMSE and max |e| per axis (mean ± CI)."""
     lines = [f"{'phase':<11} " + " ".join(f"{'RMSE ' + a:>17}" for a in AXES) + " " + f"{'max 3d':>17}"]
-    for phase in ORDER:
+    for phase in stats:
         if phase in stats:
             e = stats[phase]
             cells = [_cell(e["rmse_m"][a]) for a in AXES] + [_cell(e["max_abs_m"]["3d"], 3)]
@@ -230,7 +240,7 @@ def markdown(result: dict[str, Any]) -> str:
             + " | ".join(f"{g} − {base} | {g} / {base}" for g in labels[1:])
         )
         lines += [head + " |", "|---" * (2 + len(labels) + 2 * (len(labels) - 1)) + "|"]
-        for phase in ORDER:
+        for phase in result["figures"][base]:
             if phase not in result["figures"][base]:
                 continue
             for a in AXES:
@@ -264,10 +274,11 @@ def markdown(result: dict[str, Any]) -> str:
             lines.append(f"| {row['source']} | {v['x']:.4g} | {v['y']:.4g} | {v['z']:.4g} |")
         lines += ["", PAPER_NOTE]
     if result.get("repeatability"):
-        lines += ["", "## Repeatability on the circle (ISO 9283 style)", ""]
+        lines += ["", "## Repeatability on the longest phase (ISO 9283 style)", ""]
         for g, r in result["repeatability"].items():
             lines.append(
-                f"- {g}: {r['runs']} runs, path accuracy AT {1e3 * r['path_accuracy_AT_m']:.4f} mm, "
+                f"- {g}: {r['runs']} runs of the {r['phase']} phase, path accuracy AT "
+                f"{1e3 * r['path_accuracy_AT_m']:.4f} mm, "
                 f"path repeatability RT {1e3 * r['path_repeatability_RT_m']:.4f} mm"
             )
     invalid = [f"{r['label']} ({r['bag']})" for r in result["runs"] if not r["valid"]]

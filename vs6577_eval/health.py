@@ -38,7 +38,6 @@ from vs6577_common.driver_status import DriverStatus
 from vs6577_common.topics import FK_POSE, JOINT_COMMAND, JOINT_STATES, REFERENCE_POSE
 
 from .metrics import Track, lag_at_limit
-from .reference import PHASES
 
 LATE_ERROR_LIMIT_M = 20e-6
 # A 0.5 s stop of any process delays what it publishes, or receives, by at least 0.5 s.
@@ -332,8 +331,8 @@ def _coverage(inp: RunInputs, span: _Span, period_js: float, reasons: list[str])
     coverage: dict[str, float] = {}
     if period_js <= 0:
         return coverage
-    for name in PHASES:
-        if name not in span.windows or name not in inp.report_phases:
+    for name in span.windows:
+        if name not in inp.report_phases:
             continue
         a, b = span.windows[name]
         expected = max(1, int((b - a) / period_js))

@@ -14,8 +14,6 @@ from typing import Any
 
 import numpy as np
 
-from .reference import PHASES
-
 AXES = ("x", "y", "z", "3d")
 
 
@@ -261,9 +259,7 @@ def evaluate(
     phases: dict[str, Any] = {}
     masks = phase_masks(t, windows)
     jmasks = phase_masks(joint_t, windows) if joint_t is not None else {}
-    for name in PHASES:
-        if name not in masks:
-            continue
+    for name in sorted(masks, key=lambda n: windows[n][0]):  # the path's order
         phases[name] = block(masks[name], jmasks.get(name), windows[name])
     all_win = (min(w[0] for w in windows.values()), max(w[1] for w in windows.values())) if windows else None
     overall_mask = np.ones(t.shape[0], dtype=bool)

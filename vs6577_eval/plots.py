@@ -12,10 +12,9 @@ from vs6577_common.topics import JOINT_COMMAND, JOINT_STATES
 
 from .bag.read import BagData
 from .metrics import error_series
-from .reference import PHASES
 
-# shading of the phases, in PHASES order
-COLORS = dict(zip(PHASES, ("#f2e1c1", "#d6ead6", "#d9e2f3")))
+# shading of the phases, in the path's order
+COLORS = ("#f2e1c1", "#d6ead6", "#d9e2f3", "#eadcf0", "#f6d8d8", "#dcefef")
 
 
 def _plt() -> Any:
@@ -28,8 +27,8 @@ def _plt() -> Any:
 
 
 def _shade(ax: Any, windows: dict[str, tuple[int, int]], t0: int) -> None:
-    for name, (a, b) in windows.items():
-        ax.axvspan((a - t0) / 1e9, (b - t0) / 1e9, color=COLORS.get(name, "#eeeeee"), alpha=0.6, lw=0, label=name)
+    for k, (name, (a, b)) in enumerate(windows.items()):
+        ax.axvspan((a - t0) / 1e9, (b - t0) / 1e9, color=COLORS[k % len(COLORS)], alpha=0.6, lw=0, label=name)
 
 
 MAX_POINTS = 10000  # per line: ~8 per pixel of an 1100-pixel-wide figure; 440k points took ~7 s to draw
@@ -153,7 +152,7 @@ def _error(plt: Any, data: BagData, t0: int) -> Any:
 
 def _rmse_bars(plt: Any, report: dict[str, Any]) -> Any:
     fig, ax = plt.subplots(figsize=(8, 4))
-    names = [p for p in (*PHASES, "overall") if p in report["phases"] and report["phases"][p]["n"]]
+    names = [p for p in report["phases"] if report["phases"][p]["n"]]
     width = 0.2
     for k, axis in enumerate(("x", "y", "z", "3d")):
         vals = [1e3 * report["phases"][n]["rmse_m"][axis] for n in names]

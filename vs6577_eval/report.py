@@ -8,9 +8,6 @@ from typing import Any
 
 from .metrics import AXES
 from .outfile import write_text
-from .reference import PHASES
-
-ORDER = (*PHASES, "overall")
 
 
 def mm(value: float | None, digits: int, width: int = 0) -> str:
@@ -38,23 +35,20 @@ def run_banner(report: dict[str, Any]) -> str:
 
 def table(report: dict[str, Any]) -> str:
     """Per phase, per axis RMSE and max |e| in mm: the paper's Table 2, per phase."""
+    w = max(11, *(len(n) for n in report["phases"]))
     head = (
-        f"{'phase':<11} {'n':>7} "
+        f"{'phase':<{w}} {'n':>7} "
         + " ".join(f"{'RMSE ' + a:>9}" for a in AXES)
         + " "
         + " ".join(f"{'max ' + a:>9}" for a in AXES)
     )
     lines = [head + "   (mm)"]
-    for name in ORDER:
-        ph = report["phases"].get(name)
-        if ph is None:
-            continue
+    for name, ph in report["phases"].items():
         r = " ".join(mm(ph["rmse_m"][a], 4, 9) for a in AXES)
         m = " ".join(mm(ph["max_abs_m"][a], 3, 9) for a in AXES)
-        lines.append(f"{name:<11} {ph['n']:7d} {r} {m}")
+        lines.append(f"{name:<{w}} {ph['n']:7d} {r} {m}")
     extra = []
-    for name in ORDER:
-        ph = report["phases"].get(name)
+    for name, ph in report["phases"].items():
         if ph and ph.get("lag_s") is not None:
             extra.append(
                 f"{name}: lag {1e3 * ph['lag_s']:.1f} ms, RMSE 3d after compensating "
@@ -76,10 +70,7 @@ def markdown(report: dict[str, Any], title: str = "vs6577 tracking report") -> s
         + " | lag ms | RMSE 3d lag-comp. | orient. RMSE ° |"
     )
     out.append("|---" * (2 + 2 * len(AXES) + 3) + "|")
-    for name in ORDER:
-        ph = report["phases"].get(name)
-        if ph is None:
-            continue
+    for name, ph in report["phases"].items():
         cells = [name, str(ph["n"])]
         cells += [mm(ph["rmse_m"][a], 4) for a in AXES]
         cells += [mm(ph["max_abs_m"][a], 3) for a in AXES]
@@ -114,5 +105,6 @@ def markdown(report: dict[str, Any], title: str = "vs6577 tracking report") -> s
 
 def write(report: dict[str, Any], out_dir: Path) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
-    write_text(out_dir / "report.json", json.dumps(report, indent=2, sort_keys=True))
+    # keys as built, not sorted: the phases stay in the path's order for every reader
+    write_text(out_dir / "report.json", json.dumps(report, indent=2))
     write_text(out_dir / "report.md", markdown(report))

@@ -288,6 +288,12 @@ def test_parameters_out_of_range_are_refused(ros):
     p = procs.start("tp_bad", "vs6577_eval.nodes.trajectory_publisher", profile="fast")
     assert p.wait(30) == 2
     assert "profile" in procs.log("tp_bad") and "paper" in procs.log("tp_bad")
+    p = procs.start("tp_path", "vs6577_eval.nodes.trajectory_publisher", path="/nonexistent/square.yaml")
+    assert p.wait(30) == 2
+    assert "cannot read path file /nonexistent/square.yaml" in procs.log("tp_path")
+    p = procs.start("tp_both", "vs6577_eval.nodes.trajectory_publisher", path="config/paths/square.yaml", circle_s=3.0)
+    assert p.wait(30) == 2
+    assert "['circle_s'] set the paper's experiment; with path, the file holds the path" in procs.log("tp_both")
     # at run time too: set_parameters answers with the reason
     procs.start("driver", "vs6577_driver.nodes.driver", rate_hz=100.0)
     req = SetParameters.Request(parameters=[_param("watchdog_s", -1.0)])

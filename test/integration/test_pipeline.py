@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import REPO
 from rosbags.rosbag2 import Reader
 
 import vs6577_kinematics as kin
@@ -28,7 +29,7 @@ N_REF = int(8.0 * 1024) + 1
 DELAY = 0.15
 
 
-def _experiment(tmp_path_factory, step: bool = False, one_process: bool = False):
+def _experiment(tmp_path_factory, step: bool = False, one_process: bool = False, path: str = ""):
     import os
 
     from ros_harness import next_domain, ros_env
@@ -38,11 +39,12 @@ def _experiment(tmp_path_factory, step: bool = False, one_process: bool = False)
     os.environ.update({k: env[k] for k in saved})
     out = tmp_path_factory.mktemp("experiment")
     try:
-        overrides = {"trajectory_publisher": dict(SHORT), "driver": {"command_delay_s": DELAY}}
+        overrides = {"trajectory_publisher": {} if path else dict(SHORT), "driver": {"command_delay_s": DELAY}}
         rep = experiment.run(
             experiment.Settings(
                 out_dir=out,
-                profile="short",
+                profile="" if path else "short",
+                path=path,
                 step=step,
                 overrides=overrides,
                 env=env,
@@ -296,3 +298,28 @@ def test_step_run_matches_the_offline_step_run(tmp_path_factory):
     smooth = offline.run(reference.profile("short", **SHORT), command_delay_s=DELAY).report
     bound = smooth["phases"]["circle"]["max_abs_m"]["3d"]
     assert rep["phases"]["circle"]["max_abs_m"]["3d"] <= 1.05 * bound + 2e-5, (rep["phases"]["circle"], bound)
+
+
+@pytest.mark.parametrize("name", ["square", "pick_and_place"])
+def test_a_path_file_runs_over_ros_its_segments_the_phases_and_offline_agrees(tmp_path_factory, name):
+    # the path's segments are the report's phases, in order, each with its samples; the ROS run
+    # and the offline pipeline of the same path agree within 2 % + 0.02 mm per axis, as the paper's do
+    file = REPO / "config" / "paths" / f"{name}.yaml"
+    out, rep = _experiment(tmp_path_factory, one_process=True, path=str(file))
+    assert rep["run"]["valid"], rep["run"]["reasons"]
+    traj = reference.load(file)
+    assert list(rep["phases"]) == [*traj.phases, "overall"]
+    off = offline.run(traj, command_delay_s=DELAY).report
+    rows = []
+    for phase in rep["phases"]:
+        expected = (traj.windows[phase][1] - traj.windows[phase][0]) * 1024 if phase != "overall" else len(traj)
+        assert rep["phases"][phase]["n"] == pytest.approx(expected, abs=3 + 0.01 * expected), phase
+        for axis in ("x", "y", "z", "3d"):
+            a, b = rep["phases"][phase]["rmse_m"][axis], off["phases"][phase]["rmse_m"][axis]
+            rows.append((phase, axis, a, b, abs(a - b) <= 0.02 * b + 2e-5))
+    print(
+        f"{name}: ROS vs offline RMSE (mm):", [(p, x, round(1e3 * a, 4), round(1e3 * b, 4)) for p, x, a, b, _ in rows]
+    )
+    assert all(r[-1] for r in rows), [r for r in rows if not r[-1]]
+    md = (out / "report.md").read_text()
+    assert all(f"| {phase} |" in md for phase in traj.phases), md

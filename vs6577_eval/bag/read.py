@@ -268,7 +268,7 @@ def load(path: Path, topics: dict[str, str] | None = None, progress: bool = Fals
     )
     if not data.windows_ns and len(data.reference):
         # a bag from elsewhere: the whole reference span is one window
-        data.windows_ns = {"circle": (int(data.reference.t[0]), int(data.reference.t[-1]))}
+        data.windows_ns = {"run": (int(data.reference.t[0]), int(data.reference.t[-1]))}
         print(f"note: {path} has no phase windows (trajectory_windows); analysing it as one phase", file=sys.stderr)
     return data
 

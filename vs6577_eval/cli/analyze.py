@@ -74,7 +74,7 @@ def _across(named: list[tuple[str, dict[str, Any]]], datas: list[Any], out_root:
     else:
         print(f"over the {len(datas)} runs, mean ± 95 % CI (mm):\n" + res["stats_text"])
         print(
-            f"repeatability on the circle over {extra['runs']} runs (ISO 9283 style): "
+            f"repeatability on the {extra['phase']} phase over {extra['runs']} runs (ISO 9283 style): "
             f"path accuracy AT {1e3 * extra['path_accuracy_AT_m']:.4f} mm, path repeatability RT "
             f"{1e3 * extra['path_repeatability_RT_m']:.4f} mm"
         )

@@ -9,14 +9,34 @@ from collections.abc import Sequence
 from typing import Any
 
 from .. import reference
+from ..paths import Trajectory
 
 
 def profile_args(sp: argparse.ArgumentParser) -> None:
-    """--profile and --step, as the experiment, offline and trajectory take them."""
+    """--path, --profile and --step, as the experiment, offline and trajectory take them."""
     sp.add_argument(
-        "--profile", default="short", choices=sorted(reference.PROFILES), help="timing profile (default: short)"
+        "--path",
+        metavar="FILE",
+        help="a path file of named segments, each a phase (config/paths/*.yaml); default: the paper's experiment",
     )
-    sp.add_argument("--step", action="store_true", help="paper-style step reference in the point-to-point phases")
+    sp.add_argument(
+        "--profile",
+        help=f"timing profile: of the paper's experiment ({', '.join(sorted(reference.PROFILES))}; default short), "
+        "or with --path one of the file's (default: its own durations)",
+    )
+    sp.add_argument("--step", action="store_true", help="paper-style step reference in the joint moves")
+
+
+def load_reference(args: argparse.Namespace, rate_hz: float | None = None) -> Trajectory:
+    """The reference the options name, checked whole (PathError / ProfileError: exit 2)."""
+    return reference.load(args.path, args.profile, args.step, rate_hz=rate_hz)
+
+
+def run_name(args: argparse.Namespace) -> str:
+    """What a run's output directory is named after: the path file, or the paper's profile."""
+    from pathlib import Path
+
+    return Path(args.path).stem + (f"_{args.profile}" if args.profile else "") if args.path else args.profile or "short"
 
 
 def parse_set(items: Sequence[str]) -> dict[str, dict[str, object]]:

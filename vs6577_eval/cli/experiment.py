@@ -6,8 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from .. import reference
-from .common import emulator_link, parse_set, profile_args, runner_call, utf8_path
+from .common import emulator_link, load_reference, parse_set, profile_args, run_name, runner_call, utf8_path
 
 
 def register(sub: Any) -> argparse.ArgumentParser:
@@ -65,8 +64,8 @@ def run(args: argparse.Namespace) -> int:
 
     from .. import experiment
 
-    reference.profile(args.profile)  # refuse an unknown profile before starting anything
-    out = Path(args.out) if args.out else Path("out") / f"experiment_{args.profile}_{datetime.now():%Y%m%d_%H%M%S}"
+    load_reference(args)  # refuse an unknown profile or a path that cannot run before starting anything
+    out = Path(args.out) if args.out else Path("out") / f"experiment_{run_name(args)}_{datetime.now():%Y%m%d_%H%M%S}"
     utf8_path(out)
     try:
         overrides = experiment.check_overrides(parse_set(args.set))
@@ -79,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
     for i in range(args.repeat):
         settings = experiment.Settings(
             out_dir=out / f"run_{i + 1}" if args.repeat > 1 else out,
-            profile=args.profile,
+            profile=args.profile or ("" if args.path else "short"),
+            path=str(Path(args.path).resolve()) if args.path else "",
             step=args.step,
             overrides=overrides,
             settle_s=args.settle,
@@ -109,7 +109,8 @@ def _print_summary(out: Any, reps: list[dict[str, Any]]) -> None:
     n = len(reps)
     print(f"\nover the {n} runs, mean ± 95 % CI (mm):\n{text}")
     print(
-        f"repeatability on the circle: path accuracy AT {1e3 * summary['path_accuracy_AT_m']:.4f} mm, "
+        f"repeatability on the {summary['phase']} phase: path accuracy AT "
+        f"{1e3 * summary['path_accuracy_AT_m']:.4f} mm, "
         f"path repeatability RT {1e3 * summary['path_repeatability_RT_m']:.4f} mm"
     )
     invalid = [i + 1 for i, rep in enumerate(reps) if not rep["run"]["valid"]]

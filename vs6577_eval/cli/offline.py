@@ -8,8 +8,7 @@ import sys
 import time
 from typing import Any
 
-from .. import reference
-from .common import profile_args
+from .common import load_reference, profile_args
 
 
 class _Deprecated(argparse.Action):
@@ -44,14 +43,14 @@ def register(sub: Any) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from .. import offline, report
 
-    prof = reference.profile(args.profile, step=args.step)
+    traj = load_reference(args)
     t0 = time.perf_counter()
     servo = None
     if args.servo:
         from vs6577_driver.servo_params import load_servo_file
 
         servo = load_servo_file(args.servo)  # ServoConfigError is a ValueError: one line, exit 2
-    res = offline.run(prof, servo=servo, command_delay_s=args.command_delay_s, estimate_lags=not args.no_lag)
+    res = offline.run(traj, servo=servo, command_delay_s=args.command_delay_s, estimate_lags=not args.no_lag)
     print(report.table(res.report))
     print(
         f"offline pipeline: {len(res.trajectory)} reference samples, {len(res.out_t)} servo cycles in "

@@ -62,11 +62,17 @@ class Processes:
     def params(self, node: str) -> dict[str, Any]:
         p: dict[str, Any] = {}
         if node == "trajectory_publisher":
-            p.update(profile=self.s.profile, step=self.s.step, autostart=False, wait_for_subscribers=0)
+            p.update(step=self.s.step, autostart=False, wait_for_subscribers=0)
+            if self.s.path:
+                p.update(path=self.s.path, path_profile=self.s.profile)
+            else:
+                p["profile"] = self.s.profile
         if node == "ik_solver" and self.s.step:
             p["max_step_rad"] = 0.0  # a step reference jumps on purpose
         if node == "driver":
             p["start_enabled"] = False
+            if self.s.path and not self.s.emulator:  # the simulated arm starts where the path does
+                p["initial_joints"] = [float(v) for v in self._path_start()]
             if self.emulator_port:
                 p.update(mode="serial", port=self.emulator_port)
                 if self.s.emulator not in ("tcp", "udp"):
@@ -75,6 +81,11 @@ class Processes:
             p.update(report_dir=str(self.out), bag_path=str(self.bag))
         p.update(self.s.overrides.get(node, {}))
         return p
+
+    def _path_start(self) -> Any:
+        from .. import reference
+
+        return reference.load(self.s.path, self.s.profile or None).start_q
 
     def _spawn(self, cmd: list[str], env: dict[str, str], **kw: Any) -> subprocess.Popen:
         parent = os.getpid()

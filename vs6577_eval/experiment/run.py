@@ -67,7 +67,8 @@ class Experiment:
             watch.wait_graph()
             if not self.interrupted:
                 watch.start()
-                self.say(f"experiment started ({self.s.profile} profile); output in {self.out}")
+                what = f"path {self.s.path}" if self.s.path else f"{self.s.profile} profile"
+                self.say(f"experiment started ({what}); output in {self.out}")
             cpu0, t0 = self.procs.cpu(), time.time()
             seen = 0
             while "done" not in watch.phases and not self.interrupted:

@@ -84,7 +84,8 @@ def config_file() -> Path:
 @dataclass
 class Settings:
     out_dir: Path
-    profile: str = "short"
+    profile: str = "short"  # the paper's profile; with a path, one of the file's ("" its own durations)
+    path: str = ""  # a path file; "" the paper's experiment
     step: bool = False
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)  # node -> {param: value}
     settle_s: float = 1.0

@@ -1,9 +1,9 @@
-"""trajectory_publisher: publishes the experiment's reference pose at the trajectory rate.
+"""trajectory_publisher: publishes the reference pose (the paper's experiment or a path file) at its rate.
 
 Topics
   reference_pose      geometry_msgs/PoseStamped   one message per sample (1024 Hz default),
                                                   stamped t0 + i / rate_hz on this node's clock
-  trajectory_phase    std_msgs/String (latched)   "transition", "circle", "return", then "done"
+  trajectory_phase    std_msgs/String (latched)   each phase's name as it starts (the path's segments), then "done"
   trajectory_windows  std_msgs/String (latched)   JSON: each phase's [start, end] stamp (ns), rate, profile
   driver_status       std_msgs/String (in)        with wait_for_driver, the trajectory starts only when
                                                   the driver accepts commands and publishes joint_states
@@ -35,12 +35,22 @@ from vs6577_common.topics import DRIVER_STATUS, REFERENCE_POSE, TRAJECTORY_PHASE
 from vs6577_kinematics.nodes.arm import ROBOT_MODEL, robot_model
 
 from .. import reference
+from ..paths import PathError, Trajectory
 
 
 class TrajectoryPublisher(VsNode):
     NAME = "trajectory_publisher"
     PARAMS = (
-        Param("profile", "short", "timing profile", choices=tuple(sorted(reference.PROFILES))),
+        Param(
+            "path",
+            "",
+            "a path file (config/paths/*.yaml: named segments, each a phase); empty: the paper's experiment, "
+            "timed by profile",
+        ),
+        Param("path_profile", "", "with a path file: one of its named profiles (its durations); empty: its own"),
+        Param(
+            "profile", "short", "timing profile of the paper's experiment", choices=tuple(sorted(reference.PROFILES))
+        ),
         Param("rate_hz", 1024.0, "sampling rate of the reference (Hz)", 1.0, 10000.0),
         Param("transition_s", 0.0, "transition duration (s); 0 keeps the profile's", 0.0, 3600.0),
         Param("circle_s", 0.0, "circle duration (s); 0 keeps the profile's", 0.0, 3600.0),
@@ -78,24 +88,12 @@ class TrajectoryPublisher(VsNode):
         super().__init__()
         self.clock_ns = NodeClock(self)
         model = robot_model(self.cfg)
-        overrides = {k: self.cfg[k] for k in ("transition_s", "circle_s", "return_s") if self.cfg[k] > 0.0}
-        try:
-            prof = reference.profile(
-                self.cfg["profile"],
-                rate_hz=self.cfg["rate_hz"],
-                radius_m=self.cfg["radius_m"],
-                step=self.cfg["step"],
-                circle_law=self.cfg["circle_law"],
-                **overrides,
-            )
-            self.traj = reference.generate(prof, model)
-        except (reference.ProfileError, kin.NoSolutionError) as exc:
-            raise ParameterError(str(exc)) from None
+        self.traj = self._reference(model)
         quat = kin.matrix_to_quaternion(self.traj.poses)
         # (px, py, pz, qx, qy, qz, qw) per sample as floats, as the CDR writer takes them
         self._pose = np.hstack([self.traj.positions, quat]).tolist()
         self.writer = cdr.PoseStampedWriter(self.cfg["frame_id"])
-        self._period_ns = 1e9 / prof.rate_hz
+        self._period_ns = 1e9 / self.traj.rate_hz
         self._lead_ns = round(self.cfg["lead_s"] * 1e9)
         self.pub = self.create_publisher(PoseStamped, REFERENCE_POSE, STREAM_QOS)
         self.phase_pub = self.create_publisher(String, TRAJECTORY_PHASE, LATCHED_QOS)
@@ -112,13 +110,35 @@ class TrajectoryPublisher(VsNode):
         self._matched_at: int | None = None
         self.timer = self.create_timer(0.001, self._tick)
         self.get_logger().info(
-            f"profile {prof.name}: {len(self.traj)} samples at {prof.rate_hz:g} Hz over {prof.duration_s:.3f} s; "
+            f"{self.traj.name}: {len(self.traj)} samples at {self.traj.rate_hz:g} Hz "
+            f"over {self.traj.duration_s:.3f} s; "
             + (
                 "waiting for the start service"
                 if not self.cfg["autostart"]
                 else f"autostart after {self.cfg['wait_for_subscribers']} subscriber(s)"
             )
         )
+
+    def _reference(self, model: kin.RobotModel) -> Trajectory:
+        c = self.cfg
+        paper = {k: c[k] for k in ("transition_s", "circle_s", "return_s") if c[k] > 0.0}
+        paper |= {
+            k: c[k] for k, v in (("radius_m", 0.05), ("circle_law", "trapezoid"), ("profile", "short")) if c[k] != v
+        }
+        try:
+            if c["path"]:
+                if paper:
+                    raise ParameterError(
+                        f"{sorted(paper)} set the paper's experiment; with path, the file holds the path and its "
+                        "timing (path_profile picks one of its profiles)"
+                    )
+                return reference.load(c["path"], c["path_profile"] or None, c["step"], model, c["rate_hz"])
+            if c["path_profile"]:
+                raise ParameterError("path_profile names a profile of the path file; path is empty")
+            paper.pop("profile", None)
+            return reference.load(None, c["profile"], c["step"], model, c["rate_hz"], **paper)
+        except (reference.ProfileError, PathError, kin.NoSolutionError) as exc:
+            raise ParameterError(str(exc)) from None
 
     def _on_driver_status(self, msg: String) -> None:
         try:
@@ -162,23 +182,18 @@ class TrajectoryPublisher(VsNode):
             name: [self.t0_ns + round(a * 1e9), self.t0_ns + round(b * 1e9)]
             for name, (a, b) in self.traj.windows.items()
         }
-        p = self.traj.profile
+        tr = self.traj
         self.windows_pub.publish(
             String(
                 data=json.dumps(
                     {
                         "t0_ns": self.t0_ns,
-                        "rate_hz": p.rate_hz,
+                        "rate_hz": tr.rate_hz,
                         "lead_s": self.cfg["lead_s"],
                         "samples": len(self.traj),
                         "windows_ns": windows,
-                        "profile": {
-                            "name": p.name,
-                            "step": p.step,
-                            "transition_s": p.transition_s,
-                            "circle_s": p.circle_s,
-                            "return_s": p.return_s,
-                        },
+                        "profile": {"name": tr.name, "step": tr.step, "path": self.cfg["path"]},
+                        "durations_s": tr.durations(),
                     }
                 )
             )
@@ -217,7 +232,7 @@ class TrajectoryPublisher(VsNode):
             i = self.next_index
             if phases[i] != self.phase:
                 self.phase = int(phases[i])
-                self.phase_pub.publish(String(data=reference.PHASES[self.phase]))
+                self.phase_pub.publish(String(data=self.traj.phases[self.phase]))
             # written straight as CDR bytes: no Python message per sample
             self.pub.publish(pack(self.t0_ns + round(i * self._period_ns), self._pose[i]))
             self.next_index += 1

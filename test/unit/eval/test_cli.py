@@ -20,7 +20,7 @@ def test_trajectory_summary_short():
     proc = _run("trajectory", "--profile", "short", "--json")
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
-    assert "within joint limits: True" in out
+    assert "generated, solved and checked" in out  # checked: the limits, speeds and reach held
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["samples"] == 30 * 1024 + 1
     assert summary["fk_error_m"] < 1e-12
@@ -28,12 +28,30 @@ def test_trajectory_summary_short():
         assert phase in out
 
 
+def test_a_path_file_is_summarised_by_its_segments_and_a_bad_one_refused(tmp_path):
+    proc = _run("trajectory", "--path", "config/paths/square.yaml")
+    assert proc.returncode == 0, proc.stderr
+    for seg, kind in (("approach", "move_pose"), ("side_1", "line"), ("side_4", "line"), ("home", "move_joint")):
+        assert any(line.split()[:2] == [seg, kind] for line in proc.stdout.splitlines()), proc.stdout
+    bad = tmp_path / "fast.yaml"
+    bad.write_text("segments:\n  - {name: fast, move_joint: {joints_deg: [90, 0, 90, 0, 0, 0]}, duration_s: 0.2}\n")
+    for cmd in ("trajectory", "offline"):
+        proc = _run(cmd, "--path", str(bad))
+        assert proc.returncode == 2, proc.stderr
+        assert "segment 1 ('fast', move_joint)" in proc.stderr and "over its limit 328 deg/s" in proc.stderr
+        assert "Traceback" not in proc.stderr
+    proc = _run("offline", "--path", "config/paths/square.yaml", "--profile", "paper")
+    assert proc.returncode == 2 and "path 'square' has no profile 'paper'; it has none" in proc.stderr
+
+
 def test_bad_arguments_are_explained():
     proc = _run("trajectory", "--rate", "-5")
     assert proc.returncode == 2
     assert "rate_hz must be in [1, 10000]" in proc.stderr
     proc = _run("trajectory", "--profile", "nope")
-    assert proc.returncode == 2 and "invalid choice" in proc.stderr
+    assert (
+        proc.returncode == 2 and "unknown profile 'nope'; choose one of ['paper', 'paper_sim', 'short']" in proc.stderr
+    )
     # the evaluation commands' errors, as a process (their other tests call cli.main in the test process)
     proc = _run("analyze", "/nonexistent/bag")
     assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [

@@ -300,7 +300,7 @@ def test_step_run_matches_the_offline_step_run(tmp_path_factory):
     assert rep["phases"]["circle"]["max_abs_m"]["3d"] <= 1.05 * bound + 2e-5, (rep["phases"]["circle"], bound)
 
 
-@pytest.mark.parametrize("name", ["square", "pick_and_place"])
+@pytest.mark.parametrize("name", ["square", "figure_eight", "pick_and_place"])
 def test_a_path_file_runs_over_ros_its_segments_the_phases_and_offline_agrees(tmp_path_factory, name):
     # the path's segments are the report's phases, in order, each with its samples; the ROS run
     # and the offline pipeline of the same path agree within 2 % + 0.02 mm per axis, as the paper's do

@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from ..iso9283.run import TESTS
+from .common import emulator_link
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -24,6 +28,14 @@ def _speeds(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"expected percentages such as 10,50,100, got {text!r}") from None
     if not out or any(not 0.0 < v <= 100.0 for v in out):
         raise argparse.ArgumentTypeError(f"each speed is a percentage in (0, 100], got {text!r}")
+    return out
+
+
+def _tests(text: str) -> list[str]:
+    out = [v for v in text.split(",") if v]
+    wrong = sorted(set(out) - set(TESTS))
+    if not out or wrong:
+        raise argparse.ArgumentTypeError(f"choose from {','.join(TESTS)}, got {text!r}")
     return out
 
 
@@ -60,6 +72,22 @@ def register(sub: Any) -> argparse.ArgumentParser:
         metavar="S",
         help="the driver's command_delay_s (default 0.03, as config/experiment.yaml)",
     )
+    sp.add_argument(
+        "--ros", action="store_true", help="run each path over ROS as `vs6577 experiment --path` does (minutes a run)"
+    )
+    sp.add_argument(
+        "--emulator",
+        type=emulator_link,
+        metavar="LINK",
+        help="over ROS, the driver against the controller emulator: tcp, udp or a baud rate",
+    )
+    sp.add_argument(
+        "--tests",
+        type=_tests,
+        default=list(TESTS),
+        metavar="T,T",
+        help=f"which tests (default all: {','.join(TESTS)})",
+    )
     sp.add_argument("--out", required=True, help="output directory: report.json, report.md and the path files")
     sp.add_argument("--json", action="store_true", help="also print the report as JSON")
     return sp
@@ -71,8 +99,8 @@ def run(args: argparse.Namespace) -> int:
     from vs6577_driver.servo_params import ServoParams, load_servo_file
 
     from ..iso9283 import cube as cubes
+    from ..iso9283.run import IsoRunError, Offline, OverRos, Runner, table
     from ..iso9283.run import run as run_tests
-    from ..iso9283.run import table
     from ..outfile import write_text
 
     if args.repeat < 2:
@@ -92,11 +120,22 @@ def run(args: argparse.Namespace) -> int:
                 f"the cube at {args.cube_center} with edge {args.cube_size} m leaves the reachable space (tool down, "
                 "the wrist 5 deg clear of its singularity); leave both options out to find the largest"
             )
-    servo = load_servo_file(args.servo) if args.servo else ServoParams()
-    if args.noise is not None:
-        servo = replace(servo, noise_rad=args.noise)
     out = Path(args.out)
-    report = run_tests(cube, args.speeds, args.rated_speed, args.repeat, out, servo, args.command_delay_s)
+    runner: Runner
+    if args.ros or args.emulator:
+        if args.servo:
+            raise ValueError("--servo is for offline runs; over ROS set the driver's servo with its parameters")
+        runner, label = OverRos(out, args.emulator or "", args.noise or 0.0), f"over ROS, {args.emulator or 'sim'}"
+    else:
+        servo = load_servo_file(args.servo) if args.servo else ServoParams()
+        if args.noise is not None:
+            servo = replace(servo, noise_rad=args.noise)
+        runner, label = Offline(servo, args.command_delay_s), "offline"
+    try:
+        report = run_tests(cube, args.speeds, args.rated_speed, args.repeat, out, runner, args.tests, label)
+    except IsoRunError as exc:
+        print(f"vs6577 iso9283: {exc}; no figures", file=sys.stderr)
+        return 3
     text = table(report)
     write_text(out / "report.json", json.dumps(report, indent=2))
     write_text(out / "report.md", "# ISO 9283 path and pose tests (offline)\n\n" + text)

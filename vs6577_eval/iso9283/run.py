@@ -1,14 +1,14 @@
 """`vs6577 iso9283`: the test paths and poses run n times at each speed, and their figures.
 
 Each run goes through the offline pipeline (the driver's simulated servo, or a servo YAML such as
-`vs6577 identify` writes); the path files are written beside the report, so the same paths run
-over ROS with `vs6577 experiment --path`.
+`vs6577 identify` writes), or over ROS as `vs6577 experiment --path` runs it (the simulated
+servo or the controller emulator); the path files are written beside the report.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import replace
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -25,20 +25,74 @@ from .cube import Cube, path_specs, pose_spec
 NS = 1_000_000_000
 
 
-def _runs(traj: Trajectory, servo: ServoParams, repeat: int, command_delay_s: float) -> list[offline.OfflineResult]:
-    """n runs of one path; each run its own noise seed, so a noisy servo scatters."""
-    return [
-        offline.run(
-            traj, servo=replace(servo, seed=servo.seed + k), command_delay_s=command_delay_s, estimate_lags=False
-        )
-        for k in range(repeat)
-    ]
+@dataclass(frozen=True)
+class Attained:
+    """One run's attained positions, timed from its path's start."""
+
+    t: np.ndarray  # (N,) s
+    p: np.ndarray  # (N, 3) m
 
 
-def _attained(res: offline.OfflineResult) -> tuple[np.ndarray, np.ndarray]:
-    """(times s from the path's start, positions) of a run's output."""
-    t0 = res.report["windows_ns"][next(iter(res.report["windows_ns"]))][0]
-    return (res.out_t - t0) / NS, res.out_pose[:, :3, 3]
+class IsoRunError(RuntimeError):
+    """A run whose figures cannot be trusted (run health), or that a signal stopped."""
+
+
+@dataclass(frozen=True)
+class Offline:
+    """Runs through the offline pipeline; each run its own noise seed, so a noisy servo scatters."""
+
+    servo: ServoParams
+    command_delay_s: float = 0.03
+
+    def __call__(self, traj: Trajectory, file: Path, repeat: int) -> list[Attained]:
+        out = []
+        for k in range(repeat):
+            servo = replace(self.servo, seed=self.servo.seed + k)
+            r = offline.run(traj, servo=servo, command_delay_s=self.command_delay_s, estimate_lags=False)
+            t0 = min(a for a, _ in r.report["windows_ns"].values())
+            out.append(Attained((r.out_t - t0) / NS, r.out_pose[:, :3, 3]))
+        return out
+
+
+@dataclass(frozen=True)
+class OverRos:
+    """Runs as `vs6577 experiment --path` does: the nodes over DDS, the driver in sim mode or against
+    the controller emulator (``emulator``: tcp, udp or a baud rate); each run a bag of its own."""
+
+    out_dir: Path
+    emulator: str = ""
+    noise_rad: float = 0.0
+    env: dict[str, str] | None = None
+
+    def __call__(self, traj: Trajectory, file: Path, repeat: int) -> list[Attained]:
+        from .. import experiment
+        from ..bag import load
+
+        out = []
+        for k in range(repeat):
+            driver = {"noise_rad": self.noise_rad, "seed": k} if self.noise_rad else {}
+            settings = experiment.Settings(
+                out_dir=self.out_dir / "runs" / file.stem / f"run_{k + 1}",
+                profile="",
+                path=str(file.resolve()),
+                overrides={"driver": driver} if driver else {},
+                emulator=self.emulator,
+                one_process=not self.emulator,
+                env=self.env,
+                quiet=True,
+            )
+            rep = experiment.run(settings, plots_too=False)
+            if experiment.interrupted(rep):
+                raise IsoRunError(f"{file.stem} run {k + 1} was interrupted")
+            if not rep["run"]["valid"]:
+                raise IsoRunError(f"{file.stem} run {k + 1} cannot be trusted: {'; '.join(rep['run']['reasons'])}")
+            data = load(settings.out_dir / "bag")
+            t0 = min(a for a, _ in data.windows_ns.values())
+            out.append(Attained((data.output.t - t0) / NS, data.output.v[:, :3]))
+        return out
+
+
+Runner = Callable[[Trajectory, Path, int], list[Attained]]
 
 
 def _phase(traj: Trajectory, name: str) -> np.ndarray:
@@ -50,10 +104,10 @@ SETTLE_S = 0.3  # after the command reaches its speed, the servo's (~0.1 s) lag 
 LAG_ALLOWANCE_S = 0.05  # the attained path keeps its speed a lag past the command's steady end
 
 
-def path_test(traj: Trajectory, runs: Sequence[offline.OfflineResult], speed: float, line: bool) -> dict[str, Any]:
+def path_test(traj: Trajectory, runs: Sequence[Attained], speed: float, line: bool) -> dict[str, Any]:
     """AT_p, RT_p of the test segment; on the line, AV, RV, FV along its constant-speed middle."""
     command = _phase(traj, "test")
-    attained = [_attained(r)[1] for r in runs]
+    attained = [r.p for r in runs]
     pf = path_figures(command, attained)
     out: dict[str, Any] = {"AT_p_mm": 1e3 * pf.at_m, "RT_p_mm": 1e3 * pf.rt_m, "points": pf.points}
     if not line:
@@ -66,7 +120,7 @@ def path_test(traj: Trajectory, runs: Sequence[offline.OfflineResult], speed: fl
     a, b = float(steady[0]) + SETTLE_S, float(steady[-1]) + LAG_ALLOWANCE_S
     speeds = []
     for r in runs:
-        t, p = _attained(r)
+        t, p = r.t, r.p
         m = max(1, round(SPEED_BASELINE_S / float(np.median(np.diff(t)))))
         v = np.linalg.norm(p[m:] - p[:-m], axis=1) / (t[m:] - t[:-m])
         tm = 0.5 * (t[m:] + t[:-m])
@@ -75,7 +129,7 @@ def path_test(traj: Trajectory, runs: Sequence[offline.OfflineResult], speed: fl
     return out | {"AV_pct": av, "RV_pct": rv, "FV_pct": fv}
 
 
-def corner_test(traj: Trajectory, runs: Sequence[offline.OfflineResult]) -> dict[str, Any]:
+def corner_test(traj: Trajectory, runs: Sequence[Attained]) -> dict[str, Any]:
     """CR and CO at the rectangle's three inner corners: the worst corner, the mean over the runs."""
     crs, cos = [], []
     for k in (1, 2, 3):
@@ -88,14 +142,14 @@ def corner_test(traj: Trajectory, runs: Sequence[offline.OfflineResult]) -> dict
         a, b = traj.windows[f"side_{k}"][0], sum(traj.windows[f"side_{k + 1}"]) / 2.0
         per_run = []
         for r in runs:
-            t, p = _attained(r)
+            t, p = r.t, r.p
             per_run.append(corner_figures(corner, first, second, p[(t >= a) & (t <= b)]))
         crs.append(float(np.mean([c for c, _ in per_run])))
         cos.append(float(np.mean([o for _, o in per_run])))
     return {"CR_mm": 1e3 * max(crs), "CO_mm": 1e3 * max(cos)}
 
 
-def pose_test(traj: Trajectory, runs: Sequence[offline.OfflineResult]) -> dict[str, Any]:
+def pose_test(traj: Trajectory, runs: Sequence[Attained]) -> dict[str, Any]:
     """AP_p and RP_l at P1..P5: the position at the end of each hold."""
     out = {}
     for k in range(1, 6):
@@ -104,11 +158,14 @@ def pose_test(traj: Trajectory, runs: Sequence[offline.OfflineResult]) -> dict[s
         commanded = _phase(traj, name)[-1]
         got = []
         for r in runs:
-            t, p = _attained(r)
+            t, p = r.t, r.p
             got.append(p[int(np.searchsorted(t, end)) - 1])
         ap, rp = pose_figures(commanded, np.array(got))
         out[name] = {"AP_p_mm": 1e3 * ap, "RP_l_mm": 1e3 * rp}
     return out
+
+
+TESTS = ("line", "circle_large", "circle_small", "rectangle", "poses")
 
 
 def run(
@@ -117,35 +174,42 @@ def run(
     rated_mps: float,
     repeat: int,
     out_dir: Path,
-    servo: ServoParams | None = None,
-    command_delay_s: float = 0.0,
+    runner: Runner,
+    tests: Sequence[str] = TESTS,
+    label: str = "offline",
 ) -> dict[str, Any]:
-    """Every test path at every speed and the pose test, ``repeat`` times each; the report."""
-    servo = servo or ServoParams()
+    """The chosen tests (every path at every speed, and the pose test), ``repeat`` runs each by
+    ``runner``; the report. Each path file is written to ``out_dir/paths`` first."""
     paths_dir = out_dir / "paths"
     paths_dir.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {
+        "runs": label,
         "cube": {"centre_m": list(cube.centre), "size_m": cube.size},
         "repeat": repeat,
         "rated_speed_mps": rated_mps,
         "paths": {},
     }
+
+    def prepared(key: str, data: dict[str, Any]) -> tuple[Trajectory, Path]:
+        data = {"name": key, **data}
+        file = paths_dir / f"{key}.yaml"
+        file.write_text(yaml.safe_dump(data, sort_keys=False))
+        traj = sample(parse(data, key))
+        check(traj)
+        return traj, file
+
     for pct in speeds_pct:
         v = rated_mps * pct / 100.0
         for name, data in path_specs(cube, v).items():
-            key = f"{name}_{pct:g}"
-            data = {"name": key, **data}
-            (paths_dir / f"{key}.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
-            traj = sample(parse(data, key))
-            check(traj)
-            runs = _runs(traj, servo, repeat, command_delay_s)
+            if name not in tests:
+                continue
+            traj, file = prepared(f"{name}_{pct:g}", data)
+            runs = runner(traj, file, repeat)
             fig = corner_test(traj, runs) if name == "rectangle" else path_test(traj, runs, v, name == "line")
-            report["paths"][key] = {"path": name, "speed_pct": pct, "speed_mps": v, **fig}
-    data = {"name": "poses", **pose_spec(cube)}
-    (paths_dir / "poses.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
-    traj = sample(parse(data, "poses"))
-    check(traj)
-    report["poses"] = pose_test(traj, _runs(traj, servo, repeat, command_delay_s))
+            report["paths"][file.stem] = {"path": name, "speed_pct": pct, "speed_mps": v, **fig}
+    if "poses" in tests:
+        traj, file = prepared("poses", pose_spec(cube))
+        report["poses"] = pose_test(traj, runner(traj, file, repeat))
     return report
 
 
@@ -153,7 +217,7 @@ def table(report: dict[str, Any]) -> str:
     """The report as markdown tables (mm and %)."""
     lines = [
         f"cube: centre {report['cube']['centre_m']} m, edge {report['cube']['size_m']:.3f} m; "
-        f"n = {report['repeat']} runs each; rated speed {report['rated_speed_mps']:g} m/s",
+        f"n = {report['repeat']} runs each ({report['runs']}); rated speed {report['rated_speed_mps']:g} m/s",
         "",
         "| path | speed | AT_p mm | RT_p mm | AV % | RV % | FV % | CR mm | CO mm |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -169,6 +233,6 @@ def table(report: dict[str, Any]) -> str:
             f"{cell(d, 'CR_mm')} | {cell(d, 'CO_mm')} |"
         )
     lines += ["", "| pose | AP_p mm | RP_l mm |", "|---|---|---|"]
-    for name, d in report["poses"].items():
+    for name, d in report.get("poses", {}).items():
         lines.append(f"| {name} | {d['AP_p_mm']:.4f} | {d['RP_l_mm']:.4f} |")
     return "\n".join(lines) + "\n"

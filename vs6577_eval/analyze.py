@@ -1,4 +1,4 @@
-"""`vs6577 analyze`: the report of each run recomputed from its bag, tables across runs, AT/RT.
+"""`vs6577 analyze`: the report of each run recomputed from its bag, tables and tracking figures across runs.
 
 Reading the bags is bag/read.py's job; this module turns BagData into figures and files.
 """
@@ -115,8 +115,9 @@ def compare(named: Sequence[tuple[str, dict[str, Any]]]) -> tuple[str, dict[str,
 
 
 def repeatability(datas: Sequence[BagData], phase: str | None = None, points: int = 720) -> dict[str, Any]:
-    """Path accuracy AT and path repeatability RT on one phase (default: the longest, the paper's
-    circle), in the spirit of ISO 9283 (m).
+    """Tracking accuracy and repeatability across runs on one phase (default: the longest, the
+    paper's circle), in metres, at equal times: a lag counts in them. ISO 9283's path figures cut
+    the paths geometrically instead (``iso9283``, `vs6577 iso9283`).
 
     Each run's phase is resampled at the same fractions of its window; the mean of the
     runs is the barycentre path. AT = max distance of the barycentre from the reference;
@@ -148,7 +149,7 @@ def repeatability(datas: Sequence[BagData], phase: str | None = None, points: in
     figures: dict[str, Any] = {
         "runs": len(datas),
         "phase": phase,
-        "path_accuracy_AT_m": float(at.max()),
-        "path_repeatability_RT_m": float(rt.max()),
+        "tracking_accuracy_m": float(at.max()),
+        "tracking_repeatability_m": float(rt.max()),
     }
     return figures

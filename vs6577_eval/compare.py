@@ -4,7 +4,7 @@ Each run is a bag (simulation, emulator, robot). Runs are grouped by label: a la
 several bags is a set of repeated trials, reported as mean +- 95 % confidence interval
 (Student's t over the runs). The first group is the baseline every other is differenced and
 divided by. Runs whose references differ (another profile, radius or rate) are refused: their
-errors would not be comparable, and neither would AT/RT.
+errors would not be comparable, and neither would tracking accuracy and repeatability.
 """
 
 from __future__ import annotations
@@ -193,8 +193,8 @@ def paper_rows(runs: Sequence[Run]) -> list[dict[str, Any]]:
 
 
 def repeatability_by_group(runs: Sequence[Run]) -> dict[str, Any]:
-    """ISO 9283-style AT/RT on the longest phase (the paper's circle) for each group of two or more
-    runs (same reference: checked)."""
+    """Tracking accuracy and repeatability (at equal times) on the longest phase (the paper's circle)
+    for each group of two or more runs (same reference: checked)."""
     out: dict[str, Any] = {}
     for label, members in groups(runs).items():
         if len(members) >= 2:
@@ -274,12 +274,12 @@ def markdown(result: dict[str, Any]) -> str:
             lines.append(f"| {row['source']} | {v['x']:.4g} | {v['y']:.4g} | {v['z']:.4g} |")
         lines += ["", PAPER_NOTE]
     if result.get("repeatability"):
-        lines += ["", "## Repeatability on the longest phase (ISO 9283 style)", ""]
+        lines += ["", "## Tracking accuracy and repeatability across runs (at equal times)", ""]
         for g, r in result["repeatability"].items():
             lines.append(
-                f"- {g}: {r['runs']} runs of the {r['phase']} phase, path accuracy AT "
-                f"{1e3 * r['path_accuracy_AT_m']:.4f} mm, "
-                f"path repeatability RT {1e3 * r['path_repeatability_RT_m']:.4f} mm"
+                f"- {g}: {r['runs']} runs of the {r['phase']} phase, tracking accuracy "
+                f"{1e3 * r['tracking_accuracy_m']:.4f} mm, "
+                f"tracking repeatability {1e3 * r['tracking_repeatability_m']:.4f} mm"
             )
     invalid = [f"{r['label']} ({r['bag']})" for r in result["runs"] if not r["valid"]]
     if invalid:
@@ -332,8 +332,9 @@ def write(result: dict[str, Any], runs: Sequence[Run], out: Path, plots_too: boo
 
 def across_runs(named: Sequence[tuple[str, dict[str, Any]]], datas: Sequence[BagData]) -> dict[str, Any]:
     """`vs6577 analyze` of several bags: their comparison table ("text", "runs"), and, when they are
-    runs of one reference, the mean ± 95 % CI of every figure ("mean_ci95", "stats_text") and AT/RT
-    on the circle ("repeatability"); "error" says why not otherwise."""
+    runs of one reference, the mean ± 95 % CI of every figure ("mean_ci95", "stats_text") and the
+    tracking accuracy and repeatability on the longest phase ("repeatability"); "error" says why
+    not otherwise."""
     text, table_ = analyze.compare(named)
     out: dict[str, Any] = {"text": text, "runs": table_, "repeatability": {}}
     try:

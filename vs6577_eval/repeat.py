@@ -1,6 +1,6 @@
 """Repeated runs of one experiment (`vs6577 experiment --repeat N`): mean ± 95 % CI of every
-figure over the runs and ISO 9283-style AT/RT on the longest phase (the paper's circle), written
-beside the runs."""
+figure over the runs and the tracking accuracy and repeatability across them on the longest
+phase (the paper's circle), written beside the runs."""
 
 from __future__ import annotations
 

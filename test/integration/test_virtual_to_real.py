@@ -70,7 +70,7 @@ def test_repeat_reports_mean_and_confidence_interval(ros_domain, tmp_path):
     cell = summary["figures"]["circle"]["rmse_m"]["3d"]
     assert cell["n"] == 2 and cell["mean"] == pytest.approx(sum(vals) / 2)
     assert cell["ci95"] == pytest.approx(12.7062047 * abs(vals[0] - vals[1]) / 2, rel=1e-6)  # t(0.975, 1) s / sqrt 2
-    assert summary["path_repeatability_RT_m"] > 0
+    assert summary["tracking_repeatability_m"] > 0
     assert "mean ± 95 % CI" in r.stdout
 
 

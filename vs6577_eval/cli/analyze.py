@@ -70,13 +70,13 @@ def _across(named: list[tuple[str, dict[str, Any]]], datas: list[Any], out_root:
     print("\ncomparison (mm):\n" + res["text"])
     extra = res["repeatability"]
     if "error" in res:
-        print(f"no figures across the runs (mean ± CI, AT/RT): {res['error']}")
+        print(f"no figures across the runs (mean ± CI, tracking accuracy and repeatability): {res['error']}")
     else:
         print(f"over the {len(datas)} runs, mean ± 95 % CI (mm):\n" + res["stats_text"])
         print(
-            f"repeatability on the {extra['phase']} phase over {extra['runs']} runs (ISO 9283 style): "
-            f"path accuracy AT {1e3 * extra['path_accuracy_AT_m']:.4f} mm, path repeatability RT "
-            f"{1e3 * extra['path_repeatability_RT_m']:.4f} mm"
+            f"across {extra['runs']} runs, on the {extra['phase']} phase at equal times: tracking accuracy "
+            f"{1e3 * extra['tracking_accuracy_m']:.4f} mm, tracking repeatability "
+            f"{1e3 * extra['tracking_repeatability_m']:.4f} mm"
         )
     if out_root:
         out_root.mkdir(parents=True, exist_ok=True)

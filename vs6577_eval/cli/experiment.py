@@ -30,7 +30,11 @@ def register(sub: Any) -> argparse.ArgumentParser:
         "default) or UDP (udp, DENSO's slave-mode transport), or through via-points over a pty at LINK baud",
     )
     sp.add_argument(
-        "--repeat", type=int, default=1, metavar="N", help="run N times (OUT/run_i): mean ± 95%% CI and AT/RT over them"
+        "--repeat",
+        type=int,
+        default=1,
+        metavar="N",
+        help="run N times (OUT/run_i): mean ± 95%% CI and tracking accuracy and repeatability over them",
     )
     sp.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     how = sp.add_mutually_exclusive_group()
@@ -109,9 +113,9 @@ def _print_summary(out: Any, reps: list[dict[str, Any]]) -> None:
     n = len(reps)
     print(f"\nover the {n} runs, mean ± 95 % CI (mm):\n{text}")
     print(
-        f"repeatability on the {summary['phase']} phase: path accuracy AT "
-        f"{1e3 * summary['path_accuracy_AT_m']:.4f} mm, "
-        f"path repeatability RT {1e3 * summary['path_repeatability_RT_m']:.4f} mm"
+        f"on the {summary['phase']} phase at equal times: tracking accuracy "
+        f"{1e3 * summary['tracking_accuracy_m']:.4f} mm, "
+        f"tracking repeatability {1e3 * summary['tracking_repeatability_m']:.4f} mm"
     )
     invalid = [i + 1 for i, rep in enumerate(reps) if not rep["run"]["valid"]]
     if invalid:

@@ -150,6 +150,7 @@ def _tum(d: dict[str, Any], where: str, base: Path | None) -> tuple[tuple[float,
     except OSError as exc:
         raise PathError(f"{where}: cannot read {p}: {exc.strerror or exc}") from None
     rows: list[tuple[float, ...]] = []
+    header = False
     for i, line in enumerate(lines, 1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
@@ -157,6 +158,9 @@ def _tum(d: dict[str, Any], where: str, base: Path | None) -> tuple[tuple[float,
         try:
             row = tuple(float(x) for x in parts)
         except ValueError:
+            if not rows and not header:  # a CSV's column names
+                header = True
+                continue
             raise PathError(f"{p}:{i}: not eight numbers: {line.strip()!r}") from None
         if len(row) != 8 or not all(math.isfinite(x) for x in row):
             raise PathError(f"{p}:{i}: expected eight finite numbers (t x y z qx qy qz qw), got {line.strip()!r}")

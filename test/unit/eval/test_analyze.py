@@ -122,9 +122,9 @@ def test_cli_outputs_comparison_and_repeatability(tmp_path):
     r = comp["repeatability"]
     # runs at +d, 0, -d: the barycentre is the reference (AT = 0); distances d, 0, d
     # from it: mean 2d/3, sample std d/sqrt(3), so RT = d (2/3 + sqrt(3))
-    assert r["path_accuracy_AT_m"] == pytest.approx(0.0, abs=1e-12)
-    assert r["path_repeatability_RT_m"] == pytest.approx(d * (2 / 3 + math.sqrt(3)), rel=1e-9)
-    assert "comparison (mm)" in proc.stdout and "path repeatability RT" in proc.stdout
+    assert r["tracking_accuracy_m"] == pytest.approx(0.0, abs=1e-12)
+    assert r["tracking_repeatability_m"] == pytest.approx(d * (2 / 3 + math.sqrt(3)), rel=1e-9)
+    assert "comparison (mm)" in proc.stdout and "tracking repeatability" in proc.stdout
     # mean ± 95 % CI over the runs: circle x RMSE d, 0, d
     from scipy.stats import t as student_t
 

@@ -83,7 +83,7 @@ def test_repeated_trials_give_mean_and_95_percent_interval(bags, tmp_path):
     assert cell["ci95"] == pytest.approx(student_t.ppf(0.975, 2) * np.std(vals, ddof=1) / math.sqrt(3))
     assert cell["ci95"] > 0  # the noise seeds differ, so the runs do
     assert "ci95" not in res["figures"]["sim"]["circle"]["rmse_m"]["x"]
-    assert set(res["repeatability"]) == {"robot"}  # AT/RT only over a label's own runs
+    assert set(res["repeatability"]) == {"robot"}  # tracking accuracy and repeatability only over a label's own runs
     assert res["repeatability"]["robot"]["runs"] == 3
 
 
@@ -92,11 +92,11 @@ def test_runs_of_different_references_are_refused(bags, tmp_path):
     r = run_cli("compare", sim, other, "--quiet", "--no-plots", "--out", tmp_path / "x")
     assert r.returncode == 2
     assert "different references" in r.stderr and "Traceback" not in r.stderr
-    # analyze still reports each run, but no mean, CI or AT/RT across unlike runs
+    # analyze still reports each run, but no mean, CI or tracking accuracy and repeatability across unlike runs
     r = run_cli("analyze", sim, robots[0], other, "--quiet", "--no-plots", "--no-lag", "--out", tmp_path / "a")
     assert r.returncode == 0, r.stderr
     assert "no figures across the runs" in r.stdout and "different references" in r.stdout
     r = run_cli("analyze", sim, robots[0], "--quiet", "--no-plots", "--no-lag", "--out", tmp_path / "b")
-    assert r.returncode == 0 and "mean ± 95 % CI" in r.stdout and "path accuracy AT" in r.stdout
+    assert r.returncode == 0 and "mean ± 95 % CI" in r.stdout and "tracking accuracy" in r.stdout
     r = run_cli("compare", sim, robots[0], "--labels", "a", "--quiet")
     assert r.returncode == 2 and "one non-empty label per bag" in r.stderr

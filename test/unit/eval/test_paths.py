@@ -152,10 +152,13 @@ def test_a_line_with_rpy_slerps_to_it_and_a_tum_file_replays_the_same_line(tmp_p
     rows = np.hstack([ts[:, None], traj.positions[seg], kin.matrix_to_quaternion(traj.poses[seg])])
     f = tmp_path / "line.txt"
     np.savetxt(f, rows, header="t x y z qx qy qz qw")
-    replay = path(APPROACH, {"name": "replay", "tum": {"file": str(f)}})
-    assert replay.windows["replay"][1] - replay.windows["replay"][0] == pytest.approx(2.0)
-    m = min(seg.sum(), (replay.phase == 1).sum())
-    np.testing.assert_allclose(replay.positions[replay.phase == 1][:m], traj.positions[seg][:m], atol=1e-9)
+    csv = tmp_path / "line.csv"  # the same as CSV, with its column names
+    np.savetxt(csv, rows, delimiter=",", header="t,x,y,z,qx,qy,qz,qw", comments="")
+    for file in (f, csv):
+        replay = path(APPROACH, {"name": "replay", "tum": {"file": str(file)}})
+        assert replay.windows["replay"][1] - replay.windows["replay"][0] == pytest.approx(2.0)
+        m = min(seg.sum(), (replay.phase == 1).sum())
+        np.testing.assert_allclose(replay.positions[replay.phase == 1][:m], traj.positions[seg][:m], atol=1e-9)
 
 
 @pytest.mark.parametrize(

@@ -1,13 +1,14 @@
 """Launch the five vs6577 nodes (on a real ROS 2 Jazzy install), with the arm's description.
 
     ros2 launch vs6577 experiment.launch.py [profile:=paper] [report_dir:=/tmp/run]
+    ros2 launch vs6577 experiment.launch.py path:=$(ros2 pkg prefix vs6577)/share/vs6577/config/paths/square.yaml
     ros2 launch vs6577 experiment.launch.py mode:=serial port:=socket://192.168.0.1:5007 \\
         start_enabled:=false namespace:=arm1 rviz:=true
 
 Arguments (`ros2 launch vs6577 experiment.launch.py --show-args` lists them): mode, port, baud
 (the driver: sim, or a controller over b-CAP), namespace (every node and topic but /diagnostics
 and /tf), params_file (default: the installed config/experiment.yaml), use_sim_time,
-start_enabled, rviz, profile, report_dir, one_process (the five nodes in one process and
+start_enabled, rviz, profile, path, path_profile, report_dir, one_process (the five nodes in one process and
 executor: the experiment_nodes executable). The simulated driver starts enabled by default; with
 start_enabled:=false it waits for `ros2 service call <ns>/driver/enable std_srvs/srv/Trigger`,
 and the trajectory starts only once the driver accepts commands. robot_state_publisher (with
@@ -38,6 +39,8 @@ ARGUMENTS = (
     ("start_enabled", "true", "enable the driver at start (false: call <ns>/driver/enable)"),
     ("rviz", "false", "open RViz with share/vs6577/rviz/vs6577.rviz"),
     ("profile", "short", "trajectory timing: short | paper | paper_sim"),
+    ("path", "", "a path file (share/vs6577/config/paths/*.yaml) in place of the paper's experiment"),
+    ("path_profile", "", "with path: one of the file's named profiles ('' = its own durations)"),
     ("report_dir", ".", "where the bag and the report go"),
     ("one_process", "false", "true: the five nodes in one process and executor (experiment_nodes), far less CPU"),
 )
@@ -70,7 +73,12 @@ def generate_launch_description():
             "baud": ParameterValue(arg["baud"], value_type=int),
             "start_enabled": ParameterValue(arg["start_enabled"], value_type=bool),
         },
-        "trajectory_publisher": {"profile": arg["profile"]},
+        "trajectory_publisher": {
+            "profile": arg["profile"],
+            # as strings even when empty: an empty launch argument would not make a parameter of its own type
+            "path": ParameterValue(arg["path"], value_type=str),
+            "path_profile": ParameterValue(arg["path_profile"], value_type=str),
+        },
     }
     # every node of the package, sinks first (the one node list: vs6577_common/topics.py)
     separate = UnlessCondition(arg["one_process"])

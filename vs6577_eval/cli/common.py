@@ -27,6 +27,19 @@ def profile_args(sp: argparse.ArgumentParser) -> None:
     sp.add_argument("--step", action="store_true", help="paper-style step reference in the joint moves")
 
 
+def command_delay_arg(sp: argparse.ArgumentParser) -> None:
+    """--command-delay, as the offline pipelines take it."""
+    sp.add_argument(
+        "--command-delay",
+        dest="command_delay_s",
+        type=float,
+        default=0.03,
+        metavar="S",
+        help="how long each command waits before the servo follows it, as the driver's command_delay_s "
+        "(default 0.03, as config/experiment.yaml)",
+    )
+
+
 def load_reference(args: argparse.Namespace, rate_hz: float | None = None) -> Trajectory:
     """The reference the options name, checked whole (PathError / ProfileError: exit 2)."""
     return reference.load(args.path, args.profile, args.step, rate_hz=rate_hz)

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from ..iso9283.run import TESTS
-from .common import emulator_link
+from .common import command_delay_arg, emulator_link
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -64,14 +64,7 @@ def register(sub: Any) -> argparse.ArgumentParser:
         metavar="RAD",
         help="measurement noise of the simulated servo (rad, each run its own seed), for a repeatability",
     )
-    sp.add_argument(
-        "--command-delay",
-        dest="command_delay_s",
-        type=float,
-        default=0.03,
-        metavar="S",
-        help="the driver's command_delay_s (default 0.03, as config/experiment.yaml)",
-    )
+    command_delay_arg(sp)
     sp.add_argument(
         "--ros", action="store_true", help="run each path over ROS as `vs6577 experiment --path` does (minutes a run)"
     )

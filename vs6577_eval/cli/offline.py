@@ -8,7 +8,7 @@ import sys
 import time
 from typing import Any
 
-from .common import load_reference, profile_args
+from .common import command_delay_arg, load_reference, profile_args
 
 
 class _Deprecated(argparse.Action):
@@ -23,15 +23,7 @@ def register(sub: Any) -> argparse.ArgumentParser:
     sp = sub.add_parser("offline", help="the same experiment without ROS (numpy pipeline), printing the RMSE table")
     profile_args(sp)
     sp.add_argument("--no-lag", action="store_true", help="skip the lag estimation (faster)")
-    sp.add_argument(
-        "--command-delay",
-        dest="command_delay_s",
-        type=float,
-        default=0.03,
-        metavar="S",
-        help="how long each command waits before the servo follows it, as the driver's command_delay_s "
-        "(default 0.03, as config/experiment.yaml)",
-    )
+    command_delay_arg(sp)
     sp.add_argument("--latency", dest="command_delay_s", type=float, action=_Deprecated, help=argparse.SUPPRESS)
     sp.add_argument(
         "--servo", metavar="FILE", help="servo YAML (as the driver's servo_config; `vs6577 identify --out` writes one)"

@@ -33,6 +33,8 @@ from .laws import LAWS
 KINDS = ("move_joint", "move_pose", "line", "arc", "circle", "dwell", "tum")
 CARTESIAN = ("line", "arc", "circle", "tum")
 _TIMING = ("duration_s", "speed", "accel", "law", "ramp")
+# "overall" is the report's whole-run row; "done" is what trajectory_phase says after the last phase
+RESERVED = ("overall", "done")
 
 
 class PathError(ValueError):
@@ -183,8 +185,8 @@ def _segment(raw: Any, k: int, base: Path | None) -> Segment:
         raise PathError(f"{where}: give exactly one of {list(KINDS)}, got {kinds or 'none'}")
     kind = kinds[0]
     name = raw.get("name", f"{kind}_{k + 1}")
-    if not isinstance(name, str) or not name or name == "overall":
-        raise PathError(f"{where}: name must be a non-empty string other than 'overall', got {name!r}")
+    if not isinstance(name, str) or not name or name in RESERVED:
+        raise PathError(f"{where}: name must be a non-empty string other than {list(RESERVED)}, got {name!r}")
     where = f"segment {k + 1} ({name!r}, {kind})"
     _keys(raw, (kind, "name", *_TIMING), where)
     body = raw[kind] if raw[kind] is not None else {}

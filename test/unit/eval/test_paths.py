@@ -171,7 +171,8 @@ def test_a_line_with_rpy_slerps_to_it_and_a_tum_file_replays_the_same_line(tmp_p
         ([{"name": "x", "dwell": {}, "duration_s": -1}], r"duration_s must be in \(0, 3600\], got -1"),
         ([{"name": "x", "line": {"xyz": [0.3, 0, 0.6]}, "duration_s": 1, "law": "cubic"}], r"law must be one of"),
         ([{"name": "x", "move_pose": {"xyz": [0.3, 0, 0.6]}, "duration_s": 1}], r"rpy \(rad\) or rpy_deg is required"),
-        ([{"name": "overall", "dwell": {}, "duration_s": 1}], r"other than 'overall'"),
+        ([{"name": "overall", "dwell": {}, "duration_s": 1}], r"other than \['overall', 'done'\]"),
+        ([{"name": "done", "dwell": {}, "duration_s": 1}], r"other than \['overall', 'done'\], got 'done'"),
     ],
 )
 def test_a_malformed_file_is_refused_with_the_field_and_what_is_allowed(segments, fragment):

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from ..iso9283.run import TESTS
-from .common import command_delay_arg, emulator_link
+from .common import command_delay_arg, emulator_link, parse_set
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -75,6 +75,13 @@ def register(sub: Any) -> argparse.ArgumentParser:
         help="over ROS, the driver against the controller emulator: tcp, udp or a baud rate",
     )
     sp.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NODE.PARAM=VALUE",
+        help="over ROS, a node parameter (repeatable; driver.mode=serial driver.port=udp://HOST:5007 runs the arm)",
+    )
+    sp.add_argument(
         "--tests",
         type=_tests,
         default=list(TESTS),
@@ -102,6 +109,25 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("give --cube-center and --cube-size together, or neither (the largest cube is found)")
     if not 0.0 < args.rated_speed <= 2.0:
         raise ValueError(f"--rated-speed must be in (0, 2] m/s, got {args.rated_speed}")
+    out = Path(args.out)
+    runner: Runner
+    if args.ros or args.emulator or args.set:
+        from .. import experiment
+
+        if args.servo:
+            raise ValueError("--servo is for offline runs; over ROS set the driver's servo with its parameters")
+        try:
+            overrides = experiment.check_overrides(parse_set(args.set))
+        except experiment.SettingsError as exc:
+            print(f"vs6577 iso9283: {exc}", file=sys.stderr)
+            return 2
+        link = args.emulator or overrides.get("driver", {}).get("mode", "sim")
+        runner, label = OverRos(out, args.emulator or "", args.noise or 0.0, overrides), f"over ROS, {link}"
+    else:
+        servo = load_servo_file(args.servo) if args.servo else ServoParams()
+        if args.noise is not None:
+            servo = replace(servo, noise_rad=args.noise)
+        runner, label = Offline(servo, args.command_delay_s), "offline"
     t0 = time.perf_counter()
     if args.cube_center is None:
         cube = cubes.largest_cube()
@@ -113,17 +139,6 @@ def run(args: argparse.Namespace) -> int:
                 f"the cube at {args.cube_center} with edge {args.cube_size} m leaves the reachable space (tool down, "
                 "the wrist 5 deg clear of its singularity); leave both options out to find the largest"
             )
-    out = Path(args.out)
-    runner: Runner
-    if args.ros or args.emulator:
-        if args.servo:
-            raise ValueError("--servo is for offline runs; over ROS set the driver's servo with its parameters")
-        runner, label = OverRos(out, args.emulator or "", args.noise or 0.0), f"over ROS, {args.emulator or 'sim'}"
-    else:
-        servo = load_servo_file(args.servo) if args.servo else ServoParams()
-        if args.noise is not None:
-            servo = replace(servo, noise_rad=args.noise)
-        runner, label = Offline(servo, args.command_delay_s), "offline"
     try:
         report = run_tests(cube, args.speeds, args.rated_speed, args.repeat, out, runner, args.tests, label)
     except IsoRunError as exc:
@@ -131,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
         return 3
     text = table(report)
     write_text(out / "report.json", json.dumps(report, indent=2))
-    write_text(out / "report.md", "# ISO 9283 path and pose tests (offline)\n\n" + text)
+    write_text(out / "report.md", f"# ISO 9283 path and pose tests ({label})\n\n" + text)
     print(text)
     print(
         f"{len(report['paths'])} paths and the poses, {args.repeat} runs each, in {time.perf_counter() - t0:.1f} s; "

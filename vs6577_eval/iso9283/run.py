@@ -56,12 +56,14 @@ class Offline:
 
 @dataclass(frozen=True)
 class OverRos:
-    """Runs as `vs6577 experiment --path` does: the nodes over DDS, the driver in sim mode or against
-    the controller emulator (``emulator``: tcp, udp or a baud rate); each run a bag of its own."""
+    """Runs as `vs6577 experiment --path` does: the nodes over DDS, the driver in sim mode, against
+    the controller emulator (``emulator``: tcp, udp or a baud rate), or as ``overrides`` set it (a
+    controller: driver.mode serial and its port); each run a bag of its own."""
 
     out_dir: Path
     emulator: str = ""
     noise_rad: float = 0.0
+    overrides: dict[str, dict[str, Any]] | None = None  # node parameters, as `--set` gives them
     env: dict[str, str] | None = None
 
     def __call__(self, traj: Trajectory, file: Path, repeat: int) -> list[Attained]:
@@ -70,12 +72,14 @@ class OverRos:
 
         out = []
         for k in range(repeat):
-            driver = {"noise_rad": self.noise_rad, "seed": k} if self.noise_rad else {}
+            overrides = {node: dict(p) for node, p in (self.overrides or {}).items()}
+            if self.noise_rad:
+                overrides.setdefault("driver", {}).update(noise_rad=self.noise_rad, seed=k)
             settings = experiment.Settings(
                 out_dir=self.out_dir / "runs" / file.stem / f"run_{k + 1}",
                 profile="",
                 path=str(file.resolve()),
-                overrides={"driver": driver} if driver else {},
+                overrides=overrides,
                 emulator=self.emulator,
                 one_process=not self.emulator,
                 env=self.env,

@@ -153,6 +153,7 @@ def test_the_command_writes_its_report_and_path_files_and_refuses_bad_options(tm
         (("--cube-size", "0.2"), "give --cube-center and --cube-size together"),
         (("--cube-center", "0.4,0,0.5", "--cube-size", "0.9"), "leaves the reachable space"),
         (("--speeds", "0,50"), "each speed is a percentage in (0, 100]"),
+        (("--set", "driver.nosuch=1"), "driver has no parameter 'nosuch'"),
     ):
         p = run_cli("iso9283", *args, "--out", tmp_path / "bad")
         assert p.returncode == 2 and why in p.stderr and "Traceback" not in p.stderr, (args, p.stderr)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import vs6577_kinematics as kin
+from vs6577_driver.feedforward import Shaping, cycle_advance, shape
 from vs6577_driver.servo import ServoModel, simulate_linear
 from vs6577_driver.servo_params import ServoParams
 
@@ -62,8 +63,10 @@ def run(
     settle_s: float = 1.0,
     lead_s: float = 0.5,
     estimate_lags: bool = True,
+    feedforward: ServoParams | None = None,
 ) -> OfflineResult:
-    """The run offline: the experiment of a profile, or any checked reference (``reference.load``)."""
+    """The run offline: the experiment of a profile, or any checked reference (``reference.load``).
+    ``feedforward``: a servo model the commands are shaped for (``feedforward.shape``)."""
     servo = servo or ServoParams()
     traj = prof if isinstance(prof, Trajectory) else reference.generate(prof)
     t0 = 10 * NS  # any origin: only differences matter
@@ -75,7 +78,11 @@ def run(
     # the arm starts where the path does, as the driver does (initial_joints): with the step
     # reference the first command is already the first target, which the arm must travel to
     q0 = traj.start_q.tolist()
-    u = held_commands(ref_t, traj.q, cyc_t, command_delay_s, q0)
+    cmd_q = traj.q
+    if feedforward is not None:
+        how = Shaping(feedforward, period / NS, cycle_advance(command_delay_s, period / NS))
+        cmd_q = shape(traj.t, traj.q, how)
+    u = held_commands(ref_t, cmd_q, cyc_t, command_delay_s, q0)
     out_q = _servo_response(servo, period / NS, u, q0)
     poses = kin.forward_batch(out_q)
     quat_out = kin.matrix_to_quaternion(poses)

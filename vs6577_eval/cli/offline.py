@@ -28,6 +28,12 @@ def register(sub: Any) -> argparse.ArgumentParser:
     sp.add_argument(
         "--servo", metavar="FILE", help="servo YAML (as the driver's servo_config; `vs6577 identify --out` writes one)"
     )
+    sp.add_argument(
+        "--feedforward",
+        metavar="FILE|own",
+        help="shape the commands for a servo model (a servo YAML as `vs6577 identify` writes, or own: the servo "
+        "this run simulates) so that its output follows the reference",
+    )
     sp.add_argument("--json", action="store_true", help="also print the per-phase figures as JSON")
     return sp
 
@@ -37,12 +43,16 @@ def run(args: argparse.Namespace) -> int:
 
     traj = load_reference(args)
     t0 = time.perf_counter()
-    servo = None
-    if args.servo:
-        from vs6577_driver.servo_params import load_servo_file
+    from vs6577_driver.servo_params import ServoParams, load_servo_file
 
-        servo = load_servo_file(args.servo)  # ServoConfigError is a ValueError: one line, exit 2
-    res = offline.run(traj, servo=servo, command_delay_s=args.command_delay_s, estimate_lags=not args.no_lag)
+    # ServoConfigError and FeedforwardError are ValueErrors: one line, exit 2
+    servo = load_servo_file(args.servo) if args.servo else ServoParams()
+    ff = None
+    if args.feedforward:
+        ff = servo if args.feedforward == "own" else load_servo_file(args.feedforward)
+    res = offline.run(
+        traj, servo=servo, command_delay_s=args.command_delay_s, estimate_lags=not args.no_lag, feedforward=ff
+    )
     print(report.table(res.report))
     print(
         f"offline pipeline: {len(res.trajectory)} reference samples, {len(res.out_t)} servo cycles in "

@@ -1,0 +1,104 @@
+"""Model-based feedforward: the shaped commands make the modelled servo follow the reference
+exactly, a model that is off still helps, and a command beyond the limits is refused."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from conftest import run_cli
+
+from vs6577_driver.feedforward import FeedforwardError, Shaping, cycle_advance, shape
+from vs6577_driver.servo import ServoModel
+from vs6577_driver.servo_params import ServoParams
+from vs6577_eval import offline, reference
+from vs6577_eval.paths.laws import quintic
+
+DT = 1.0 / 1024
+HOME = np.array([0.0, 0.0, math.pi / 2, 0.0, 0.0, 0.0])
+
+
+def smooth(t: np.ndarray) -> np.ndarray:
+    """A joint reference from rest to rest: each joint a quintic swing (the acceleration continuous)
+    after 0.5 s at rest, so a command the dead time holds back has been sent before it moves."""
+    return HOME + quintic((t - 0.5) / 3.0)[:, None] * np.array([0.3, -0.2, 0.25, 0.4, -0.3, 0.5])
+
+
+@pytest.mark.parametrize(
+    ("dead_time_s", "tol_rad"),
+    [
+        (0.0, 1e-9),
+        (20 * DT, 1e-9),  # whole periods: the command waits in the model's pipe, exactly
+        # 12.6 periods: the model reads the fraction between two positions (linear), where the
+        # shaping shifts the reference in time; the two differ by ~w (1 - w) dt^2 q'' / 2
+        (0.0123, 1e-5),
+    ],
+)
+def test_the_modelled_servo_follows_the_shaped_commands(dead_time_s, tol_rad):
+    # each cycle's command is the one stamped for it; the position a cycle reports is the one its
+    # own step reached, so the command answers to the reference a period later: advance -dt
+    servo = ServoParams(dead_time_s=dead_time_s)
+    t = np.arange(0, 4.5, DT)
+    y = smooth(t)
+    u = shape(t, y, Shaping(servo, DT, advance_s=-DT))
+    model = ServoModel(servo, DT, HOME.tolist())
+    out = []
+    for c in u:
+        model.step(c.tolist())
+        out.append(model.measured())
+    err = np.abs(np.array(out) - y)
+    assert err.max() < tol_rad, err.max()
+    unshaped = ServoModel(servo, DT, HOME.tolist())
+    lagged = []
+    for c in y:
+        unshaped.step(c.tolist())
+        lagged.append(unshaped.measured())
+    assert np.abs(np.array(lagged) - y).max() > 1e-3  # without it the servo lags by millimetres' worth
+
+
+def test_offline_feedforward_from_the_servos_own_model_tracks_the_circle_below_20_micrometres():
+    none = offline.run(reference.profile("short"), command_delay_s=0.03, estimate_lags=False).report["phases"]
+    own = offline.run(reference.profile("short"), command_delay_s=0.03, estimate_lags=False, feedforward=ServoParams())
+    ph = own.report["phases"]
+    assert none["circle"]["rmse_m"]["3d"] > 1e-3  # 1.74 mm of lag without it
+    assert ph["circle"]["rmse_m"]["3d"] <= 20e-6
+    assert ph["transition"]["rmse_m"]["3d"] <= 0.2e-3 and ph["return"]["rmse_m"]["3d"] <= 0.2e-3
+
+
+@pytest.mark.parametrize(
+    "wrong", [{"natural_hz": 3.2}, {"natural_hz": 4.8}, {"dead_time_s": 0.01}], ids=["bw-20%", "bw+20%", "dead+10ms"]
+)
+def test_a_model_20_percent_or_10_ms_off_is_still_five_times_better_than_none(wrong):
+    none = offline.run(reference.profile("short"), command_delay_s=0.03, estimate_lags=False).report["phases"]
+    off = offline.run(
+        reference.profile("short"),
+        command_delay_s=0.03,
+        estimate_lags=False,
+        feedforward=dataclasses.replace(ServoParams(), **wrong),
+    ).report["phases"]
+    assert none["circle"]["rmse_m"]["3d"] >= 5 * off["circle"]["rmse_m"]["3d"]
+
+
+def test_a_command_beyond_the_limits_is_refused_not_clipped():
+    t = np.arange(0, 1.0, DT)
+    q = np.tile(HOME, (len(t), 1))
+    q[:, 0] = math.radians(169.9) * np.clip(t / 0.5, 0, 1) ** 2  # J1 arrives at 169.9 deg still accelerating
+    with pytest.raises(FeedforwardError, match=r"joint_1 at t = [\d.]+ s is 17\d\.\d+ deg, outside \[-170, 170\]"):
+        shape(t, q, Shaping(ServoParams(), DT, cycle_advance(0.03, DT)))
+    step = np.tile(HOME, (len(t), 1))
+    step[len(t) // 2 :, 1] += 0.2  # a step: its inverse is an impulse far past the limits
+    with pytest.raises(FeedforwardError, match=r"joint_2 at t = 0.499 s is [\d.]+ deg, outside \[-100, 135\]"):
+        shape(t, step, Shaping(ServoParams(), DT))
+
+
+def test_the_command_line_shapes_for_the_servos_own_model_or_a_file(tmp_path):
+    own = run_cli("offline", "--feedforward", "own", "--no-lag", "--json")
+    assert own.returncode == 0, own.stderr
+    circle = float(own.stdout.split("\n")[2].split()[5])  # the circle row's RMSE 3d, mm
+    assert circle <= 0.02
+    bad = run_cli("offline", "--feedforward", str(tmp_path / "none.yaml"), "--no-lag")
+    assert bad.returncode == 2 and "none.yaml" in bad.stderr and "Traceback" not in bad.stderr
+    step = run_cli("offline", "--feedforward", "own", "--step", "--no-lag")
+    assert step.returncode == 2 and "feedforward:" in step.stderr  # a step cannot be followed: refused

@@ -14,6 +14,7 @@ velocity and acceleration limits; one that would leave them is refused, never cl
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,20 +50,25 @@ class Shaping:
         return self.advance_s + np.asarray(self.servo.joint("dead_time_s"), dtype=float)
 
 
-def shape(t: np.ndarray, q: np.ndarray, how: Shaping, model: RobotModel = VS6577) -> np.ndarray:
-    """(N, 6) commands to stamp at t (s, increasing) for the joint reference q (N, 6)."""
+def shape(
+    t: np.ndarray, q: np.ndarray, how: Shaping, model: RobotModel = VS6577, extra: np.ndarray | None = None
+) -> np.ndarray:
+    """(N, 6) commands to stamp at t (s, increasing) for the joint reference q (N, 6). ``extra``:
+    each command's advance beyond ``how``'s, where the servo cycles' phase is known (``cycle_waits``)."""
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
     if t.ndim != 1 or q.shape != (t.shape[0], 6) or t.shape[0] < 3:
         raise FeedforwardError(f"expected times (N,) and joints (N, 6) with N >= 3, got {t.shape} and {q.shape}")
-    dt = how.dt
-    out = np.empty_like(q)
-    for j, (f, z) in enumerate(zip(how.servo.joint("natural_hz"), how.servo.joint("damping"), strict=True)):
-        kp, kd = loop_gains(f, z)
-        at = t + how.advances()[j]
-        y0, ym, yp = (np.interp(at + s, t, q[:, j]) for s in (0.0, -dt, dt))  # held at the ends
-        out[:, j] = y0 + (kd * (y0 - ym) / dt + (yp - 2.0 * y0 + ym) / (dt * dt)) / kp
+    out = _shaped(t, q, how, extra)
     check(t, out, how.servo, model)
+    return out
+
+
+def cycle_waits(stamps_ns: np.ndarray, command_delay_ns: int, first_cycle_ns: int, period_ns: int) -> np.ndarray:
+    """How much each command's wait for its servo cycle differs from the half period
+    ``cycle_advance`` assumes (s), for cycles at first_cycle_ns + k period_ns."""
+    wait = (first_cycle_ns - (np.asarray(stamps_ns, dtype=np.int64) + command_delay_ns)) % period_ns
+    out: np.ndarray = (wait - 0.5 * period_ns) / 1e9
     return out
 
 
@@ -95,3 +101,104 @@ def check(t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = 
     if bad.size:
         i, j = (int(x) for x in bad[0])
         raise fail(i + 1, j, f"accelerates at {math.degrees(abs(a[i, j])):.0f} deg/s^2, over the servo's limit")
+
+
+def _reach_periods(how: Shaping) -> int:
+    """How many periods past its stamp a command's inverse reaches (its advance, the difference
+    and a cycle's wait), and so how long before its motion a reference must be known."""
+    return max(1, math.ceil(float(how.advances().max()) / how.dt) + 3)
+
+
+def preroll(t: np.ndarray, q: np.ndarray, how: Shaping) -> tuple[np.ndarray, np.ndarray]:
+    """The reference with its first sample held for the advance before it: the loop must be told
+    of the first motion that long before it starts, by commands stamped before the reference's
+    first (the driver queues them like any other while they are not yet due)."""
+    k = _reach_periods(how)
+    step = float(t[1] - t[0]) if t.shape[0] > 1 else how.dt
+    before = t[0] - step * np.arange(k, 0, -1)
+    return np.concatenate([before, t]), np.vstack([np.tile(q[0], (k, 1)), q])
+
+
+class StreamShaper:
+    """``shape`` on a stream: each command is released, shaped, once commands reaching ``advance``
+    plus a period beyond its stamp have arrived; the driver queues it for its stamp as any other.
+    A stream starts with its first command held for the advance before it (``preroll``), so the
+    first motion is shaped too. A stream fed early enough (the experiment publishes 0.5 s ahead)
+    loses no time to it. A gap in the stream (a pause, a new stream) releases what waits
+    unshaped and starts again."""
+
+    def __init__(
+        self,
+        how: Shaping,
+        period_ns: int,
+        gap_ns: int = 50_000_000,
+        cycles: Callable[[], tuple[int, int]] | None = None,
+        command_delay_ns: int = 0,
+    ) -> None:
+        """``cycles()``: (a servo cycle's time, the period) where the cycles' phase is known, so each
+        command is shaped for the cycle that will take it (``cycle_waits``)."""
+        self.how = how
+        self.cycles, self.command_delay_ns = cycles, command_delay_ns
+        self.reach_ns = _reach_periods(how) * period_ns
+        self.back_ns = round((max(0.0, -float(how.advances().min())) + 2.0 * how.dt) * 1e9)
+        self.gap_ns = max(gap_ns, 5 * period_ns)
+        self.period_ns = period_ns
+        self.stamps: list[int] = []
+        self.qs: list[list[float]] = []
+        self.next = 0  # the first command not yet released
+
+    def push(self, stamp_ns: int, q: list[float]) -> list[tuple[int, list[float]]]:
+        """The commands this one releases: (stamp, shaped command), oldest first."""
+        out: list[tuple[int, list[float]]] = []
+        if self.stamps and not 0 < stamp_ns - self.stamps[-1] <= self.gap_ns:
+            out = self.flush()
+        if not self.stamps:
+            k = _reach_periods(self.how)
+            self.stamps = [stamp_ns - i * self.period_ns for i in range(k, 0, -1)]
+            self.qs = [list(q) for _ in range(k)]
+        self.stamps.append(stamp_ns)
+        self.qs.append(list(q))
+        ready = self.next
+        while ready < len(self.stamps) and self.stamps[ready] + self.reach_ns <= stamp_ns:
+            ready += 1
+        if ready > self.next and len(self.stamps) >= 3:
+            stamps = np.array(self.stamps, dtype=np.int64)
+            t = (stamps - stamps[0]) / 1e9
+            extra = None
+            if self.cycles is not None:
+                first, period = self.cycles()
+                extra = cycle_waits(stamps, self.command_delay_ns, first, period)
+            u = _shaped(t, np.array(self.qs), self.how, extra)
+            out += [(self.stamps[i], u[i].tolist()) for i in range(self.next, ready)]
+            self.next = ready
+        self._forget()
+        return out
+
+    def flush(self) -> list[tuple[int, list[float]]]:
+        """What waits, unshaped; the stream starts again."""
+        out = [(self.stamps[i], self.qs[i]) for i in range(self.next, len(self.stamps))]
+        self.stamps, self.qs, self.next = [], [], 0
+        return out
+
+    def _forget(self) -> None:
+        """Keep only what the next command's inverse reaches back to."""
+        if self.next < len(self.stamps):
+            keep_from = self.stamps[self.next] - self.back_ns
+            k = 0
+            while k < self.next and self.stamps[k] < keep_from:
+                k += 1
+            if k:
+                del self.stamps[:k], self.qs[:k]
+                self.next -= k
+
+
+def _shaped(t: np.ndarray, q: np.ndarray, how: Shaping, extra: np.ndarray | None = None) -> np.ndarray:
+    """The inverse of ``shape`` without its limit check (the driver checks each command it queues)."""
+    dt = how.dt
+    out = np.empty_like(q)
+    for j, (f, z) in enumerate(zip(how.servo.joint("natural_hz"), how.servo.joint("damping"), strict=True)):
+        kp, kd = loop_gains(f, z)
+        at = t + how.advances()[j] + (0.0 if extra is None else extra)
+        y0, ym, yp = (np.interp(at + s, t, q[:, j]) for s in (0.0, -dt, dt))  # held at the ends
+        out[:, j] = y0 + (kd * (y0 - ym) / dt + (yp - 2.0 * y0 + ym) / (dt * dt)) / kp
+    return out

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import vs6577_kinematics as kin
-from vs6577_driver.feedforward import Shaping, cycle_advance, shape
+from vs6577_driver.feedforward import Shaping, cycle_advance, cycle_waits, preroll, shape
 from vs6577_driver.servo import ServoModel, simulate_linear
 from vs6577_driver.servo_params import ServoParams
 
@@ -78,11 +78,14 @@ def run(
     # the arm starts where the path does, as the driver does (initial_joints): with the step
     # reference the first command is already the first target, which the arm must travel to
     q0 = traj.start_q.tolist()
-    cmd_q = traj.q
+    cmd_t, cmd_q = ref_t, traj.q
     if feedforward is not None:
         how = Shaping(feedforward, period / NS, cycle_advance(command_delay_s, period / NS))
-        cmd_q = shape(traj.t, traj.q, how)
-    u = held_commands(ref_t, cmd_q, cyc_t, command_delay_s, q0)
+        t_ext, q_ext = preroll(traj.t, traj.q, how)
+        cmd_t = t0 + np.round(t_ext * NS).astype(np.int64)
+        extra = cycle_waits(cmd_t, round(command_delay_s * NS), int(cyc_t[0]), period)
+        cmd_q = shape(t_ext, q_ext, how, extra=extra)
+    u = held_commands(cmd_t, cmd_q, cyc_t, command_delay_s, q0)
     out_q = _servo_response(servo, period / NS, u, q0)
     poses = kin.forward_batch(out_q)
     quat_out = kin.matrix_to_quaternion(poses)

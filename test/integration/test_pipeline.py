@@ -29,7 +29,7 @@ N_REF = int(8.0 * 1024) + 1
 DELAY = 0.15
 
 
-def _experiment(tmp_path_factory, step: bool = False, one_process: bool = False, path: str = ""):
+def _experiment(tmp_path_factory, step: bool = False, one_process: bool = False, path: str = "", **driver):
     import os
 
     from ros_harness import next_domain, ros_env
@@ -39,7 +39,10 @@ def _experiment(tmp_path_factory, step: bool = False, one_process: bool = False,
     os.environ.update({k: env[k] for k in saved})
     out = tmp_path_factory.mktemp("experiment")
     try:
-        overrides = {"trajectory_publisher": {} if path else dict(SHORT), "driver": {"command_delay_s": DELAY}}
+        overrides = {
+            "trajectory_publisher": {} if path else dict(SHORT),
+            "driver": {"command_delay_s": DELAY, **driver},
+        }
         rep = experiment.run(
             experiment.Settings(
                 out_dir=out,
@@ -323,3 +326,14 @@ def test_a_path_file_runs_over_ros_its_segments_the_phases_and_offline_agrees(tm
     assert all(r[-1] for r in rows), [r for r in rows if not r[-1]]
     md = (out / "report.md").read_text()
     assert all(f"| {phase} |" in md for phase in traj.phases), md
+
+
+def test_feedforward_over_ros_tracks_the_circle_within_20_micrometres(tmp_path_factory):
+    # the driver shapes the streamed commands for its own servo model: the lag is gone
+    _, rep = _experiment(tmp_path_factory, one_process=True, feedforward="own")
+    assert rep["run"]["valid"], rep["run"]["reasons"]
+    ph = rep["phases"]
+    assert ph["circle"]["rmse_m"]["3d"] <= 20e-6, ph["circle"]["rmse_m"]
+    assert ph["transition"]["rmse_m"]["3d"] <= 0.2e-3 and ph["return"]["rmse_m"]["3d"] <= 0.2e-3
+    off = offline.run(reference.profile("short", **SHORT), command_delay_s=DELAY).report["phases"]
+    assert off["circle"]["rmse_m"]["3d"] > 50 * ph["circle"]["rmse_m"]["3d"]  # unshaped: the servo's lag

@@ -52,6 +52,7 @@ from vs6577_common.nodes.runtime import run_node
 from vs6577_common.params import Param, ParameterError
 from vs6577_common.topics import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES, JOINT_TRAJECTORY
 from vs6577_driver.command_path import CommandPath
+from vs6577_driver.feedforward import Shaping, StreamShaper, cycle_advance
 from vs6577_driver.joint_trajectory import MAX_POINTS, NS, TrajectoryError, prepare
 from vs6577_driver.nodes.serial_link import LinkSettings, SerialLink, via_period_error
 from vs6577_driver.planner import Planner
@@ -174,6 +175,12 @@ class Driver(VsNode):
         Param("encoder_counts", 0, "encoder counts per joint revolution (0 = no quantisation)", 0, 2**31 - 1),
         Param("noise_rad", 0.0, "std of measurement noise (rad)", 0.0, 0.1),
         Param("seed", 0, "noise seed", 0, 2**31 - 1),
+        Param(
+            "feedforward",
+            "",
+            "shape streamed commands so a servo model follows them (vs6577_driver/feedforward.py): a servo YAML, "
+            "or own (the simulated servo's parameters); '' = off. Sim mode, with command_delay_s > 0",
+        ),
     )
 
     def __init__(self, **node_kwargs: Any) -> None:
@@ -189,6 +196,7 @@ class Driver(VsNode):
         except ServoConfigError as exc:
             raise ParameterError(str(exc)) from None
         self.lower, self.upper = self.model.lower, self.model.upper
+        self.shaper = self._shaper(params)
         self.diag = Diagnostics(self, "driver")
         self.enabled = bool(self.cfg["start_enabled"])
         self.estopped = False
@@ -250,6 +258,29 @@ class Driver(VsNode):
         )
         self.get_logger().info(f"mode {how}; {'enabled' if self.enabled else 'disabled: call the enable service'}")
 
+    def _shaper(self, own: ServoParams) -> StreamShaper | None:
+        """The feedforward of streamed commands, or None."""
+        c = self.cfg
+        if not c["feedforward"]:
+            return None
+        if c["mode"] != "sim" or c["command_delay_s"] <= 0.0:
+            raise ParameterError(
+                "feedforward shapes commands for the simulated servo's cycle, on the command delay's schedule: "
+                f"it needs mode sim and command_delay_s > 0 (mode {c['mode']}, "
+                f"command_delay_s {c['command_delay_s']:g})"
+            )
+        try:
+            servo = own if c["feedforward"] == "own" else load_servo_file(c["feedforward"], self.model)
+        except ServoConfigError as exc:
+            raise ParameterError(f"feedforward {exc}") from None
+        dt = 1.0 / c["rate_hz"]
+        how = Shaping(servo, dt, cycle_advance(c["command_delay_s"], dt))
+        period_ns = round(1e9 / c["rate_hz"])
+        # the servo cycles run at t0_ns + k period_ns (_tick): each command is shaped for its own
+        return StreamShaper(
+            how, period_ns, cycles=lambda: (self.t0_ns, period_ns), command_delay_ns=round(c["command_delay_s"] * 1e9)
+        )
+
     # -- commands -----------------------------------------------------------
     def _on_command(self, raw: bytes) -> None:
         now = self.clock_ns()
@@ -277,7 +308,14 @@ class Driver(VsNode):
             )
             return
         q = [min(max(v, lo), hi) for v, lo, hi in zip(q, self.lower, self.upper)]
-        self.path.stream(stamp, q, now)
+        if self.shaper is None:
+            self.path.stream(stamp, q, now)
+        else:
+            for s, u in self.shaper.push(stamp, q):
+                if self.model.within_limits(u):
+                    self.path.stream(s, u, now)
+                else:  # never clipped: the set-point holds the command before it
+                    self.diag.refuse("feedforward", f"shaped command stamped {s} ns outside the joint limits")
         self.servo.release()
         self.accepted += 1
         self._late_stamps.append(stamp)

@@ -12,6 +12,12 @@ from .common import emulator_link, load_reference, parse_set, profile_args, run_
 def register(sub: Any) -> argparse.ArgumentParser:
     sp = sub.add_parser("experiment", help="run the paper's experiment: five nodes over DDS, bag + report + plots")
     profile_args(sp)
+    sp.add_argument(
+        "--feedforward",
+        metavar="FILE|own",
+        help="the driver shapes the commands for a servo model (a servo YAML, or own: its simulated servo) so that "
+        "its output follows the reference (sim mode; the driver's feedforward parameter)",
+    )
     sp.add_argument("--out", help="output directory (default out/experiment_<profile>_<time>)")
     sp.add_argument(
         "--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override a node parameter (repeatable)"
@@ -71,8 +77,14 @@ def run(args: argparse.Namespace) -> int:
     load_reference(args)  # refuse an unknown profile or a path that cannot run before starting anything
     out = Path(args.out) if args.out else Path("out") / f"experiment_{run_name(args)}_{datetime.now():%Y%m%d_%H%M%S}"
     utf8_path(out)
+    given = parse_set(args.set)
+    if args.feedforward and args.emulator:
+        raise ValueError("--feedforward shapes commands for the simulated driver; it does not run with --emulator")
+    if args.feedforward:
+        ff = args.feedforward if args.feedforward == "own" else str(Path(args.feedforward).resolve())
+        given.setdefault("driver", {})["feedforward"] = ff
     try:
-        overrides = experiment.check_overrides(parse_set(args.set))
+        overrides = experiment.check_overrides(given)
     except experiment.SettingsError as exc:
         print(f"vs6577 experiment: {exc}", file=sys.stderr)
         return 2

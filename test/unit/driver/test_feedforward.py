@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from conftest import run_cli
 
-from vs6577_driver.feedforward import FeedforwardError, Shaping, cycle_advance, shape
+from vs6577_driver.feedforward import FeedforwardError, Shaping, StreamShaper, cycle_advance, preroll, shape
 from vs6577_driver.servo import ServoModel
 from vs6577_driver.servo_params import ServoParams
 from vs6577_eval import offline, reference
@@ -102,3 +102,38 @@ def test_the_command_line_shapes_for_the_servos_own_model_or_a_file(tmp_path):
     assert bad.returncode == 2 and "none.yaml" in bad.stderr and "Traceback" not in bad.stderr
     step = run_cli("offline", "--feedforward", "own", "--step", "--no-lag")
     assert step.returncode == 2 and "feedforward:" in step.stderr  # a step cannot be followed: refused
+
+
+def test_the_stream_shaper_releases_what_shape_gives_for_the_whole():
+    t = np.arange(0, 4.5, DT)
+    y = smooth(t)
+    how = Shaping(ServoParams(dead_time_s=0.01), DT, cycle_advance(0.03, DT))
+    t_ext, y_ext = preroll(t, y, how)  # the stream starts with its first command held before it
+    whole = shape(t_ext, y_ext, how)
+    stamps = np.round(t * 1e9).astype(np.int64) + 10**9
+    period = round(DT * 1e9)
+    sh = StreamShaper(how, period)
+    got = [item for s, q in zip(stamps.tolist(), y.tolist(), strict=True) for item in sh.push(s, q)]
+    k = len(t_ext) - len(t)
+    assert [s for s, _ in got[:k]] == [int(stamps[0]) - i * period for i in range(k, 0, -1)]  # the preroll
+    assert [s for s, _ in got[k:]] == stamps.tolist()[: len(got) - k]  # then each command once, in order
+    # all but the last reach's worth are released while the stream runs, each as shape() has it
+    # (to 1e-6 rad: stamps are whole nanoseconds, 0.5 ns off the float times, and the inverse's second
+    # difference multiplies what that moves the reference by 4 / (kp dt^2), ~7000)
+    assert len(got) == len(t_ext) - round(sh.reach_ns / period)
+    for i, (_, u) in enumerate(got):
+        np.testing.assert_allclose(u, whole[i], rtol=0, atol=1e-6)
+    rest = sh.flush()  # the end of a stream: the rest unshaped (the reference is at rest there)
+    assert [s for s, _ in rest] == stamps.tolist()[len(got) - k :]
+
+
+def test_a_gap_in_the_stream_releases_what_waits_unshaped():
+    how = Shaping(ServoParams(), DT, cycle_advance(0.03, DT))
+    sh = StreamShaper(how, round(DT * 1e9))
+    for k in range(10):
+        sh.push(10**9 + k * 976_562, list(HOME))
+    waiting = sh.stamps[sh.next :]
+    out = sh.push(10**9 + 10 * 976_562 + 200_000_000, list(HOME))  # 0.2 s later: a new stream
+    assert waiting and [s for s, _ in out[: len(waiting)]] == waiting  # the old stream's rest, unshaped
+    assert all(q == list(HOME) for _, q in out[: len(waiting)])
+    assert all(s > waiting[-1] for s, _ in out[len(waiting) :])  # then the new stream's own

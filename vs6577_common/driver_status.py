@@ -44,6 +44,9 @@ class DriverStatus:
     refused: Mapping[str, int] = field(default_factory=dict)  # refusals so far, by reason
     watchdog_trips_ns: Sequence[int] = ()  # the last 100
     lateness: Lateness = field(default_factory=Lateness)
+    # how the commands are shaped: "" none, "own" (the simulated servo's model), or a servo
+    # file's path and its sha256 ("PATH sha256:HEX"), so a bag says how its commands were made
+    feedforward: str = ""
 
     def to_json(self) -> str:
         # the fields one level deep by hand: dataclasses.asdict copies every element of the
@@ -88,8 +91,10 @@ def _typed(name: str, value: Any) -> Any:
         if not isinstance(value, bool):
             raise StatusError(f"driver_status {name} must be true or false, got {value!r}")
         return value
-    if name == "mode":
-        return str(value)
+    if name in ("mode", "feedforward"):
+        if not isinstance(value, str):
+            raise StatusError(f"driver_status {name} must be a string, got {value!r}")
+        return value
     if name == "refused":
         if not isinstance(value, Mapping):
             raise StatusError(f"driver_status refused must be an object of counts, got {value!r}")

@@ -366,4 +366,10 @@ def _driver(statuses: list[DriverStatus], span: _Span, reasons: list[str]) -> di
         reasons.append(
             "driver: refused commands during the run: " + ", ".join(f"{k} {v}" for k, v in sorted(refused.items()))
         )
-    return {"enabled_before_start": ready, "watchdog_trips": len(trips), "refused": refused, "mode": final.mode}
+    return {
+        "enabled_before_start": ready,
+        "watchdog_trips": len(trips),
+        "refused": refused,
+        "mode": final.mode,
+        "feedforward": final.feedforward,
+    }

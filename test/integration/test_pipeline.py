@@ -332,6 +332,7 @@ def test_feedforward_over_ros_tracks_the_circle_within_20_micrometres(tmp_path_f
     # the driver shapes the streamed commands for its own servo model: the lag is gone
     _, rep = _experiment(tmp_path_factory, one_process=True, feedforward="own")
     assert rep["run"]["valid"], rep["run"]["reasons"]
+    assert rep["run"]["driver"]["feedforward"] == "own"  # the report says how its commands were made
     ph = rep["phases"]
     assert ph["circle"]["rmse_m"]["3d"] <= 20e-6, ph["circle"]["rmse_m"]
     assert ph["transition"]["rmse_m"]["3d"] <= 0.2e-3 and ph["return"]["rmse_m"]["3d"] <= 0.2e-3

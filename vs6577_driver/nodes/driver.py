@@ -62,6 +62,13 @@ from vs6577_kinematics.model import JOINT_NAMES, RobotModel, finite
 from vs6577_kinematics.nodes.arm import ROBOT_MODEL, JointStream, robot_model
 
 
+def _sha256(path: str) -> str:
+    import hashlib
+    from pathlib import Path
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def servo_params_from(cfg: dict[str, Any], model: RobotModel) -> ServoParams:
     """The servo from servo_config (a servo YAML) or, when that is '', from the parameters."""
     try:
@@ -261,6 +268,7 @@ class Driver(VsNode):
     def _shaper(self, own: ServoParams) -> StreamShaper | None:
         """The feedforward of streamed commands, or None."""
         c = self.cfg
+        self.feedforward = ""
         if not c["feedforward"]:
             return None
         if c["mode"] != "sim" or c["command_delay_s"] <= 0.0:
@@ -273,6 +281,9 @@ class Driver(VsNode):
             servo = own if c["feedforward"] == "own" else load_servo_file(c["feedforward"], self.model)
         except ServoConfigError as exc:
             raise ParameterError(f"feedforward {exc}") from None
+        self.feedforward = (
+            "own" if c["feedforward"] == "own" else f"{c['feedforward']} sha256:{_sha256(c['feedforward'])}"
+        )
         dt = 1.0 / c["rate_hz"]
         how = Shaping(servo, dt, cycle_advance(c["command_delay_s"], dt))
         period_ns = round(1e9 / c["rate_hz"])
@@ -547,6 +558,7 @@ class Driver(VsNode):
             refused={k: v for k, v in self.diag.counts.items() if k not in ("watchdog", "overrun")},
             watchdog_trips_ns=self.watchdog_trips_ns[-100:],
             lateness=Lateness(s0, [(t - s0) // 1000 for t in stamps], [v // 1000 for v in late]),
+            feedforward=self.feedforward,
         )
         self.status_pub.publish(String(data=status.to_json()))
 

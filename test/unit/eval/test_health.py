@@ -100,7 +100,13 @@ def test_an_undisturbed_run_is_valid_and_counts_add_up():
     assert run["topics"]["joint_states"] == {"expected": 3072, "received": 3072, "lost": 0}
     assert run["late_commands"]["count"] == 0 and run["late_commands"]["measured"] == N
     assert run["late_commands"]["p50_ms"] == pytest.approx(-198.0)
-    assert run["driver"] == {"enabled_before_start": True, "watchdog_trips": 0, "refused": {}, "mode": "sim"}
+    assert run["driver"] == {
+        "enabled_before_start": True,
+        "watchdog_trips": 0,
+        "refused": {},
+        "mode": "sim",
+        "feedforward": "",
+    }
 
 
 def drop(r: dict, key: str, idx: slice) -> None:
@@ -294,9 +300,10 @@ def test_a_serial_stream_is_expected_at_the_rate_its_link_gave():
 
 def test_a_driver_status_reads_back_as_it_was_written_and_a_wrong_one_is_refused():
     st = DriverStatus(stamp_ns=5, mode="serial", accepting=True, cycle_hz=125.0, refused={"limits": 2},
-                      watchdog_trips_ns=(1, 2), lateness=Lateness(10, [0, 1], [-3, 4]))  # fmt: skip
+                      watchdog_trips_ns=(1, 2), lateness=Lateness(10, [0, 1], [-3, 4]),
+                      feedforward="servo.yaml sha256:ab12")  # fmt: skip
     back = DriverStatus.from_json(st.to_json())
-    assert back.to_json() == st.to_json()
+    assert back.to_json() == st.to_json() and back.feedforward == "servo.yaml sha256:ab12"
     assert (back.mode, back.accepting, back.cycle_hz, back.refused, back.watchdog_trips_ns) == (
         "serial",
         True,
@@ -306,12 +313,13 @@ def test_a_driver_status_reads_back_as_it_was_written_and_a_wrong_one_is_refused
     )
     assert list(back.lateness.stamps_us) == [0, 1] and list(back.lateness.late_us) == [-3, 4]
     old = DriverStatus.from_json('{"stamp_ns": 7, "mode": "sim", "a_newer_field": 1}')  # fewer or more fields
-    assert old.stamp_ns == 7 and old.command_delay_s == 0.0 and not old.accepting
+    assert old.stamp_ns == 7 and old.command_delay_s == 0.0 and not old.accepting and old.feedforward == ""
     for text, why in [
         ("not json", "not JSON"),
         ('{"mode": "sim"}', "with stamp_ns"),
         ('{"stamp_ns": 1, "accepting": "yes"}', "accepting must be true or false"),
         ('{"stamp_ns": 1, "cycle_hz": "fast"}', "cycle_hz must be a number"),
+        ('{"stamp_ns": 1, "feedforward": 3}', "feedforward must be a string"),
         ('{"stamp_ns": 1, "lateness": {"stamps_us": [1, 2], "late_us": [1]}}', "2 stamps but 1"),
     ]:
         with pytest.raises(StatusError, match=why):

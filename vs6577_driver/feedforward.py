@@ -59,7 +59,7 @@ def shape(
     q = np.asarray(q, dtype=float)
     if t.ndim != 1 or q.shape != (t.shape[0], 6) or t.shape[0] < 3:
         raise FeedforwardError(f"expected times (N,) and joints (N, 6) with N >= 3, got {t.shape} and {q.shape}")
-    out = _shaped(t, q, how, extra)
+    out = inverse(t, q, how, extra)
     check(t, out, how.servo, model)
     return out
 
@@ -168,7 +168,7 @@ class StreamShaper:
             if self.cycles is not None:
                 first, period = self.cycles()
                 extra = cycle_waits(stamps, self.command_delay_ns, first, period)
-            u = _shaped(t, np.array(self.qs), self.how, extra)
+            u = inverse(t, np.array(self.qs), self.how, extra)
             out += [(self.stamps[i], u[i].tolist()) for i in range(self.next, ready)]
             self.next = ready
         self._forget()
@@ -192,8 +192,9 @@ class StreamShaper:
                 self.next -= k
 
 
-def _shaped(t: np.ndarray, q: np.ndarray, how: Shaping, extra: np.ndarray | None = None) -> np.ndarray:
-    """The inverse of ``shape`` without its limit check (the driver checks each command it queues)."""
+def inverse(t: np.ndarray, q: np.ndarray, how: Shaping, extra: np.ndarray | None = None) -> np.ndarray:
+    """The commands ``shape`` gives, without its limit check: linear in q (so it takes an error as well
+    as a reference); the driver checks each command it queues."""
     dt = how.dt
     out = np.empty_like(q)
     for j, (f, z) in enumerate(zip(how.servo.joint("natural_hz"), how.servo.joint("damping"), strict=True)):

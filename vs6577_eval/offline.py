@@ -64,9 +64,11 @@ def run(
     lead_s: float = 0.5,
     estimate_lags: bool = True,
     feedforward: ServoParams | None = None,
+    correction: np.ndarray | None = None,
 ) -> OfflineResult:
     """The run offline: the experiment of a profile, or any checked reference (``reference.load``).
-    ``feedforward``: a servo model the commands are shaped for (``feedforward.shape``)."""
+    ``feedforward``: a servo model the commands are shaped for (``feedforward.shape``);
+    ``correction``: (N, 6) rad added to the command of each reference sample (``learn``)."""
     servo = servo or ServoParams()
     traj = prof if isinstance(prof, Trajectory) else reference.generate(prof)
     t0 = 10 * NS  # any origin: only differences matter
@@ -85,6 +87,11 @@ def run(
         cmd_t = t0 + np.round(t_ext * NS).astype(np.int64)
         extra = cycle_waits(cmd_t, round(command_delay_s * NS), int(cyc_t[0]), period)
         cmd_q = shape(t_ext, q_ext, how, extra=extra)
+    if correction is not None:
+        if correction.shape != traj.q.shape:
+            raise ValueError(f"a correction of shape {correction.shape} for a reference of {traj.q.shape}")
+        cmd_q = cmd_q.copy()
+        cmd_q[len(cmd_q) - len(traj.q) :] += correction  # after the preroll, sample by sample
     u = held_commands(cmd_t, cmd_q, cyc_t, command_delay_s, q0)
     out_q = _servo_response(servo, period / NS, u, q0)
     poses = kin.forward_batch(out_q)

@@ -17,7 +17,7 @@ from .metrics import error_series
 COLORS = ("#f2e1c1", "#d6ead6", "#d9e2f3", "#eadcf0", "#f6d8d8", "#dcefef")
 
 
-def _plt() -> Any:
+def pyplot() -> Any:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -84,7 +84,7 @@ def joint_ylim(*series_deg: np.ndarray) -> tuple[float, float]:
 
 def make_all(data: BagData, report: dict[str, Any], out_dir: Path, keep: list[Any] | None = None) -> list[Path]:
     """Write the standard plots into out_dir; returns their paths (``keep``: the figures too, left open)."""
-    plt = _plt()
+    plt = pyplot()
     out_dir.mkdir(parents=True, exist_ok=True)
     from .metrics import Track
 
@@ -191,7 +191,7 @@ def _joint_angles(plt: Any, data: BagData, t0: int) -> Any:
 def overlay(runs: Sequence[Any], out_dir: Path) -> list[Path]:
     """compare's plots, reference and every run on the same axes: x/y/z over time with the phases
     shaded, the 3-D path (equal scales, the reference visible under the runs), error over time."""
-    plt = _plt()
+    plt = pyplot()
     out_dir.mkdir(parents=True, exist_ok=True)
     first = runs[0].data
     t0 = int(first.reference.t[0])

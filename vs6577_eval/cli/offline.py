@@ -34,6 +34,7 @@ def register(sub: Any) -> argparse.ArgumentParser:
         help="shape the commands for a servo model (a servo YAML as `vs6577 identify` writes, or own: the servo "
         "this run simulates) so that its output follows the reference",
     )
+    sp.add_argument("--correction", metavar="FILE", help="add a learned correction (`vs6577 learn` writes it)")
     sp.add_argument("--json", action="store_true", help="also print the per-phase figures as JSON")
     return sp
 
@@ -50,8 +51,21 @@ def run(args: argparse.Namespace) -> int:
     ff = None
     if args.feedforward:
         ff = servo if args.feedforward == "own" else load_servo_file(args.feedforward)
+    correction = None
+    if args.correction:
+        from ..learn import load_correction
+
+        correction, learned_on = load_correction(args.correction, traj)
+        if args.feedforward:
+            raise ValueError("--correction brings the shaping it was learned with; leave --feedforward out")
+        ff = learned_on
     res = offline.run(
-        traj, servo=servo, command_delay_s=args.command_delay_s, estimate_lags=not args.no_lag, feedforward=ff
+        traj,
+        servo=servo,
+        command_delay_s=args.command_delay_s,
+        estimate_lags=not args.no_lag,
+        feedforward=ff,
+        correction=correction,
     )
     print(report.table(res.report))
     print(

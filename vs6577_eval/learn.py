@@ -1,0 +1,180 @@
+"""Iterative learning control offline: the same path run again and again, each run's joint error
+correcting the next run's commands (``vs6577 learn``).
+
+The update is model-based: c_(k+1) = Q(c_k + gain * L(e_k)), with e_k the joint error of run k at
+the reference samples, L the servo model's inverse (``feedforward``: what command change would
+have removed that error, had the model been the servo) and Q a zero-phase low-pass (a Butterworth
+filter run forward and back), which keeps what the model gets wrong at high frequencies from
+building up. A run whose error grows ends the learning, and the result says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from vs6577_driver.feedforward import Shaping, cycle_advance, inverse
+from vs6577_driver.servo_params import ServoParams
+
+from . import offline
+from .paths.sample import Trajectory
+
+NS = 1_000_000_000
+PHASE_AXES = ("x", "y", "z", "3d")
+
+
+@dataclass(frozen=True)
+class LearnSettings:
+    iterations: int = 5
+    gain: float = 1.0
+    q_cutoff_hz: float = 10.0
+    model: ServoParams = field(default_factory=ServoParams)  # the model L inverts
+    robot: ServoParams = field(default_factory=ServoParams)  # the servo run offline
+    command_delay_s: float = 0.03
+    feedforward: bool = True  # start from commands shaped for the model
+
+
+@dataclass
+class Learned:
+    correction: np.ndarray  # (N, 6) rad on the reference samples: the best run's
+    history: list[dict[str, Any]]  # per run: its report's phases
+    best: int  # the run whose correction is kept
+    stopped: str  # why the learning ended
+
+
+def _q_filter(x: np.ndarray, rate_hz: float, cutoff_hz: float) -> np.ndarray:
+    from scipy.signal import butter, filtfilt
+
+    b, a = butter(2, min(0.99, cutoff_hz / (rate_hz / 2.0)))
+    out: np.ndarray = filtfilt(b, a, x, axis=0)
+    return out
+
+
+def joint_error(traj: Trajectory, res: offline.OfflineResult) -> np.ndarray:
+    """(N, 6) reference joints minus the measured joints, at the reference's samples."""
+    t_ref = res.report["windows_ns"][traj.phases[0]][0] + np.round(traj.t * NS).astype(np.int64)
+    meas = np.column_stack([np.interp(t_ref, res.out_t, res.out_q[:, j]) for j in range(6)])
+    out: np.ndarray = traj.q - meas
+    return out
+
+
+def learn(traj: Trajectory, s: LearnSettings) -> Learned:
+    """Run, update, run again, up to ``s.iterations`` runs after the first."""
+    dt = 1.0 / 1024.0
+    how = Shaping(s.model, dt, cycle_advance(s.command_delay_s, dt))
+    c = np.zeros_like(traj.q)
+    history: list[dict[str, Any]] = []
+    best, best_rmse, stopped = 0, np.inf, f"{s.iterations} iterations"
+    kept = c
+    for k in range(s.iterations + 1):
+        res = offline.run(
+            traj,
+            servo=s.robot,
+            command_delay_s=s.command_delay_s,
+            estimate_lags=False,
+            feedforward=s.model if s.feedforward else None,
+            correction=c,
+        )
+        phases = res.report["phases"]
+        history.append(phases)
+        rmse = phases["overall"]["rmse_m"]["3d"]
+        if rmse < best_rmse:
+            best, best_rmse, kept = k, rmse, c
+        elif k > 0 and rmse > 1.1 * history[k - 1]["overall"]["rmse_m"]["3d"]:
+            stopped = f"diverging: run {k} has overall RMSE 3d {1e3 * rmse:.4f} mm, above run {k - 1}'s"
+            break
+        if k == s.iterations:
+            break
+        e = joint_error(traj, res)
+        e = _q_filter(e, traj.rate_hz, s.q_cutoff_hz)  # before the inverse, which amplifies noise
+        c = _q_filter(c + s.gain * inverse(traj.t, e, how), traj.rate_hz, s.q_cutoff_hz)
+    return Learned(correction=kept, history=history, best=best, stopped=stopped)
+
+
+def table(history: list[dict[str, Any]]) -> str:
+    """RMSE per axis and phase against the iteration (mm), as markdown."""
+    phases = list(history[0])
+    lines = ["| run | " + " | ".join(f"{p} {a}" for p in phases for a in ("3d",)) + " |"]
+    lines.append("|---" * (1 + len(phases)) + "|")
+    for k, h in enumerate(history):
+        lines.append(f"| {k} | " + " | ".join(f"{1e3 * h[p]['rmse_m']['3d']:.4f}" for p in phases) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def save(out_dir: Any, traj: Trajectory, result: Learned, s: LearnSettings) -> list[Any]:
+    """correction.npz (what `vs6577 offline --correction` applies), convergence.json, .md, .png."""
+    import json
+    from pathlib import Path
+
+    from .compare import PAPER_TABLE2_MM
+    from .outfile import write_text
+    from .plots import pyplot
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    import dataclasses
+
+    model = json.dumps(dataclasses.asdict(s.model)) if s.feedforward else ""
+    np.savez(
+        out / "correction.npz",
+        t_s=traj.t,
+        correction_rad=result.correction,
+        path=np.array(traj.name),
+        samples=np.array(len(traj)),
+        feedforward_model=np.array(model),  # the shaping the correction was learned on top of
+    )
+    summary = {
+        "path": traj.name,
+        "runs": len(result.history),
+        "best_run": result.best,
+        "stopped": result.stopped,
+        "gain": s.gain,
+        "q_cutoff_hz": s.q_cutoff_hz,
+        "feedforward": s.feedforward,
+        "rmse_3d_m": [{p: h[p]["rmse_m"]["3d"] for p in h} for h in result.history],
+    }
+    write_text(out / "convergence.json", json.dumps(summary, indent=2))
+    write_text(
+        out / "convergence.md", f"# Iterative learning: {traj.name}\n\n{result.stopped}\n\n" + table(result.history)
+    )
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    runs = np.arange(len(result.history))
+    for p in result.history[0]:
+        ax.semilogy(runs, [1e3 * h[p]["rmse_m"]["3d"] for h in result.history], marker="o", label=f"{p} (3d)")
+    for a, v in PAPER_TABLE2_MM["robot"].items():
+        ax.axhline(v, ls=":", lw=0.8, color="grey")
+        ax.annotate(f"paper robot {a}", (runs[-1], v), fontsize=7, ha="right", va="bottom", color="grey")
+    ax.set_xlabel("run (0: before learning)")
+    ax.set_ylabel("RMSE (mm)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "convergence.png", dpi=110)
+    plt.close(fig)
+    return [out / n for n in ("correction.npz", "convergence.json", "convergence.md", "convergence.png")]
+
+
+def load_correction(file: Any, traj: Trajectory) -> tuple[np.ndarray, ServoParams | None]:
+    """A learned correction for this reference, and the servo model whose shaping it was learned on
+    top of (None: unshaped commands); ValueError when it was learned on another reference."""
+    import json
+    from pathlib import Path
+
+    try:
+        with np.load(Path(file)) as z:
+            c, samples, path = z["correction_rad"], int(z["samples"]), str(z["path"])
+            model_json = str(z["feedforward_model"])
+    except (OSError, KeyError, ValueError) as exc:
+        raise ValueError(f"cannot read the correction {file}: {exc}") from None
+    model = None
+    if model_json:
+        kw: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(model_json).items()}
+        model = ServoParams(**kw)
+    if samples != len(traj) or c.shape != traj.q.shape:
+        raise ValueError(
+            f"the correction {file} was learned on {path!r} ({samples} samples); this reference is "
+            f"{traj.name!r} ({len(traj)} samples): learn it again for this path"
+        )
+    return c, model

@@ -124,8 +124,9 @@ class StreamShaper:
     plus a period beyond its stamp have arrived; the driver queues it for its stamp as any other.
     A stream starts with its first command held for the advance before it (``preroll``), so the
     first motion is shaped too. A stream fed early enough (the experiment publishes 0.5 s ahead)
-    loses no time to it. A gap in the stream (a pause, a new stream) releases what waits
-    unshaped and starts again."""
+    loses no time to it. A gap in the stream (a pause, a new stream) drops what waits (the last
+    reach of the stream before it, stale by then) and starts again: the arm holds the last
+    command released, as it would at a stream's end."""
 
     def __init__(
         self,
@@ -151,7 +152,7 @@ class StreamShaper:
         """The commands this one releases: (stamp, shaped command), oldest first."""
         out: list[tuple[int, list[float]]] = []
         if self.stamps and not 0 < stamp_ns - self.stamps[-1] <= self.gap_ns:
-            out = self.flush()
+            self.flush()  # what waited is past its time now: dropped, never applied late
         if not self.stamps:
             k = _reach_periods(self.how)
             self.stamps = [stamp_ns - i * self.period_ns for i in range(k, 0, -1)]
@@ -175,7 +176,7 @@ class StreamShaper:
         return out
 
     def flush(self) -> list[tuple[int, list[float]]]:
-        """What waits, unshaped; the stream starts again."""
+        """What waits, unshaped; the stream starts again with the next command."""
         out = [(self.stamps[i], self.qs[i]) for i in range(self.next, len(self.stamps))]
         self.stamps, self.qs, self.next = [], [], 0
         return out

@@ -127,13 +127,13 @@ def test_the_stream_shaper_releases_what_shape_gives_for_the_whole():
     assert [s for s, _ in rest] == stamps.tolist()[len(got) - k :]
 
 
-def test_a_gap_in_the_stream_releases_what_waits_unshaped():
+def test_a_gap_in_the_stream_drops_what_waits_and_starts_again():
     how = Shaping(ServoParams(), DT, cycle_advance(0.03, DT))
     sh = StreamShaper(how, round(DT * 1e9))
     for k in range(10):
         sh.push(10**9 + k * 976_562, list(HOME))
     waiting = sh.stamps[sh.next :]
-    out = sh.push(10**9 + 10 * 976_562 + 200_000_000, list(HOME))  # 0.2 s later: a new stream
-    assert waiting and [s for s, _ in out[: len(waiting)]] == waiting  # the old stream's rest, unshaped
-    assert all(q == list(HOME) for _, q in out[: len(waiting)])
-    assert all(s > waiting[-1] for s, _ in out[len(waiting) :])  # then the new stream's own
+    new = 10**9 + 10 * 976_562 + 200_000_000  # 0.2 s later: a new stream
+    out = sh.push(new, list(HOME))
+    assert waiting and all(s not in waiting for s, _ in out)  # stale: never applied late
+    assert all(new - sh.reach_ns <= s <= new for s, _ in out)  # only the new stream's (its preroll)

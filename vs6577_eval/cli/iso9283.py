@@ -149,7 +149,8 @@ def run(args: argparse.Namespace) -> int:
     write_text(out / "report.md", f"# ISO 9283 path and pose tests ({label})\n\n" + text)
     print(text)
     print(
-        f"{len(report['paths'])} paths and the poses, {args.repeat} runs each, in {time.perf_counter() - t0:.1f} s; "
+        f"{len(report['paths'])} paths{' and the poses' if 'poses' in report else ''}, {args.repeat} runs each, "
+        f"in {time.perf_counter() - t0:.1f} s; "
         f"report: {out / 'report.md'}"
     )
     if args.json:

@@ -236,7 +236,8 @@ def table(report: dict[str, Any]) -> str:
             f"{cell(d, 'RT_p_mm')} | {cell(d, 'AV_pct', 2)} | {cell(d, 'RV_pct', 2)} | {cell(d, 'FV_pct', 2)} | "
             f"{cell(d, 'CR_mm')} | {cell(d, 'CO_mm')} |"
         )
-    lines += ["", "| pose | AP_p mm | RP_l mm |", "|---|---|---|"]
-    for name, d in report.get("poses", {}).items():
-        lines.append(f"| {name} | {d['AP_p_mm']:.4f} | {d['RP_l_mm']:.4f} |")
+    if "poses" in report:
+        lines += ["", "| pose | AP_p mm | RP_l mm |", "|---|---|---|"]
+        for name, d in report["poses"].items():
+            lines.append(f"| {name} | {d['AP_p_mm']:.4f} | {d['RP_l_mm']:.4f} |")
     return "\n".join(lines) + "\n"

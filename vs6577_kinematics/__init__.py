@@ -17,6 +17,7 @@ from .pose import (
     matrix_to_rpy,
     pose_matrix,
     quaternion_to_matrix,
+    quaternions_to_matrices,
     rotation_angle,
     rpy_to_matrix,
 )
@@ -48,6 +49,7 @@ __all__ = [
     "model_from_dict",
     "pose_matrix",
     "quaternion_to_matrix",
+    "quaternions_to_matrices",
     "rotation_angle",
     "rpy_to_matrix",
     "singularity",

@@ -111,6 +111,22 @@ def quaternion_to_matrix(quat: Sequence[float], tol: float = 1e-6) -> np.ndarray
     )
 
 
+def quaternions_to_matrices(quats: Any) -> np.ndarray:
+    """(N, 4) quaternions (x, y, z, w), normalised here -> (N, 3, 3) rotations: vectorised, the
+    inverse of ``matrix_to_quaternion``; ``quaternion_to_matrix`` checks one and stays scalar."""
+    q = np.asarray(quats, dtype=float)
+    x, y, z, w = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
+    out: np.ndarray = np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
+        ],
+        axis=1,
+    )
+    return out
+
+
 def matrix_to_quaternion(R: Any) -> np.ndarray:
     """3x3 rotation (or (N, 3, 3) / (N, 4, 4)) -> (x, y, z, w), w >= 0. Vectorised, branch-stable."""
     M = np.asarray(R, dtype=float)

@@ -19,7 +19,7 @@ import numpy as np
 from vs6577_kinematics.fk import forward, forward_batch
 from vs6577_kinematics.ik_batch import inverse_batch
 from vs6577_kinematics.model import VS6577, RobotModel
-from vs6577_kinematics.pose import matrix_to_quaternion, pose_matrix
+from vs6577_kinematics.pose import matrix_to_quaternion, pose_matrix, quaternions_to_matrices
 from vs6577_kinematics.selection import NoSolutionError, solve_nearest, solve_path
 
 from .laws import QUINTIC_PEAK_ACCEL, QUINTIC_PEAK_SPEED, progress
@@ -135,20 +135,7 @@ def _slerp(R0: np.ndarray, R1: np.ndarray, s: np.ndarray) -> np.ndarray:
         return np.broadcast_to(R0[:3, :3], (s.shape[0], 3, 3)).copy()
     w0 = np.sin((1.0 - s) * theta) / math.sin(theta)
     w1 = np.sin(s * theta) / math.sin(theta)
-    return _rotations(w0[:, None] * q0 + w1[:, None] * q1)
-
-
-def _rotations(quats: np.ndarray) -> np.ndarray:
-    """(N, 4) unit quaternions (x, y, z, w) -> (N, 3, 3) rotations."""
-    x, y, z, w = (quats / np.linalg.norm(quats, axis=1, keepdims=True)).T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
-        ],
-        axis=1,
-    )
+    return quaternions_to_matrices(w0[:, None] * q0 + w1[:, None] * q1)
 
 
 def _held(state: _State, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -277,7 +264,7 @@ class _Planner:
         ts = rows[:, 0] - rows[0, 0]
         Ts = np.zeros((len(rows), 4, 4))
         Ts[:, 3, 3] = 1.0
-        Ts[:, :3, :3] = _rotations(rows[:, 4:8])
+        Ts[:, :3, :3] = quaternions_to_matrices(rows[:, 4:8])
         Ts[:, :3, 3] = rows[:, 1:4]
         gap = float(np.linalg.norm(Ts[0, :3, 3] - state.T[:3, 3]))
         turn = math.acos(max(-1.0, min(1.0, (float(np.trace(Ts[0, :3, :3].T @ state.T[:3, :3])) - 1.0) / 2.0)))

@@ -63,6 +63,10 @@ def test_rpy_and_quaternion_round_trip(r, p, y):
     qt = kin.matrix_to_quaternion(R)
     assert abs(np.linalg.norm(qt) - 1) < 1e-12 and qt[3] >= 0
     np.testing.assert_allclose(kin.quaternion_to_matrix(qt), R, atol=1e-12)
+    # the vectorised form gives the scalar one's matrix, and takes an unnormalised quaternion
+    batch = kin.quaternions_to_matrices(np.array([qt, 3.0 * qt]))
+    np.testing.assert_allclose(batch[0], kin.quaternion_to_matrix(qt), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(batch[1], R, atol=1e-12)
 
 
 def test_a_joint_within_rounding_of_its_limit_is_kept_on_the_limit():

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -48,6 +49,11 @@ class Shaping:
 
     def advances(self) -> np.ndarray:
         return self.advance_s + np.asarray(self.servo.joint("dead_time_s"), dtype=float)
+
+    @cached_property
+    def gains(self) -> tuple[tuple[float, float], ...]:
+        """Each joint's (kp, kd)."""
+        return tuple(loop_gains(f, z) for f, z in zip(self.servo.joint("natural_hz"), self.servo.joint("damping")))
 
 
 def shape(
@@ -131,19 +137,18 @@ class StreamShaper:
     def __init__(
         self,
         how: Shaping,
-        period_ns: int,
         gap_ns: int = 50_000_000,
-        cycles: Callable[[], tuple[int, int]] | None = None,
+        first_cycle: Callable[[], int] | None = None,
         command_delay_ns: int = 0,
     ) -> None:
-        """``cycles()``: (a servo cycle's time, the period) where the cycles' phase is known, so each
-        command is shaped for the cycle that will take it (``cycle_waits``)."""
+        """``first_cycle()``: a servo cycle's time, where the cycles (one each ``how.dt``) have a
+        known phase, so each command is shaped for the cycle that will take it (``cycle_waits``)."""
         self.how = how
-        self.cycles, self.command_delay_ns = cycles, command_delay_ns
-        self.reach_ns = _reach_periods(how) * period_ns
+        self.period_ns = round(how.dt * 1e9)
+        self.first_cycle, self.command_delay_ns = first_cycle, command_delay_ns
+        self.reach_ns = _reach_periods(how) * self.period_ns
         self.back_ns = round((max(0.0, -float(how.advances().min())) + 2.0 * how.dt) * 1e9)
-        self.gap_ns = max(gap_ns, 5 * period_ns)
-        self.period_ns = period_ns
+        self.gap_ns = max(gap_ns, 5 * self.period_ns)
         self.stamps: list[int] = []
         self.qs: list[list[float]] = []
         self.next = 0  # the first command not yet released
@@ -166,11 +171,10 @@ class StreamShaper:
             stamps = np.array(self.stamps, dtype=np.int64)
             t = (stamps - stamps[0]) / 1e9
             extra = None
-            if self.cycles is not None:
-                first, period = self.cycles()
-                extra = cycle_waits(stamps, self.command_delay_ns, first, period)
-            u = inverse(t, np.array(self.qs), self.how, extra)
-            out += [(self.stamps[i], u[i].tolist()) for i in range(self.next, ready)]
+            if self.first_cycle is not None:
+                extra = cycle_waits(stamps, self.command_delay_ns, self.first_cycle(), self.period_ns)
+            u = inverse(t, np.array(self.qs), self.how, extra, slice(self.next, ready))
+            out += [(self.stamps[self.next + i], row) for i, row in enumerate(u.tolist())]
             self.next = ready
         self._forget()
         return out
@@ -193,14 +197,19 @@ class StreamShaper:
                 self.next -= k
 
 
-def inverse(t: np.ndarray, q: np.ndarray, how: Shaping, extra: np.ndarray | None = None) -> np.ndarray:
+def inverse(
+    t: np.ndarray, q: np.ndarray, how: Shaping, extra: np.ndarray | None = None, rows: slice = slice(None)
+) -> np.ndarray:
     """The commands ``shape`` gives, without its limit check: linear in q (so it takes an error as well
-    as a reference); the driver checks each command it queues."""
+    as a reference); the driver checks each command it queues. ``rows``: only those samples'."""
     dt = how.dt
-    out = np.empty_like(q)
-    for j, (f, z) in enumerate(zip(how.servo.joint("natural_hz"), how.servo.joint("damping"), strict=True)):
-        kp, kd = loop_gains(f, z)
-        at = t + how.advances()[j] + (0.0 if extra is None else extra)
-        y0, ym, yp = (np.interp(at + s, t, q[:, j]) for s in (0.0, -dt, dt))  # held at the ends
+    base = t[rows] + (0.0 if extra is None else extra[rows])
+    n = base.shape[0]
+    out = np.empty((n, 6))
+    advances = how.advances()
+    for j, (kp, kd) in enumerate(how.gains):
+        at = base + advances[j]
+        y = np.interp(np.concatenate([at, at - dt, at + dt]), t, q[:, j])  # held at the ends
+        y0, ym, yp = y[:n], y[n : 2 * n], y[2 * n :]
         out[:, j] = y0 + (kd * (y0 - ym) / dt + (yp - 2.0 * y0 + ym) / (dt * dt)) / kp
     return out

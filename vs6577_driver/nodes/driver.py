@@ -286,11 +286,8 @@ class Driver(VsNode):
         )
         dt = 1.0 / c["rate_hz"]
         how = Shaping(servo, dt, cycle_advance(c["command_delay_s"], dt))
-        period_ns = round(1e9 / c["rate_hz"])
         # the servo cycles run at t0_ns + k period_ns (_tick): each command is shaped for its own
-        return StreamShaper(
-            how, period_ns, cycles=lambda: (self.t0_ns, period_ns), command_delay_ns=round(c["command_delay_s"] * 1e9)
-        )
+        return StreamShaper(how, first_cycle=lambda: self.t0_ns, command_delay_ns=round(c["command_delay_s"] * 1e9))
 
     # -- commands -----------------------------------------------------------
     def _on_command(self, raw: bytes) -> None:

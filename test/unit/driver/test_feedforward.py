@@ -112,7 +112,7 @@ def test_the_stream_shaper_releases_what_shape_gives_for_the_whole():
     whole = shape(t_ext, y_ext, how)
     stamps = np.round(t * 1e9).astype(np.int64) + 10**9
     period = round(DT * 1e9)
-    sh = StreamShaper(how, period)
+    sh = StreamShaper(how)
     got = [item for s, q in zip(stamps.tolist(), y.tolist(), strict=True) for item in sh.push(s, q)]
     k = len(t_ext) - len(t)
     assert [s for s, _ in got[:k]] == [int(stamps[0]) - i * period for i in range(k, 0, -1)]  # the preroll
@@ -129,7 +129,7 @@ def test_the_stream_shaper_releases_what_shape_gives_for_the_whole():
 
 def test_a_gap_in_the_stream_drops_what_waits_and_starts_again():
     how = Shaping(ServoParams(), DT, cycle_advance(0.03, DT))
-    sh = StreamShaper(how, round(DT * 1e9))
+    sh = StreamShaper(how)
     for k in range(10):
         sh.push(10**9 + k * 976_562, list(HOME))
     waiting = sh.stamps[sh.next :]

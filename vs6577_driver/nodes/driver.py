@@ -203,7 +203,7 @@ class Driver(VsNode):
         except ServoConfigError as exc:
             raise ParameterError(str(exc)) from None
         self.lower, self.upper = self.model.lower, self.model.upper
-        self.shaper = self._shaper(params)
+        self.shaper, self.feedforward = self._shaper(params)
         self.diag = Diagnostics(self, "driver")
         self.enabled = bool(self.cfg["start_enabled"])
         self.estopped = False
@@ -265,12 +265,11 @@ class Driver(VsNode):
         )
         self.get_logger().info(f"mode {how}; {'enabled' if self.enabled else 'disabled: call the enable service'}")
 
-    def _shaper(self, own: ServoParams) -> StreamShaper | None:
-        """The feedforward of streamed commands, or None."""
+    def _shaper(self, own: ServoParams) -> tuple[StreamShaper | None, str]:
+        """The feedforward of streamed commands (None: off) and what driver_status says of it."""
         c = self.cfg
-        self.feedforward = ""
         if not c["feedforward"]:
-            return None
+            return None, ""
         if c["mode"] != "sim" or c["command_delay_s"] <= 0.0:
             raise ParameterError(
                 "feedforward shapes commands for the simulated servo's cycle, on the command delay's schedule: "
@@ -281,13 +280,12 @@ class Driver(VsNode):
             servo = own if c["feedforward"] == "own" else load_servo_file(c["feedforward"], self.model)
         except ServoConfigError as exc:
             raise ParameterError(f"feedforward {exc}") from None
-        self.feedforward = (
-            "own" if c["feedforward"] == "own" else f"{c['feedforward']} sha256:{_sha256(c['feedforward'])}"
-        )
         dt = 1.0 / c["rate_hz"]
         how = Shaping(servo, dt, cycle_advance(c["command_delay_s"], dt))
         # the servo cycles run at t0_ns + k period_ns (_tick): each command is shaped for its own
-        return StreamShaper(how, first_cycle=lambda: self.t0_ns, command_delay_ns=round(c["command_delay_s"] * 1e9))
+        shaper = StreamShaper(how, first_cycle=lambda: self.t0_ns, command_delay_ns=round(c["command_delay_s"] * 1e9))
+        label = "own" if c["feedforward"] == "own" else f"{c['feedforward']} sha256:{_sha256(c['feedforward'])}"
+        return shaper, label
 
     # -- commands -----------------------------------------------------------
     def _on_command(self, raw: bytes) -> None:

@@ -83,9 +83,10 @@ class Processes:
         return p
 
     def _path_start(self) -> Any:
-        from .. import reference
+        from ..paths.sample import start_joints
+        from ..paths.spec import load_path
 
-        return reference.load(self.s.path, self.s.profile or None).start_q
+        return start_joints(load_path(self.s.path))
 
     def _spawn(self, cmd: list[str], env: dict[str, str], **kw: Any) -> subprocess.Popen:
         parent = os.getpid()

@@ -142,19 +142,23 @@ def _held(state: _State, n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.broadcast_to(state.T, (n, 4, 4)).copy(), np.broadcast_to(state.q, (n, 6)).copy()
 
 
+def start_joints(spec: PathSpec, model: RobotModel = VS6577) -> np.ndarray:
+    """The joints a path starts from (its ``start``), without sampling it."""
+    s = spec.start
+    if s == "home":
+        return np.array(model.home, dtype=float)
+    if isinstance(s, Pose):
+        assert s.rpy is not None
+        return solve_nearest(pose_matrix(s.xyz, rpy=s.rpy), None, model=model)
+    return np.array(s, dtype=float)
+
+
 class _Planner:
     """Plans each segment from where the one before it ended."""
 
     def __init__(self, spec: PathSpec, model: RobotModel, step: bool) -> None:
         self.model, self.step = model, step
-        s = spec.start
-        if s == "home":
-            self.q_start = np.array(model.home, dtype=float)
-        elif isinstance(s, Pose):
-            assert s.rpy is not None
-            self.q_start = solve_nearest(pose_matrix(s.xyz, rpy=s.rpy), None, model=model)
-        else:
-            self.q_start = np.array(s, dtype=float)
+        self.q_start = start_joints(spec, model)
 
     def plan(self, seg: Segment, state: _State) -> tuple[float, _Run]:
         if seg.kind in ("move_joint", "move_pose"):

@@ -22,7 +22,6 @@ from . import offline
 from .paths.sample import Trajectory
 
 NS = 1_000_000_000
-PHASE_AXES = ("x", "y", "z", "3d")
 
 
 @dataclass(frozen=True)
@@ -62,7 +61,7 @@ def joint_error(traj: Trajectory, res: offline.OfflineResult) -> np.ndarray:
 
 def learn(traj: Trajectory, s: LearnSettings) -> Learned:
     """Run, update, run again, up to ``s.iterations`` runs after the first."""
-    dt = 1.0 / 1024.0
+    dt = 1.0 / offline.DRIVER_RATE_HZ  # the servo period the runs have
     how = Shaping(s.model, dt, cycle_advance(s.command_delay_s, dt))
     c = np.zeros_like(traj.q)
     history: list[dict[str, Any]] = []
@@ -94,9 +93,9 @@ def learn(traj: Trajectory, s: LearnSettings) -> Learned:
 
 
 def table(history: list[dict[str, Any]]) -> str:
-    """RMSE per axis and phase against the iteration (mm), as markdown."""
+    """RMSE 3d per phase against the iteration (mm), as markdown."""
     phases = list(history[0])
-    lines = ["| run | " + " | ".join(f"{p} {a}" for p in phases for a in ("3d",)) + " |"]
+    lines = ["| run | " + " | ".join(f"{p} 3d" for p in phases) + " |"]
     lines.append("|---" * (1 + len(phases)) + "|")
     for k, h in enumerate(history):
         lines.append(f"| {k} | " + " | ".join(f"{1e3 * h[p]['rmse_m']['3d']:.4f}" for p in phases) + " |")

@@ -36,6 +36,9 @@ class Replay:
     out_pose: np.ndarray  # FK of the measured joints (N, 4, 4)
 
 
+DRIVER_RATE_HZ = 1024.0  # the simulated driver's servo rate (config/experiment.yaml's rate_hz)
+
+
 def held_commands(
     cmd_t: np.ndarray, cmd_q: np.ndarray, cycle_t: np.ndarray, command_delay_s: float, q0: Sequence[float]
 ) -> np.ndarray:
@@ -58,7 +61,7 @@ class OfflineResult(Replay):
 def run(
     prof: reference.ExperimentProfile | Trajectory,
     servo: ServoParams | None = None,
-    driver_rate_hz: float = 1024.0,
+    driver_rate_hz: float = DRIVER_RATE_HZ,
     command_delay_s: float = 0.0,
     settle_s: float = 1.0,
     lead_s: float = 0.5,
@@ -109,7 +112,7 @@ def run(
 def replay(
     data: BagData,
     servo: ServoParams,
-    rate_hz: float = 1024.0,
+    rate_hz: float = DRIVER_RATE_HZ,
     command_delay_s: float | None = None,
     estimate_lags: bool = False,
 ) -> Replay:

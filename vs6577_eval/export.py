@@ -32,7 +32,7 @@ def write_tum(path: Path, t_ns: np.ndarray, pose: np.ndarray) -> None:
     rows = np.hstack([(t_ns // NS).astype(np.float64)[:, None] + (t_ns % NS)[:, None] / NS, pose[:, :3], q])
     with atomic_open(path) as f:
         f.write("# timestamp tx ty tz qx qy qz qw\n")
-        np.savetxt(f, rows, fmt=["%.9f"] + ["%.9f"] * 7)
+        np.savetxt(f, rows, fmt="%.9f")
 
 
 def tum_files(data: BagData, out_dir: Path, reference_rate_hz: float | None = None) -> tuple[Path, Path]:

@@ -122,9 +122,8 @@ class TrajectoryPublisher(VsNode):
     def _reference(self, model: kin.RobotModel) -> Trajectory:
         c = self.cfg
         paper = {k: c[k] for k in ("transition_s", "circle_s", "return_s") if c[k] > 0.0}
-        paper |= {
-            k: c[k] for k, v in (("radius_m", 0.05), ("circle_law", "trapezoid"), ("profile", "short")) if c[k] != v
-        }
+        defaults = {p.name: p.default for p in self.PARAMS}
+        paper |= {k: c[k] for k in ("radius_m", "circle_law", "profile") if c[k] != defaults[k]}
         try:
             if c["path"]:
                 if paper:

@@ -68,6 +68,10 @@ class Param:
                 return f"{self.name} takes a list of {len(self.default)} numbers, e.g. [0,0,1.5708,0,0,0]"
             if len(value) != len(self.default):
                 return f"{self.name} takes {len(self.default)} numbers, got {len(value)}"
+            if self.lo is not None and self.hi is not None:
+                bad = [x for x in value if not (isinstance(x, (int, float)) and self.lo <= x <= self.hi)]
+                if bad:
+                    return f"{self.name} takes numbers in {self.allowed()}, got {bad[0]!r}"
         if self.choices is not None and value not in self.choices:
             return f"{self.name}={value!r} is not allowed: choose {self.allowed()}"
         return None

@@ -14,6 +14,12 @@ JOINT_COMMAND = "joint_command"
 JOINT_TRAJECTORY = "joint_trajectory"
 JOINT_STATES = "joint_states"
 DRIVER_STATUS = "driver_status"
+# the driver's robot status for clients (vs6577_common/robot_status.py), latched
+ROBOT_STATUS = "robot_status"
+# std_msgs/Float64 into the driver, private: the speed scaling factor (as joint_trajectory_controller's)
+SPEED_SCALING_INPUT = "~/speed_scaling_input"
+# the action, under the driver's controller_name (control_msgs/action/FollowJointTrajectory)
+FOLLOW_JOINT_TRAJECTORY = "follow_joint_trajectory"
 FK_POSE = "fk_pose"
 TRACKING_ERROR = "tracking_error"
 # absolute, as diagnostic_aggregator and rqt_robot_monitor expect: every node reports on /diagnostics,
@@ -41,6 +47,7 @@ TOPIC_TYPES = {
     TRACKING_ERROR: "geometry_msgs/msg/Vector3Stamped",
     DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
     DRIVER_STATUS: STRING,
+    ROBOT_STATUS: STRING,
     ROBOT_DESCRIPTION: STRING,
     TF: "tf2_msgs/msg/TFMessage",
     TF_STATIC: "tf2_msgs/msg/TFMessage",
@@ -69,6 +76,7 @@ TOPIC_QOS = {
     TRAJECTORY_PHASE: "latched",
     TRAJECTORY_WINDOWS: "latched",
     DRIVER_STATUS: "status",
+    ROBOT_STATUS: "latched",
     DIAGNOSTICS: "diagnostics",
     JOINT_TRAJECTORY: "trajectory",
     ROBOT_DESCRIPTION: "latched",

@@ -3,10 +3,16 @@ do at any time from what arrived.
 
 Streamed commands are used at once, or (``command_delay_ns`` > 0, a jitter buffer) at their stamp plus the
 delay, in stamp order. A checked joint trajectory waits for its start, is then joined to the
-set-point of that moment and followed; a streamed command takes over from it. ``set_point_at(t)``
-is the set-point due at t: the simulated servo loop asks for each of its cycles, the controller
-link for each 8 ms slave-mode step or for via-points ahead of time. Times only move forward:
-whatever is due by t is used up.
+set-point of that moment and followed, in its own time under the speed scaling factor
+(speed_scaling.py); a streamed command takes over from it. ``stop`` ends a trajectory by
+decelerating to rest at the joints' acceleration limits. ``set_point_at(t)`` is the set-point due
+at t: the simulated servo loop asks for each of its cycles, the controller link for each 8 ms
+slave-mode step or for via-points ahead of time. Times only move forward: whatever is due by t is
+used up.
+
+Each trajectory belongs to an epoch (``next_epoch``); whatever ends it (a command, a newer
+trajectory, a stop, clear) starts a new one, so its owner (the action server) can tell that it
+was superseded, and ``outcome(epoch)`` says whether it ran to its end or could not be joined.
 
 Pure and thread-safe: executor callbacks add and clear, the servo loop or the link's thread takes.
 """
@@ -18,7 +24,8 @@ import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from vs6577_driver.joint_trajectory import NS, Plan, Prepared, TrajectoryError, join
+from vs6577_driver.joint_trajectory import NS, Plan, Prepared, TrajectoryError, join, stopping
+from vs6577_driver.speed_scaling import ScaledTime
 from vs6577_kinematics.model import RobotModel
 
 
@@ -31,6 +38,18 @@ class _Pending:
 
 def _ignore(*_: object) -> None:
     pass
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Where the followed trajectory is (for feedback): its epoch, time and set-point."""
+
+    epoch: int
+    following: bool  # a trajectory (or a stop) is being followed or waits for its start
+    tau_s: float  # its own time since its start (scaled)
+    q: list[float]
+    v: list[float]  # the set-point's velocity (rad/s of the clock)
+    factor: float
 
 
 class CommandPath:
@@ -57,6 +76,10 @@ class CommandPath:
         # checked meanwhile is then not installed
         self.epoch = 0
         self.started = 0  # trajectories started
+        self.time = ScaledTime()
+        self._limits = list(model.acceleration)
+        self._plan_epoch = 0  # the epoch of the trajectory in self.follow or self.pending
+        self._ended: dict[int, str] = {}  # epoch -> "" (ran to its end) or why it was not joined
 
     # -- what arrives ------------------------------------------------------------------------
     def stream(self, stamp_ns: int, q: Sequence[float], now_ns: int) -> None:
@@ -86,7 +109,46 @@ class CommandPath:
             if epoch != self.epoch:
                 return False
             self.pending = _Pending(prep, start_ns, count)
+            self._plan_epoch = epoch
             return True
+
+    def set_speed_scaling(self, factor: float) -> None:
+        """The factor trajectories are to run at from now on (reached within the limits; at once
+        while no trajectory is followed)."""
+        with self.lock:
+            self.time.target = factor
+            if self.follow is None:
+                self.time.factor = factor
+
+    def stop(self, now_ns: int) -> bool:
+        """End the trajectory by decelerating to rest within the limits and holding there (a new epoch).
+        False when there was none (the set-point holds as it is)."""
+        with self.lock:
+            self.epoch += 1
+            self.pending = None
+            follow = self.follow
+            if follow is None:
+                return False
+            tau = self.time.advance(now_ns, follow.velocity(self.time.tau_ns), follow.acceleration(self.time.tau_ns),
+                                    self._limits)  # fmt: skip
+            self.follow = stopping(follow.sample(tau), follow.velocity(tau), 0, self.model)
+            self._plan_epoch = self.epoch
+            self.time.restart(now_ns)
+            return True
+
+    def outcome(self, epoch: int) -> str | None:
+        """None while the trajectory of epoch runs or waits; '' once it ended at its last point; why
+        it was not followed if it could not be joined. A superseded epoch is neither (see epoch)."""
+        with self.lock:
+            return self._ended.get(epoch)
+
+    def progress(self) -> Progress:
+        with self.lock:
+            follow, tau, s = self.follow, self.time.tau_ns, self.time.factor
+            if follow is None:
+                return Progress(self.epoch, self.pending is not None, 0.0, list(self.command), [0.0] * 6, s)
+            v = [x * s for x in follow.velocity(tau)]
+            return Progress(self.epoch, True, tau / NS, follow.sample(tau), v, s)
 
     # -- what the arm does ---------------------------------------------------------------------
     @property
@@ -112,10 +174,14 @@ class CommandPath:
         if follow is not None:
             done = False
             with self.lock:
-                self.command = follow.sample(t_ns)
-                if t_ns >= follow.end_ns and self.follow is follow:
-                    self.follow = None  # the arm holds the last point
-                    done = True
+                if self.follow is follow:
+                    tau = self.time.tau_ns
+                    tau = self.time.advance(t_ns, follow.velocity(tau), follow.acceleration(tau), self._limits)
+                    self.command = follow.sample(tau)
+                    if tau >= follow.end_ns:
+                        self.follow = None  # the arm holds the last point
+                        self._ended[self._plan_epoch] = ""
+                        done = True
             if done:
                 self.on_done()
             return
@@ -134,23 +200,27 @@ class CommandPath:
         pending, self.pending = self.pending, None
         assert pending is not None
         follow = self.follow
-        here = follow.sample(t_ns) if follow is not None else list(self.command)
-        speed = follow.velocity(t_ns) if follow is not None else [0.0] * 6
+        tau = self.time.tau_ns
+        # the old trajectory's velocity in its own time: the new one runs at the same factor
+        here = follow.sample(tau) if follow is not None else list(self.command)
+        speed = follow.velocity(tau) if follow is not None else [0.0] * 6
         self.command = here
         try:
-            self.follow = join(pending.prep, here, speed, t_ns, self.model)
+            self.follow = join(pending.prep, here, speed, 0, self.model)
         except TrajectoryError as exc:
             self.follow = None
+            self._ended[self._plan_epoch] = str(exc)
             self.on_refused(str(exc))
             return
+        self.time.restart(t_ns)
         self.started += 1
-        self.on_started(pending.count, (self.follow.end_ns - t_ns) / NS)
+        self.on_started(pending.count, self.follow.end_ns / NS)
 
     # -- ending it --------------------------------------------------------------------------
     def _drop(self, now_ns: int) -> None:
         """End a trajectory (followed or waiting) where the set-point is; under self.lock."""
         if self.follow is not None:
-            self.command = self.follow.sample(now_ns)
+            self.command = self.follow.sample(self.time.tau_ns)
         self.follow = None
         self.pending = None
         self.epoch += 1

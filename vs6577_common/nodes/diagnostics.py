@@ -57,6 +57,11 @@ class Diagnostics:
     def clear_error(self) -> None:
         self._error = None
 
+    @property
+    def active_error(self) -> str:
+        """The latched error ('' when none)."""
+        return self._error or ""
+
     def publish(self) -> None:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 

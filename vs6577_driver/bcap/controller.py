@@ -60,8 +60,14 @@ class Controller:
         q0: Any = None,
         generation: rc.Generation = rc.RC8,
         model: RobotModel = VS6577,
+        stall: tuple[int, float] | None = None,
     ) -> None:
+        """stall (a test fault, not a controller behaviour): (joint index, s) - that joint blocks
+        where it is that long after the motors went on, as against an obstacle; nothing reports it."""
         self.lock = threading.RLock()
+        self.stall = stall
+        self._motor_on_step: int | None = None
+        self._stalled_at: float | None = None
         self.servo = ServoModel(servo or ServoParams(), 0.001, list(q0 if q0 is not None else model.home))
         self.generation = generation
         self.limits = rc.CycleLimits(model.lower, model.upper, model.velocity, model.acceleration)
@@ -105,7 +111,26 @@ class Controller:
                         self.target = list(self.motion.position(self.cycles_run * rc.CYCLE_S))
                 cmd = self.target if (self.motor and not self.error) else self.servo.target
                 self.servo.step(cmd)
+                if self.stall is not None:
+                    self._blocked()
             self.steps = due
+
+    def _blocked(self) -> None:
+        """The stall fault: the joint stays where it was when the stall began."""
+        assert self.stall is not None
+        j, after_s = self.stall
+        if not self.motor:
+            self._motor_on_step = None
+            return
+        if self._motor_on_step is None:
+            self._motor_on_step = self.steps
+        if self._stalled_at is None:
+            if (self.steps - self._motor_on_step) * 0.001 < after_s:
+                return
+            self._stalled_at = self.servo.link[j]
+        sv = self.servo
+        sv.motor[j] = sv.link[j] = self._stalled_at
+        sv.vel[j] = sv.acc[j] = 0.0
 
     def _slave_cycle(self) -> None:
         sc = self.slave

@@ -18,8 +18,8 @@ for an RC8 or an RC7M (``--controller``); nothing makes it more lenient:
   * HighCurJntEx answers [time ms, J1..J8] (degrees); TakeArm/GiveArm/Motor as on the arm.
 The servo behind it is the driver's sim model, stepped in real time at 1 kHz; the slave cycle
 runs on the same clock. Fault injection: drop every n-th reply, corrupt every n-th reply, delay
-replies, take up every n-th request late (a busy controller), close the link after n requests;
-``baud`` makes replies take a serial line's time.
+replies, take up every n-th request late (a busy controller), close the link after n requests,
+block a joint (``--stall``); ``baud`` makes replies take a serial line's time.
 """
 
 from __future__ import annotations
@@ -252,6 +252,12 @@ def add_arguments(ap: Any) -> None:
         help="the controller generation to behave as (default rc8; the VS-6577 often ships with an RC7M)",
     )
     ap.add_argument("--servo", metavar="FILE", help="servo YAML of the emulated arm (as the driver's servo_config)")
+    ap.add_argument(
+        "--stall",
+        nargs=2,
+        metavar=("JOINT", "AFTER_S"),
+        help="test fault: joint JOINT (1-6) blocks where it is AFTER_S seconds after the motors went on",
+    )
 
 
 def serve(args: Any) -> int:
@@ -282,7 +288,17 @@ def serve(args: Any) -> int:
         late_every=args.late_every,
         late_s=args.late,
     )
-    ctrl = Controller(servo=servo, generation=rc.GENERATIONS[args.controller])
+    stall = None
+    if args.stall:
+        try:
+            joint, after = int(args.stall[0]), float(args.stall[1])
+        except ValueError:
+            joint, after = 0, -1.0
+        if not (1 <= joint <= 6 and 0.0 <= after <= 3600.0):
+            print(f"vs6577 emulator: --stall takes a joint 1-6 and seconds >= 0, got {args.stall}", file=sys.stderr)
+            return 2
+        stall = (joint - 1, after)
+    ctrl = Controller(servo=servo, generation=rc.GENERATIONS[args.controller], stall=stall)
     # a controller runs its cycle in real time: where the OS allows it, so does the emulator, and a
     # CPU-bound process beside it cannot stall a cycle that the real one would run on time
     fifo(30)

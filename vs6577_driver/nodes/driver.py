@@ -13,13 +13,23 @@ Topics
   joint_states   sensor_msgs/JointState  (out) position + velocity at rate_hz, stamped
                                           with the servo cycle's time on this node's clock
   diagnostics    diagnostic_msgs/DiagnosticArray  state, refusals by reason
+                 An empty one (no points) stops: the arm decelerates within its limits and holds
   driver_status  std_msgs/String (latched, JSON)  whether it accepts commands, its cycle, refusals,
                                           watchdog trips, and each accepted command's lateness
                                           (arrival - stamp): once a second and on every change
+  robot_status   std_msgs/String (latched, JSON)  mode, motion_possible, e_stopped, in_error, error
+                                          code and text, drives_powered, speed scaling
+                                          (vs6577_common/robot_status.py): once a second and on change
+  ~/speed_scaling_input  std_msgs/Float64  (in) the speed scaling factor, as the parameter
+Action
+  <controller_name>/follow_joint_trajectory  control_msgs/action/FollowJointTrajectory
+                 (nodes/follow_joint_trajectory.py; where control_msgs is installed)
 Services (std_srvs/Trigger, private: /driver/enable ...)
   enable   accept commands (holds first: the set-point is the present position)
   disable  ignore commands and hold position
   stop     e-stop: velocity to zero at once, disabled until enable
+  reset_error  clear an error (the controller's own when the link next enters its motion mode)
+           and re-arm: as enable, for a driver in error
 Safety: a command with unknown or missing joints, NaN or outside the joint limits
 is refused; motion never exceeds the velocity and acceleration limits, so a command
 that jumps is approached smoothly; with no command for watchdog_s the arm holds.
@@ -32,12 +42,13 @@ from __future__ import annotations
 import sys
 from array import array
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
+import rclpy.parameter
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -50,10 +61,20 @@ from vs6577_common.nodes.diagnostics import Diagnostics
 from vs6577_common.nodes.qos import STATUS_QOS, STREAM_QOS, qos_profile
 from vs6577_common.nodes.runtime import run_node
 from vs6577_common.params import Param, ParameterError
-from vs6577_common.topics import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES, JOINT_TRAJECTORY
+from vs6577_common.robot_status import RobotStatus
+from vs6577_common.topics import (
+    DRIVER_STATUS,
+    JOINT_COMMAND,
+    JOINT_STATES,
+    JOINT_TRAJECTORY,
+    ROBOT_STATUS,
+    SPEED_SCALING_INPUT,
+)
+from vs6577_driver import goal, speed_scaling
 from vs6577_driver.command_path import CommandPath
 from vs6577_driver.feedforward import Shaping, StreamShaper, cycle_advance
 from vs6577_driver.joint_trajectory import MAX_POINTS, NS, TrajectoryError, prepare
+from vs6577_driver.nodes.follow_joint_trajectory import TrajectoryAction
 from vs6577_driver.nodes.serial_link import LinkSettings, SerialLink, via_period_error
 from vs6577_driver.planner import Planner
 from vs6577_driver.servo import ServoModel
@@ -183,6 +204,54 @@ class Driver(VsNode):
         Param("noise_rad", 0.0, "std of measurement noise (rad)", 0.0, 0.1),
         Param("seed", 0, "noise seed", 0, 2**31 - 1),
         Param(
+            "controller_name",
+            "vs6577_arm_controller",
+            "the action is <controller_name>/follow_joint_trajectory (config/moveit/moveit_controllers.yaml "
+            "points at the default)",
+        ),
+        Param(
+            "speed_scaling",
+            1.0,
+            "trajectories (action and joint_trajectory) run at this fraction of their timing, on the same path; "
+            "also set on ~/speed_scaling_input. A change is reached within the acceleration limits",
+            speed_scaling.LOWEST,
+            speed_scaling.HIGHEST,
+            dynamic=True,
+        ),
+        Param(
+            "path_tolerance_rad",
+            [0.0] * 6,
+            "default path tolerance per joint (set-point - measured, rad) while a goal runs; 0 = not checked",
+            0.0,
+            10.0,
+            dynamic=True,
+        ),
+        Param(
+            "goal_tolerance_rad",
+            [0.0] * 6,
+            "default goal tolerance per joint (last point - measured, rad); 0 = not checked",
+            0.0,
+            10.0,
+            dynamic=True,
+        ),
+        Param(
+            "stopped_velocity_tolerance",
+            0.01,
+            "a goal succeeds only once every joint is slower than this (rad/s); 0 = not checked",
+            0.0,
+            10.0,
+            dynamic=True,
+        ),
+        Param(
+            "goal_time_s",
+            0.0,
+            "default goal_time_tolerance: a goal aborts if not inside its goal tolerance this long after its "
+            "end; 0 = no limit",
+            0.0,
+            600.0,
+            dynamic=True,
+        ),
+        Param(
             "feedforward",
             "",
             "shape streamed commands so a servo model follows them (vs6577_driver/feedforward.py): a servo YAML, "
@@ -207,6 +276,7 @@ class Driver(VsNode):
         self.diag = Diagnostics(self, "driver")
         self.enabled = bool(self.cfg["start_enabled"])
         self.estopped = False
+        self.error_code = 0  # the controller's, from the link's last fault
         self.last_command_ns: int | None = None
         self.watchdog_tripped = False
         self.watchdog_trips_ns: list[int] = []
@@ -222,6 +292,9 @@ class Driver(VsNode):
             self._prepare_trajectory, lambda why: self.diag.error(f"trajectory planner error, nothing moves: {why}")
         )
         self._last_q = list(self.servo.measured())  # the last finite joint state published
+        self._last_v = [0.0] * 6
+        self._last_state_ns = 0
+        self.path.set_speed_scaling(self.cfg["speed_scaling"])
         # stamps and lateness (arrival - stamp, ns) of the commands accepted since the last status
         self._late_stamps = array("q")
         self._late_ns = array("q")
@@ -229,6 +302,8 @@ class Driver(VsNode):
         self.published_any = False
         self.pub = self.create_publisher(JointState, JOINT_STATES, STREAM_QOS)
         self.status_pub = self.create_publisher(String, DRIVER_STATUS, STATUS_QOS)
+        self.robot_status_pub = self.create_publisher(String, ROBOT_STATUS, qos_profile("latched"))
+        self._robot_status = ""
         # raw in and out: commands read and joint states written straight as CDR bytes
         self.create_subscription(JointState, JOINT_COMMAND, self._on_command, STREAM_QOS, raw=True)
         self.read_command = JointStream()
@@ -239,6 +314,9 @@ class Driver(VsNode):
         self.create_service(Trigger, "~/enable", self._srv_enable)
         self.create_service(Trigger, "~/disable", self._srv_disable)
         self.create_service(Trigger, "~/stop", self._srv_stop)
+        self.create_service(Trigger, "~/reset_error", self._srv_reset_error)
+        self.create_subscription(Float64, SPEED_SCALING_INPUT, self._on_speed_scaling, 10)
+        self.action = TrajectoryAction(self, self, self.cfg["controller_name"])
         self.period_ns = round(1e9 / self.cfg["rate_hz"])
         self.t0_ns = self.get_clock().now().nanoseconds
         self.cycles = 0
@@ -352,6 +430,10 @@ class Driver(VsNode):
         except cdr.CdrError as exc:
             self.diag.refuse("trajectory", f"trajectory refused, nothing moves: unreadable message ({exc})")
             return
+        if count == 0:  # as ROS 1's joint_trajectory_controller: an empty trajectory stops the arm
+            if self.path.stop(now):
+                self.get_logger().info("empty joint_trajectory: decelerating to a stop, then holding")
+            return
         limit = self.cfg["max_trajectory_points"]
         horizon = self.cfg["command_horizon_s"]
         why = ""
@@ -384,6 +466,46 @@ class Driver(VsNode):
     def _trajectory_done(self) -> None:
         self.last_command_ns = None  # the arm holds the last point, which is no lost stream
 
+    def _on_speed_scaling(self, msg: Float64) -> None:
+        why = speed_scaling.scaling_error(msg.data)
+        if why:
+            stays = self.cfg["speed_scaling"]
+            self.diag.refuse("speed_scaling", f"{SPEED_SCALING_INPUT}: {why}; the factor stays {stays:g}")
+            return
+        # through the parameter, so that `ros2 param get` tells the factor in use
+        self.set_parameters([rclpy.parameter.Parameter("speed_scaling", value=float(msg.data))])
+
+    def on_parameter(self, name: str, value: Any) -> None:
+        if name == "speed_scaling":
+            self.path.set_speed_scaling(float(value))
+            self._update_diag()
+
+    # -- what the action server asks of the driver (follow_joint_trajectory.Host) --------------
+    def why_not_moving(self) -> str:
+        if self.estopped:
+            return "e-stopped (call enable)"
+        if not self.enabled:
+            err = self.diag.active_error
+            return f"in error: {err} (call reset_error)" if err else "disabled (call enable)"
+        if not self.accepting:
+            return "the controller link is not streaming"
+        return ""
+
+    def actual(self) -> tuple[list[float], list[float]]:
+        return list(self._last_q), list(self._last_v)
+
+    def tolerances(self) -> goal.Tolerances:
+        c = self.cfg
+        return goal.defaults(c["path_tolerance_rad"], c["goal_tolerance_rad"], c["stopped_velocity_tolerance"],
+                             c["goal_time_s"])  # fmt: skip
+
+    def limits(self) -> tuple[int, float]:
+        return int(self.cfg["max_trajectory_points"]), float(self.cfg["command_horizon_s"])
+
+    def goal_started(self) -> None:
+        self.servo.release()
+        self.last_command_ns = None  # a trajectory is no stream: the watchdog does not count it
+
     # -- services -------------------------------------------------------------
     def _srv_enable(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         # Hold the present position until the first new command: never resume toward one
@@ -400,8 +522,18 @@ class Driver(VsNode):
         self._update_diag()
         return res
 
+    def _srv_reset_error(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        # the link clears the controller's error (ClearError) as it enters its motion mode again
+        was = self.diag.active_error
+        self._srv_enable(req, res)
+        self.error_code = 0
+        res.message = f"error cleared ({was}); enabled" if was else "no error; enabled"
+        self._update_diag()
+        return res
+
     def _srv_disable(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         self.enabled = False
+        self.action.abort_running("the driver was disabled")
         self.path.clear(self.clock_ns())
         self.servo.brake()
         res.success, res.message = True, "disabled: braking to a stop, then holding"
@@ -417,6 +549,7 @@ class Driver(VsNode):
         self.servo.halt()
         self.path.clear(self.clock_ns())
         self.diag.error("e-stop: halted; call enable to resume")
+        self.action.abort_running("e-stop")
         res.success, res.message = True, "stopped"
         self._update_diag()
         return res
@@ -439,7 +572,7 @@ class Driver(VsNode):
             if not (finite(q) and finite(v)):
                 self._hold_nonfinite(q, v)
                 q, v = self.servo.measured(), self.servo.vel
-            self._last_q = q
+            self._last_q, self._last_v = q, v
             self.pub.publish(pack(stamp, q, v))
             self.published_any = True
 
@@ -453,6 +586,7 @@ class Driver(VsNode):
             f"the servo state is not finite (positions {q}, velocities {v}); holding at the last finite "
             "position, disabled: call enable"
         )
+        self.action.abort_running("the servo state was not finite; disabled")
         self._update_diag()
 
     def _serial_watchdog(self) -> None:
@@ -494,6 +628,7 @@ class Driver(VsNode):
         self.enabled = False
         self.path.clear(self.clock_ns())
         self.diag.error(message)
+        self.action.abort_running(message)
         self._update_diag()
 
     def may_move(self) -> bool:
@@ -516,9 +651,15 @@ class Driver(VsNode):
         msg.velocity = list(v) if v is not None else []
         self.pub.publish(msg)
         self.published_any = True
+        now = self.clock_ns() - age_ns
+        if v is None:  # the controller gave positions only: the velocity since the last reading
+            dt = (now - self._last_state_ns) / 1e9
+            v = [(a - b) / dt for a, b in zip(q, self._last_q)] if 0.0 < dt < 0.5 else [0.0] * 6
+        self._last_q, self._last_v, self._last_state_ns = list(q), list(v), now
 
     def link_error(self, message: str) -> None:
         self.diag.error(message)
+        self.action.abort_running(message)
 
     def link_ok(self) -> None:
         self.diag.clear_error()
@@ -556,6 +697,8 @@ class Driver(VsNode):
             feedforward=self.feedforward,
         )
         self.status_pub.publish(String(data=status.to_json()))
+        if hasattr(self, "robot_status_pub"):
+            self.publish_robot_status()
 
     def on_shutdown(self) -> None:
         self.planner.close()
@@ -569,8 +712,35 @@ class Driver(VsNode):
         v["enabled"] = str(self.enabled)
         v["estop"] = str(self.estopped)
         v["watchdog_tripped"] = str(self.watchdog_tripped)
+        v["motion_possible"] = str(not self.why_not_moving())
+        v["speed_scaling"] = f"{self.path.time.target:g}"
         if hasattr(self, "status_pub"):
             self.publish_status()  # a change of state goes out at once, not at the next second
+            self.publish_robot_status()
+            self.diag.publish()  # /diagnostics in step with robot_status
+
+    def publish_robot_status(self) -> None:
+        """robot_status, when it changed (and once a second from publish_status)."""
+        link = self.serial_link
+        possible = not self.why_not_moving()
+        status = RobotStatus(
+            stamp_ns=0,
+            driver_mode=self.mode,
+            mode="auto" if self.enabled else "manual",
+            e_stopped=self.estopped,
+            drives_powered=(self.mode == "sim" and not self.estopped) or (link is not None and link.streaming),
+            motion_possible=possible,
+            in_motion=max(abs(x) for x in self._last_v) > 1e-3,
+            in_error=bool(self.diag.active_error),
+            error_code=self.error_code,
+            error_text=self.diag.active_error,
+            speed_scaling=self.path.time.factor,
+        )
+        text = status.to_json()
+        if text != self._robot_status:
+            self._robot_status = text
+            stamped = replace(status, stamp_ns=self.get_clock().now().nanoseconds)
+            self.robot_status_pub.publish(String(data=stamped.to_json()))
 
 
 def main(argv: list[str] | None = None) -> int:

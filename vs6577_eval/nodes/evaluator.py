@@ -47,6 +47,7 @@ from vs6577_common.topics import (
     JOINT_TRAJECTORY,
     REFERENCE_POSE,
     ROBOT_DESCRIPTION,
+    ROBOT_STATUS,
     STREAMS,
     TF,
     TF_STATIC,
@@ -131,6 +132,7 @@ class Evaluator(VsNode):
             TRAJECTORY_PHASE: self._on_phase,
             TRAJECTORY_WINDOWS: self._on_windows,
             DRIVER_STATUS: self._on_driver_status,
+            ROBOT_STATUS: None,
             DIAGNOSTICS: None,
             JOINT_TRAJECTORY: None,
         }

@@ -116,8 +116,8 @@ def test_a_trajectory_arriving_while_one_is_followed_joins_it_at_its_speed():
     p.set_point_at(0)
     q1 = p.set_point_at(NS)
     assert p.follow is not None
-    v1 = p.follow.velocity(NS)
+    v1 = p.progress().v
     assert p.install(_prep([at_j1(0.0)], [2.0]), NS, 1, p.next_epoch())
     q2 = p.set_point_at(NS)
-    assert q2 == pytest.approx(q1) and p.follow.velocity(NS) == pytest.approx(v1)  # no jump in speed
+    assert q2 == pytest.approx(q1) and p.progress().v == pytest.approx(v1)  # no jump in speed
     assert len(ev.started) == 2

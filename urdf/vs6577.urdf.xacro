@@ -50,6 +50,8 @@
   </link>
   <link name="${prefix}tool0">
   </link>
+  <link name="${prefix}base">
+  </link>
   <joint name="${prefix}joint_1" type="revolute">
     <parent link="${prefix}base_link"/>
     <child link="${prefix}link_1"/>
@@ -101,5 +103,10 @@
     <parent link="${prefix}flange"/>
     <child link="${prefix}tool0"/>
     <origin xyz="$(arg tool_xyz)" rpy="0.0 0.0 0.0"/>
+  </joint>
+  <joint name="${prefix}base_link-base" type="fixed">
+    <parent link="${prefix}base_link"/>
+    <child link="${prefix}base"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/>
   </joint>
 </robot>

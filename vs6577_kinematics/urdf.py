@@ -81,7 +81,9 @@ def _shapes(a: float, d: float, w: float = 0.07) -> list[str]:
 
 
 def xacro_text(model: RobotModel = VS6577) -> str:
-    """The xacro of ``model``: base_link, link_1..link_6, flange, tool0; joints joint_1..joint_6."""
+    """The xacro of ``model``: base_link, link_1..link_6, flange, tool0; joints joint_1..joint_6; and
+    ``base``, the controller's base frame (ROS-Industrial's convention, REP 199), fixed at base_link:
+    the model's poses are the ones the controller reports."""
     origins = joint_origins(model)
     tool_xyz = " ".join(_num(v) for v in model.tool[:3, 3])
     parts = [
@@ -98,7 +100,7 @@ def xacro_text(model: RobotModel = VS6577) -> str:
     for i in range(6):
         row = model.dh[i]
         parts.append(_link(f"link_{i + 1}", _shapes(row.a, row.d)))
-    parts += [_link("flange", []), _link("tool0", [])]
+    parts += [_link("flange", []), _link("tool0", []), _link("base", [])]
     parents = ["base_link"] + [f"link_{i}" for i in range(1, 7)]
     for i in range(6):
         name = model.joint_names[i]
@@ -120,6 +122,11 @@ def xacro_text(model: RobotModel = VS6577) -> str:
         '  <joint name="${prefix}tool0_joint" type="fixed">\n'
         '    <parent link="${prefix}flange"/>\n    <child link="${prefix}tool0"/>\n'
         f"    {_origin(model.tool, xyz='$(arg tool_xyz)')}\n  </joint>\n"
+    )
+    parts.append(
+        '  <joint name="${prefix}base_link-base" type="fixed">\n'
+        '    <parent link="${prefix}base_link"/>\n    <child link="${prefix}base"/>\n'
+        '    <origin xyz="0 0 0" rpy="0 0 0"/>\n  </joint>\n'
     )
     parts.append("</robot>\n")
     return "".join(parts)

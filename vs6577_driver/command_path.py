@@ -24,8 +24,9 @@ import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from vs6577_driver.joint_trajectory import NS, Plan, Prepared, TrajectoryError, join, stopping
+from vs6577_driver.joint_trajectory import NS, Plan, Prepared, TrajectoryError, join
 from vs6577_driver.speed_scaling import ScaledTime
+from vs6577_driver.stopping import stopping
 from vs6577_kinematics.model import RobotModel
 
 

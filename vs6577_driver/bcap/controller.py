@@ -12,6 +12,7 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
+from vs6577_driver.bcap.stall import Stall
 from vs6577_driver.servo import ServoModel
 from vs6577_driver.servo_params import ServoParams
 from vs6577_kinematics.model import VS6577, RobotModel
@@ -62,12 +63,9 @@ class Controller:
         model: RobotModel = VS6577,
         stall: tuple[int, float] | None = None,
     ) -> None:
-        """stall (a test fault, not a controller behaviour): (joint index, s) - that joint blocks
-        where it is that long after the motors went on, as against an obstacle; nothing reports it."""
+        """stall: a test fault (stall.py), not a controller behaviour."""
         self.lock = threading.RLock()
-        self.stall = stall
-        self._motor_on_step: int | None = None
-        self._stalled_at: float | None = None
+        self.stall = Stall(*stall) if stall is not None else None
         self.servo = ServoModel(servo or ServoParams(), 0.001, list(q0 if q0 is not None else model.home))
         self.generation = generation
         self.limits = rc.CycleLimits(model.lower, model.upper, model.velocity, model.acceleration)
@@ -112,25 +110,8 @@ class Controller:
                 cmd = self.target if (self.motor and not self.error) else self.servo.target
                 self.servo.step(cmd)
                 if self.stall is not None:
-                    self._blocked()
+                    self.stall.step(self.servo, self.motor, self.steps)
             self.steps = due
-
-    def _blocked(self) -> None:
-        """The stall fault: the joint stays where it was when the stall began."""
-        assert self.stall is not None
-        j, after_s = self.stall
-        if not self.motor:
-            self._motor_on_step = None
-            return
-        if self._motor_on_step is None:
-            self._motor_on_step = self.steps
-        if self._stalled_at is None:
-            if (self.steps - self._motor_on_step) * 0.001 < after_s:
-                return
-            self._stalled_at = self.servo.link[j]
-        sv = self.servo
-        sv.motor[j] = sv.link[j] = self._stalled_at
-        sv.vel[j] = sv.acc[j] = 0.0
 
     def _slave_cycle(self) -> None:
         sc = self.slave

@@ -311,12 +311,7 @@ class Driver(VsNode):
         self.create_subscription(
             JointTrajectory, JOINT_TRAJECTORY, self._on_trajectory, qos_profile("trajectory"), raw=True
         )
-        self.create_service(Trigger, "~/enable", self._srv_enable)
-        self.create_service(Trigger, "~/disable", self._srv_disable)
-        self.create_service(Trigger, "~/stop", self._srv_stop)
-        self.create_service(Trigger, "~/reset_error", self._srv_reset_error)
-        self.create_subscription(Float64, SPEED_SCALING_INPUT, self._on_speed_scaling, 10)
-        self.action = TrajectoryAction(self, self, self.cfg["controller_name"])
+        self._create_services()
         self.period_ns = round(1e9 / self.cfg["rate_hz"])
         self.t0_ns = self.get_clock().now().nanoseconds
         self.cycles = 0
@@ -342,6 +337,15 @@ class Driver(VsNode):
             else f"serial on {self.cfg['port']} at {self.cycle_hz:.1f} Hz"
         )
         self.get_logger().info(f"mode {how}; {'enabled' if self.enabled else 'disabled: call the enable service'}")
+
+    def _create_services(self) -> None:
+        """The services, the speed scaling input and the FollowJointTrajectory action."""
+        self.create_service(Trigger, "~/enable", self._srv_enable)
+        self.create_service(Trigger, "~/disable", self._srv_disable)
+        self.create_service(Trigger, "~/stop", self._srv_stop)
+        self.create_service(Trigger, "~/reset_error", self._srv_reset_error)
+        self.create_subscription(Float64, SPEED_SCALING_INPUT, self._on_speed_scaling, 10)
+        self.action = TrajectoryAction(self, self, self.cfg["controller_name"])
 
     def _shaper(self, own: ServoParams) -> tuple[StreamShaper | None, str]:
         """The feedforward of streamed commands (None: off) and what driver_status says of it."""

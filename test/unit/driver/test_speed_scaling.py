@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from vs6577_driver.command_path import CommandPath
-from vs6577_driver.joint_trajectory import NS, prepare, stopping
+from vs6577_driver.joint_trajectory import NS, prepare
 from vs6577_driver.speed_scaling import ScaledTime, scaling_error
+from vs6577_driver.stopping import stopping
 from vs6577_kinematics.model import JOINT_NAMES, VS6577
 
 HOME = list(VS6577.home)

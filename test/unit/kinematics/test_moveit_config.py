@@ -9,8 +9,8 @@ import xml.etree.ElementTree as ET
 import yaml
 from conftest import REPO
 
-from vs6577_driver.nodes.follow_joint_trajectory import action_name
 from vs6577_driver.nodes.driver import Driver
+from vs6577_driver.nodes.follow_joint_trajectory import action_name
 from vs6577_kinematics import urdf
 from vs6577_kinematics.model import VS6577
 from vs6577_kinematics.moveit_config import JOINT_LIMITS, joint_limits_text

@@ -22,6 +22,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 import vs6577_kinematics as kin
+from vs6577_common.nodes.qos import qos_profile
 from vs6577_driver.joint_trajectory import NS
 
 NAMES = [f"joint_{i}" for i in range(1, 7)]
@@ -175,7 +176,7 @@ def test_speed_scaling_half_takes_twice_the_time_along_the_same_path(ros):
     _, procs, probe = ros
     _sim_driver(procs, probe)
     c = Client(probe)
-    statuses = probe.collect(String, "robot_status", 10)
+    statuses = probe.collect(String, "robot_status", qos_profile("latched"))
     pub = probe.node.create_publisher(Float64, "/driver/speed_scaling_input", 10)
 
     def run() -> tuple[float, np.ndarray]:
@@ -241,7 +242,7 @@ def test_reset_error_clears_a_controller_fault_and_rearms_the_driver(ros):
     try:
         procs.start("driver", "vs6577_driver.nodes.driver", mode="serial", port=f"socket://127.0.0.1:{port}",
                     start_enabled=True)  # fmt: skip
-        statuses = probe.collect(String, "robot_status", 10)
+        statuses = probe.collect(String, "robot_status", qos_profile("latched"))
         probe.spin_until(lambda: statuses and json.loads(statuses[-1].data)["motion_possible"], 30, "motion possible")
         c = Client(probe)
         with ctrl.lock:

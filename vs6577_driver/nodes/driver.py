@@ -702,7 +702,7 @@ class Driver(VsNode):
         )
         self.status_pub.publish(String(data=status.to_json()))
         if hasattr(self, "robot_status_pub"):
-            self.publish_robot_status()
+            self.publish_robot_status(every=True)
 
     def on_shutdown(self) -> None:
         self.planner.close()
@@ -723,8 +723,8 @@ class Driver(VsNode):
             self.publish_robot_status()
             self.diag.publish()  # /diagnostics in step with robot_status
 
-    def publish_robot_status(self) -> None:
-        """robot_status, when it changed (and once a second from publish_status)."""
+    def publish_robot_status(self, every: bool = False) -> None:
+        """robot_status when it changed, or (every: once a second, from publish_status) at all events."""
         link = self.serial_link
         possible = not self.why_not_moving()
         status = RobotStatus(
@@ -741,7 +741,7 @@ class Driver(VsNode):
             speed_scaling=self.path.time.factor,
         )
         text = status.to_json()
-        if text != self._robot_status:
+        if every or text != self._robot_status:
             self._robot_status = text
             stamped = replace(status, stamp_ns=self.get_clock().now().nanoseconds)
             self.robot_status_pub.publish(String(data=stamped.to_json()))

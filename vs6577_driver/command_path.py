@@ -45,7 +45,7 @@ def _ignore(*_: object) -> None:
 class Progress:
     """Where the followed trajectory is (for feedback): its epoch, time and set-point."""
 
-    epoch: int
+    epoch: int  # of the trajectory followed or waiting; 0: none
     following: bool  # a trajectory (or a stop) is being followed or waits for its start
     tau_s: float  # its own time since its start (scaled)
     q: list[float]
@@ -147,9 +147,11 @@ class CommandPath:
         with self.lock:
             follow, tau, s = self.follow, self.time.tau_ns, self.time.factor
             if follow is None:
-                return Progress(self.epoch, self.pending is not None, 0.0, list(self.command), [0.0] * 6, s)
+                waiting = self.pending is not None
+                epoch = self._plan_epoch if waiting else 0
+                return Progress(epoch, waiting, 0.0, list(self.command), [0.0] * 6, s)
             v = [x * s for x in follow.velocity(tau)]
-            return Progress(self.epoch, True, tau / NS, follow.sample(tau), v, s)
+            return Progress(self._plan_epoch, True, tau / NS, follow.sample(tau), v, s)
 
     # -- what the arm does ---------------------------------------------------------------------
     @property

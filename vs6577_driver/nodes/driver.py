@@ -706,6 +706,7 @@ class Driver(VsNode):
 
     def on_shutdown(self) -> None:
         self.planner.close()
+        self.action.close()
         if self.serial_link is not None:
             self.serial_link.close()
         self.publish_status()

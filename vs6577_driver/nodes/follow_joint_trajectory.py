@@ -2,7 +2,8 @@
 
 It follows goals through the driver's one command path, as the joint_trajectory topic does, with
 joint_trajectory_controller's semantics (vs6577_driver/goal.py; docs/follow_joint_trajectory.md):
-a goal is checked whole before anything moves; while it runs, feedback (desired, actual, error)
+a goal is checked whole before anything moves (its points on a thread of their own, as the
+topic's are, so a large goal does not hold the servo loop); while it runs, feedback (desired, actual, error)
 goes out at FEEDBACK_HZ and the path tolerances are checked at the same rate; after its last
 point the goal tolerances decide. A new goal preempts the running one (which aborts, as in that
 controller) and joins the arm's set-point and velocity without a jump. A cancel decelerates at the
@@ -40,7 +41,8 @@ from vs6577_driver.goal import (
     check_joint_names,
     resolve,
 )
-from vs6577_driver.joint_trajectory import NS, TrajectoryError, prepare
+from vs6577_driver.joint_trajectory import NS, Prepared, TrajectoryError, prepare
+from vs6577_driver.planner import Planner
 from vs6577_kinematics.model import JOINT_NAMES, RobotModel
 
 FEEDBACK_HZ = 100.0
@@ -62,12 +64,23 @@ class Host(Protocol):
 
 
 @dataclass
+class _Checking:
+    """A goal whose points are being checked (on the checker thread)."""
+
+    handle: Any
+    future: Future
+    tol: Tolerances
+    start_ns: int
+    last_s: float
+    result: Prepared | GoalError | None = None  # set by the checker thread
+
+
+@dataclass
 class _Run:
     handle: Any  # rclpy ServerGoalHandle
     future: Future
     epoch: int
     monitor: Monitor
-    started: bool = False  # its trajectory has been seen on the command path
 
 
 def action_name(controller_name: str) -> str:
@@ -80,6 +93,9 @@ class TrajectoryAction:
         self.host = host
         self.name = action_name(controller_name)
         self.run: _Run | None = None
+        self.checking: _Checking | None = None
+        self.checker: Planner[_Checking] = Planner(self._check, lambda why: host.log(f"goal checker error: {why}"),
+                                                   name="goal-checker")  # fmt: skip
         try:
             from control_msgs.action import FollowJointTrajectory
         except ImportError:
@@ -104,16 +120,24 @@ class TrajectoryAction:
 
     # -- a goal arrives ------------------------------------------------------------------------
     async def _execute(self, handle: Any) -> Any:
+        future = Future()
         try:
-            run = self._start(handle)
+            item = self._receive(handle, future)
         except GoalError as exc:
             self.host.log(f"goal refused ({Outcome(exc.code, '').name}): {exc}")
             handle.abort()
             return self.kind.Result(error_code=exc.code, error_string=str(exc))
-        return await run.future
+        waiting, self.checking = self.checking, item
+        if waiting is not None:
+            self._end(
+                waiting.handle, waiting.future, "abort", INVALID_GOAL, "preempted by a newer goal before it started"
+            )
+        self.checker.submit(item)
+        return await future
 
-    def _start(self, handle: Any) -> _Run:
-        """Check the goal whole and hand its trajectory to the command path; GoalError if it is not followed."""
+    def _receive(self, handle: Any, future: Future) -> _Checking:
+        """The cheap checks, at once; GoalError if the goal is not followed. Its points are checked
+        on the checker thread (a large goal would hold the servo loop of this process)."""
         h = self.host
         goal = handle.request
         why = h.why_not_moving()
@@ -122,12 +146,13 @@ class TrajectoryAction:
         traj = goal.trajectory
         if goal.multi_dof_trajectory.points or goal.component_path_tolerance or goal.component_goal_tolerance:
             raise GoalError(INVALID_GOAL, "multi-DOF trajectories and component tolerances are not supported")
-        names = list(traj.joint_names)
-        check_joint_names(names)
+        check_joint_names(list(traj.joint_names))
         points = traj.points
         if not points:
             raise GoalError(INVALID_GOAL, "the trajectory has no points")
         max_points, horizon_s = h.limits()
+        if len(points) > max_points:
+            raise GoalError(INVALID_GOAL, f"the trajectory has {len(points)} points; at most {max_points} are followed")
         now = h.now_ns()
         stamp = Time.from_msg(traj.header.stamp).nanoseconds
         last_s = points[-1].time_from_start.sec + points[-1].time_from_start.nanosec / NS
@@ -147,31 +172,52 @@ class TrajectoryAction:
             [(t.name, t.position, t.velocity, t.acceleration) for t in goal.goal_tolerance],
             goal.goal_time_tolerance.sec + goal.goal_time_tolerance.nanosec / NS,
         )
+        return _Checking(handle, future, tol, max(stamp, now), last_s)
+
+    def _check(self, item: _Checking) -> None:
+        """On the checker thread: the points, whole (joint_trajectory.prepare)."""
+        traj = item.handle.request.trajectory
+        points = traj.points
         try:
-            prep = prepare(
-                names,
+            item.result = prepare(
+                list(traj.joint_names),
                 [p.time_from_start.sec + p.time_from_start.nanosec / NS for p in points],
                 [p.positions for p in points],
                 [p.velocities for p in points],
-                h.model,
+                self.host.model,
                 [p.accelerations for p in points],
-                max_points,
+                self.host.limits()[0],
             )
         except TrajectoryError as exc:
-            raise GoalError(INVALID_GOAL, str(exc)) from None
+            item.result = GoalError(INVALID_GOAL, str(exc))
+
+    def _begin(self, item: _Checking) -> None:
+        """A checked goal: it preempts the running one and goes to the command path."""
+        h = self.host
+        prep = item.result
+        why = h.why_not_moving()
+        if isinstance(prep, GoalError) or why:
+            err = prep if isinstance(prep, GoalError) else GoalError(INVALID_GOAL, f"motion is not possible: {why}")
+            self._end(item.handle, item.future, "abort", err.code, str(err))
+            return
+        assert prep is not None
         epoch = h.path.next_epoch()
-        h.path.install(prep, max(stamp, now), len(points), epoch)
+        h.path.install(prep, item.start_ns, len(prep.times), epoch)
         h.goal_started()
-        old = self.run
-        run = _Run(handle, Future(), epoch, Monitor(tol, prep.q[-1].tolist()))
-        self.run = run
+        old, self.run = self.run, _Run(item.handle, item.future, epoch, Monitor(item.tol, prep.q[-1].tolist()))
         if old is not None:  # as joint_trajectory_controller's preempt_active_goal
-            self._finish(old, "abort", INVALID_GOAL, "preempted by a new goal")
-        h.log(f"goal accepted: {len(points)} points over {last_s:.3f} s")
-        return run
+            self._end(old.handle, old.future, "abort", INVALID_GOAL, "preempted by a new goal")
+        h.log(f"goal accepted: {len(prep.times)} points over {item.last_s:.3f} s")
 
     # -- while it runs -------------------------------------------------------------------------
     def _tick(self) -> None:
+        item = self.checking
+        if item is not None and item.handle.is_cancel_requested:
+            self.checking = None
+            self._end(item.handle, item.future, "canceled", SUCCESSFUL, "canceled before it started")
+        elif item is not None and item.result is not None:
+            self.checking = None
+            self._begin(item)
         run = self.run
         if run is None:
             return
@@ -216,17 +262,27 @@ class TrajectoryAction:
 
     # -- the end -------------------------------------------------------------------------------
     def abort_running(self, reason: str) -> None:
-        """The driver stopped the arm (e-stop, disable, fault, lost link): the running goal aborts."""
+        """The driver stopped the arm (e-stop, disable, fault, lost link): the running goal aborts,
+        and one still being checked."""
+        item, self.checking = self.checking, None
+        if item is not None:
+            self._end(item.handle, item.future, "abort", INVALID_GOAL, reason)
         run = self.run
         if run is not None:
             self._finish(run, "abort", INVALID_GOAL, reason)
 
+    def close(self) -> None:
+        self.checker.close()
+
     def _finish(self, run: _Run, how: str, code: int, message: str) -> None:
         if self.run is run:
             self.run = None
-        if run.future.done():
+        self._end(run.handle, run.future, how, code, message)
+
+    def _end(self, handle: Any, future: Future, how: str, code: int, message: str) -> None:
+        if future.done():
             return
-        end: Callable[[], None] = getattr(run.handle, how)
+        end: Callable[[], None] = getattr(handle, how)
         end()
         self.host.log(f"goal {how}: {Outcome(code, '').name}" + (f": {message}" if message else ""))
-        run.future.set_result(self.kind.Result(error_code=code, error_string=message))
+        future.set_result(self.kind.Result(error_code=code, error_string=message))

@@ -121,3 +121,16 @@ def test_a_trajectory_arriving_while_one_is_followed_joins_it_at_its_speed():
     q2 = p.set_point_at(NS)
     assert q2 == pytest.approx(q1) and p.progress().v == pytest.approx(v1)  # no jump in speed
     assert len(ev.started) == 2
+
+
+def test_progress_names_the_followed_trajectorys_epoch_until_another_takes_over():
+    p = Events().path()
+    epoch = p.next_epoch()
+    assert p.install(_prep([at_j1(0.4)], [2.0]), 0, 1, epoch)
+    p.set_point_at(NS // 2)
+    assert p.progress().epoch == epoch and p.progress().following
+    p.next_epoch()  # a trajectory arrives and is refused while checked: this one goes on
+    p.set_point_at(NS)
+    assert p.progress().epoch == epoch and p.outcome(epoch) is None
+    p.stream(NS, at_j1(0.2), NS)  # a streamed command takes over
+    assert p.progress().epoch == 0 and not p.progress().following and p.outcome(epoch) is None

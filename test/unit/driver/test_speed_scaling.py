@@ -85,7 +85,7 @@ def test_stop_decelerates_at_the_limits_and_holds(factor):
     arr = np.array(q)
     assert (_accel(arr).max(axis=0) <= AMAX * (1 + 1e-6)).all()
     assert np.abs(arr[-1] - arr[-500]).max() == 0.0  # at rest, holding
-    assert p.progress().epoch == epoch and p.outcome(epoch) == ""  # the stop ran to its end
+    assert p.outcome(epoch) == "" and not p.progress().following  # the stop ran to its end
 
 
 def test_stopping_ends_each_joint_at_rest_at_its_own_limit():

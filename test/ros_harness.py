@@ -152,3 +152,26 @@ class Probe:
         self.executor.shutdown()
         self.node.destroy_node()
         self.rclpy.shutdown(context=self.context)
+
+
+def _value(v: object) -> Any:
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+
+    if isinstance(v, bool):
+        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=v)
+    if isinstance(v, int):
+        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=v)
+    if isinstance(v, float):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
+    if isinstance(v, list):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[float(x) for x in v])
+    return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=str(v))
+
+
+def set_param(probe: Probe, node: str, name: str, value: object) -> Any:
+    """Set one parameter of a running node over its set_parameters service; the result."""
+    from rcl_interfaces.msg import Parameter
+    from rcl_interfaces.srv import SetParameters
+
+    req = SetParameters.Request(parameters=[Parameter(name=name, value=_value(value))])
+    return probe.call(SetParameters, f"/{node}/set_parameters", req).results[0]

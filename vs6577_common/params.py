@@ -7,6 +7,7 @@ Pure (no rclpy): the nodes declare these (``nodes/params.py``), the experiment r
 
 from __future__ import annotations
 
+from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -46,7 +47,8 @@ class Param:
         6.0 is meant, [0, 0, 1.57] where a list of floats is (ROS refuses a list of mixed types)."""
         if _is_int(value) and isinstance(self.default, float):
             return float(value)
-        if isinstance(self.default, list) and isinstance(value, list):
+        if isinstance(self.default, list) and isinstance(value, (list, tuple, array)):
+            # a set_parameters call gives a double array as array('d')
             return [float(v) if _is_int(v) else v for v in value]
         return value
 

@@ -119,6 +119,7 @@ def _launch_stand_ins(recorded: list[dict], declared: dict[str, str]) -> dict[st
     mods = {n: types.ModuleType(n) for n in (*names, "launch_ros.actions", "launch_ros.parameter_descriptions")}
     mods["launch"].LaunchDescription = list
     mods["launch.actions"].DeclareLaunchArgument = declare
+    mods["launch.actions"].LogInfo = lambda msg: {"log": msg}
     mods["launch.conditions"].IfCondition = IfCondition
     mods["launch.conditions"].UnlessCondition = UnlessCondition
     mods["launch.substitutions"].LaunchConfiguration = LaunchConfiguration
@@ -127,15 +128,27 @@ def _launch_stand_ins(recorded: list[dict], declared: dict[str, str]) -> dict[st
     return mods
 
 
-def _run_launch_file(installed: Path, monkeypatch, prefixes: list[Path]) -> tuple[list[dict], dict[str, str]]:
+def _run_launch_file(
+    installed: Path, monkeypatch, prefixes: list[Path], name: str = "experiment.launch.py"
+) -> tuple[list[dict], dict[str, str], list]:
+    """The Node()s the launch file makes, the arguments it declares, and what it returns."""
     recorded: list[dict] = []
     declared: dict[str, str] = {}
-    for name, mod in _launch_stand_ins(recorded, declared).items():
-        monkeypatch.setitem(sys.modules, name, mod)
+    for mod_name, mod in _launch_stand_ins(recorded, declared).items():
+        monkeypatch.setitem(sys.modules, mod_name, mod)
     monkeypatch.setenv("AMENT_PREFIX_PATH", os.pathsep.join(str(p) for p in [installed, *prefixes]))
-    launch_file = installed / "share" / "vs6577" / "launch" / "experiment.launch.py"
-    runpy.run_path(str(launch_file))["generate_launch_description"]()
-    return recorded, declared
+    launch_file = installed / "share" / "vs6577" / "launch" / name
+    actions = runpy.run_path(str(launch_file))["generate_launch_description"]()
+    return recorded, declared, actions
+
+
+def _index(tmp_path: Path, *packages: str) -> Path:
+    """An ament index prefix that has these packages, as a ROS install has them."""
+    for pkg in packages:
+        (tmp_path / "share" / "ament_index" / "resource_index" / "packages").mkdir(parents=True, exist_ok=True)
+        (tmp_path / "share" / "ament_index" / "resource_index" / "packages" / pkg).write_text("")
+        (tmp_path / "share" / pkg).mkdir(parents=True, exist_ok=True)
+    return tmp_path
 
 
 def _argument(value: object) -> str:
@@ -144,7 +157,7 @@ def _argument(value: object) -> str:
 
 
 def test_launch_file_starts_every_node_with_parameters_it_declares(installed, monkeypatch):
-    recorded, declared = _run_launch_file(installed, monkeypatch, [])
+    recorded, declared, _ = _run_launch_file(installed, monkeypatch, [])
     want = {"mode", "port", "baud", "namespace", "params_file", "use_sim_time", "start_enabled", "rviz"}
     assert want | {"profile", "report_dir"} <= set(declared)
     assert Path(declared["params_file"]) == installed / "share" / "vs6577" / "config" / "experiment.yaml"
@@ -185,11 +198,9 @@ def test_launch_file_starts_every_node_with_parameters_it_declares(installed, mo
 
 def test_launch_file_adds_robot_state_publisher_and_rviz_where_installed(installed, monkeypatch, tmp_path):
     # two more packages in the ament index, as a ROS install has them
-    for pkg in ("robot_state_publisher", "rviz2"):
-        (tmp_path / "share" / "ament_index" / "resource_index" / "packages").mkdir(parents=True, exist_ok=True)
-        (tmp_path / "share" / "ament_index" / "resource_index" / "packages" / pkg).write_text("")
-        (tmp_path / "share" / pkg).mkdir(parents=True, exist_ok=True)
-    recorded, declared = _run_launch_file(installed, monkeypatch, [tmp_path])
+    recorded, declared, _ = _run_launch_file(
+        installed, monkeypatch, [_index(tmp_path, "robot_state_publisher", "rviz2")]
+    )
     by_pkg = {n["package"]: n for n in recorded}
     rsp = by_pkg["robot_state_publisher"]
     description = rsp["parameters"][0]["robot_description"].value
@@ -203,6 +214,34 @@ def test_launch_file_adds_robot_state_publisher_and_rviz_where_installed(install
 
     displays = {d["Class"] for d in yaml.safe_load(config.read_text())["Visualization Manager"]["Displays"]}
     assert {"rviz_default_plugins/RobotModel", "rviz_default_plugins/TF", "rviz_default_plugins/Pose"} <= displays
+
+
+def test_moveit_launch_file_starts_move_group_with_the_installed_config_where_moveit_is(
+    installed, monkeypatch, tmp_path
+):
+    import yaml
+
+    from vs6577_driver.nodes.driver import Driver
+
+    recorded, declared, actions = _run_launch_file(installed, monkeypatch, [], "moveit.launch.py")
+    assert [n["executable"] for n in recorded] == ["driver"]  # no MoveIt here: the driver alone, and it says so
+    assert any("moveit_ros_move_group is not installed" in str(a) for a in actions)
+    declares = {p.name for p in Driver.PARAMS}
+    assert set(recorded[0]["parameters"][0]) <= declares and set(declared) == {"mode", "port", "start_enabled"}
+    prefix = _index(tmp_path, "moveit_ros_move_group", "robot_state_publisher")
+    recorded, _, _ = _run_launch_file(installed, monkeypatch, [prefix], "moveit.launch.py")
+    by_pkg = {n["package"]: n for n in recorded}
+    params: dict = {}
+    for p in by_pkg["moveit_ros_move_group"]["parameters"]:
+        params.update(p)
+    share = installed / "share" / "vs6577" / "config" / "moveit"
+    assert '<robot name="denso_vs6577"' in params["robot_description"].value
+    assert params["robot_description_semantic"].value == (share / "vs6577.srdf").read_text()
+    assert params["robot_description_kinematics"] == yaml.safe_load((share / "kinematics.yaml").read_text())
+    assert params["robot_description_planning"] == yaml.safe_load((share / "joint_limits.yaml").read_text())
+    controllers = params["moveit_simple_controller_manager"]
+    assert controllers["controller_names"] == ["vs6577_arm_controller"]
+    assert "robot_state_publisher" in by_pkg
 
 
 # import name -> rosdep key, where they differ

@@ -16,6 +16,7 @@ from builtin_interfaces.msg import Duration
 from control_msgs.action import FollowJointTrajectory
 from control_msgs.msg import JointTolerance
 from rclpy.action import ActionClient
+from ros_harness import set_param
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
@@ -219,7 +220,9 @@ def test_a_stalled_joint_aborts_the_goal_on_its_path_tolerance(ros):
         probe.spin_until(lambda: len(states) > 20, 30, "the serial driver")
         c = Client(probe)
         probe.spin_for(1.0)  # the stall begins
-        h = c.send(_goal([(2.0, [0.5, *HOME[1:]])], path_tol={"joint_1": 0.05}))
+        # the default path tolerance, set at run time, is what the goal (which gives none) runs under
+        assert set_param(probe, "driver", "path_tolerance_rad", [0.05] * 6).successful
+        h = c.send(_goal([(2.0, [0.5, *HOME[1:]])]))
         r = c.result(h)
         assert r.status == GoalStatus.STATUS_ABORTED
         assert r.result.error_code == FollowJointTrajectory.Result.PATH_TOLERANCE_VIOLATED, r.result.error_string

@@ -11,8 +11,7 @@ import pytest
 from conftest import REPO
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParameters
+from ros_harness import set_param
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -24,23 +23,6 @@ from vs6577_common.topics import NODES
 
 HOME = list(kin.VS6577.home)
 NAMES = [f"joint_{i}" for i in range(1, 7)]
-
-
-def _value(v: object) -> ParameterValue:
-    if isinstance(v, bool):
-        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=v)
-    if isinstance(v, int):
-        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=v)
-    if isinstance(v, float):
-        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
-    if isinstance(v, list):
-        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[float(x) for x in v])
-    return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=str(v))
-
-
-def set_param(probe, node: str, name: str, value: object):
-    req = SetParameters.Request(parameters=[Parameter(name=name, value=_value(value))])
-    return probe.call(SetParameters, f"/{node}/set_parameters", req).results[0]
 
 
 def _cmd(q, stamp_ns: int = 0) -> JointState:

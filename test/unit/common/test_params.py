@@ -42,3 +42,15 @@ def test_coerce_writes_a_loose_value_as_the_parameter_s_type(spec, given, expect
 )
 def test_check_names_what_is_wrong_and_what_is_allowed(spec, value, reason):
     assert reason in (spec.check(value) or "")
+
+
+def test_a_list_parameter_set_at_run_time_as_an_array_is_checked_element_by_element():
+    from array import array
+
+    from vs6577_common.params import Param
+
+    p = Param("tol", [0.0] * 6, "tolerances", 0.0, 10.0, dynamic=True)
+    value = p.coerce(array("d", [0.05] * 6))  # as set_parameters delivers a double array
+    assert value == [0.05] * 6 and p.check(value) is None
+    assert p.check(p.coerce(array("d", [0.05, -1.0, 0, 0, 0, 0]))) == "tol takes numbers in [0, 10], got -1.0"
+    assert "takes 6 numbers" in p.check([0.0] * 5)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import os
 import subprocess
 from pathlib import Path
 
@@ -92,3 +93,27 @@ def ros_domain(monkeypatch):
         monkeypatch.setenv(k, env[k])
     monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
     return env
+
+
+@pytest.fixture()
+def controller_priority():
+    """For a test that serves the controller emulator from its own process, beside the driver's
+    link or a driver process: this thread, and the emulator's threads it starts, at the priority
+    of the driver's streaming thread (SCHED_FIFO, where the OS allows it). Python threads share
+    one GIL: a thread of normal priority that holds it can be held off by a CPU-bound process
+    beside the test, and with it every other thread of the process, past slave mode's 48 ms
+    time-out: a stall no controller in its own machine has (`vs6577 emulator` runs at SCHED_FIFO
+    in a process of its own). Node processes the test starts run at normal priority
+    (ros_harness.Procs), as they would."""
+    from vs6577_driver.nodes.serial_link import FIFO_PRIORITY
+
+    try:
+        before = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
+    except (AttributeError, OSError):
+        yield  # no privilege: the test runs as before
+        return
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, before[0], before[1])

@@ -63,6 +63,8 @@ class Procs:
         self, name: str, module: str, params_file: str | None = None, namespace: str = "", **params: Any
     ) -> subprocess.Popen:
         cmd = [sys.executable, "-m", module, "--ros-args"] + (["--params-file", params_file] if params_file else [])
+        if os.sched_getscheduler(0) != os.SCHED_OTHER:  # a node starts at normal priority, as it would
+            cmd = ["chrt", "--other", "0", *cmd]
         if namespace:
             cmd += ["-r", f"__ns:={namespace}"]
         for k, v in params.items():

@@ -205,7 +205,7 @@ def test_speed_scaling_half_takes_twice_the_time_along_the_same_path(ros):
     assert json.loads(statuses[-1].data)["speed_scaling"] == 0.5
 
 
-def test_a_stalled_joint_aborts_the_goal_on_its_path_tolerance(ros):
+def test_a_stalled_joint_aborts_the_goal_on_its_path_tolerance(ros, controller_priority):
     from vs6577_driver.bcap.controller import Controller
     from vs6577_driver.bcap.emulator import Server
 
@@ -233,7 +233,7 @@ def test_a_stalled_joint_aborts_the_goal_on_its_path_tolerance(ros):
         srv.close()
 
 
-def test_reset_error_clears_a_controller_fault_and_rearms_the_driver(ros):
+def test_reset_error_clears_a_controller_fault_and_rearms_the_driver(ros, controller_priority):
     from vs6577_driver.bcap import rc
     from vs6577_driver.bcap.controller import Controller
     from vs6577_driver.bcap.emulator import Server

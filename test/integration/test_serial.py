@@ -118,7 +118,7 @@ def _errors(ctrl) -> dict:
     return {k: v for k, v in ctrl.counts.items() if k.startswith("error_")}
 
 
-def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ros):
+def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ros, controller_priority):
     _, procs, probe = ros
     ctrl = Controller()
     faults = Faults()
@@ -219,7 +219,7 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
         srv.close()
 
 
-def test_full_speed_moves_stay_inside_the_controllers_per_cycle_checks_when_it_answers_late(ros):
+def test_full_speed_moves_stay_inside_the_controllers_per_cycle_checks_when_it_answers_late(ros, controller_priority):
     """A controller that takes up some set-points late (every 4th, 15 ms): the buffer absorbs it,
     and the set-points, one per cycle, stay inside its speed and acceleration checks at full speed."""
     _, procs, probe = ros
@@ -295,7 +295,7 @@ def test_serial_driver_reports_an_unreachable_controller_and_keeps_running(ros, 
     assert procs.alive("driver")
 
 
-def test_a_serial_worker_that_ends_is_reported_and_replaced(ros_domain):
+def test_a_serial_worker_that_ends_is_reported_and_replaced(ros_domain, controller_priority):
     """The driver's own check: if the b-CAP worker thread ever ends while the driver runs, say so and start another.
 
     No real fault reaches that path any more (the worker catches every exception, see above),

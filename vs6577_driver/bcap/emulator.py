@@ -56,6 +56,11 @@ class Faults:
     late_s: float = 0.0
 
 
+# SCHED_FIFO priority of `vs6577 emulator`'s process: a controller's cycle does not wait for the
+# machines beside it
+EMULATOR_PRIORITY = 30
+
+
 class Server:
     """Serves one Controller over a byte link (pty master fd or a TCP connection) or UDP."""
 
@@ -144,9 +149,7 @@ class Server:
         def close() -> None:
             os.close(master)
 
-        t = threading.Thread(target=self.serve_fd, args=(read, lambda b: os.write(master, b), close), daemon=True)
-        t.start()
-        self.threads.append(t)
+        self._start(self.serve_fd, read, lambda b: os.write(master, b), close)
         return path
 
     # -- TCP ----------------------------------------------------------------------------------
@@ -179,9 +182,7 @@ class Server:
                 self.serve_fd(read, conn.sendall, conn.close)
                 conn.close()
 
-        t = threading.Thread(target=accept_loop, daemon=True)
-        t.start()
-        self.threads.append(t)
+        self._start(accept_loop)
         return int(srv.getsockname()[1])
 
     # -- UDP ----------------------------------------------------------------------------------
@@ -203,10 +204,15 @@ class Server:
                 for pkt in FrameReader(False).feed(data):  # a datagram is one whole packet, or nothing
                     self._serve(pkt, len(data), lambda b, to=peer: sock.sendto(b, to), lambda: None)
 
-        t = threading.Thread(target=loop, daemon=True)
+        self._start(loop)
+        return int(sock.getsockname()[1])
+
+    def _start(self, target: Any, *args: Any) -> None:
+        """A serving thread; it has the scheduling of the thread that starts it (`vs6577 emulator`
+        raises its process to EMULATOR_PRIORITY first)."""
+        t = threading.Thread(target=target, args=args, daemon=True)
         t.start()
         self.threads.append(t)
-        return int(sock.getsockname()[1])
 
     def close(self) -> None:
         self.stop.set()
@@ -301,7 +307,7 @@ def serve(args: Any) -> int:
     ctrl = Controller(servo=servo, generation=rc.GENERATIONS[args.controller], stall=stall)
     # a controller runs its cycle in real time: where the OS allows it, so does the emulator, and a
     # CPU-bound process beside it cannot stall a cycle that the real one would run on time
-    fifo(30)
+    fifo(EMULATOR_PRIORITY)
     if args.pty:
         srv = Server(ctrl, crc=True, faults=faults, baud=args.baud)
         print(srv.start_pty(), flush=True)

@@ -254,8 +254,9 @@ class Driver(VsNode):
         Param(
             "feedforward",
             "",
-            "shape streamed commands so a servo model follows them (vs6577_driver/feedforward.py): a servo YAML, "
-            "or own (the simulated servo's parameters); '' = off. Sim mode, with command_delay_s > 0",
+            "shape streamed commands so a servo model follows them (vs6577_driver/feedforward.py): a servo YAML "
+            "(in serial mode `vs6577 identify`'s of a run on that link), or own (sim: the simulated servo's "
+            "parameters); '' = off. Needs command_delay_s > 0",
         ),
     )
 
@@ -348,26 +349,34 @@ class Driver(VsNode):
         self.action = TrajectoryAction(self, self, self.cfg["controller_name"])
 
     def _shaper(self, own: ServoParams) -> tuple[StreamShaper | None, str]:
-        """The feedforward of streamed commands (None: off) and what driver_status says of it."""
+        """The feedforward of streamed commands (None: off) and what driver_status says of it.
+
+        sim: shaped for the servo loop's own cycles, whose phase is known (each command for the
+        cycle that takes it). serial: the model is `vs6577 identify`'s of a run on that controller
+        link, whose dead time already holds the link's cycle and buffer (identify holds the commands
+        for the command delay, as the driver does): the command delay is the advance beyond it."""
         c = self.cfg
         if not c["feedforward"]:
             return None, ""
-        if c["mode"] != "sim" or c["command_delay_s"] <= 0.0:
+        if c["command_delay_s"] <= 0.0:
             raise ParameterError(
-                "feedforward shapes commands for the simulated servo's cycle, on the command delay's schedule: "
-                f"it needs mode sim and command_delay_s > 0 (mode {c['mode']}, "
-                f"command_delay_s {c['command_delay_s']:g})"
+                "feedforward shapes commands on the command delay's schedule (it needs the reference's future): "
+                f"it needs command_delay_s > 0 (command_delay_s {c['command_delay_s']:g})"
             )
+        if c["feedforward"] == "own" and c["mode"] != "sim":
+            raise ParameterError("feedforward own is the simulated servo's model: in mode serial give a servo YAML")
         try:
             servo = own if c["feedforward"] == "own" else load_servo_file(c["feedforward"], self.model)
         except ServoConfigError as exc:
             raise ParameterError(f"feedforward {exc}") from None
         dt = 1.0 / c["rate_hz"]
+        delay_ns = round(c["command_delay_s"] * 1e9)
+        label = "own" if c["feedforward"] == "own" else f"{c['feedforward']} sha256:{_sha256(c['feedforward'])}"
+        if c["mode"] != "sim":
+            return StreamShaper(Shaping(servo, dt, c["command_delay_s"])), label
         how = Shaping(servo, dt, cycle_advance(c["command_delay_s"], dt))
         # the servo cycles run at t0_ns + k period_ns (_tick): each command is shaped for its own
-        shaper = StreamShaper(how, first_cycle=lambda: self.t0_ns, command_delay_ns=round(c["command_delay_s"] * 1e9))
-        label = "own" if c["feedforward"] == "own" else f"{c['feedforward']} sha256:{_sha256(c['feedforward'])}"
-        return shaper, label
+        return StreamShaper(how, first_cycle=lambda: self.t0_ns, command_delay_ns=delay_ns), label
 
     # -- commands -----------------------------------------------------------
     def _on_command(self, raw: bytes) -> None:

@@ -15,8 +15,14 @@ def register(sub: Any) -> argparse.ArgumentParser:
     sp.add_argument(
         "--feedforward",
         metavar="FILE|own",
-        help="the driver shapes the commands for a servo model (a servo YAML, or own: its simulated servo) so that "
-        "its output follows the reference (sim mode; the driver's feedforward parameter)",
+        help="the driver shapes the commands for a servo model so that its output follows the reference: a servo "
+        "YAML (with --emulator, `vs6577 identify`'s of an earlier run on it), or own (sim: its simulated servo); "
+        "the driver's feedforward parameter",
+    )
+    sp.add_argument(
+        "--emulator-servo",
+        metavar="FILE",
+        help="with --emulator: the emulated robot's servo YAML (as `vs6577 virtual-to-real --robot-servo`)",
     )
     sp.add_argument("--out", help="output directory (default out/experiment_<profile>_<time>)")
     sp.add_argument(
@@ -78,8 +84,14 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out") / f"experiment_{run_name(args)}_{datetime.now():%Y%m%d_%H%M%S}"
     utf8_path(out)
     given = parse_set(args.set)
-    if args.feedforward and args.emulator:
-        raise ValueError("--feedforward shapes commands for the simulated driver; it does not run with --emulator")
+    if args.emulator_servo and not args.emulator:
+        raise ValueError("--emulator-servo is the emulated robot's servo: it needs --emulator")
+    if args.feedforward == "own" and args.emulator:
+        raise ValueError("--feedforward own is the simulated servo's model; with --emulator give identify's YAML")
+    if args.emulator_servo:
+        from vs6577_driver.servo_params import load_servo_file
+
+        load_servo_file(args.emulator_servo)  # a bad file: one line, exit 2, before anything starts
     if args.feedforward:
         ff = args.feedforward if args.feedforward == "own" else str(Path(args.feedforward).resolve())
         given.setdefault("driver", {})["feedforward"] = ff
@@ -100,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
             overrides=overrides,
             settle_s=args.settle,
             emulator=args.emulator,
+            emulator_servo=str(Path(args.emulator_servo).resolve()) if args.emulator_servo else "",
             one_process=one_process(args),
         )
         rep, code = runner_call("experiment", lambda s=settings: experiment.run(s, plots_too=not args.no_plots))

@@ -155,7 +155,7 @@ def test_codec_refuses_what_it_cannot_send():
 
 
 @pytest.fixture()
-def emu():
+def emu(controller_priority):  # the emulator is served from this process
     servers = []
 
     def make(faults=None, baud=0, **kw):
@@ -283,7 +283,7 @@ def test_timeout_names_the_function(emu):
         client.service_start()
 
 
-def test_independent_tcp_client_written_from_the_protocol():
+def test_independent_tcp_client_written_from_the_protocol(controller_priority):
     """A client built from struct calls only (not this package's codec) against the TCP emulator."""
     c = Controller()
     srv = Server(c, crc=False)
@@ -333,7 +333,7 @@ def test_link_budget():
     assert len(frame) == 134  # the figure the budget uses
 
 
-def test_probe_reads_the_controller_and_moves_nothing():
+def test_probe_reads_the_controller_and_moves_nothing(controller_priority):
     from conftest import run_cli
 
     c = Controller()
@@ -380,7 +380,7 @@ def test_slave_mode_starts_at_the_next_cycle_not_with_cycles_owed_from_before(em
     assert c.slave is not None and c.slave.cycles >= 47
 
 
-def test_udp_carries_slave_mode_and_a_resend_is_answered_not_done_twice():
+def test_udp_carries_slave_mode_and_a_resend_is_answered_not_done_twice(controller_priority):
     """DENSO's driver runs slave mode over UDP (row 22): a lost reply is resent with the first try's
     serial in the reserved field, as DENSO's client does, and the controller answers it again
     without queueing the set-point a second time."""

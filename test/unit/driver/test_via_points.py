@@ -201,7 +201,7 @@ def arm():
         s.close()
 
 
-def test_robot_move_needs_the_arm_and_the_motors_and_is_refused_in_slave_mode(arm):
+def test_robot_move_needs_the_arm_and_the_motors_and_is_refused_in_slave_mode(arm, controller_priority):
     c, a = arm()
     assert a.h is not None
     goal = at_j2(0.1)
@@ -231,7 +231,7 @@ def test_robot_move_needs_the_arm_and_the_motors_and_is_refused_in_slave_mode(ar
     assert e.value.hresult == bc.E_INVALIDARG  # MOVE L is not modelled: refused, not guessed
 
 
-def test_robot_move_holds_its_reply_until_the_motion_before_lets_it_start(arm):
+def test_robot_move_holds_its_reply_until_the_motion_before_lets_it_start(arm, controller_priority):
     c, a = arm()
     a.enter_motion()
     goal1 = at_j2(0.05)
@@ -257,7 +257,7 @@ def test_robot_move_holds_its_reply_until_the_motion_before_lets_it_start(arm):
     assert c.error == 0 and c.target == pytest.approx(HOME, abs=1e-12)  # the controller's command: back home
 
 
-def test_the_external_speed_scales_the_controllers_motion(arm):
+def test_the_external_speed_scales_the_controllers_motion(arm, controller_priority):
     c, a = arm()
     assert a.h is not None
     hv = a.c.robot_get_variable(a.h.robot, "@EXTSPEED")
@@ -349,7 +349,7 @@ def _wave(t: float) -> list[float]:
 
 
 @pytest.mark.parametrize("baud", [115200, 38400])
-def test_the_link_follows_a_path_through_via_points_and_comes_to_rest_when_disabled(baud):
+def test_the_link_follows_a_path_through_via_points_and_comes_to_rest_when_disabled(baud, controller_priority):
     ctrl, srv, host, link = _on_pty(baud, _wave)
     try:
         assert link.refusal is not None and "282 kbaud" in link.refusal
@@ -393,7 +393,7 @@ def test_a_via_period_the_line_cannot_keep_is_refused_with_the_least_it_can():
     assert via_period_error(_settings("socket://10.0.0.1:5007", 38400, 0.05)) is None  # slave mode there
 
 
-def test_an_estop_during_via_points_halts_the_controllers_motion():
+def test_an_estop_during_via_points_halts_the_controllers_motion(controller_priority):
     ctrl, srv, host, link = _on_pty(115200, _wave)
     try:
         deadline = time.monotonic() + 10
@@ -424,7 +424,7 @@ def _crawl(t: float) -> list[float]:
     return [HOME[0] + 2e-6 * t**3, *HOME[1:]]
 
 
-def test_a_crawl_keeps_the_polls_and_the_period():
+def test_a_crawl_keeps_the_polls_and_the_period(controller_priority):
     """Near rest the SPEED and ACCEL a segment needs round up to the option's last decimal and the
     segment ends early: the next one still waits for its period, so the joints are polled as usual."""
     ctrl, srv, host, link = _on_pty(38400, _crawl)

@@ -29,7 +29,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _record(name: str, values: list[float], unit: str) -> None:
-    rec = {"name": name, "median": round(statistics.median(values), 3), "max": round(max(values), 3), "unit": unit,
+    rec = {"name": name, "median": round(statistics.median(values), 3), "min": round(min(values), 3),
+           "max": round(max(values), 3), "unit": unit,
            "n": len(values)}  # fmt: skip
     print(json.dumps(rec), flush=True)
 

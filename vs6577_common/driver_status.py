@@ -47,6 +47,8 @@ class DriverStatus:
     # how the commands are shaped: "" none, "own" (the simulated servo's model), or a servo
     # file's path and its sha256 ("PATH sha256:HEX"), so a bag says how its commands were made
     feedforward: str = ""
+    # the learned correction added to the commands: "" none, or its file's path and sha256
+    correction: str = ""
 
     def to_json(self) -> str:
         # the fields one level deep by hand: dataclasses.asdict copies every element of the
@@ -91,7 +93,7 @@ def _typed(name: str, value: Any) -> Any:
         if not isinstance(value, bool):
             raise StatusError(f"driver_status {name} must be true or false, got {value!r}")
         return value
-    if name in ("mode", "feedforward"):
+    if name in ("mode", "feedforward", "correction"):
         if not isinstance(value, str):
             raise StatusError(f"driver_status {name} must be a string, got {value!r}")
         return value

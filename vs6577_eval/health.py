@@ -372,4 +372,5 @@ def _driver(statuses: list[DriverStatus], span: _Span, reasons: list[str]) -> di
         "refused": refused,
         "mode": final.mode,
         "feedforward": final.feedforward,
+        "correction": final.correction,
     }

@@ -10,6 +10,7 @@ building up. A run whose error grows ends the learning, and the result says so.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -86,9 +87,70 @@ def learn(traj: Trajectory, s: LearnSettings) -> Learned:
             break
         if k == s.iterations:
             break
-        e = joint_error(traj, res)
-        e = _q_filter(e, traj.rate_hz, s.q_cutoff_hz)  # before the inverse, which amplifies noise
-        c = _q_filter(c + s.gain * inverse(traj.t, e, how), traj.rate_hz, s.q_cutoff_hz)
+        c = update(c, joint_error(traj, res), traj, how, s)
+    return Learned(correction=kept, history=history, best=best, stopped=stopped)
+
+
+def update(c: np.ndarray, e: np.ndarray, traj: Trajectory, how: Shaping, s: LearnSettings) -> np.ndarray:
+    """The learning law: c + gain L(e), through the Q-filter (the error filtered before the
+    inverse too, which amplifies noise)."""
+    e = _q_filter(e, traj.rate_hz, s.q_cutoff_hz)
+    return _q_filter(c + s.gain * inverse(traj.t, e, how), traj.rate_hz, s.q_cutoff_hz)
+
+
+def bag_joint_error(traj: Trajectory, bag_dir: Any) -> np.ndarray:
+    """(N, 6) reference joints minus the joints a run's bag recorded, at the reference's samples
+    (t0 from its trajectory_windows): what a robot run's bag gives the learning as well."""
+    from .bag.read import load
+
+    data = load(bag_dir, poses=False)
+    if data.joints is None or data.trajectory is None:
+        raise ValueError(f"{bag_dir}: the bag has no joint_states or no trajectory_windows to learn from")
+    if int(data.trajectory["samples"]) != len(traj):
+        raise ValueError(f"{bag_dir}: its reference has {data.trajectory['samples']} samples, this one {len(traj)}")
+    t_ref = int(data.trajectory["t0_ns"]) + np.round(traj.t * NS).astype(np.int64)
+    t, q = data.joints.t, data.joints.v
+    meas = np.column_stack([np.interp(t_ref, t, q[:, j]) for j in range(6)])
+    out: np.ndarray = traj.q - meas
+    return out
+
+
+def learn_over_ros(
+    traj: Trajectory,
+    s: LearnSettings,
+    run: Callable[[int, Any], tuple[dict[str, Any], Any]],
+    how: Shaping,
+    out_dir: Any,
+) -> Learned:
+    """The same law with each run a real one: ``run(k, correction_file or None)`` runs the
+    experiment and gives (its report, its bag); the correction of each run is kept as
+    OUT/correction_k.npz, the best one as OUT/correction.npz (``save``)."""
+    from pathlib import Path
+
+    out = Path(out_dir)
+    c = np.zeros_like(traj.q)
+    history: list[dict[str, Any]] = []
+    best, best_rmse, stopped, kept = 0, np.inf, f"{s.iterations} iterations", c
+    for k in range(s.iterations + 1):
+        file = None
+        if k:
+            file = out / f"correction_{k}.npz"
+            write_correction(file, traj, c, s)
+        rep, bag_dir = run(k, file)
+        phases = rep["phases"]
+        history.append(phases)
+        rmse = phases["overall"]["rmse_m"]["3d"]
+        if not rep["run"]["valid"]:
+            stopped = f"run {k} is not valid ({'; '.join(rep['run']['reasons'])}): the learning stops there"
+            break
+        if rmse < best_rmse:
+            best, best_rmse, kept = k, rmse, c
+        elif k > 0 and rmse > 1.1 * history[k - 1]["overall"]["rmse_m"]["3d"]:
+            stopped = f"diverging: run {k} has overall RMSE 3d {1e3 * rmse:.4f} mm, above run {k - 1}'s"
+            break
+        if k == s.iterations:
+            break
+        c = update(c, bag_joint_error(traj, bag_dir), traj, how, s)
     return Learned(correction=kept, history=history, best=best, stopped=stopped)
 
 
@@ -102,6 +164,26 @@ def table(history: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def model_json(s: LearnSettings) -> str:
+    """The servo model the commands were shaped for, as the correction file keeps it ('' none)."""
+    import dataclasses
+    import json
+
+    return json.dumps(dataclasses.asdict(s.model)) if s.feedforward else ""
+
+
+def write_correction(file: Any, traj: Trajectory, c: np.ndarray, s: LearnSettings) -> None:
+    """correction.npz: what `vs6577 offline --correction` and the driver's correction apply."""
+    np.savez(
+        file,
+        t_s=traj.t,
+        correction_rad=c,
+        path=np.array(traj.name),
+        samples=np.array(len(traj)),
+        feedforward_model=np.array(model_json(s)),  # the shaping the correction was learned on top of
+    )
+
+
 def save(out_dir: Any, traj: Trajectory, result: Learned, s: LearnSettings) -> list[Any]:
     """correction.npz (what `vs6577 offline --correction` applies), convergence.json, .md, .png."""
     import json
@@ -113,17 +195,7 @@ def save(out_dir: Any, traj: Trajectory, result: Learned, s: LearnSettings) -> l
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    import dataclasses
-
-    model = json.dumps(dataclasses.asdict(s.model)) if s.feedforward else ""
-    np.savez(
-        out / "correction.npz",
-        t_s=traj.t,
-        correction_rad=result.correction,
-        path=np.array(traj.name),
-        samples=np.array(len(traj)),
-        feedforward_model=np.array(model),  # the shaping the correction was learned on top of
-    )
+    write_correction(out / "correction.npz", traj, result.correction, s)
     summary = {
         "path": traj.name,
         "runs": len(result.history),
@@ -159,21 +231,17 @@ def load_correction(file: Any, traj: Trajectory) -> tuple[np.ndarray, ServoParam
     """A learned correction for this reference, and the servo model whose shaping it was learned on
     top of (None: unshaped commands); ValueError when it was learned on another reference."""
     import json
-    from pathlib import Path
 
-    try:
-        with np.load(Path(file)) as z:
-            c, samples, path = z["correction_rad"], int(z["samples"]), str(z["path"])
-            model_json = str(z["feedforward_model"])
-    except (OSError, KeyError, ValueError) as exc:
-        raise ValueError(f"cannot read the correction {file}: {exc}") from None
+    from vs6577_driver.correction import Correction
+
+    c = Correction.load(file)
+    why = c.fits(traj.name, len(traj))
+    if why:
+        raise ValueError(f"{file}: {why}")
     model = None
-    if model_json:
-        kw: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(model_json).items()}
+    if c.feedforward_model:
+        kw: dict[str, Any] = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(c.feedforward_model).items()
+        }
         model = ServoParams(**kw)
-    if samples != len(traj) or c.shape != traj.q.shape:
-        raise ValueError(
-            f"the correction {file} was learned on {path!r} ({samples} samples); this reference is "
-            f"{traj.name!r} ({len(traj)} samples): learn it again for this path"
-        )
-    return c, model
+    return c.rad, model

@@ -39,6 +39,7 @@ Starts disabled unless start_enabled is true.
 # long: the node: its parameter table, and the streams, services and link host it serves
 from __future__ import annotations
 
+import json
 import sys
 from array import array
 from collections.abc import Sequence
@@ -69,9 +70,11 @@ from vs6577_common.topics import (
     JOINT_TRAJECTORY,
     ROBOT_STATUS,
     SPEED_SCALING_INPUT,
+    TRAJECTORY_WINDOWS,
 )
 from vs6577_driver import goal, speed_scaling
 from vs6577_driver.command_path import CommandPath
+from vs6577_driver.correction import Applied, Correction, CorrectionError
 from vs6577_driver.feedforward import Shaping, StreamShaper, cycle_advance
 from vs6577_driver.joint_trajectory import MAX_POINTS, NS, TrajectoryError, prepare
 from vs6577_driver.nodes.follow_joint_trajectory import TrajectoryAction
@@ -204,6 +207,12 @@ class Driver(VsNode):
         Param("noise_rad", 0.0, "std of measurement noise (rad)", 0.0, 0.1),
         Param("seed", 0, "noise seed", 0, 2**31 - 1),
         Param(
+            "correction",
+            "",
+            "a learned joint correction (`vs6577 learn`'s correction.npz) added to each reference sample's "
+            "streamed command (after feedforward); '' = none",
+        ),
+        Param(
             "controller_name",
             "vs6577_arm_controller",
             "the action is <controller_name>/follow_joint_trajectory (config/moveit/moveit_controllers.yaml "
@@ -274,6 +283,13 @@ class Driver(VsNode):
             raise ParameterError(str(exc)) from None
         self.lower, self.upper = self.model.lower, self.model.upper
         self.shaper, self.feedforward = self._shaper(params)
+        self.correction: Correction | None = None
+        self._applied: Applied | None = None
+        if self.cfg["correction"]:
+            try:
+                self.correction = Correction.load(self.cfg["correction"])
+            except CorrectionError as exc:
+                raise ParameterError(f"correction: {exc}") from None
         self.diag = Diagnostics(self, "driver")
         self.enabled = bool(self.cfg["start_enabled"])
         self.estopped = False
@@ -346,6 +362,8 @@ class Driver(VsNode):
         self.create_service(Trigger, "~/stop", self._srv_stop)
         self.create_service(Trigger, "~/reset_error", self._srv_reset_error)
         self.create_subscription(Float64, SPEED_SCALING_INPUT, self._on_speed_scaling, 10)
+        if self.correction is not None:
+            self.create_subscription(String, TRAJECTORY_WINDOWS, self._on_windows, qos_profile("latched"))
         self.action = TrajectoryAction(self, self, self.cfg["controller_name"])
 
     def _shaper(self, own: ServoParams) -> tuple[StreamShaper | None, str]:
@@ -405,14 +423,11 @@ class Driver(VsNode):
             )
             return
         q = [min(max(v, lo), hi) for v, lo, hi in zip(q, self.lower, self.upper)]
-        if self.shaper is None:
+        if self.shaper is None and self.correction is None:
             self.path.stream(stamp, q, now)
         else:
-            for s, u in self.shaper.push(stamp, q):
-                if self.model.within_limits(u):
-                    self.path.stream(s, u, now)
-                else:  # never clipped: the set-point holds the command before it
-                    self.diag.refuse("feedforward", f"shaped command stamped {s} ns outside the joint limits")
+            for s, u in self.shaper.push(stamp, q) if self.shaper is not None else [(stamp, q)]:
+                self._stream_made(s, u, now)
         self.servo.release()
         self.accepted += 1
         self._late_stamps.append(stamp)
@@ -431,6 +446,30 @@ class Driver(VsNode):
             # at 1 kHz in rclpy's EventsExecutor), more than the cycle it runs.
             self._tick()
             self.timer.reset()
+
+    def _stream_made(self, stamp: int, u: list[float], now: int) -> None:
+        """A shaped or corrected command: queued if inside the joint limits, else refused (never
+        clipped: the set-point holds the command before it)."""
+        if self.correction is not None:
+            if self._applied is None:
+                self.diag.refuse("correction", "a command before trajectory_windows: the correction cannot be placed")
+                return
+            c = self._applied.at(stamp)
+            if c is not None:
+                u = [a + b for a, b in zip(u, c.tolist())]
+        if self.model.within_limits(u):
+            self.path.stream(stamp, u, now)
+        else:
+            self.diag.refuse("feedforward", f"shaped or corrected command stamped {stamp} ns outside the joint limits")
+
+    def _on_windows(self, msg: String) -> None:
+        assert self.correction is not None
+        try:
+            self._applied = Applied(self.correction, json.loads(msg.data))
+        except (CorrectionError, ValueError, KeyError, TypeError) as exc:
+            self._applied = None
+            self.diag.error(f"correction not applied, its commands refused: {exc}")
+            self._update_diag()
 
     def _on_trajectory(self, raw: bytes) -> None:
         """Cheap checks here; the points are read and checked on the planner thread."""
@@ -708,6 +747,7 @@ class Driver(VsNode):
             watchdog_trips_ns=self.watchdog_trips_ns[-100:],
             lateness=Lateness(s0, [(t - s0) // 1000 for t in stamps], [v // 1000 for v in late]),
             feedforward=self.feedforward,
+            correction=self.correction.label if self.correction is not None else "",
         )
         self.status_pub.publish(String(data=status.to_json()))
         if hasattr(self, "robot_status_pub"):

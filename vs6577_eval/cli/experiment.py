@@ -20,6 +20,12 @@ def register(sub: Any) -> argparse.ArgumentParser:
         "the driver's feedforward parameter",
     )
     sp.add_argument(
+        "--correction",
+        metavar="FILE",
+        help="add a learned joint correction (`vs6577 learn`'s correction.npz) to the commands; with the "
+        "--feedforward it was learned on (the driver's correction parameter)",
+    )
+    sp.add_argument(
         "--emulator-servo",
         metavar="FILE",
         help="with --emulator: the emulated robot's servo YAML (as `vs6577 virtual-to-real --robot-servo`)",
@@ -95,6 +101,9 @@ def run(args: argparse.Namespace) -> int:
     if args.feedforward:
         ff = args.feedforward if args.feedforward == "own" else str(Path(args.feedforward).resolve())
         given.setdefault("driver", {})["feedforward"] = ff
+    if args.correction:
+        _check_correction(args)
+        given.setdefault("driver", {})["correction"] = str(Path(args.correction).resolve())
     try:
         overrides = experiment.check_overrides(given)
     except experiment.SettingsError as exc:
@@ -146,3 +155,27 @@ def _print_summary(out: Any, reps: list[dict[str, Any]]) -> None:
     if invalid:
         print(f"runs {invalid} are INVALID (see their reports): their figures are in these statistics")
     print(f"summary: {out / 'repeat.json'}, {out / 'repeat.md'}")
+
+
+def _check_correction(args: argparse.Namespace) -> None:
+    """ValueError unless --feedforward is the shaping the correction was learned on top of."""
+    import dataclasses
+    import json
+
+    from vs6577_driver.correction import Correction
+    from vs6577_driver.servo_params import ServoParams, load_servo_file
+
+    c = Correction.load(args.correction)
+    why = c.fits(load_reference(args).name, len(load_reference(args)))
+    if why:
+        raise ValueError(f"{args.correction}: {why}")
+    given = ""
+    if args.feedforward:
+        servo = ServoParams() if args.feedforward == "own" else load_servo_file(args.feedforward)
+        given = json.dumps(dataclasses.asdict(servo))
+    if (json.loads(given) if given else None) != (json.loads(c.feedforward_model) if c.feedforward_model else None):
+        learned = "shaped commands" if c.feedforward_model else "unshaped commands"
+        raise ValueError(
+            f"the correction {args.correction} was learned on {learned}; give the --feedforward it was learned "
+            "with" + (" (or none)" if not c.feedforward_model else "")
+        )

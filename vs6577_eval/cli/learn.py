@@ -1,5 +1,7 @@
-"""`vs6577 learn`: iterative learning offline - the path run again and again, each run's error
-correcting the next run's commands; the correction, a convergence table and plot."""
+"""`vs6577 learn`: iterative learning - the path run again and again, each run's error correcting
+the next run's commands; the correction, a convergence table and plot. Offline (the default), or
+each run a real ROS experiment (`--ros`: the simulated driver; `--emulator LINK`: the controller
+emulator), learning from each run's bag as from a robot's."""
 
 from __future__ import annotations
 
@@ -8,11 +10,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .common import command_delay_arg, load_reference, profile_args
+from .common import command_delay_arg, emulator_link, load_reference, profile_args
 
 
 def register(sub: Any) -> argparse.ArgumentParser:
-    sp = sub.add_parser("learn", help="iterative learning offline: a per-sample joint correction, run after run")
+    sp = sub.add_parser("learn", help="iterative learning: a per-sample joint correction, run after run")
     profile_args(sp)
     sp.add_argument("--iterations", type=int, default=5, metavar="N", help="runs after the first (default 5)")
     sp.add_argument("--servo", metavar="FILE", help="the servo the runs use (a servo YAML; default the driver's)")
@@ -21,6 +23,19 @@ def register(sub: Any) -> argparse.ArgumentParser:
     sp.add_argument("--q-cutoff", type=float, default=10.0, metavar="HZ", help="Q-filter cutoff (default 10 Hz)")
     sp.add_argument("--no-feedforward", action="store_true", help="start from unshaped commands")
     command_delay_arg(sp)
+    where = sp.add_mutually_exclusive_group()
+    where.add_argument("--ros", action="store_true", help="each run the ROS experiment on the simulated driver")
+    where.add_argument(
+        "--emulator",
+        nargs="?",
+        const="tcp",
+        default="",
+        metavar="LINK",
+        type=emulator_link,
+        help="each run the ROS experiment against the controller emulator (tcp, udp or a baud rate); "
+        "--model is then identify's model of a run on it",
+    )
+    sp.add_argument("--emulator-servo", metavar="FILE", help="with --emulator: the emulated robot's servo YAML")
     sp.add_argument("--out", required=True, help="output directory")
     return sp
 
@@ -47,9 +62,54 @@ def run(args: argparse.Namespace) -> int:
         feedforward=not args.no_feedforward,
     )
     t0 = time.perf_counter()
-    result = learn.learn(traj, s)
+    if args.ros or args.emulator:
+        result = _over_ros(args, traj, s)
+    else:
+        if args.emulator_servo:
+            raise ValueError("--emulator-servo is the emulated robot's servo: it needs --emulator")
+        result = learn.learn(traj, s)
     files = learn.save(Path(args.out), traj, result, s)
     print(learn.table(result.history))
     print(f"{result.stopped}; the correction of run {result.best} kept ({time.perf_counter() - t0:.1f} s)")
     print("\n".join(str(f) for f in files))
     return 0
+
+
+def _over_ros(args: argparse.Namespace, traj: Any, s: Any) -> Any:
+    """Each run `vs6577 experiment` with the correction so far (and the model's shaping)."""
+    from vs6577_driver.feedforward import Shaping, cycle_advance
+
+    from .. import experiment, learn
+
+    if args.ros and args.servo:
+        raise ValueError("--servo is the offline runs' servo; over ROS set it with the driver (or use --emulator)")
+    if s.feedforward and not args.model:
+        raise ValueError("over ROS the shaping needs --model FILE (a servo YAML), or --no-feedforward")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    driver: dict[str, Any] = {"command_delay_s": args.command_delay_s}
+    if s.feedforward:
+        driver["feedforward"] = str(Path(args.model).resolve())
+    dt = 1.0 / 1024.0
+    # the inverse the update takes: as the driver shapes in that mode (nodes/driver.py, _shaper)
+    how = Shaping(s.model, dt, args.command_delay_s if args.emulator else cycle_advance(args.command_delay_s, dt))
+
+    def run(k: int, correction: Any) -> tuple[dict[str, Any], Any]:
+        over = dict(driver, **({"correction": str(Path(correction).resolve())} if correction else {}))
+        settings = experiment.Settings(
+            out_dir=out / f"run_{k}",
+            profile=args.profile or ("" if args.path else "short"),
+            path=str(Path(args.path).resolve()) if args.path else "",
+            overrides=experiment.check_overrides({"driver": over}),
+            emulator=args.emulator,
+            emulator_servo=str(Path(args.emulator_servo).resolve()) if args.emulator_servo else "",
+            one_process=not args.emulator,
+            quiet=True,
+        )
+        print(f"run {k}{' with ' + str(correction) if correction else ''}", flush=True)
+        rep = experiment.run(settings, plots_too=False)
+        if experiment.interrupted(rep):
+            raise ValueError(f"run {k} was interrupted: the learning stops; what it did is in {out}")
+        return rep, out / f"run_{k}" / "bag"
+
+    return learn.learn_over_ros(traj, s, run, how, out)

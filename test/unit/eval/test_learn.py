@@ -7,6 +7,7 @@ import dataclasses
 import itertools
 import json
 
+import numpy as np
 import pytest
 from conftest import BRIEF, REPO, run_cli
 
@@ -57,3 +58,68 @@ def test_the_command_writes_the_correction_and_offline_replays_it(tmp_path):
     assert phases["circle"]["rmse_m"]["3d"] == pytest.approx(summary["rmse_3d_m"][summary["best_run"]]["circle"])
     other = run_cli("offline", "--profile", "paper_sim", "--correction", out / "correction.npz", "--no-lag")
     assert other.returncode == 2 and "learn it again for this path" in other.stderr
+
+
+def _bag_run(tmp_path, traj, robot, model):
+    """A run for learn_over_ros made offline, recorded as a bag (as a robot run's would be)."""
+    from vs6577_eval import offline
+    from vs6577_eval.bag import synth
+
+    def run(k, correction_file):
+        c = learn.load_correction(correction_file, traj)[0] if correction_file else None
+        res = offline.run(traj, servo=robot, command_delay_s=0.03, estimate_lags=False, feedforward=model,
+                          correction=c)  # fmt: skip
+        windows = {k2: tuple(v) for k2, v in res.report["windows_ns"].items()}
+        t0 = windows[traj.phases[0]][0]
+        ref_t = t0 + (traj.t * 1e9).round().astype("int64")
+        pose7 = np.zeros((len(ref_t), 7))
+        out7 = np.zeros((len(res.out_t), 7))
+        bag = synth.write_bag(tmp_path / f"run_{k}" / "bag", ref_t, pose7, res.out_t, out7, windows,
+                              cmd_q=traj.q, js_t=res.out_t, js_q=res.out_q)  # fmt: skip
+        return {"phases": res.report["phases"], "run": {"valid": True, "reasons": []}}, bag
+
+    return run
+
+
+def test_learning_from_each_runs_bag_is_the_offline_learning():
+    """learn_over_ros takes each run's error from its bag, as it would a robot's: with offline runs
+    recorded as bags it learns exactly what the offline loop learns."""
+    import tempfile
+    from pathlib import Path
+
+    from vs6577_driver.feedforward import Shaping, cycle_advance
+    from vs6577_eval.offline import DRIVER_RATE_HZ
+
+    traj = reference.generate(BRIEF)
+    robot = load_servo_file(ROBOT)
+    s = learn.LearnSettings(iterations=2, robot=robot, model=ServoParams())
+    offline_learned = learn.learn(traj, s)
+    dt = 1.0 / DRIVER_RATE_HZ
+    how = Shaping(s.model, dt, cycle_advance(s.command_delay_s, dt))
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d)
+        ros = learn.learn_over_ros(traj, s, _bag_run(out, traj, robot, s.model), how, out)
+        assert (out / "correction_1.npz").is_file() and (out / "correction_2.npz").is_file()
+    assert [circle(h) for h in ros.history] == pytest.approx([circle(h) for h in offline_learned.history], rel=1e-6)
+    assert np.allclose(ros.correction, offline_learned.correction, atol=1e-9)
+
+
+def test_the_driver_places_a_correction_by_its_reference_sample_and_refuses_another_paths(tmp_path):
+    from vs6577_driver.correction import Applied, Correction, CorrectionError
+
+    traj = reference.generate(BRIEF)
+    c = np.arange(len(traj) * 6, dtype=float).reshape(-1, 6) * 1e-9
+    file = tmp_path / "c.npz"
+    learn.write_correction(file, traj, c, learn.LearnSettings())
+    loaded = Correction.load(file)
+    assert loaded.label.startswith(f"{file} sha256:") and loaded.feedforward_model
+    windows = {"t0_ns": 5_000_000_000, "rate_hz": traj.rate_hz, "samples": len(traj), "profile": {"name": traj.name}}
+    a = Applied(loaded, windows)
+    k = 7
+    assert a.at(5_000_000_000 + round(k * 1e9 / traj.rate_hz)).tolist() == c[k].tolist()
+    assert a.at(4_000_000_000) is None and a.at(5_000_000_000 + round(len(traj) * 1e9 / traj.rate_hz)) is None
+    with pytest.raises(CorrectionError, match="learn it again for this path"):
+        Applied(loaded, dict(windows, samples=len(traj) + 1))
+    (tmp_path / "bad.npz").write_bytes(b"not a correction")
+    with pytest.raises(CorrectionError, match="cannot read the correction"):
+        Correction.load(tmp_path / "bad.npz")

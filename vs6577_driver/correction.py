@@ -1,0 +1,74 @@
+"""A learned joint correction (``vs6577 learn``'s correction.npz) as the driver applies it: each
+reference sample's command plus that sample's correction.
+
+The reference's samples are stamped t0 + k / rate (trajectory_windows says t0, the rate and how
+many there are); a command stamped there is sample k's. A correction learned on another reference
+(another path, profile or rate: another sample count or name) is refused, never stretched.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+NS = 1_000_000_000
+
+
+class CorrectionError(ValueError):
+    """A correction file that cannot be read, or that was learned on another reference."""
+
+
+@dataclass(frozen=True)
+class Correction:
+    rad: np.ndarray  # (N, 6) per reference sample
+    path: str  # the reference it was learned on (its name)
+    feedforward_model: str  # JSON of the servo model whose shaping it was learned on top of ('' none)
+    label: str  # "FILE sha256:HEX", for driver_status and the report
+
+    @classmethod
+    def load(cls, file: str | Path) -> Correction:
+        p = Path(file)
+        try:
+            digest = hashlib.sha256(p.read_bytes()).hexdigest()
+            with np.load(p) as z:
+                rad = np.asarray(z["correction_rad"], dtype=float)
+                path, samples = str(z["path"]), int(z["samples"])
+                model = str(z["feedforward_model"])
+        except (OSError, KeyError, ValueError) as exc:
+            raise CorrectionError(f"cannot read the correction {file}: {exc}") from None
+        if rad.ndim != 2 or rad.shape != (samples, 6) or not np.isfinite(rad).all():
+            raise CorrectionError(f"the correction {file} is not {samples} finite rows of 6 joints")
+        return cls(rad, path, model, f"{file} sha256:{digest}")
+
+    def fits(self, name: str, samples: int) -> str:
+        """Why it does not fit a reference of that name and sample count ('' when it does)."""
+        if samples != len(self.rad) or (name and self.path and name != self.path):
+            return (
+                f"the correction was learned on {self.path!r} ({len(self.rad)} samples); this reference is "
+                f"{name!r} ({samples} samples): learn it again for this path"
+            )
+        return ""
+
+
+class Applied:
+    """A correction bound to one run's reference (its trajectory_windows)."""
+
+    def __init__(self, c: Correction, windows: dict[str, Any]) -> None:
+        why = c.fits(str(windows.get("profile", {}).get("name", "")), int(windows["samples"]))
+        if why:
+            raise CorrectionError(why)
+        self.rad = c.rad
+        self.t0_ns = int(windows["t0_ns"])
+        self.rate_hz = float(windows["rate_hz"])
+
+    def at(self, stamp_ns: int) -> np.ndarray | None:
+        """The correction of the sample stamped stamp_ns (None: not a sample of the reference)."""
+        k = round((stamp_ns - self.t0_ns) * self.rate_hz / NS)
+        if 0 <= k < len(self.rad):
+            row: np.ndarray = self.rad[k]
+            return row
+        return None

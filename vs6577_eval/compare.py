@@ -281,10 +281,23 @@ def markdown(result: dict[str, Any]) -> str:
                 f"{1e3 * r['tracking_accuracy_m']:.4f} mm, "
                 f"tracking repeatability {1e3 * r['tracking_repeatability_m']:.4f} mm"
             )
+    made = [r for r in result["runs"] if r.get("feedforward") or r.get("correction")]
+    if made:
+        lines += ["", "## How the commands were made", ""]
+        for r in result["runs"]:
+            how = [f"feedforward {r['feedforward']}" if r.get("feedforward") else "no feedforward"]
+            how.append(f"correction {r['correction']}" if r.get("correction") else "no correction")
+            lines.append(f"- {r['label']} ({r['bag']}): " + ", ".join(how))
     invalid = [f"{r['label']} ({r['bag']})" for r in result["runs"] if not r["valid"]]
     if invalid:
         lines += ["", "**Invalid runs (their reports say why):** " + ", ".join(invalid)]
     return "\n".join(lines) + "\n"
+
+
+def compensation(rep: dict[str, Any]) -> dict[str, str]:
+    """How a run's commands were made, from its driver_status (its report's run.driver)."""
+    d = rep.get("run", {}).get("driver") or {}
+    return {"feedforward": d.get("feedforward", ""), "correction": d.get("correction", "")}
 
 
 def compare(
@@ -298,7 +311,9 @@ def compare(
     check_same_reference(list(zip([f"{n} ({b})" for n, b in zip(names, bags)], datas)))
     runs = [Run(n, str(b), d, analyze.analyse(d, lag=lag)) for n, b, d in zip(names, bags, datas)]
     result: dict[str, Any] = {
-        "runs": [{"label": r.label, "bag": r.bag, "valid": r.report["run"]["valid"]} for r in runs],
+        "runs": [
+            {"label": r.label, "bag": r.bag, "valid": r.report["run"]["valid"], **compensation(r.report)} for r in runs
+        ],
         "runs_per_label": {g: len(m) for g, m in groups(runs).items()},
         "figures": figures(runs),
         "output_difference": output_difference(runs) if len(groups(runs)) > 1 else {},

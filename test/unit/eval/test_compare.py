@@ -100,3 +100,23 @@ def test_runs_of_different_references_are_refused(bags, tmp_path):
     assert r.returncode == 0 and "mean ± 95 % CI" in r.stdout and "tracking accuracy" in r.stdout
     r = run_cli("compare", sim, robots[0], "--labels", "a", "--quiet")
     assert r.returncode == 2 and "one non-empty label per bag" in r.stderr
+
+
+def test_the_comparison_says_how_each_runs_commands_were_made():
+    made = {"run": {"valid": True, "driver": {"feedforward": "m.yaml sha256:ab", "correction": "c.npz sha256:cd"}}}
+    plain = {"run": {"valid": True, "driver": {"feedforward": ""}}}
+    assert compare.compensation(made) == {"feedforward": "m.yaml sha256:ab", "correction": "c.npz sha256:cd"}
+    assert compare.compensation(plain) == {"feedforward": "", "correction": ""}
+    result = {
+        "figures": {"unc": {}, "ilc": {}},
+        "runs_per_label": {"unc": 1, "ilc": 1},
+        "runs": [
+            {"label": "unc", "bag": "a", "valid": True, **compare.compensation(plain)},
+            {"label": "ilc", "bag": "b", "valid": True, **compare.compensation(made)},
+        ],
+        "output_difference": {},
+        "repeatability": {},
+    }
+    md = compare.markdown(result)
+    assert "- unc (a): no feedforward, no correction" in md
+    assert "- ilc (b): feedforward m.yaml sha256:ab, correction c.npz sha256:cd" in md

@@ -128,6 +128,7 @@ def learn_over_ros(
     from pathlib import Path
 
     out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     c = np.zeros_like(traj.q)
     history: list[dict[str, Any]] = []
     best, best_rmse, stopped, kept = 0, np.inf, f"{s.iterations} iterations", c

@@ -283,13 +283,8 @@ class Driver(VsNode):
             raise ParameterError(str(exc)) from None
         self.lower, self.upper = self.model.lower, self.model.upper
         self.shaper, self.feedforward = self._shaper(params)
-        self.correction: Correction | None = None
+        self.correction = self._load_correction()
         self._applied: Applied | None = None
-        if self.cfg["correction"]:
-            try:
-                self.correction = Correction.load(self.cfg["correction"])
-            except CorrectionError as exc:
-                raise ParameterError(f"correction: {exc}") from None
         self.diag = Diagnostics(self, "driver")
         self.enabled = bool(self.cfg["start_enabled"])
         self.estopped = False
@@ -354,6 +349,15 @@ class Driver(VsNode):
             else f"serial on {self.cfg['port']} at {self.cycle_hz:.1f} Hz"
         )
         self.get_logger().info(f"mode {how}; {'enabled' if self.enabled else 'disabled: call the enable service'}")
+
+    def _load_correction(self) -> Correction | None:
+        """The learned correction of the correction parameter (None: none)."""
+        if not self.cfg["correction"]:
+            return None
+        try:
+            return Correction.load(self.cfg["correction"])
+        except CorrectionError as exc:
+            raise ParameterError(f"correction: {exc}") from None
 
     def _create_services(self) -> None:
         """The services, the speed scaling input and the FollowJointTrajectory action."""

@@ -1,8 +1,10 @@
-"""What several benchmarks share: the paper-length bag, written once and reused."""
+"""What several benchmarks share: the paper-length bag, written once and reused; ending a node."""
 
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
 import tempfile
 from pathlib import Path
 
@@ -16,3 +18,13 @@ def paper_bag() -> Path:
         bag.parent.mkdir(parents=True, exist_ok=True)
         synth.paper_bag(bag)
     return bag
+
+
+def stop_node(proc: subprocess.Popen) -> None:
+    """End a node process as Ctrl-C would, killing it if it has not ended within 10 s."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()

@@ -13,11 +13,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from common import stop_node
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -105,12 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         node.destroy_node()
         rclpy.shutdown()
-        driver.send_signal(signal.SIGINT)
-        try:
-            driver.wait(10)
-        except subprocess.TimeoutExpired:
-            driver.kill()
-            driver.wait()
+        stop_node(driver)
     return 0
 
 

@@ -19,7 +19,7 @@ interrupted before the end) and closes the bag.
 
 import os
 
-from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+from ament_index_python.packages import get_package_share_directory
 from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration
@@ -28,6 +28,7 @@ from launch_ros.parameter_descriptions import ParameterValue
 
 from launch import LaunchDescription
 from vs6577_common.topics import NODES, ONE_PROCESS
+from vs6577_kinematics.share import installed
 
 ARGUMENTS = (
     ("mode", "sim", "driver: sim (simulated servos) or serial (a controller over b-CAP on port)"),
@@ -44,14 +45,6 @@ ARGUMENTS = (
     ("report_dir", ".", "where the bag and the report go"),
     ("one_process", "false", "true: the five nodes in one process and executor (experiment_nodes), far less CPU"),
 )
-
-
-def _installed(package: str) -> bool:
-    try:
-        get_package_share_directory(package)
-    except PackageNotFoundError:
-        return False
-    return True
 
 
 def generate_launch_description():
@@ -106,7 +99,7 @@ def generate_launch_description():
             condition=IfCondition(arg["one_process"]),
         )
     )
-    if _installed("robot_state_publisher"):
+    if installed("robot_state_publisher"):
         from vs6577_kinematics.urdf import urdf
 
         description = {"robot_description": ParameterValue(urdf(), value_type=str)}
@@ -119,7 +112,7 @@ def generate_launch_description():
                 output="screen",
             )
         )
-    if _installed("rviz2"):
+    if installed("rviz2"):
         nodes.append(
             Node(
                 package="rviz2",

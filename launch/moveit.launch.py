@@ -13,7 +13,7 @@ in this package's tests: they have no ROS install.
 import os
 
 import yaml
-from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+from ament_index_python.packages import get_package_share_directory
 from launch.actions import DeclareLaunchArgument, LogInfo
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
@@ -21,20 +21,13 @@ from launch_ros.parameter_descriptions import ParameterValue
 
 from launch import LaunchDescription
 from vs6577_kinematics import urdf
+from vs6577_kinematics.share import installed
 
 ARGUMENTS = (
     ("mode", "sim", "driver: sim (simulated servos) or serial (a controller over b-CAP on port)"),
     ("port", "/dev/ttyUSB0", "serial mode: device path or pyserial URL (socket://host:5007 = b-CAP over TCP)"),
     ("start_enabled", "true", "enable the driver at start (false: call /driver/enable)"),
 )
-
-
-def _installed(package: str) -> bool:
-    try:
-        get_package_share_directory(package)
-    except PackageNotFoundError:
-        return False
-    return True
 
 
 def _yaml(share: str, name: str) -> dict:
@@ -59,10 +52,10 @@ def generate_launch_description():
             output="screen",
         )
     )
-    if _installed("robot_state_publisher"):
+    if installed("robot_state_publisher"):
         actions.append(Node(package="robot_state_publisher", executable="robot_state_publisher",
                             parameters=[description]))  # fmt: skip
-    if not _installed("moveit_ros_move_group"):
+    if not installed("moveit_ros_move_group"):
         actions.append(LogInfo(msg="moveit_ros_move_group is not installed: the driver runs without move_group"))
         return LaunchDescription(actions)
     actions.append(

@@ -61,25 +61,35 @@ def joint_error(traj: Trajectory, res: offline.OfflineResult) -> np.ndarray:
 
 
 def learn(traj: Trajectory, s: LearnSettings) -> Learned:
-    """Run, update, run again, up to ``s.iterations`` runs after the first."""
+    """Run, update, run again, up to ``s.iterations`` runs after the first (offline)."""
     dt = 1.0 / offline.DRIVER_RATE_HZ  # the servo period the runs have
     how = Shaping(s.model, dt, cycle_advance(s.command_delay_s, dt))
+
+    def run(k: int, c: np.ndarray) -> tuple[dict[str, Any], np.ndarray]:
+        res = offline.run(traj, servo=s.robot, command_delay_s=s.command_delay_s, estimate_lags=False,
+                          feedforward=s.model if s.feedforward else None, correction=c)  # fmt: skip
+        return {"phases": res.report["phases"], "run": {"valid": True}}, joint_error(traj, res)
+
+    return _iterate(traj, s, how, run)
+
+
+def _iterate(
+    traj: Trajectory, s: LearnSettings, how: Shaping, run: Callable[[int, np.ndarray], tuple[dict[str, Any], Any]]
+) -> Learned:
+    """The loop: ``run(k, correction)`` gives (the run's report, its joint error or a callable
+    that makes it); a run that is not valid, or whose overall RMSE 3d grows by more than 10 %,
+    ends it; the best run's correction is kept."""
     c = np.zeros_like(traj.q)
     history: list[dict[str, Any]] = []
-    best, best_rmse, stopped = 0, np.inf, f"{s.iterations} iterations"
-    kept = c
+    best, best_rmse, stopped, kept = 0, np.inf, f"{s.iterations} iterations", c
     for k in range(s.iterations + 1):
-        res = offline.run(
-            traj,
-            servo=s.robot,
-            command_delay_s=s.command_delay_s,
-            estimate_lags=False,
-            feedforward=s.model if s.feedforward else None,
-            correction=c,
-        )
-        phases = res.report["phases"]
+        rep, error = run(k, c)
+        phases = rep["phases"]
         history.append(phases)
         rmse = phases["overall"]["rmse_m"]["3d"]
+        if not rep["run"]["valid"]:
+            stopped = f"run {k} is not valid ({'; '.join(rep['run']['reasons'])}): the learning stops there"
+            break
         if rmse < best_rmse:
             best, best_rmse, kept = k, rmse, c
         elif k > 0 and rmse > 1.1 * history[k - 1]["overall"]["rmse_m"]["3d"]:
@@ -87,7 +97,7 @@ def learn(traj: Trajectory, s: LearnSettings) -> Learned:
             break
         if k == s.iterations:
             break
-        c = update(c, joint_error(traj, res), traj, how, s)
+        c = update(c, error() if callable(error) else error, traj, how, s)
     return Learned(correction=kept, history=history, best=best, stopped=stopped)
 
 
@@ -129,30 +139,16 @@ def learn_over_ros(
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    c = np.zeros_like(traj.q)
-    history: list[dict[str, Any]] = []
-    best, best_rmse, stopped, kept = 0, np.inf, f"{s.iterations} iterations", c
-    for k in range(s.iterations + 1):
+
+    def one(k: int, c: np.ndarray) -> tuple[dict[str, Any], Callable[[], np.ndarray]]:
         file = None
         if k:
             file = out / f"correction_{k}.npz"
             write_correction(file, traj, c, s)
         rep, bag_dir = run(k, file)
-        phases = rep["phases"]
-        history.append(phases)
-        rmse = phases["overall"]["rmse_m"]["3d"]
-        if not rep["run"]["valid"]:
-            stopped = f"run {k} is not valid ({'; '.join(rep['run']['reasons'])}): the learning stops there"
-            break
-        if rmse < best_rmse:
-            best, best_rmse, kept = k, rmse, c
-        elif k > 0 and rmse > 1.1 * history[k - 1]["overall"]["rmse_m"]["3d"]:
-            stopped = f"diverging: run {k} has overall RMSE 3d {1e3 * rmse:.4f} mm, above run {k - 1}'s"
-            break
-        if k == s.iterations:
-            break
-        c = update(c, bag_joint_error(traj, bag_dir), traj, how, s)
-    return Learned(correction=kept, history=history, best=best, stopped=stopped)
+        return rep, lambda: bag_joint_error(traj, bag_dir)
+
+    return _iterate(traj, s, how, one)
 
 
 def table(history: list[dict[str, Any]]) -> str:

@@ -41,3 +41,15 @@ def share_file(*parts: str) -> Path:
             return p
         tried.append(str(p))
     raise FileNotFoundError(f"{'/'.join(parts)} of package {PACKAGE} not found; looked in {', '.join(tried)}")
+
+
+def installed(package: str) -> bool:
+    """A ROS package is in the ament index (the launch files start robot_state_publisher, RViz and
+    move_group only where they are)."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+    try:
+        get_package_share_directory(package)
+    except PackageNotFoundError:
+        return False
+    return True

@@ -81,6 +81,25 @@ def runner_call(who: str, fn: Any) -> tuple[Any, int]:
         return None, 1
 
 
+def emulator_args(sp: Any, what: str) -> None:
+    """--emulator [LINK] and --emulator-servo FILE: the driver in serial mode against the emulator."""
+    sp.add_argument(
+        "--emulator",
+        nargs="?",
+        const="tcp",
+        default="",
+        metavar="LINK",
+        type=emulator_link,
+        help=f"{what}: the controller emulator (driver mode serial) in slave mode over TCP (LINK tcp, the "
+        "default) or UDP (udp, DENSO's slave-mode transport), or through via-points over a pty at LINK baud",
+    )
+    sp.add_argument(
+        "--emulator-servo",
+        metavar="FILE",
+        help="with --emulator: the emulated robot's servo YAML (as `vs6577 virtual-to-real --robot-servo`)",
+    )
+
+
 def emulator_link(text: str) -> str:
     """`--emulator` / `--link`: tcp, udp, or a baud rate ('' is no emulator: argparse passes the default through)."""
     if text in ("", "tcp", "udp") or (text.isdigit() and 1200 <= int(text) <= 4_000_000):

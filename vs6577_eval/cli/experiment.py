@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from .common import emulator_link, load_reference, parse_set, profile_args, run_name, runner_call, utf8_path
+from .common import emulator_args, load_reference, parse_set, profile_args, run_name, runner_call, utf8_path
 
 
 def register(sub: Any) -> argparse.ArgumentParser:
@@ -25,11 +25,6 @@ def register(sub: Any) -> argparse.ArgumentParser:
         help="add a learned joint correction (`vs6577 learn`'s correction.npz) to the commands; with the "
         "--feedforward it was learned on (the driver's correction parameter)",
     )
-    sp.add_argument(
-        "--emulator-servo",
-        metavar="FILE",
-        help="with --emulator: the emulated robot's servo YAML (as `vs6577 virtual-to-real --robot-servo`)",
-    )
     sp.add_argument("--out", help="output directory (default out/experiment_<profile>_<time>)")
     sp.add_argument(
         "--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override a node parameter (repeatable)"
@@ -37,16 +32,7 @@ def register(sub: Any) -> argparse.ArgumentParser:
     sp.add_argument(
         "--settle", type=float, default=1.0, help="seconds to keep recording after the trajectory ends (default 1)"
     )
-    sp.add_argument(
-        "--emulator",
-        nargs="?",
-        const="tcp",
-        default="",
-        metavar="LINK",
-        type=emulator_link,
-        help="drive the controller emulator (driver mode serial): in slave mode over TCP (LINK tcp, the "
-        "default) or UDP (udp, DENSO's slave-mode transport), or through via-points over a pty at LINK baud",
-    )
+    emulator_args(sp, "drive the robot")
     sp.add_argument(
         "--repeat",
         type=int,

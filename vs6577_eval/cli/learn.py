@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .common import command_delay_arg, emulator_link, load_reference, profile_args
+from .common import command_delay_arg, emulator_args, load_reference, profile_args
 
 
 def register(sub: Any) -> argparse.ArgumentParser:
@@ -23,19 +23,8 @@ def register(sub: Any) -> argparse.ArgumentParser:
     sp.add_argument("--q-cutoff", type=float, default=10.0, metavar="HZ", help="Q-filter cutoff (default 10 Hz)")
     sp.add_argument("--no-feedforward", action="store_true", help="start from unshaped commands")
     command_delay_arg(sp)
-    where = sp.add_mutually_exclusive_group()
-    where.add_argument("--ros", action="store_true", help="each run the ROS experiment on the simulated driver")
-    where.add_argument(
-        "--emulator",
-        nargs="?",
-        const="tcp",
-        default="",
-        metavar="LINK",
-        type=emulator_link,
-        help="each run the ROS experiment against the controller emulator (tcp, udp or a baud rate); "
-        "--model is then identify's model of a run on it",
-    )
-    sp.add_argument("--emulator-servo", metavar="FILE", help="with --emulator: the emulated robot's servo YAML")
+    sp.add_argument("--ros", action="store_true", help="each run the ROS experiment on the simulated driver")
+    emulator_args(sp, "each run the ROS experiment against the robot (--model: identify's model of a run on it)")
     sp.add_argument("--out", required=True, help="output directory")
     return sp
 
@@ -62,6 +51,8 @@ def run(args: argparse.Namespace) -> int:
         feedforward=not args.no_feedforward,
     )
     t0 = time.perf_counter()
+    if args.ros and args.emulator:
+        raise ValueError("--ros runs the simulated driver, --emulator the emulated robot: give one")
     if args.ros or args.emulator:
         result = _over_ros(args, traj, s)
     else:

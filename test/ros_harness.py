@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -177,3 +178,24 @@ def set_param(probe: Probe, node: str, name: str, value: object) -> Any:
 
     req = SetParameters.Request(parameters=[Parameter(name=name, value=_value(value))])
     return probe.call(SetParameters, f"/{node}/set_parameters", req).results[0]
+
+
+# What a stall of this machine does to a run (the emulator shares the CPU with the nodes; a real
+# controller does not): cycles without a joint state, streams delivered late, commands late.
+STALL = re.compile(
+    r"(joint_states: \d+ of \d+ lost|\w+: delivered up to \d+ ms after|joint_command: \d+ commands later than"
+    r"|\w+: \d+ of ~\d+ output samples)"
+)
+
+
+def undisturbed(run: Callable[[int], dict]) -> tuple[dict, int]:
+    """``run(attempt)``'s report and the attempt, run again (at most three times in all) when the
+    machine stalled it, which run health must have said, and said alone: any other reason fails."""
+    import pytest
+
+    for attempt in range(3):
+        rep = run(attempt)
+        if rep["run"]["valid"]:
+            return rep, attempt
+        assert rep["run"]["reasons"] and all(STALL.match(r) for r in rep["run"]["reasons"]), rep["run"]["reasons"]
+    pytest.fail("three runs in a row were stalled by the machine")

@@ -8,6 +8,7 @@ import json
 
 import pytest
 from conftest import REPO, run_cli
+from ros_harness import undisturbed
 
 ROBOT = REPO / "config" / "robot_servo_example.yaml"
 
@@ -22,12 +23,14 @@ def _circle(rep: dict) -> float:
 
 def test_feedforward_on_the_emulated_robot_over_slave_mode(tmp_path, ros_domain):
     # the emulated robot's own servo file as the model: what identify's model of it approaches
-    out = tmp_path / "ff"
-    p = run_cli("experiment", "--emulator", "tcp", "--emulator-servo", ROBOT, "--feedforward", ROBOT,
-                "--no-plots", "--out", out)  # fmt: skip
-    assert p.returncode == 0, p.stdout + p.stderr
-    rep = _report(out)
-    assert rep["run"]["valid"], rep["run"]["reasons"]
+    def run(k: int) -> dict:
+        out = tmp_path / f"try_{k}"
+        p = run_cli("experiment", "--emulator", "tcp", "--emulator-servo", ROBOT, "--feedforward", ROBOT,
+                    "--no-plots", "--out", out)  # fmt: skip
+        assert p.returncode in (0, 3), p.stdout + p.stderr  # 3: an invalid run, which undisturbed judges
+        return _report(out)
+
+    rep, _ = undisturbed(run)  # the emulator shares this machine's CPU: a stall is rerun, said alone
     assert rep["run"]["driver"]["feedforward"].endswith(__import__("hashlib").sha256(ROBOT.read_bytes()).hexdigest())
     assert rep["run"]["driver"]["mode"] == "serial"
     # uncompensated this robot's circle is ~2.6 mm RMSE 3d (docs/validation.md); the shaping

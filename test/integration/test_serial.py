@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from ros_harness import undisturbed
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -35,23 +36,10 @@ def _short_run(tmp_path, env, link: str) -> dict:
     return experiment.run(settings, plots_too=False)
 
 
-# What a stall of this machine does to a run (the emulator shares the CPU with the nodes; a real
-# controller does not): cycles without a joint state, streams delivered late, commands late.
-STALL = re.compile(
-    r"(joint_states: \d+ of \d+ lost|\w+: delivered up to \d+ ms after|joint_command: \d+ commands later than"
-    r"|\w+: \d+ of ~\d+ output samples)"
-)
-
-
 def _undisturbed_run(tmp_path, env, link: str) -> tuple[dict, object]:
-    """The short run and its directory; run again (at most three times in all) when the machine
-    stalled it, which run health must have said, and said alone: any other reason fails."""
-    for attempt in range(3):
-        rep = _short_run(tmp_path / f"try_{attempt}", env, link)
-        if rep["run"]["valid"]:
-            return rep, tmp_path / f"try_{attempt}" / "run"
-        assert rep["run"]["reasons"] and all(STALL.match(r) for r in rep["run"]["reasons"]), rep["run"]["reasons"]
-    pytest.fail("three runs in a row were stalled by the machine")
+    """The short run and its directory, run again where the machine stalled it (ros_harness.undisturbed)."""
+    rep, attempt = undisturbed(lambda k: _short_run(tmp_path / f"try_{k}", env, link))
+    return rep, tmp_path / f"try_{attempt}" / "run"
 
 
 @pytest.mark.parametrize("link", ["tcp", "udp"])

@@ -106,6 +106,7 @@ def test_an_undisturbed_run_is_valid_and_counts_add_up():
         "refused": {},
         "mode": "sim",
         "feedforward": "",
+        "correction": "",
     }
 
 

@@ -324,9 +324,6 @@ class Driver(VsNode):
             JointTrajectory, JOINT_TRAJECTORY, self._on_trajectory, qos_profile("trajectory"), raw=True
         )
         self._create_services()
-        if self.cfg["mode"] != "sim":
-            # the link's thread must have the interpreter within a slave-mode cycle of asking for it
-            self.SWITCH_INTERVAL_S = 0.001
         self.period_ns = round(1e9 / self.cfg["rate_hz"])
         self.t0_ns = self.get_clock().now().nanoseconds
         self.cycles = 0

@@ -8,14 +8,23 @@ many there are); a command stamped there is sample k's. A correction learned on 
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from vs6577_driver.servo_params import ServoParams
+
 NS = 1_000_000_000
+
+
+def model_json(servo: ServoParams | None) -> str:
+    """The servo model a correction was learned on top of, as its file keeps it ('' unshaped)."""
+    return json.dumps(dataclasses.asdict(servo)) if servo is not None else ""
 
 
 class CorrectionError(ValueError):
@@ -43,6 +52,15 @@ class Correction:
         if rad.ndim != 2 or rad.shape != (samples, 6) or not np.isfinite(rad).all():
             raise CorrectionError(f"the correction {file} is not {samples} finite rows of 6 joints")
         return cls(rad, path, model, f"{file} sha256:{digest}")
+
+    def feedforward_servo(self) -> ServoParams | None:
+        """The servo model whose shaping the correction was learned on top of (None: unshaped)."""
+        if not self.feedforward_model:
+            return None
+        kw: dict[str, Any] = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(self.feedforward_model).items()
+        }
+        return ServoParams(**kw)
 
     def fits(self, name: str, samples: int) -> str:
         """Why it does not fit a reference of that name and sample count ('' when it does)."""

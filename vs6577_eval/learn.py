@@ -161,23 +161,19 @@ def table(history: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def model_json(s: LearnSettings) -> str:
-    """The servo model the commands were shaped for, as the correction file keeps it ('' none)."""
-    import dataclasses
-    import json
-
-    return json.dumps(dataclasses.asdict(s.model)) if s.feedforward else ""
-
-
 def write_correction(file: Any, traj: Trajectory, c: np.ndarray, s: LearnSettings) -> None:
-    """correction.npz: what `vs6577 offline --correction` and the driver's correction apply."""
+    """correction.npz: what `vs6577 offline --correction` and the driver's correction apply
+    (vs6577_driver/correction.py reads it)."""
+    from vs6577_driver.correction import model_json
+
     np.savez(
         file,
         t_s=traj.t,
         correction_rad=c,
         path=np.array(traj.name),
         samples=np.array(len(traj)),
-        feedforward_model=np.array(model_json(s)),  # the shaping the correction was learned on top of
+        # the shaping the correction was learned on top of
+        feedforward_model=np.array(model_json(s.model if s.feedforward else None)),
     )
 
 
@@ -227,18 +223,10 @@ def save(out_dir: Any, traj: Trajectory, result: Learned, s: LearnSettings) -> l
 def load_correction(file: Any, traj: Trajectory) -> tuple[np.ndarray, ServoParams | None]:
     """A learned correction for this reference, and the servo model whose shaping it was learned on
     top of (None: unshaped commands); ValueError when it was learned on another reference."""
-    import json
-
     from vs6577_driver.correction import Correction
 
     c = Correction.load(file)
     why = c.fits(traj.name, len(traj))
     if why:
         raise ValueError(f"{file}: {why}")
-    model = None
-    if c.feedforward_model:
-        kw: dict[str, Any] = {
-            k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(c.feedforward_model).items()
-        }
-        model = ServoParams(**kw)
-    return c.rad, model
+    return c.rad, c.feedforward_servo()

@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
 
     from .. import experiment
 
-    load_reference(args)  # refuse an unknown profile or a path that cannot run before starting anything
+    traj = load_reference(args)  # refuse an unknown profile or a path that cannot run before starting anything
     out = Path(args.out) if args.out else Path("out") / f"experiment_{run_name(args)}_{datetime.now():%Y%m%d_%H%M%S}"
     utf8_path(out)
     given = parse_set(args.set)
@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         ff = args.feedforward if args.feedforward == "own" else str(Path(args.feedforward).resolve())
         given.setdefault("driver", {})["feedforward"] = ff
     if args.correction:
-        _check_correction(args)
+        _check_correction(args, traj)
         given.setdefault("driver", {})["correction"] = str(Path(args.correction).resolve())
     try:
         overrides = experiment.check_overrides(given)
@@ -143,25 +143,23 @@ def _print_summary(out: Any, reps: list[dict[str, Any]]) -> None:
     print(f"summary: {out / 'repeat.json'}, {out / 'repeat.md'}")
 
 
-def _check_correction(args: argparse.Namespace) -> None:
-    """ValueError unless --feedforward is the shaping the correction was learned on top of."""
-    import dataclasses
-    import json
-
+def _check_correction(args: argparse.Namespace, traj: Any) -> None:
+    """ValueError unless the correction was learned on this reference (traj) and --feedforward is
+    the shaping it was learned on top of."""
     from vs6577_driver.correction import Correction
     from vs6577_driver.servo_params import ServoParams, load_servo_file
 
     c = Correction.load(args.correction)
-    why = c.fits(load_reference(args).name, len(load_reference(args)))
+    why = c.fits(traj.name, len(traj))
     if why:
         raise ValueError(f"{args.correction}: {why}")
-    given = ""
+    given = None
     if args.feedforward:
-        servo = ServoParams() if args.feedforward == "own" else load_servo_file(args.feedforward)
-        given = json.dumps(dataclasses.asdict(servo))
-    if (json.loads(given) if given else None) != (json.loads(c.feedforward_model) if c.feedforward_model else None):
-        learned = "shaped commands" if c.feedforward_model else "unshaped commands"
+        given = ServoParams() if args.feedforward == "own" else load_servo_file(args.feedforward)
+    learned_on = c.feedforward_servo()
+    if given != learned_on:
+        learned = "shaped commands" if learned_on is not None else "unshaped commands"
         raise ValueError(
             f"the correction {args.correction} was learned on {learned}; give the --feedforward it was learned "
-            "with" + (" (or none)" if not c.feedforward_model else "")
+            "with" + (" (or none)" if learned_on is None else "")
         )

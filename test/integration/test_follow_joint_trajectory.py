@@ -257,11 +257,13 @@ def test_reset_error_clears_a_controller_fault_and_rearms_the_driver(ros, contro
         probe.spin_until(lambda: status()["in_error"], 10, "the fault on robot_status")
         s = status()
         assert not s["motion_possible"] and "0x84201482" in s["error_text"], s
+        assert s["error_code"] == 0x84201482, s  # the controller's own code (@ERROR_CODE)
         r = c.result(c.send(_goal([(1.0, [0.2, *HOME[1:]])])))  # refused while motion is not possible
         assert r.status == GoalStatus.STATUS_ABORTED and "motion is not possible" in r.result.error_string
         res = probe.call(Trigger, "/driver/reset_error")
         assert res.success and "0x84201482" in res.message
         probe.spin_until(lambda: status()["motion_possible"] and not status()["in_error"], 15, "re-armed")
+        assert status()["error_code"] == 0
         r = c.result(c.send(_goal([(1.0, [0.2, *HOME[1:]])], goal_tol={"joint_1": 0.002})))
         assert r.status == GoalStatus.STATUS_SUCCEEDED, r.result.error_string
         assert ctrl.slave_mode != 0 and ctrl.error == 0

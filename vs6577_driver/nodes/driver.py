@@ -43,7 +43,7 @@ import json
 import sys
 from array import array
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import rclpy.parameter
@@ -288,7 +288,6 @@ class Driver(VsNode):
         self.diag = Diagnostics(self, "driver")
         self.enabled = bool(self.cfg["start_enabled"])
         self.estopped = False
-        self.error_code = 0  # the controller's, from the link's last fault
         self.last_command_ns: int | None = None
         self.watchdog_tripped = False
         self.watchdog_trips_ns: list[int] = []
@@ -315,7 +314,6 @@ class Driver(VsNode):
         self.pub = self.create_publisher(JointState, JOINT_STATES, STREAM_QOS)
         self.status_pub = self.create_publisher(String, DRIVER_STATUS, STATUS_QOS)
         self.robot_status_pub = self.create_publisher(String, ROBOT_STATUS, qos_profile("latched"))
-        self._robot_status = ""
         # raw in and out: commands read and joint states written straight as CDR bytes
         self.create_subscription(JointState, JOINT_COMMAND, self._on_command, STREAM_QOS, raw=True)
         self.read_command = JointStream()
@@ -582,7 +580,6 @@ class Driver(VsNode):
         # the link clears the controller's error (ClearError) as it enters its motion mode again
         was = self.diag.active_error
         self._srv_enable(req, res)
-        self.error_code = 0
         res.message = f"error cleared ({was}); enabled" if was else "no error; enabled"
         self._update_diag()
         return res
@@ -754,8 +751,7 @@ class Driver(VsNode):
             correction=self.correction.label if self.correction is not None else "",
         )
         self.status_pub.publish(String(data=status.to_json()))
-        if hasattr(self, "robot_status_pub"):
-            self.publish_robot_status(every=True)
+        self.publish_robot_status()
 
     def on_shutdown(self) -> None:
         self.planner.close()
@@ -773,16 +769,15 @@ class Driver(VsNode):
         v["motion_possible"] = str(not self.why_not_moving())
         v["speed_scaling"] = f"{self.path.time.target:g}"
         if hasattr(self, "status_pub"):
-            self.publish_status()  # a change of state goes out at once, not at the next second
-            self.publish_robot_status()
+            self.publish_status()  # a change of state goes out at once (robot_status with it)
             self.diag.publish()  # /diagnostics in step with robot_status
 
-    def publish_robot_status(self, every: bool = False) -> None:
-        """robot_status when it changed, or (every: once a second, from publish_status) at all events."""
+    def publish_robot_status(self) -> None:
+        """robot_status (with driver_status: once a second and on each change of state)."""
         link = self.serial_link
         possible = not self.why_not_moving()
         status = RobotStatus(
-            stamp_ns=0,
+            stamp_ns=self.get_clock().now().nanoseconds,
             driver_mode=self.mode,
             mode="auto" if self.enabled else "manual",
             e_stopped=self.estopped,
@@ -790,15 +785,11 @@ class Driver(VsNode):
             motion_possible=possible,
             in_motion=max(abs(x) for x in self._last_v) > 1e-3,
             in_error=bool(self.diag.active_error),
-            error_code=self.error_code,
+            error_code=link.error_code if link is not None and self.diag.active_error else 0,
             error_text=self.diag.active_error,
             speed_scaling=self.path.time.factor,
         )
-        text = status.to_json()
-        if every or text != self._robot_status:
-            self._robot_status = text
-            stamped = replace(status, stamp_ns=self.get_clock().now().nanoseconds)
-            self.robot_status_pub.publish(String(data=stamped.to_json()))
+        self.robot_status_pub.publish(String(data=status.to_json()))
 
 
 def main(argv: list[str] | None = None) -> int:

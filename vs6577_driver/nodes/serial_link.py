@@ -166,6 +166,7 @@ class SerialLink:
         self.streaming = False
         self.reconnects = 0
         self.crash: str | None = None
+        self.error_code = 0  # the controller's last error code read (@ERROR_CODE), 0 none
         self.closing = False
         self.priority = "normal"
         self.q: list[float] | None = None  # the newest set-point sent (rad)
@@ -273,6 +274,7 @@ class SerialLink:
         limiter = StepLimiter(q0, self.s.model, velocity_scale=self.s.velocity_scale)
         self.streaming = True
         h.report("link", f"slave mode 0x{self.mode:03X} ({self.reconnects} reconnects)")
+        self.error_code = 0
         h.link_ok()
         held = self.mode & rc.FAMILY_MASK == rc.HELD
         t_ns = h.now_ns()  # the set-point schedule: exact 8 ms steps on the node's clock
@@ -350,6 +352,7 @@ class SerialLink:
         self.streaming = True
         h.report("link", f"via-points every {1e3 * self.via_period_s:g} ms ({self.reconnects} reconnects)")
         h.report("external_speed", f"{ext_speed:g} % speed, {ext_accel:g} % acceleration")
+        self.error_code = 0
         h.link_ok()
         m = s.model
         start_ns = h.now_ns()  # the next segment's start, on the node's clock
@@ -418,11 +421,12 @@ class SerialLink:
             self.streaming = False  # once the motors are off and the arm given back
             h.state_changed()
 
-    @staticmethod
-    def _cause(arm: BcapArm, exc: BcapError, call: str) -> str:
-        """The controller's own error (@ERROR_CODE) where the reply only says one is latched."""
+    def _cause(self, arm: BcapArm, exc: BcapError, call: str) -> str:
+        """The controller's own error (@ERROR_CODE) where the reply only says one is latched; the
+        code is kept in error_code (robot_status reports it) until the link is in motion mode again."""
         try:
             code = arm.error_code()
         except Exception:
             return str(exc)
+        self.error_code = code
         return f"{rc.describe(code)} ({call}: {rc.describe(exc.hresult)})" if code else str(exc)

@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--iterations", type=int, default=5)
     ap.add_argument("--skip-ros", action="store_true", help="only the offline robustness figures")
     args = ap.parse_args(argv)
-    from vs6577_driver.feedforward import Shaping
+    from vs6577_driver.feedforward import stream_shaping
     from vs6577_driver.servo_params import load_servo_file
     from vs6577_eval import compare, experiment, identify, learn, offline, reference
     from vs6577_eval.bag.read import load
@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
             emit(f"robot_feedforward_circle_rmse_{a}", v, below_paper_robot=round(paper / v, 1))
         model = load_servo_file(model_file)
         s = learn.LearnSettings(iterations=args.iterations, model=model, command_delay_s=0.03)
-        how = Shaping(model, 1.0 / 1024.0, 0.03)
+        how = stream_shaping(model, 1.0 / offline.DRIVER_RATE_HZ, 0.03, link=True)
 
         def run(k: int, correction: Any) -> tuple[dict[str, Any], Any]:
             over = {"feedforward": str(model_file), **({"correction": str(correction)} if correction else {})}

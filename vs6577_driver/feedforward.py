@@ -34,6 +34,15 @@ def cycle_advance(command_delay_s: float, dt: float) -> float:
     return command_delay_s + 0.5 * dt - dt
 
 
+def stream_shaping(servo: ServoParams, dt: float, command_delay_s: float, link: bool = False) -> Shaping:
+    """How the driver shapes its stream, at period dt: for its simulated servo's own cycles
+    (``cycle_advance``), or on a controller link (``link``), where the model is `vs6577 identify`'s
+    of a run on that link, whose dead time already holds the link's cycle and buffer (identify holds
+    the commands for the command delay, as the driver does), so the command delay is the advance
+    beyond it. The learning inverts the same."""
+    return Shaping(servo, dt, command_delay_s if link else cycle_advance(command_delay_s, dt))
+
+
 class FeedforwardError(ValueError):
     """A shaped command would leave the arm's limits."""
 

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from vs6577_driver.feedforward import Shaping, cycle_advance, inverse
+from vs6577_driver.feedforward import Shaping, inverse, stream_shaping
 from vs6577_driver.servo_params import ServoParams
 
 from . import offline
@@ -62,8 +62,7 @@ def joint_error(traj: Trajectory, res: offline.OfflineResult) -> np.ndarray:
 
 def learn(traj: Trajectory, s: LearnSettings) -> Learned:
     """Run, update, run again, up to ``s.iterations`` runs after the first (offline)."""
-    dt = 1.0 / offline.DRIVER_RATE_HZ  # the servo period the runs have
-    how = Shaping(s.model, dt, cycle_advance(s.command_delay_s, dt))
+    how = stream_shaping(s.model, 1.0 / offline.DRIVER_RATE_HZ, s.command_delay_s)
 
     def run(k: int, c: np.ndarray) -> tuple[dict[str, Any], np.ndarray]:
         res = offline.run(traj, servo=s.robot, command_delay_s=s.command_delay_s, estimate_lags=False,

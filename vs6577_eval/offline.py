@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import vs6577_kinematics as kin
-from vs6577_driver.feedforward import Shaping, cycle_advance, cycle_waits, preroll, shape
+from vs6577_driver.feedforward import cycle_waits, preroll, shape, stream_shaping
 from vs6577_driver.servo import ServoModel, simulate_linear
 from vs6577_driver.servo_params import ServoParams
 
@@ -85,7 +85,7 @@ def run(
     q0 = traj.start_q.tolist()
     cmd_t, cmd_q = ref_t, traj.q
     if feedforward is not None:
-        how = Shaping(feedforward, period / NS, cycle_advance(command_delay_s, period / NS))
+        how = stream_shaping(feedforward, period / NS, command_delay_s)
         t_ext, q_ext = preroll(traj.t, traj.q, how)
         cmd_t = t0 + np.round(t_ext * NS).astype(np.int64)
         extra = cycle_waits(cmd_t, round(command_delay_s * NS), int(cyc_t[0]), period)

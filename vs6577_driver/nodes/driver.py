@@ -75,7 +75,7 @@ from vs6577_common.topics import (
 from vs6577_driver import goal, speed_scaling
 from vs6577_driver.command_path import CommandPath
 from vs6577_driver.correction import Applied, Correction, CorrectionError
-from vs6577_driver.feedforward import Shaping, StreamShaper, cycle_advance
+from vs6577_driver.feedforward import StreamShaper, stream_shaping
 from vs6577_driver.joint_trajectory import MAX_POINTS, NS, TrajectoryError, prepare
 from vs6577_driver.nodes.follow_joint_trajectory import TrajectoryAction
 from vs6577_driver.nodes.serial_link import LinkSettings, SerialLink, via_period_error
@@ -369,12 +369,9 @@ class Driver(VsNode):
         self.action = TrajectoryAction(self, self, self.cfg["controller_name"])
 
     def _shaper(self, own: ServoParams) -> tuple[StreamShaper | None, str]:
-        """The feedforward of streamed commands (None: off) and what driver_status says of it.
-
-        sim: shaped for the servo loop's own cycles, whose phase is known (each command for the
-        cycle that takes it). serial: the model is `vs6577 identify`'s of a run on that controller
-        link, whose dead time already holds the link's cycle and buffer (identify holds the commands
-        for the command delay, as the driver does): the command delay is the advance beyond it."""
+        """The feedforward of streamed commands (None: off) and what driver_status says of it
+        (``feedforward.stream_shaping``; in sim the cycles' phase is known, so each command is
+        shaped for the cycle that takes it)."""
         c = self.cfg
         if not c["feedforward"]:
             return None, ""
@@ -392,9 +389,9 @@ class Driver(VsNode):
         dt = 1.0 / c["rate_hz"]
         delay_ns = round(c["command_delay_s"] * 1e9)
         label = "own" if c["feedforward"] == "own" else f"{c['feedforward']} sha256:{_sha256(c['feedforward'])}"
+        how = stream_shaping(servo, dt, c["command_delay_s"], link=c["mode"] != "sim")
         if c["mode"] != "sim":
-            return StreamShaper(Shaping(servo, dt, c["command_delay_s"])), label
-        how = Shaping(servo, dt, cycle_advance(c["command_delay_s"], dt))
+            return StreamShaper(how), label
         # the servo cycles run at t0_ns + k period_ns (_tick): each command is shaped for its own
         return StreamShaper(how, first_cycle=lambda: self.t0_ns, command_delay_ns=delay_ns), label
 

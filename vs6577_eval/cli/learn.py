@@ -68,9 +68,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _over_ros(args: argparse.Namespace, traj: Any, s: Any) -> Any:
     """Each run `vs6577 experiment` with the correction so far (and the model's shaping)."""
-    from vs6577_driver.feedforward import Shaping, cycle_advance
+    from vs6577_driver.feedforward import stream_shaping
 
-    from .. import experiment, learn
+    from .. import experiment, learn, offline
 
     if args.ros and args.servo:
         raise ValueError("--servo is the offline runs' servo; over ROS set it with the driver (or use --emulator)")
@@ -81,9 +81,8 @@ def _over_ros(args: argparse.Namespace, traj: Any, s: Any) -> Any:
     driver: dict[str, Any] = {"command_delay_s": args.command_delay_s}
     if s.feedforward:
         driver["feedforward"] = str(Path(args.model).resolve())
-    dt = 1.0 / 1024.0
-    # the inverse the update takes: as the driver shapes in that mode (nodes/driver.py, _shaper)
-    how = Shaping(s.model, dt, args.command_delay_s if args.emulator else cycle_advance(args.command_delay_s, dt))
+    # the inverse the update takes: as the driver shapes in that mode, at its servo rate
+    how = stream_shaping(s.model, 1.0 / offline.DRIVER_RATE_HZ, args.command_delay_s, link=bool(args.emulator))
 
     def run(k: int, correction: Any) -> tuple[dict[str, Any], Any]:
         over = dict(driver, **({"correction": str(Path(correction).resolve())} if correction else {}))

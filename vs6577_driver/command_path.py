@@ -50,7 +50,6 @@ class Progress:
     tau_s: float  # its own time since its start (scaled)
     q: list[float]
     v: list[float]  # the set-point's velocity (rad/s of the clock)
-    factor: float
 
 
 class CommandPath:
@@ -130,12 +129,16 @@ class CommandPath:
             follow = self.follow
             if follow is None:
                 return False
-            tau = self.time.advance(now_ns, follow.velocity(self.time.tau_ns), follow.acceleration(self.time.tau_ns),
-                                    self._limits)  # fmt: skip
+            tau = self._advance(follow, now_ns)
             self.follow = stopping(follow.sample(tau), follow.velocity(tau), 0, self.model)
             self._plan_epoch = self.epoch
             self.time.restart(now_ns)
             return True
+
+    def _advance(self, follow: Plan, t_ns: int) -> int:
+        """The trajectory's own time at t_ns (under self.lock)."""
+        tau = self.time.tau_ns
+        return self.time.advance(t_ns, lambda: (follow.velocity(tau), follow.acceleration(tau)), self._limits)
 
     def outcome(self, epoch: int) -> str | None:
         """None while the trajectory of epoch runs or waits; '' once it ended at its last point; why
@@ -149,9 +152,9 @@ class CommandPath:
             if follow is None:
                 waiting = self.pending is not None
                 epoch = self._plan_epoch if waiting else 0
-                return Progress(epoch, waiting, 0.0, list(self.command), [0.0] * 6, s)
+                return Progress(epoch, waiting, 0.0, list(self.command), [0.0] * 6)
             v = [x * s for x in follow.velocity(tau)]
-            return Progress(self._plan_epoch, True, tau / NS, follow.sample(tau), v, s)
+            return Progress(self._plan_epoch, True, tau / NS, follow.sample(tau), v)
 
     # -- what the arm does ---------------------------------------------------------------------
     @property
@@ -178,8 +181,7 @@ class CommandPath:
             done = False
             with self.lock:
                 if self.follow is follow:
-                    tau = self.time.tau_ns
-                    tau = self.time.advance(t_ns, follow.velocity(tau), follow.acceleration(tau), self._limits)
+                    tau = self._advance(follow, t_ns)
                     self.command = follow.sample(tau)
                     if tau >= follow.end_ns:
                         self.follow = None  # the arm holds the last point

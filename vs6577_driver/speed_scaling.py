@@ -15,7 +15,7 @@ inside the limits and factor <= 1.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 NS = 1_000_000_000
 LOWEST, HIGHEST = 0.01, 1.0
@@ -47,9 +47,10 @@ class ScaledTime:
         self._wall_ns = wall_ns
 
     def advance(
-        self, wall_ns: int, velocity: Sequence[float], acceleration: Sequence[float], limits: Sequence[float]
+        self, wall_ns: int, rates: Callable[[], tuple[Sequence[float], Sequence[float]]], limits: Sequence[float]
     ) -> int:
-        """tau at wall_ns, with the trajectory's velocity and acceleration (per unit tau) where it is."""
+        """tau at wall_ns. ``rates()``: the trajectory's velocity and acceleration (per unit tau)
+        where it is, asked for only while the factor changes (every cycle would cost the servo loop)."""
         if self._wall_ns is None:
             self._wall_ns = wall_ns
         dt = (wall_ns - self._wall_ns) / NS
@@ -58,6 +59,7 @@ class ScaledTime:
         self._wall_ns = wall_ns
         s = self.factor
         if self.target != s:
+            velocity, acceleration = rates()
             rate = self._allowed_rate(1.0 if self.target > s else -1.0, velocity, acceleration, limits)
             step = min(abs(self.target - s), rate * dt)
             self.factor = s = s + step if self.target > s else s - step

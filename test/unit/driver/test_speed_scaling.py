@@ -65,7 +65,7 @@ def test_a_factor_reaches_its_target_and_only_in_range_is_allowed():
     s.target = 0.5
     s.restart(0)
     for k in range(1, 1001):
-        s.advance(k * DT, [0.0] * 6, [0.0] * 6, AMAX)
+        s.advance(k * DT, lambda: ([0.0] * 6, [0.0] * 6), AMAX)
     assert s.factor == 0.5  # no velocity: nothing limits the change but MAX_RATE
     assert scaling_error(0.01) == "" and scaling_error(1.0) == ""
     for bad in (0.0, 1.01, float("nan")):

@@ -83,6 +83,11 @@ class _Run:
     monitor: Monitor
 
 
+def _seconds(d: Any) -> float:
+    """A builtin_interfaces Duration in seconds."""
+    return float(d.sec + d.nanosec / NS)
+
+
 def action_name(controller_name: str) -> str:
     base = controller_name.strip("/")
     return f"{base}/{FOLLOW_JOINT_TRAJECTORY}" if base else FOLLOW_JOINT_TRAJECTORY
@@ -155,7 +160,7 @@ class TrajectoryAction:
             raise GoalError(INVALID_GOAL, f"the trajectory has {len(points)} points; at most {max_points} are followed")
         now = h.now_ns()
         stamp = Time.from_msg(traj.header.stamp).nanoseconds
-        last_s = points[-1].time_from_start.sec + points[-1].time_from_start.nanosec / NS
+        last_s = _seconds(points[-1].time_from_start)
         if stamp and stamp + last_s * NS < now:
             raise GoalError(
                 OLD_HEADER_TIMESTAMP,
@@ -170,7 +175,7 @@ class TrajectoryAction:
             h.tolerances(),
             [(t.name, t.position, t.velocity, t.acceleration) for t in goal.path_tolerance],
             [(t.name, t.position, t.velocity, t.acceleration) for t in goal.goal_tolerance],
-            goal.goal_time_tolerance.sec + goal.goal_time_tolerance.nanosec / NS,
+            _seconds(goal.goal_time_tolerance),
         )
         return _Checking(handle, future, tol, max(stamp, now), last_s)
 
@@ -181,7 +186,7 @@ class TrajectoryAction:
         try:
             item.result = prepare(
                 list(traj.joint_names),
-                [p.time_from_start.sec + p.time_from_start.nanosec / NS for p in points],
+                [_seconds(p.time_from_start) for p in points],
                 [p.positions for p in points],
                 [p.velocities for p in points],
                 self.host.model,

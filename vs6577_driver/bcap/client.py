@@ -1,6 +1,6 @@
 """A b-CAP client over pyserial: a device path (serial framing with CRC) or any pyserial URL.
 
-`socket://host:5007` speaks b-CAP over TCP to an RC8 (no CRC). Replies are matched
+`socket://host:5007` speaks b-CAP over TCP to an RC8 (no CRC), `udp://host:5007` over UDP. Replies are matched
 by serial number; S_EXECUTING (0x900) keeps a call waiting; a missing or corrupt
 reply is retried on serial links with a new serial number (the reserved field
 carries the first attempt's, as Denso's client does). A failed HRESULT raises
@@ -53,27 +53,44 @@ def is_udp(port: str) -> bool:
     return str(port).startswith("udp://")
 
 
-class UdpLink:
-    """b-CAP over UDP, one packet a datagram, with the read/write a pyserial port offers."""
+class SocketLink:
+    """b-CAP on a controller's Ethernet port, with the read/write a pyserial port offers: TCP
+    (``socket://host:port``) or UDP (``udp://``, one packet a datagram). A read takes what has
+    arrived in one call: pyserial's own socket:// port reads a byte a call, two system calls and
+    two hand-overs of the GIL each, and beside a busy executor a reply of 80 bytes took tens of
+    milliseconds to read."""
 
     in_waiting = 0
 
     def __init__(self, url: str, timeout: float) -> None:
         import socket
 
-        host, _, port = url[len("udp://") :].rpartition(":")
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.connect((host, int(port or 5007)))
+        udp = is_udp(url)
+        host, _, port = url.split("://", 1)[1].rpartition(":")
+        address = (host, int(port or 5007))
+        if udp:
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sock.connect(address)
+        else:
+            self.sock = socket.create_connection(address, timeout=max(timeout, 1.0))
+            self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # a request goes at once
+        self.stream = not udp
         self.sock.settimeout(timeout)
 
     def write(self, data: bytes) -> int:
+        if self.stream:
+            self.sock.sendall(data)
+            return len(data)
         return self.sock.send(data)
 
     def read(self, n: int = 1) -> bytes:
         try:
-            return self.sock.recv(65536)
-        except (TimeoutError, ConnectionRefusedError):  # nothing (yet), or no one listening
+            data = self.sock.recv(65536)
+        except (TimeoutError, ConnectionRefusedError):  # nothing (yet), or (UDP) no one listening
             return b""
+        if self.stream and not data:
+            raise ConnectionResetError("the controller closed the b-CAP connection")
+        return data
 
     def close(self) -> None:
         self.sock.close()
@@ -87,10 +104,10 @@ def open_link(
     timeout: float = 0.02,
     exclusive: bool = True,
 ) -> Any:
-    """A pyserial port for a device path or URL (udp:// a UdpLink); exclusive locks a real device
-    against a second user."""
-    if is_udp(port):
-        return UdpLink(port, timeout)
+    """A pyserial port for a device path or URL (socket:// and udp:// a SocketLink); exclusive locks
+    a real device against a second user."""
+    if is_ethernet(port):
+        return SocketLink(port, timeout)
     import serial
 
     kw: dict[str, Any] = {

@@ -403,3 +403,34 @@ def test_udp_carries_slave_mode_and_a_resend_is_answered_not_done_twice(controll
         arm.close()
     finally:
         srv.close()
+
+
+def test_a_tcp_reply_is_read_in_one_call_and_a_closed_connection_is_an_os_error(controller_priority):
+    """Each read of the link hands the GIL over twice; beside a busy executor a reply read a byte
+    a call (pyserial's socket://) took tens of milliseconds, past the controller's cycle."""
+    c = Controller()
+    srv = Server(c, crc=False, faults=Faults())
+    port = srv.start_tcp("127.0.0.1", 0)
+    try:
+        client = BcapClient.connect(f"socket://127.0.0.1:{port}", timeout=1.0, retries=1)
+        arm = BcapArm(client)
+        q = arm.start()
+        reads = 0
+        read = client.link.read
+
+        def counted(n: int = 1) -> bytes:
+            nonlocal reads
+            data = read(n)
+            reads += bool(data)
+            return data
+
+        client.link.read = counted
+        for _ in range(20):
+            arm.move(q)
+        assert reads == 20  # a reply of ~90 bytes, one read each
+        srv.faults.close_after = srv.requests + 1
+        with pytest.raises(OSError):
+            arm.move(q)
+        client.close()
+    finally:
+        srv.close()

@@ -64,6 +64,12 @@ class Shaping:
         """Each joint's (kp, kd)."""
         return tuple(loop_gains(f, z) for f, z in zip(self.servo.joint("natural_hz"), self.servo.joint("damping")))
 
+    @cached_property
+    def gain_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """``gains`` as two arrays, kp and kd, a joint each."""
+        kp, kd = (np.array(g, dtype=float) for g in zip(*self.gains))
+        return kp, kd
+
 
 def shape(
     t: np.ndarray, q: np.ndarray, how: Shaping, model: RobotModel = VS6577, extra: np.ndarray | None = None
@@ -158,52 +164,65 @@ class StreamShaper:
         self.reach_ns = _reach_periods(how) * self.period_ns
         self.back_ns = round((max(0.0, -float(how.advances().min())) + 2.0 * how.dt) * 1e9)
         self.gap_ns = max(gap_ns, 5 * self.period_ns)
-        self.stamps: list[int] = []
-        self.qs: list[list[float]] = []
+        # the window, as arrays written in place: a command a message, and turning lists into
+        # arrays at every one cost more than the shaping itself
+        self._t = np.empty(64, dtype=np.int64)
+        self._q = np.empty((64, 6))
+        self.n = 0  # rows of the window in use
         self.next = 0  # the first command not yet released
 
     def push(self, stamp_ns: int, q: list[float]) -> list[tuple[int, list[float]]]:
         """The commands this one releases: (stamp, shaped command), oldest first."""
         out: list[tuple[int, list[float]]] = []
-        if self.stamps and not 0 < stamp_ns - self.stamps[-1] <= self.gap_ns:
+        if self.n and not 0 < stamp_ns - int(self._t[self.n - 1]) <= self.gap_ns:
             self.flush()  # what waited is past its time now: dropped, never applied late
-        if not self.stamps:
+        if not self.n:
             k = _reach_periods(self.how)
-            self.stamps = [stamp_ns - i * self.period_ns for i in range(k, 0, -1)]
-            self.qs = [list(q) for _ in range(k)]
-        self.stamps.append(stamp_ns)
-        self.qs.append(list(q))
-        ready = self.next
-        while ready < len(self.stamps) and self.stamps[ready] + self.reach_ns <= stamp_ns:
-            ready += 1
-        if ready > self.next and len(self.stamps) >= 3:
-            stamps = np.array(self.stamps, dtype=np.int64)
-            t = (stamps - stamps[0]) / 1e9
+            for i in range(k, 0, -1):
+                self._append(stamp_ns - i * self.period_ns, q)
+        self._append(stamp_ns, q)
+        t_ns = self._t[: self.n]
+        ready = self.next + int(np.searchsorted(t_ns[self.next :], stamp_ns - self.reach_ns, side="right"))
+        if ready > self.next and self.n >= 3:
+            t = (t_ns - t_ns[0]) / 1e9
             extra = None
             if self.first_cycle is not None:
-                extra = cycle_waits(stamps, self.command_delay_ns, self.first_cycle(), self.period_ns)
-            u = inverse(t, np.array(self.qs), self.how, extra, slice(self.next, ready))
-            out += [(self.stamps[self.next + i], row) for i, row in enumerate(u.tolist())]
+                extra = cycle_waits(t_ns, self.command_delay_ns, self.first_cycle(), self.period_ns)
+            u = inverse(t, self._q[: self.n], self.how, extra, slice(self.next, ready))
+            out += zip(t_ns[self.next : ready].tolist(), u.tolist())
             self.next = ready
         self._forget()
         return out
 
     def flush(self) -> list[tuple[int, list[float]]]:
         """What waits, unshaped; the stream starts again with the next command."""
-        out = [(self.stamps[i], self.qs[i]) for i in range(self.next, len(self.stamps))]
-        self.stamps, self.qs, self.next = [], [], 0
+        out = list(zip(self._t[self.next : self.n].tolist(), self._q[self.next : self.n].tolist()))
+        self.n = self.next = 0
         return out
+
+    def waiting(self) -> list[int]:
+        """The stamps of the commands not yet released."""
+        out: list[int] = self._t[self.next : self.n].tolist()
+        return out
+
+    def _append(self, stamp_ns: int, q: list[float]) -> None:
+        if self.n == self._t.shape[0]:
+            self._t = np.resize(self._t, 2 * self.n)
+            self._q = np.resize(self._q, (2 * self.n, 6))
+        self._t[self.n] = stamp_ns
+        self._q[self.n] = q
+        self.n += 1
 
     def _forget(self) -> None:
         """Keep only what the next command's inverse reaches back to."""
-        if self.next < len(self.stamps):
-            keep_from = self.stamps[self.next] - self.back_ns
-            k = 0
-            while k < self.next and self.stamps[k] < keep_from:
-                k += 1
+        if self.next < self.n:
+            keep_from = int(self._t[self.next]) - self.back_ns
+            k = min(self.next, int(np.searchsorted(self._t[: self.next], keep_from, side="left")))
             if k:
-                del self.stamps[:k], self.qs[:k]
-                self.next -= k
+                m = self.n - k
+                self._t[:m] = self._t[k : self.n]
+                self._q[:m] = self._q[k : self.n]
+                self.n, self.next = m, self.next - k
 
 
 def inverse(
@@ -213,12 +232,23 @@ def inverse(
     as a reference); the driver checks each command it queues. ``rows``: only those samples'."""
     dt = how.dt
     base = t[rows] + (0.0 if extra is None else extra[rows])
-    n = base.shape[0]
-    out = np.empty((n, 6))
-    advances = how.advances()
-    for j, (kp, kd) in enumerate(how.gains):
-        at = base + advances[j]
-        y = np.interp(np.concatenate([at, at - dt, at + dt]), t, q[:, j])  # held at the ends
-        y0, ym, yp = y[:n], y[n : 2 * n], y[2 * n :]
-        out[:, j] = y0 + (kd * (y0 - ym) / dt + (yp - 2.0 * y0 + ym) / (dt * dt)) / kp
+    at = base[:, None] + how.advances()[None, :]  # (n, 6): each joint's own advance
+    y0, ym, yp = _interp_joints(np.array([at, at - dt, at + dt]), t, q)
+    kp, kd = how.gain_arrays
+    out: np.ndarray = y0 + (kd * (y0 - ym) / dt + (yp - 2.0 * y0 + ym) / (dt * dt)) / kp
+    return out
+
+
+def _interp_joints(x: np.ndarray, t: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """np.interp of each joint's column of q (N, 6) at x (..., 6), held at the ends, for all joints
+    and times in one pass: the driver shapes a command per message, and six np.interp calls a
+    sample cost it more than the message itself."""
+    last = t.shape[0] - 1
+    i = np.minimum(np.maximum(np.searchsorted(t, x, side="right") - 1, 0), max(last - 1, 0))
+    j = np.minimum(i + 1, last)
+    span = t[j] - t[i]
+    w = np.minimum(np.maximum((x - t[i]) / np.where(span > 0, span, 1.0), 0.0), 1.0)
+    cols = np.arange(q.shape[1])
+    lo = q[i, cols]
+    out: np.ndarray = lo + w * (q[j, cols] - lo)
     return out

@@ -132,7 +132,7 @@ def test_a_gap_in_the_stream_drops_what_waits_and_starts_again():
     sh = StreamShaper(how)
     for k in range(10):
         sh.push(10**9 + k * 976_562, list(HOME))
-    waiting = sh.stamps[sh.next :]
+    waiting = sh.waiting()
     new = 10**9 + 10 * 976_562 + 200_000_000  # 0.2 s later: a new stream
     out = sh.push(new, list(HOME))
     assert waiting and all(s not in waiting for s, _ in out)  # stale: never applied late

@@ -37,6 +37,9 @@ class _Pending:
     count: int
 
 
+ENDED_KEPT = 64  # trajectories whose outcome ``outcome`` still tells
+
+
 def _ignore(*_: object) -> None:
     pass
 
@@ -79,7 +82,8 @@ class CommandPath:
         self.time = ScaledTime()
         self._limits = list(model.acceleration)
         self._plan_epoch = 0  # the epoch of the trajectory in self.follow or self.pending
-        self._ended: dict[int, str] = {}  # epoch -> "" (ran to its end) or why it was not joined
+        # epoch -> "" (ran to its end) or why it was not joined, for the newest ENDED_KEPT epochs
+        self._ended: dict[int, str] = {}
 
     # -- what arrives ------------------------------------------------------------------------
     def stream(self, stamp_ns: int, q: Sequence[float], now_ns: int) -> None:
@@ -185,7 +189,7 @@ class CommandPath:
                     self.command = follow.sample(tau)
                     if tau >= follow.end_ns:
                         self.follow = None  # the arm holds the last point
-                        self._ended[self._plan_epoch] = ""
+                        self._end("")
                         done = True
             if done:
                 self.on_done()
@@ -214,7 +218,7 @@ class CommandPath:
             self.follow = join(pending.prep, here, speed, 0, self.model)
         except TrajectoryError as exc:
             self.follow = None
-            self._ended[self._plan_epoch] = str(exc)
+            self._end(str(exc))
             self.on_refused(str(exc))
             return
         self.time.restart(t_ns)
@@ -222,6 +226,14 @@ class CommandPath:
         self.on_started(pending.count, self.follow.end_ns / NS)
 
     # -- ending it --------------------------------------------------------------------------
+    def _end(self, why: str) -> None:
+        """The trajectory of the plan's epoch ended (under self.lock). Only the newest outcomes are
+        kept: an outcome is asked for while its trajectory is the newest, and a driver that runs
+        for days must not keep one for each trajectory it ever followed."""
+        self._ended[self._plan_epoch] = why
+        while len(self._ended) > ENDED_KEPT:
+            del self._ended[next(iter(self._ended))]
+
     def _drop(self, now_ns: int) -> None:
         """End a trajectory (followed or waiting) where the set-point is; under self.lock."""
         if self.follow is not None:

@@ -134,3 +134,18 @@ def test_progress_names_the_followed_trajectorys_epoch_until_another_takes_over(
     assert p.progress().epoch == epoch and p.outcome(epoch) is None
     p.stream(NS, at_j1(0.2), NS)  # a streamed command takes over
     assert p.progress().epoch == 0 and not p.progress().following and p.outcome(epoch) is None
+
+
+def test_only_the_newest_outcomes_are_kept():
+    from vs6577_driver.command_path import ENDED_KEPT
+
+    p = Events().path()
+    epochs = []
+    for k in range(ENDED_KEPT + 10):
+        epoch = p.next_epoch()
+        assert p.install(_prep([at_j1(0.01 * (k % 2))], [0.5]), k * NS, 1, epoch)
+        p.set_point_at(k * NS)  # started
+        p.set_point_at(k * NS + 6 * NS // 10)  # past its end: it ran to its end
+        epochs.append(epoch)
+    assert all(p.outcome(e) == "" for e in epochs[-ENDED_KEPT:])
+    assert p.outcome(epochs[0]) is None and len(p._ended) == ENDED_KEPT

@@ -7,21 +7,23 @@ follow y exactly, u_k = y_k + (kd (y_k - y_(k-1)) / dt + (y_(k+1) - 2 y_k + y_(k
 the discrete inverse, exact away from the limits. The command waits the dead time and the
 driver's command delay before the loop sees it, so each joint's command is that inverse taken
 ``advance`` ahead on the reference: the reference's future, which a reference published ahead
-of its stamps has. The shaped commands are checked against the joint limits and the servo's
-velocity and acceleration limits; one that would leave them is refused, never clipped.
+of its stamps has. Where a shaped command would leave the joint limits or the servo's velocity
+and acceleration limits, ``shape`` holds the commands inside them by the controller link's rule
+(``limits.StepLimiter``) and says where (``Saturation``).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
 
 from vs6577_kinematics.model import VS6577, RobotModel
 
+from .limits import StepLimiter
 from .servo import loop_gains
 from .servo_params import ServoParams
 
@@ -41,6 +43,10 @@ def stream_shaping(servo: ServoParams, dt: float, command_delay_s: float, link: 
     the commands for the command delay, as the driver does), so the command delay is the advance
     beyond it. The learning inverts the same."""
     return Shaping(servo, dt, command_delay_s if link else cycle_advance(command_delay_s, dt))
+
+
+# a speed or acceleration at its limit to rounding is at it (the controller's check allows as much)
+ROUNDING = 1.0 + 1e-9
 
 
 class FeedforwardError(ValueError):
@@ -71,18 +77,65 @@ class Shaping:
         return kp, kd
 
 
+@dataclass(frozen=True)
+class Saturation:
+    """Where ``shape`` held shaped commands inside the limits: how many samples it changed, on
+    which joints, and the first."""
+
+    samples: int = 0
+    per_joint: tuple[int, ...] = (0, 0, 0, 0, 0, 0)
+    first: str = ""  # e.g. "joint_2 at t = 0.499 s: accelerates at 9000 deg/s^2, over the servo's limit"
+
+    def message(self) -> str:
+        if not self.samples:
+            return "feedforward: every shaped command inside the limits"
+        joints = ", ".join(f"joint_{j + 1} {n}" for j, n in enumerate(self.per_joint) if n)
+        return (
+            f"feedforward: {self.samples} shaped commands saturated at the limits ({joints}); first {self.first}. "
+            "The model asks for more than the arm allows there: the arm lags the path (slow the path)"
+        )
+
+    def as_dict(self) -> dict[str, object]:
+        return {"saturated": self.samples, "per_joint": list(self.per_joint), "first": self.first}
+
+
 def shape(
     t: np.ndarray, q: np.ndarray, how: Shaping, model: RobotModel = VS6577, extra: np.ndarray | None = None
-) -> np.ndarray:
-    """(N, 6) commands to stamp at t (s, increasing) for the joint reference q (N, 6). ``extra``:
-    each command's advance beyond ``how``'s, where the servo cycles' phase is known (``cycle_waits``)."""
+) -> tuple[np.ndarray, Saturation]:
+    """(N, 6) commands to stamp at t (s, increasing) for the joint reference q (N, 6), held inside
+    the limits (``saturate``), and where they had to be. ``extra``: each command's advance beyond
+    ``how``'s, where the servo cycles' phase is known (``cycle_waits``)."""
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
     if t.ndim != 1 or q.shape != (t.shape[0], 6) or t.shape[0] < 3:
         raise FeedforwardError(f"expected times (N,) and joints (N, 6) with N >= 3, got {t.shape} and {q.shape}")
     out = inverse(t, q, how, extra)
-    check(t, out, how.servo, model)
-    return out
+    try:
+        check(t, out, how.servo, model)
+    except FeedforwardError as exc:
+        return saturate(t, out, how.servo, model, str(exc))
+    return out, Saturation()
+
+
+def saturate(
+    t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = VS6577, why: str = ""
+) -> tuple[np.ndarray, Saturation]:
+    """The commands u (N, 6) at t held inside the joint limits and the servo's velocity and
+    acceleration limits by the controller link's rule (``StepLimiter``: a command within reach is
+    taken exactly, one beyond it approached as fast as the limits allow, never overshot, and never
+    faster than the joint can still stop inside its limits). ``why``: the first violation, as
+    ``check`` words it, for the Saturation."""
+    limited = replace(model, velocity=tuple(servo.velocity_limit), acceleration=tuple(servo.acceleration_limit))
+    lo, hi = (np.asarray(x) for x in model.limits_array())
+    lim = StepLimiter(np.clip(u[0], lo, hi).tolist(), limited)
+    out = np.empty_like(u)
+    out[0] = lim.q
+    dts = np.diff(t)
+    for k in range(1, u.shape[0]):
+        out[k] = lim.step(u[k].tolist(), float(dts[k - 1]))
+    changed = np.abs(out - u) > 1e-12
+    first = why.removeprefix("feedforward: the shaped command for ").split(";")[0]
+    return out, Saturation(int(changed.any(axis=1).sum()), tuple(int(n) for n in changed.sum(axis=0)), first)
 
 
 def cycle_waits(stamps_ns: np.ndarray, command_delay_ns: int, first_cycle_ns: int, period_ns: int) -> np.ndarray:
@@ -113,12 +166,12 @@ def check(t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = 
         )
     dts = np.diff(t)[:, None]
     v = np.diff(u, axis=0) / dts
-    bad = np.argwhere(np.abs(v) > np.asarray(servo.velocity_limit))
+    bad = np.argwhere(np.abs(v) > np.asarray(servo.velocity_limit) * ROUNDING)
     if bad.size:
         i, j = (int(x) for x in bad[0])
         raise fail(i + 1, j, f"moves at {math.degrees(abs(v[i, j])):.1f} deg/s, over the servo's velocity limit")
     a = np.diff(v, axis=0) / dts[1:]
-    bad = np.argwhere(np.abs(a) > np.asarray(servo.acceleration_limit))
+    bad = np.argwhere(np.abs(a) > np.asarray(servo.acceleration_limit) * ROUNDING)
     if bad.size:
         i, j = (int(x) for x in bad[0])
         raise fail(i + 1, j, f"accelerates at {math.degrees(abs(a[i, j])):.0f} deg/s^2, over the servo's limit")

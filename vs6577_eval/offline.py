@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import vs6577_kinematics as kin
-from vs6577_driver.feedforward import cycle_waits, preroll, shape, stream_shaping
+from vs6577_driver.feedforward import Saturation, cycle_waits, preroll, shape, stream_shaping
 from vs6577_driver.servo import ServoModel, simulate_linear
 from vs6577_driver.servo_params import ServoParams
 
@@ -56,6 +56,7 @@ def command_delay(data: BagData) -> float:
 @dataclass(frozen=True)
 class OfflineResult(Replay):
     trajectory: Trajectory
+    saturation: Saturation | None = None  # where the feedforward held its commands inside the limits
 
 
 def run(
@@ -84,12 +85,13 @@ def run(
     # reference the first command is already the first target, which the arm must travel to
     q0 = traj.start_q.tolist()
     cmd_t, cmd_q = ref_t, traj.q
+    saturation = None
     if feedforward is not None:
         how = stream_shaping(feedforward, period / NS, command_delay_s)
         t_ext, q_ext = preroll(traj.t, traj.q, how)
         cmd_t = t0 + np.round(t_ext * NS).astype(np.int64)
         extra = cycle_waits(cmd_t, round(command_delay_s * NS), int(cyc_t[0]), period)
-        cmd_q = shape(t_ext, q_ext, how, extra=extra)
+        cmd_q, saturation = shape(t_ext, q_ext, how, extra=extra)
     if correction is not None:
         if correction.shape != traj.q.shape:
             raise ValueError(f"a correction of shape {correction.shape} for a reference of {traj.q.shape}")
@@ -106,7 +108,9 @@ def run(
     command = Track(ref_t, traj.q)
     joints = Track(cyc_t, out_q)
     rep = evaluate(ref_track, output, windows, command, joints, estimate_lags=estimate_lags)
-    return OfflineResult(report=rep, trajectory=traj, out_t=cyc_t, out_q=out_q, out_pose=poses)
+    if saturation is not None:
+        rep["feedforward"] = saturation.as_dict()
+    return OfflineResult(report=rep, trajectory=traj, out_t=cyc_t, out_q=out_q, out_pose=poses, saturation=saturation)
 
 
 def replay(

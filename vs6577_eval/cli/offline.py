@@ -68,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
         correction=correction,
     )
     print(report.table(res.report))
+    if res.saturation is not None:
+        print(res.saturation.message())
     print(
         f"offline pipeline: {len(res.trajectory)} reference samples, {len(res.out_t)} servo cycles in "
         f"{time.perf_counter() - t0:.2f} s"

@@ -1,16 +1,27 @@
 """Model-based feedforward: the shaped commands make the modelled servo follow the reference
-exactly, a model that is off still helps, and a command beyond the limits is refused."""
+exactly, a model that is off still helps, and commands a path asks beyond the limits saturate, and
+say so."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
 from conftest import run_cli
 
-from vs6577_driver.feedforward import FeedforwardError, Shaping, StreamShaper, cycle_advance, preroll, shape
+from vs6577_driver.feedforward import (
+    Shaping,
+    StreamShaper,
+    check,
+    cycle_advance,
+    inverse,
+    preroll,
+    saturate,
+    shape,
+)
 from vs6577_driver.servo import ServoModel
 from vs6577_driver.servo_params import ServoParams
 from vs6577_eval import offline, reference
@@ -42,7 +53,8 @@ def test_the_modelled_servo_follows_the_shaped_commands(dead_time_s, tol_rad):
     servo = ServoParams(dead_time_s=dead_time_s)
     t = np.arange(0, 4.5, DT)
     y = smooth(t)
-    u = shape(t, y, Shaping(servo, DT, advance_s=-DT))
+    u, sat = shape(t, y, Shaping(servo, DT, advance_s=-DT))
+    assert sat.samples == 0  # inside the limits: the inverse itself
     model = ServoModel(servo, DT, HOME.tolist())
     out = []
     for c in u:
@@ -81,16 +93,37 @@ def test_a_model_20_percent_or_10_ms_off_is_still_five_times_better_than_none(wr
     assert none["circle"]["rmse_m"]["3d"] >= 5 * off["circle"]["rmse_m"]["3d"]
 
 
-def test_a_command_beyond_the_limits_is_refused_not_clipped():
+def _inside(t: np.ndarray, u: np.ndarray, servo: ServoParams) -> None:
+    check(t, u, servo)  # FeedforwardError at the first command outside a limit
+
+
+def test_commands_a_path_asks_beyond_the_limits_saturate_and_say_where():
     t = np.arange(0, 1.0, DT)
+    servo = ServoParams()
+    how = Shaping(servo, DT, cycle_advance(0.03, DT))
     q = np.tile(HOME, (len(t), 1))
     q[:, 0] = math.radians(169.9) * np.clip(t / 0.5, 0, 1) ** 2  # J1 arrives at 169.9 deg still accelerating
-    with pytest.raises(FeedforwardError, match=r"joint_1 at t = [\d.]+ s is 17\d\.\d+ deg, outside \[-170, 170\]"):
-        shape(t, q, Shaping(ServoParams(), DT, cycle_advance(0.03, DT)))
+    u, sat = shape(t, q, how)
+    _inside(t, u, servo)
+    assert sat.samples > 0 and sat.per_joint[0] == sat.samples and not any(sat.per_joint[1:])
+    assert re.match(r"joint_1 at t = [\d.]+ s is 17\d\.\d+ deg, outside \[-170, 170\]", sat.first), sat.first
+    assert "saturated" in sat.message() and "joint_1" in sat.message()
+    # where nothing asks for more, the limiter gives the inverse itself
+    t_ok, y_ok = preroll(np.arange(0, 4.5, DT), smooth(np.arange(0, 4.5, DT)), how)
+    ok = inverse(t_ok, y_ok, how)
+    held, none = saturate(t_ok, ok, servo)
+    np.testing.assert_array_equal(held, ok)
+    assert none.samples == 0
+    # a step: its inverse is an impulse far past the limits; held to them, it is a move at the limits
     step = np.tile(HOME, (len(t), 1))
-    step[len(t) // 2 :, 1] += 0.2  # a step: its inverse is an impulse far past the limits
-    with pytest.raises(FeedforwardError, match=r"joint_2 at t = 0.499 s is [\d.]+ deg, outside \[-100, 135\]"):
-        shape(t, step, Shaping(ServoParams(), DT))
+    step[len(t) // 2 :, 1] += 0.2
+    u, sat = shape(t, step, Shaping(servo, DT))
+    _inside(t, u, servo)
+    assert sat.per_joint[1] > 0 and sat.first.startswith("joint_2 at t = 0.499 s")
+    a = np.diff(u[:, 1], 2) / DT**2
+    assert np.abs(a).max() == pytest.approx(servo.acceleration_limit[1], rel=1e-6)  # as fast as allowed
+    assert abs(u[-1, 1] - step[-1, 1]) < 1e-9  # and there in the end, never overshooting on the way
+    assert (u[:, 1] <= step[-1, 1] + 1e-12).all()
 
 
 def test_the_command_line_shapes_for_the_servos_own_model_or_a_file(tmp_path):
@@ -100,8 +133,10 @@ def test_the_command_line_shapes_for_the_servos_own_model_or_a_file(tmp_path):
     assert circle <= 0.02
     bad = run_cli("offline", "--feedforward", str(tmp_path / "none.yaml"), "--no-lag")
     assert bad.returncode == 2 and "none.yaml" in bad.stderr and "Traceback" not in bad.stderr
-    step = run_cli("offline", "--feedforward", "own", "--step", "--no-lag")
-    assert step.returncode == 2 and "feedforward:" in step.stderr  # a step cannot be followed: refused
+    step = run_cli("offline", "--feedforward", "own", "--step", "--no-lag", "--json")
+    assert step.returncode == 0, step.stderr
+    said = [line for line in step.stdout.splitlines() if line.startswith("feedforward:")]
+    assert len(said) == 1 and "shaped commands saturated at the limits" in said[0]  # a step asks for more
 
 
 def test_the_stream_shaper_releases_what_shape_gives_for_the_whole():
@@ -109,7 +144,7 @@ def test_the_stream_shaper_releases_what_shape_gives_for_the_whole():
     y = smooth(t)
     how = Shaping(ServoParams(dead_time_s=0.01), DT, cycle_advance(0.03, DT))
     t_ext, y_ext = preroll(t, y, how)  # the stream starts with its first command held before it
-    whole = shape(t_ext, y_ext, how)
+    whole, _ = shape(t_ext, y_ext, how)
     stamps = np.round(t * 1e9).astype(np.int64) + 10**9
     period = round(DT * 1e9)
     sh = StreamShaper(how)

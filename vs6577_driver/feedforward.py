@@ -45,7 +45,8 @@ def stream_shaping(servo: ServoParams, dt: float, command_delay_s: float, link: 
     return Shaping(servo, dt, command_delay_s if link else cycle_advance(command_delay_s, dt))
 
 
-# a speed or acceleration at its limit to rounding is at it (the controller's check allows as much)
+# a speed or acceleration at its limit to rounding is at it (as the emulated controller's check,
+# rc.SlaveCycle, allows)
 ROUNDING = 1.0 + 1e-9
 
 
@@ -84,7 +85,7 @@ class Saturation:
 
     samples: int = 0
     per_joint: tuple[int, ...] = (0, 0, 0, 0, 0, 0)
-    first: str = ""  # e.g. "joint_2 at t = 0.499 s: accelerates at 9000 deg/s^2, over the servo's limit"
+    first: str = ""  # as check() words it, e.g. "joint_2 at t = 0.499 s is 36208.99 deg, outside [-100, 135]"
 
     def message(self) -> str:
         if not self.samples:

@@ -1,7 +1,6 @@
-"""A b-CAP client over pyserial: a device path (serial framing with CRC) or any pyserial URL.
-
-`socket://host:5007` speaks b-CAP over TCP to an RC8 (no CRC), `udp://host:5007` over UDP. Replies are matched
-by serial number; S_EXECUTING (0x900) keeps a call waiting; a missing or corrupt
+"""A b-CAP client: a serial device path or pyserial URL (serial framing with CRC), or a
+controller's Ethernet port, `socket://host:5007` over TCP or `udp://host:5007` over UDP (no CRC).
+Replies are matched by serial number; S_EXECUTING (0x900) keeps a call waiting; a missing or corrupt
 reply is retried on serial links with a new serial number (the reserved field
 carries the first attempt's, as Denso's client does). A failed HRESULT raises
 BcapError naming the function and the code.
@@ -57,7 +56,7 @@ class SocketLink:
     """b-CAP on a controller's Ethernet port, with the read/write a pyserial port offers: TCP
     (``socket://host:port``) or UDP (``udp://``, one packet a datagram). A read takes what has
     arrived in one call: pyserial's own socket:// port reads a byte a call, two system calls and
-    two hand-overs of the GIL each, and beside a busy executor a reply of 80 bytes took tens of
+    two hand-overs of the GIL each, and beside a busy executor a reply of ~90 bytes took tens of
     milliseconds to read."""
 
     in_waiting = 0

@@ -85,7 +85,7 @@ class Saturation:
 
     samples: int = 0
     per_joint: tuple[int, ...] = (0, 0, 0, 0, 0, 0)
-    first: str = ""  # as check() words it, e.g. "joint_2 at t = 0.499 s is 36208.99 deg, outside [-100, 135]"
+    first: str = ""  # the first ``violation``
 
     def message(self) -> str:
         if not self.samples:
@@ -111,21 +111,18 @@ def shape(
     if t.ndim != 1 or q.shape != (t.shape[0], 6) or t.shape[0] < 3:
         raise FeedforwardError(f"expected times (N,) and joints (N, 6) with N >= 3, got {t.shape} and {q.shape}")
     out = inverse(t, q, how, extra)
-    try:
-        check(t, out, how.servo, model)
-    except FeedforwardError as exc:
-        return saturate(t, out, how.servo, model, str(exc))
-    return out, Saturation()
+    first = violation(t, out, how.servo, model)
+    return saturate(t, out, how.servo, model, first) if first else (out, Saturation())
 
 
 def saturate(
-    t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = VS6577, why: str = ""
+    t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = VS6577, first: str = ""
 ) -> tuple[np.ndarray, Saturation]:
     """The commands u (N, 6) at t held inside the joint limits and the servo's velocity and
     acceleration limits by the controller link's rule (``StepLimiter``: a command within reach is
     taken exactly, one beyond it approached as fast as the limits allow, never overshot, and never
-    faster than the joint can still stop inside its limits). ``why``: the first violation, as
-    ``check`` words it, for the Saturation."""
+    faster than the joint can still stop inside its limits). ``first``: u's first ``violation``,
+    for the Saturation."""
     limited = replace(model, velocity=tuple(servo.velocity_limit), acceleration=tuple(servo.acceleration_limit))
     lo, hi = (np.asarray(x) for x in model.limits_array())
     lim = StepLimiter(np.clip(u[0], lo, hi).tolist(), limited)
@@ -135,7 +132,6 @@ def saturate(
     for k in range(1, u.shape[0]):
         out[k] = lim.step(u[k].tolist(), float(dts[k - 1]))
     changed = np.abs(out - u) > 1e-12
-    first = why.removeprefix("feedforward: the shaped command for ").split(";")[0]
     return out, Saturation(int(changed.any(axis=1).sum()), tuple(int(n) for n in changed.sum(axis=0)), first)
 
 
@@ -147,22 +143,19 @@ def cycle_waits(stamps_ns: np.ndarray, command_delay_ns: int, first_cycle_ns: in
     return out
 
 
-def check(t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = VS6577) -> None:
-    """FeedforwardError at the first shaped command outside the joint limits, or changing faster
-    than the servo's velocity limit or its acceleration limit between samples."""
+def violation(t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = VS6577) -> str:
+    """The first shaped command outside the joint limits, or changing faster than the servo's
+    velocity limit or its acceleration limit between samples, e.g. "joint_2 at t = 0.499 s is
+    36208.99 deg, outside [-100, 135]"; '' when every command is inside them."""
     lo, hi = (np.asarray(x) for x in model.limits_array())
-    names = model.joint_names
 
-    def fail(i: int, j: int, why: str) -> FeedforwardError:
-        return FeedforwardError(
-            f"feedforward: the shaped command for {names[j]} at t = {t[i] - t[0]:.3f} s {why}; "
-            "the model asks for more than the arm allows there (slow the path)"
-        )
+    def at(i: int, j: int, why: str) -> str:
+        return f"{model.joint_names[j]} at t = {t[i] - t[0]:.3f} s {why}"
 
     bad = np.argwhere((u < lo) | (u > hi))
     if bad.size:
         i, j = (int(x) for x in bad[0])
-        raise fail(
+        return at(
             i, j, f"is {math.degrees(u[i, j]):.2f} deg, outside [{math.degrees(lo[j]):g}, {math.degrees(hi[j]):g}]"
         )
     dts = np.diff(t)[:, None]
@@ -170,12 +163,23 @@ def check(t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = 
     bad = np.argwhere(np.abs(v) > np.asarray(servo.velocity_limit) * ROUNDING)
     if bad.size:
         i, j = (int(x) for x in bad[0])
-        raise fail(i + 1, j, f"moves at {math.degrees(abs(v[i, j])):.1f} deg/s, over the servo's velocity limit")
+        return at(i + 1, j, f"moves at {math.degrees(abs(v[i, j])):.1f} deg/s, over the servo's velocity limit")
     a = np.diff(v, axis=0) / dts[1:]
     bad = np.argwhere(np.abs(a) > np.asarray(servo.acceleration_limit) * ROUNDING)
     if bad.size:
         i, j = (int(x) for x in bad[0])
-        raise fail(i + 1, j, f"accelerates at {math.degrees(abs(a[i, j])):.0f} deg/s^2, over the servo's limit")
+        return at(i + 1, j, f"accelerates at {math.degrees(abs(a[i, j])):.0f} deg/s^2, over the servo's limit")
+    return ""
+
+
+def check(t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = VS6577) -> None:
+    """FeedforwardError at the first ``violation``."""
+    why = violation(t, u, servo, model)
+    if why:
+        raise FeedforwardError(
+            f"feedforward: the shaped command for {why}; the model asks for more than the arm allows there "
+            "(slow the path)"
+        )
 
 
 def _reach_periods(how: Shaping) -> int:

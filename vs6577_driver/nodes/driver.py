@@ -730,7 +730,7 @@ class Driver(VsNode):
         self._late_stamps, self._late_ns = array("q"), array("q")
         s0 = stamps[0] if stamps else 0
         status = DriverStatus(
-            stamp_ns=self.get_clock().now().nanoseconds,
+            stamp_ns=self.clock_ns(),
             mode=self.mode,
             accepting=self.accepting,
             enabled=self.enabled,
@@ -774,7 +774,7 @@ class Driver(VsNode):
         link = self.serial_link
         possible = not self.why_not_moving()
         status = RobotStatus(
-            stamp_ns=self.get_clock().now().nanoseconds,
+            stamp_ns=self.clock_ns(),
             driver_mode=self.mode,
             mode="auto" if self.enabled else "manual",
             e_stopped=self.estopped,

@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numpy as np
+
 from vs6577_kinematics.model import VS6577, RobotModel
 
 
@@ -13,6 +15,12 @@ def stopping_speed(room: float, amax: float, dt: float) -> float:
     """The largest speed v >= 0 with v*dt + v^2 / (2 amax) <= room: one more step at v, then braking
     at amax, still stops within ``room`` (the discrete braking curve)."""
     return max(0.0, -amax * dt + math.sqrt((amax * dt) ** 2 + 2.0 * amax * max(room, 0.0)))
+
+
+def stopping_speeds(room: np.ndarray, amax: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """``stopping_speed`` of arrays, element by element."""
+    out: np.ndarray = np.maximum(0.0, -amax * dt + np.sqrt((amax * dt) ** 2 + 2.0 * amax * np.maximum(room, 0.0)))
+    return out
 
 
 class StepLimiter:
@@ -31,6 +39,7 @@ class StepLimiter:
         self.q = [float(v) for v in q0]
         self.v = [0.0] * 6
         self.last_target = self.q[:]
+        self.target_v = [0.0] * 6  # the target's speed over the last step
         self.lower, self.upper = model.lower, model.upper
         self.vmax, self.amax = model.velocity, model.acceleration
 
@@ -48,15 +57,20 @@ class StepLimiter:
             v = d / dt
             vt = (t - self.last_target[j]) / dt
             self.last_target[j] = t
+            vt_before, self.target_v[j] = self.target_v[j], vt
             if abs(v) <= vmax and abs(v - v0) <= dv and abs(v - vt) <= dv and -v_down <= v <= v_up:
                 q = t
             else:
-                # Out of reach this step. The old rule alone (stop-at-target speed) would lag a
-                # moving target by v^2 / (2 amax) for ever - 1e-4 rad on the circle's J1.
-                v = math.copysign(stopping_speed(abs(d), a, dt), d)
-                v = max(-vmax, min(vmax, v))
-                if abs(v) * dt > abs(d):  # arrives within this step
-                    v = d / dt
+                # Out of reach this step: closed along the braking curve, relative to the target's
+                # own speed where the target moves within the limits (a target once out of reach
+                # would otherwise be lagged by vt^2 / (2 amax) for as long as it moves), and to
+                # where it is where it jumped (so a jumped target is never overshot).
+                base = vt if abs(vt) <= vmax and abs(vt - vt_before) <= dv else 0.0
+                g = d - base * dt  # the gap as seen moving with the target
+                w = math.copysign(stopping_speed(abs(g), a, dt), g)
+                if abs(w) * dt > abs(g):  # arrives within this step
+                    w = g / dt
+                v = max(-vmax, min(vmax, base + w))
                 v = min(max(v, v0 - dv), v0 + dv)
                 v = min(max(v, -v_down), v_up)
                 q = min(max(q0 + v * dt, lo), hi)

@@ -91,3 +91,22 @@ def test_a_command_faster_than_allowed_is_followed_at_the_limit_then_caught_up()
         fastest = max(fastest, lim.v[0])
     assert fastest == pytest.approx(VS6577.velocity[0])  # it ran at J1's limit on the way
     assert q[0] == pytest.approx(speed * 0.2) and lim.v[0] == pytest.approx(0.0)
+
+
+@pytest.mark.parametrize("dt", [1 / 1024, 0.008])  # the driver's stream, the controller's cycle
+def test_a_moving_target_once_out_of_reach_is_caught_up_with_not_lagged_while_it_moves(dt):
+    # J1 at 1 rad/s, the set-point 0.03 rad behind it (a command that once asked for too much)
+    lim = StepLimiter([0.0] * 6)
+    lim.q[0], lim.v[0], lim.target_v[0] = -0.03, 1.0, 1.0
+    q_prev, v_prev = np.array(lim.q), np.array(lim.v)
+    err = []
+    for k in range(1, round(0.8 / dt)):
+        q = np.array(lim.step([1.0 * k * dt, 0, 0, 0, 0, 0], dt))
+        _check_step(lim, q_prev, v_prev, q, dt)
+        q_prev, v_prev = q, np.array(lim.v)
+        err.append(q[0] - 1.0 * k * dt)
+    e = np.array(err)
+    caught = int(np.nonzero(e)[0][-1]) + 1
+    # on the target within 0.1 s and on it exactly from then on, without passing it on the way
+    # (the old rule, a stop at the target's place, lagged it by v^2 / (2 amax) for as long as it moved)
+    assert caught * dt < 0.1 and np.all(e[caught:] == 0.0) and e.max() <= 0.0

@@ -49,6 +49,9 @@ class DriverStatus:
     feedforward: str = ""
     # the learned correction added to the commands: "" none, or its file's path and sha256
     correction: str = ""
+    # the shaped or corrected commands held inside the limits so far: {"saturated": commands,
+    # "per_joint": [six counts], "first": which, where, and to what}
+    saturation: Mapping[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> str:
         # the fields one level deep by hand: dataclasses.asdict copies every element of the
@@ -101,6 +104,19 @@ def _typed(name: str, value: Any) -> Any:
         if not isinstance(value, Mapping):
             raise StatusError(f"driver_status refused must be an object of counts, got {value!r}")
         return {str(k): int(v) for k, v in value.items()}
+    if name == "saturation":
+        try:
+            n, per_joint, first = value["saturated"], value["per_joint"], value["first"]
+            ok = isinstance(n, int) and isinstance(first, str) and len(per_joint) == 6
+            ok = ok and all(isinstance(x, int) for x in per_joint)
+        except (TypeError, KeyError):
+            ok = False
+        if not ok and value != {}:
+            raise StatusError(
+                "driver_status saturation must be {} or an object of saturated, per_joint (6) and first, "
+                f"got {value!r}"
+            )
+        return dict(value)
     if name == "watchdog_trips_ns":
         return tuple(int(t) for t in value)
     if name == "lateness":

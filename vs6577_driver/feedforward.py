@@ -15,15 +15,16 @@ and acceleration limits, ``shape`` holds the commands inside them by the control
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
 from vs6577_kinematics.model import VS6577, RobotModel
 
-from .limits import StepLimiter
+from .limits import StepLimiter, stopping_speeds
 from .servo import loop_gains
 from .servo_params import ServoParams
 
@@ -89,12 +90,17 @@ class Saturation:
 
     def message(self) -> str:
         if not self.samples:
-            return "feedforward: every shaped command inside the limits"
+            return "feedforward: every shaped or corrected command inside the limits"
         joints = ", ".join(f"joint_{j + 1} {n}" for j, n in enumerate(self.per_joint) if n)
         return (
-            f"feedforward: {self.samples} shaped commands saturated at the limits ({joints}); first {self.first}. "
-            "The model asks for more than the arm allows there: the arm lags the path (slow the path)"
+            f"feedforward: {self.samples} shaped or corrected commands saturated at the limits ({joints}); first "
+            f"{self.first}. The commands ask for more than the arm allows there: the arm lags the path (slow the path)"
         )
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Saturation:
+        """``as_dict``'s inverse."""
+        return cls(int(d["saturated"]), tuple(int(n) for n in d["per_joint"]), str(d["first"]))
 
     def as_dict(self) -> dict[str, object]:
         return {"saturated": self.samples, "per_joint": list(self.per_joint), "first": self.first}
@@ -110,9 +116,14 @@ def shape(
     q = np.asarray(q, dtype=float)
     if t.ndim != 1 or q.shape != (t.shape[0], 6) or t.shape[0] < 3:
         raise FeedforwardError(f"expected times (N,) and joints (N, 6) with N >= 3, got {t.shape} and {q.shape}")
-    out = inverse(t, q, how, extra)
-    first = violation(t, out, how.servo, model)
-    return saturate(t, out, how.servo, model, first) if first else (out, Saturation())
+    return held(t, inverse(t, q, how, extra), how.servo, model)
+
+
+def held(t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = VS6577) -> tuple[np.ndarray, Saturation]:
+    """The commands u (N, 6) at t as the driver queues them: u itself where every command is inside
+    the limits (no ``violation``), else ``saturate``'s."""
+    first = violation(t, u, servo, model)
+    return saturate(t, u, servo, model, first) if first else (u, Saturation())
 
 
 def saturate(
@@ -121,18 +132,65 @@ def saturate(
     """The commands u (N, 6) at t held inside the joint limits and the servo's velocity and
     acceleration limits by the controller link's rule (``StepLimiter``: a command within reach is
     taken exactly, one beyond it approached as fast as the limits allow, never overshot, and never
-    faster than the joint can still stop inside its limits). ``first``: u's first ``violation``,
-    for the Saturation."""
-    limited = replace(model, velocity=tuple(servo.velocity_limit), acceleration=tuple(servo.acceleration_limit))
-    lo, hi = (np.asarray(x) for x in model.limits_array())
-    lim = StepLimiter(np.clip(u[0], lo, hi).tolist(), limited)
-    out = np.empty_like(u)
-    out[0] = lim.q
-    dts = np.diff(t)
-    for k in range(1, u.shape[0]):
-        out[k] = lim.step(u[k].tolist(), float(dts[k - 1]))
-    changed = np.abs(out - u) > 1e-12
-    return out, Saturation(int(changed.any(axis=1).sum()), tuple(int(n) for n in changed.sum(axis=0)), first)
+    faster than the joint can still stop inside its limits), one at a time as the driver holds
+    them (``Saturator``). ``first``: u's first ``violation``, for the Saturation."""
+    sat = Saturator(servo, model)
+    t = np.asarray(t, dtype=float)
+    dts = np.diff(t, prepend=t[0]).tolist()
+    out = np.array([sat.take(row, dt, ti - t[0], k == 0) for k, (row, dt, ti) in enumerate(zip(u.tolist(), dts, t))])
+    return out, replace(sat.saturation, first=first or sat.saturation.first)
+
+
+class Saturator:
+    """``saturate`` on a stream: the driver holds each shaped or corrected command it queues inside
+    the limits as ``vs6577 offline`` holds a whole run's, and counts what it changed. A command
+    stamped before the one before it, or a gap of ``gap_ns`` (a new stream, as ``StreamShaper``
+    starts one), starts the limiter again from that command, as a run starts from its first."""
+
+    def __init__(self, servo: ServoParams, model: RobotModel = VS6577, gap_ns: int = 50_000_000) -> None:
+        self.model = replace(model, velocity=tuple(servo.velocity_limit), acceleration=tuple(servo.acceleration_limit))
+        self.gap_ns = gap_ns
+        self._lim: StepLimiter | None = None
+        self._last_ns = 0
+        self._t0_ns = 0
+        self.samples = 0
+        self.per_joint = [0] * 6
+        self.first = ""
+
+    @property
+    def saturation(self) -> Saturation:
+        return Saturation(self.samples, tuple(self.per_joint), self.first)
+
+    def push(self, stamp_ns: int, u: list[float]) -> list[float]:
+        """The command to queue at stamp_ns for the command u."""
+        dt_ns = stamp_ns - self._last_ns
+        again = self._lim is None or not 0 < dt_ns <= self.gap_ns
+        if again:
+            self._t0_ns = stamp_ns
+        self._last_ns = stamp_ns
+        return self.take(u, dt_ns / 1e9, (stamp_ns - self._t0_ns) / 1e9, again)
+
+    def take(self, u: list[float], dt: float, t: float, again: bool = False) -> list[float]:
+        """``push`` in seconds: u a time dt after the command before it, at t in its stream; ``again``:
+        the first of a stream. (Offline, where stamps in whole nanoseconds would round dt.)"""
+        if self._lim is None or again:
+            m = self.model
+            self._lim = StepLimiter([min(max(x, lo), hi) for x, lo, hi in zip(u, m.lower, m.upper)], m)
+            out = self._lim.q[:]
+        else:
+            out = self._lim.step(u, dt)
+        changed = [j for j in range(6) if abs(out[j] - u[j]) > 1e-12]
+        if changed:
+            self.samples += 1
+            for j in changed:
+                self.per_joint[j] += 1
+            if not self.first:
+                j = changed[0]
+                self.first = (
+                    f"{self.model.joint_names[j]} at t = {t:.3f} s held at {math.degrees(out[j]):.6g} deg for "
+                    f"{math.degrees(u[j]):.6g} deg"
+                )
+        return out
 
 
 def cycle_waits(stamps_ns: np.ndarray, command_delay_ns: int, first_cycle_ns: int, period_ns: int) -> np.ndarray:
@@ -144,8 +202,9 @@ def cycle_waits(stamps_ns: np.ndarray, command_delay_ns: int, first_cycle_ns: in
 
 
 def violation(t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = VS6577) -> str:
-    """The first shaped command outside the joint limits, or changing faster than the servo's
-    velocity limit or its acceleration limit between samples, e.g. "joint_2 at t = 0.499 s is
+    """The first shaped command outside the joint limits, changing faster than the servo's
+    velocity limit or its acceleration limit between samples, or moving toward a joint limit faster
+    than it can still stop inside it (what ``StepLimiter`` would change), e.g. "joint_2 at t = 0.499 s is
     36208.99 deg, outside [-100, 135]"; '' when every command is inside them."""
     lo, hi = (np.asarray(x) for x in model.limits_array())
 
@@ -169,6 +228,14 @@ def violation(t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotMode
     if bad.size:
         i, j = (int(x) for x in bad[0])
         return at(i + 1, j, f"accelerates at {math.degrees(abs(a[i, j])):.0f} deg/s^2, over the servo's limit")
+    # the limiter's braking curve: never faster toward a joint limit than the joint can still stop
+    amax = np.asarray(servo.acceleration_limit)
+    up, down = stopping_speeds(hi - u[:-1], amax, dts), stopping_speeds(u[:-1] - lo, amax, dts)
+    bad = np.argwhere((v > up * ROUNDING) | (v < -down * ROUNDING))
+    if bad.size:
+        i, j = (int(x) for x in bad[0])
+        speed = math.degrees(abs(v[i, j]))
+        return at(i + 1, j, f"moves at {speed:.1f} deg/s, faster than it can stop inside its limits")
     return ""
 
 

@@ -373,4 +373,16 @@ def _driver(statuses: list[DriverStatus], span: _Span, reasons: list[str]) -> di
         "mode": final.mode,
         "feedforward": final.feedforward,
         "correction": final.correction,
+        "saturation": _saturated_during(before[-1].saturation if before else {}, final.saturation),
     }
+
+
+def _saturated_during(base: Mapping[str, Any], final: Mapping[str, Any]) -> dict[str, Any]:
+    """The shaped or corrected commands the driver held inside the limits during the run (they are
+    followed as held: the run stays valid, and says so)."""
+    if not final:
+        return {"saturated": 0, "per_joint": [0] * 6, "first": ""}
+    b = base or {"saturated": 0, "per_joint": [0] * 6}
+    n = final["saturated"] - b["saturated"]
+    per_joint = [x - y for x, y in zip(final["per_joint"], b["per_joint"])]
+    return {"saturated": n, "per_joint": per_joint, "first": final["first"] if n and not b["saturated"] else ""}

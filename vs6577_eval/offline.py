@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import vs6577_kinematics as kin
-from vs6577_driver.feedforward import Saturation, cycle_waits, preroll, shape, stream_shaping
+from vs6577_driver.feedforward import Saturation, cycle_waits, held, inverse, preroll, stream_shaping
 from vs6577_driver.servo import ServoModel, simulate_linear
 from vs6577_driver.servo_params import ServoParams
 
@@ -56,7 +56,7 @@ def command_delay(data: BagData) -> float:
 @dataclass(frozen=True)
 class OfflineResult(Replay):
     trajectory: Trajectory
-    saturation: Saturation | None = None  # where the feedforward held its commands inside the limits
+    saturation: Saturation | None = None  # where shaped or corrected commands were held inside the limits
 
 
 def run(
@@ -91,12 +91,15 @@ def run(
         t_ext, q_ext = preroll(traj.t, traj.q, how)
         cmd_t = t0 + np.round(t_ext * NS).astype(np.int64)
         extra = cycle_waits(cmd_t, round(command_delay_s * NS), int(cyc_t[0]), period)
-        cmd_q, saturation = shape(t_ext, q_ext, how, extra=extra)
+        cmd_q = inverse(t_ext, q_ext, how, extra)
     if correction is not None:
         if correction.shape != traj.q.shape:
             raise ValueError(f"a correction of shape {correction.shape} for a reference of {traj.q.shape}")
         cmd_q = cmd_q.copy()
         cmd_q[len(cmd_q) - len(traj.q) :] += correction  # after the preroll, sample by sample
+    if feedforward is not None or correction is not None:
+        # held inside the limits after the correction, as the driver holds what it queues
+        cmd_q, saturation = held((cmd_t - cmd_t[0]) / NS, cmd_q, feedforward or servo)
     u = held_commands(cmd_t, cmd_q, cyc_t, command_delay_s, q0)
     out_q = _servo_response(servo, period / NS, u, q0)
     poses = kin.forward_batch(out_q)
@@ -109,7 +112,7 @@ def run(
     joints = Track(cyc_t, out_q)
     rep = evaluate(ref_track, output, windows, command, joints, estimate_lags=estimate_lags)
     if saturation is not None:
-        rep["feedforward"] = saturation.as_dict()
+        rep["saturation"] = saturation.as_dict()
     return OfflineResult(report=rep, trajectory=traj, out_t=cyc_t, out_q=out_q, out_pose=poses, saturation=saturation)
 
 

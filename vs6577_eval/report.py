@@ -6,6 +6,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from vs6577_driver.feedforward import Saturation
+
 from .metrics import AXES
 from .outfile import write_text
 
@@ -56,6 +58,9 @@ def table(report: dict[str, Any]) -> str:
             )
         elif ph and ph.get("lag_note"):
             extra.append(f"{name}: lag {ph['lag_note']}")
+    sat = report.get("saturation") or ((report.get("run") or {}).get("driver") or {}).get("saturation")
+    if sat and sat["saturated"]:
+        extra.append(Saturation.from_dict(sat).message())
     banner = run_banner(report)
     return "\n".join(lines + extra + ([banner] if banner else []))
 
@@ -98,6 +103,9 @@ def markdown(report: dict[str, Any], title: str = "vs6577 tracking report") -> s
                 f"(p50 {late['p50_ms']} ms, "
                 f"p99 {late['p99_ms']} ms, max {late['max_ms']} ms after their stamps)",
             ]
+    sat = report.get("saturation") or ((run or {}).get("driver") or {}).get("saturation")
+    if sat and sat["saturated"]:
+        out += ["", Saturation.from_dict(sat).message()]
     if "counts" in report:
         out += ["", "Messages: " + ", ".join(f"`{k}` {v}" for k, v in sorted(report["counts"].items()))]
     return "\n".join(out) + "\n"

@@ -75,7 +75,7 @@ from vs6577_common.topics import (
 from vs6577_driver import goal, speed_scaling
 from vs6577_driver.command_path import CommandPath
 from vs6577_driver.correction import Applied, Correction, CorrectionError
-from vs6577_driver.feedforward import StreamShaper, stream_shaping
+from vs6577_driver.feedforward import Saturator, StreamShaper, stream_shaping
 from vs6577_driver.joint_trajectory import MAX_POINTS, NS, TrajectoryError, prepare
 from vs6577_driver.nodes.follow_joint_trajectory import TrajectoryAction
 from vs6577_driver.nodes.serial_link import LinkSettings, SerialLink, via_period_error
@@ -284,6 +284,8 @@ class Driver(VsNode):
         self.lower, self.upper = self.model.lower, self.model.upper
         self.shaper, self.feedforward = self._shaper(params)
         self.correction = self._load_correction()
+        # what it shapes or corrects it holds inside the limits of the model it shapes for
+        self.saturator = Saturator(self.shaper.how.servo if self.shaper is not None else params, self.model)
         self._applied: Applied | None = None
         self.diag = Diagnostics(self, "driver")
         self.enabled = bool(self.cfg["start_enabled"])
@@ -447,8 +449,8 @@ class Driver(VsNode):
             self.timer.reset()
 
     def _stream_made(self, stamp: int, u: list[float], now: int) -> None:
-        """A shaped or corrected command: queued if inside the joint limits, else refused (never
-        clipped: the set-point holds the command before it)."""
+        """A shaped or corrected command: held inside the limits (``feedforward.Saturator``, as
+        `vs6577 offline` holds them) and queued."""
         if self.correction is not None:
             if self._applied is None:
                 self.diag.refuse("correction", "a command before trajectory_windows: the correction cannot be placed")
@@ -456,10 +458,7 @@ class Driver(VsNode):
             c = self._applied.at(stamp)
             if c is not None:
                 u = [a + b for a, b in zip(u, c.tolist())]
-        if self.model.within_limits(u):
-            self.path.stream(stamp, u, now)
-        else:
-            self.diag.refuse("feedforward", f"shaped or corrected command stamped {stamp} ns outside the joint limits")
+        self.path.stream(stamp, self.saturator.push(stamp, u), now)
 
     def _on_windows(self, msg: String) -> None:
         assert self.correction is not None
@@ -746,6 +745,7 @@ class Driver(VsNode):
             lateness=Lateness(s0, [(t - s0) // 1000 for t in stamps], [v // 1000 for v in late]),
             feedforward=self.feedforward,
             correction=self.correction.label if self.correction is not None else "",
+            saturation=self.saturator.saturation.as_dict(),
         )
         self.status_pub.publish(String(data=status.to_json()))
         self.publish_robot_status()

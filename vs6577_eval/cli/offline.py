@@ -67,9 +67,7 @@ def run(args: argparse.Namespace) -> int:
         feedforward=ff,
         correction=correction,
     )
-    print(report.table(res.report))
-    if res.saturation is not None:
-        print(res.saturation.message())
+    print(report.table(res.report))  # with where the commands saturated, if they did
     print(
         f"offline pipeline: {len(res.trajectory)} reference samples, {len(res.out_t)} servo cycles in "
         f"{time.perf_counter() - t0:.2f} s"

@@ -136,7 +136,7 @@ def test_the_command_line_shapes_for_the_servos_own_model_or_a_file(tmp_path):
     step = run_cli("offline", "--feedforward", "own", "--step", "--no-lag", "--json")
     assert step.returncode == 0, step.stderr
     said = [line for line in step.stdout.splitlines() if line.startswith("feedforward:")]
-    assert len(said) == 1 and "shaped commands saturated at the limits" in said[0]  # a step asks for more
+    assert len(said) == 1 and "shaped or corrected commands saturated at the limits" in said[0]  # a step asks for more
 
 
 def test_the_stream_shaper_releases_what_shape_gives_for_the_whole():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vs6577_common.driver_status import DriverStatus, Lateness, StatusError
-from vs6577_eval import health
+from vs6577_eval import health, report
 from vs6577_eval.metrics import Track
 
 RATE = 1024.0
@@ -107,6 +107,7 @@ def test_an_undisturbed_run_is_valid_and_counts_add_up():
         "mode": "sim",
         "feedforward": "",
         "correction": "",
+        "saturation": {"saturated": 0, "per_joint": [0] * 6, "first": ""},
     }
 
 
@@ -211,6 +212,20 @@ def test_driver_not_ready_watchdog_and_refusals():
     assert not run["valid"]
 
 
+def test_commands_the_driver_held_at_the_limits_during_the_run_are_counted_and_the_run_stays_valid():
+    r = make()
+    before = {"saturated": 2, "per_joint": [2, 0, 0, 0, 0, 0], "first": "joint_1 at t = 0.100 s held at 1 deg"}
+    r["status"][0] = dict(r["status"][0], saturation=before)
+    after = {"saturated": 9, "per_joint": [2, 7, 0, 0, 0, 0], "first": before["first"]}
+    r["status"][1] = dict(r["status"][1], saturation=after)
+    run = assess(r)
+    # the arm follows the held commands: what the run measured is the arm's, and the report says where
+    assert run["valid"], run["reasons"]
+    assert run["driver"]["saturation"] == {"saturated": 7, "per_joint": [0, 7, 0, 0, 0, 0], "first": ""}
+    line = report.markdown({"phases": {}, "run": run})
+    assert "feedforward: 7 shaped or corrected commands saturated at the limits (joint_2 7)" in line
+
+
 def test_interrupted_and_partial_counts():
     r = make()
     cut = T0 + 1_500_000_000  # stopped mid-circle
@@ -301,6 +316,7 @@ def test_a_serial_stream_is_expected_at_the_rate_its_link_gave():
 
 def test_a_driver_status_reads_back_as_it_was_written_and_a_wrong_one_is_refused():
     st = DriverStatus(stamp_ns=5, mode="serial", accepting=True, cycle_hz=125.0, refused={"limits": 2},
+                      saturation={"saturated": 1, "per_joint": [0, 1, 0, 0, 0, 0], "first": "joint_2"},
                       watchdog_trips_ns=(1, 2), lateness=Lateness(10, [0, 1], [-3, 4]),
                       feedforward="servo.yaml sha256:ab12")  # fmt: skip
     back = DriverStatus.from_json(st.to_json())
@@ -322,6 +338,7 @@ def test_a_driver_status_reads_back_as_it_was_written_and_a_wrong_one_is_refused
         ('{"stamp_ns": 1, "cycle_hz": "fast"}', "cycle_hz must be a number"),
         ('{"stamp_ns": 1, "feedforward": 3}', "feedforward must be a string"),
         ('{"stamp_ns": 1, "lateness": {"stamps_us": [1, 2], "late_us": [1]}}', "2 stamps but 1"),
+        ('{"stamp_ns": 1, "saturation": {"saturated": 1, "per_joint": [1], "first": ""}}', "per_joint \\(6\\)"),
     ]:
         with pytest.raises(StatusError, match=why):
             DriverStatus.from_json(text)

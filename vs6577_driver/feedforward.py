@@ -223,7 +223,8 @@ def violation(t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotMode
     if bad.size:
         i, j = (int(x) for x in bad[0])
         return at(i + 1, j, f"moves at {math.degrees(abs(v[i, j])):.1f} deg/s, over the servo's velocity limit")
-    a = np.diff(v, axis=0) / dts[1:]
+    # each step's speed change over its own period, from rest before the first (as the limiter starts)
+    a = np.diff(v, axis=0, prepend=np.zeros((1, v.shape[1]))) / dts
     bad = np.argwhere(np.abs(a) > np.asarray(servo.acceleration_limit) * ROUNDING)
     if bad.size:
         i, j = (int(x) for x in bad[0])
@@ -231,7 +232,8 @@ def violation(t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotMode
     # the limiter's braking curve: never faster toward a joint limit than the joint can still stop
     amax = np.asarray(servo.acceleration_limit)
     up, down = stopping_speeds(hi - u[:-1], amax, dts), stopping_speeds(u[:-1] - lo, amax, dts)
-    bad = np.argwhere((v > up * ROUNDING) | (v < -down * ROUNDING))
+    over = np.maximum(v - up * ROUNDING, -down * ROUNDING - v) * dts  # how far past the curve in a step
+    bad = np.argwhere(over > 1e-12)  # rounding at a limit the joint holds is not past it
     if bad.size:
         i, j = (int(x) for x in bad[0])
         speed = math.degrees(abs(v[i, j]))

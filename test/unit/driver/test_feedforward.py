@@ -11,8 +11,11 @@ import re
 import numpy as np
 import pytest
 from conftest import run_cli
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from vs6577_driver.feedforward import (
+    Saturator,
     Shaping,
     StreamShaper,
     check,
@@ -21,11 +24,13 @@ from vs6577_driver.feedforward import (
     preroll,
     saturate,
     shape,
+    violation,
 )
 from vs6577_driver.servo import ServoModel
 from vs6577_driver.servo_params import ServoParams
 from vs6577_eval import offline, reference
 from vs6577_eval.paths.laws import quintic
+from vs6577_kinematics.model import VS6577
 
 DT = 1.0 / 1024
 HOME = np.array([0.0, 0.0, math.pi / 2, 0.0, 0.0, 0.0])
@@ -124,6 +129,52 @@ def test_commands_a_path_asks_beyond_the_limits_saturate_and_say_where():
     assert np.abs(a).max() == pytest.approx(servo.acceleration_limit[1], rel=1e-6)  # as fast as allowed
     assert abs(u[-1, 1] - step[-1, 1]) < 1e-9  # and there in the end, never overshooting on the way
     assert (u[:, 1] <= step[-1, 1] + 1e-12).all()
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31), st.floats(0.05, 3.0), st.sampled_from([0.001, 0.008]))
+def test_the_driver_holds_a_stream_as_offline_holds_the_run_and_violation_finds_what_it_changes(seed, scale, dt):
+    # commands around the limits (a random acceleration walk, scaled past them or not, some
+    # near the joint limits): the stream held one command at a time (the driver's Saturator on
+    # stamps) is the run held whole, and the run is changed exactly where violation() finds a
+    # command outside a limit
+    servo = ServoParams()
+    rng = np.random.default_rng(seed)
+    n = 200
+    amax = np.asarray(servo.acceleration_limit)
+    acc = np.cumsum(rng.normal(0.0, 0.3, (n, 6)), axis=0) * amax * scale / 3.0
+    start = np.asarray(VS6577.upper) - rng.uniform(0.0, 0.5, 6)  # moving about its upper limits
+    u = start + np.cumsum(np.cumsum(acc, axis=0) * dt, axis=0) * dt
+    u[:3] = u[3]  # from rest, as a shaped stream starts
+    t = np.arange(n) * dt
+    held, sat = saturate(t, u, servo)
+    stream = Saturator(servo)
+    pushed = np.array([stream.push(10**9 + round(k * dt * 1e9), row) for k, row in enumerate(u.tolist())])
+    np.testing.assert_allclose(pushed, held, rtol=0, atol=1e-9)
+    assert stream.saturation.samples == sat.samples
+    assert (violation(t, np.clip(u, VS6577.lower, VS6577.upper), servo) == "") == (
+        np.abs(held - np.clip(u, VS6577.lower, VS6577.upper)).max() <= 1e-12
+    )
+    _inside(t, held, servo)
+
+
+def test_a_command_braking_to_a_joint_limit_at_full_deceleration_is_held_earlier():
+    # J1 stops exactly at its upper limit, braking at its acceleration limit: inside the speed
+    # and acceleration limits sample by sample, but the limiter brakes a step earlier (one more
+    # step at speed, then braking, must still stop inside the limit), and violation() says so
+    servo = ServoParams()
+    a, dt, hi = servo.acceleration_limit[0], 0.001, VS6577.upper[0]
+    ramp = a * dt * np.arange(1, int(2.0 / (a * dt)) + 1)  # from rest at the limit, and back
+    v = np.concatenate([[0.0] * 5, ramp, np.full(50, ramp[-1]), ramp[::-1][1:], np.zeros(50)])
+    q1 = np.concatenate([[0.0], np.cumsum(v * dt)])
+    u = np.tile(HOME, (len(q1), 1))
+    u[:, 0] = hi - q1[-1] + q1
+    t = np.arange(len(q1)) * dt
+    why = violation(t, u, servo)
+    assert why.startswith("joint_1 at t = ") and "faster than it can stop inside its limits" in why, why
+    held, sat = saturate(t, u, servo)
+    assert sat.per_joint[0] > 0 and (held[:, 0] <= hi).all()
+    _inside(t, held, servo)
 
 
 def test_the_command_line_shapes_for_the_servos_own_model_or_a_file(tmp_path):

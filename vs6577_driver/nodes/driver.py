@@ -15,8 +15,9 @@ Topics
   diagnostics    diagnostic_msgs/DiagnosticArray  state, refusals by reason
                  An empty one (no points) stops: the arm decelerates within its limits and holds
   driver_status  std_msgs/String (latched, JSON)  whether it accepts commands, its cycle, refusals,
-                                          watchdog trips, and each accepted command's lateness
-                                          (arrival - stamp): once a second and on every change
+                                          watchdog trips, each accepted command's lateness
+                                          (arrival - stamp), and the shaped or corrected commands
+                                          held inside the limits: once a second and on every change
   robot_status   std_msgs/String (latched, JSON)  mode, motion_possible, e_stopped, in_error, error
                                           code and text, drives_powered, speed scaling
                                           (vs6577_common/robot_status.py): once a second and on change

@@ -18,6 +18,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from vs6577_eval.experiment import ros_value
 
 REPO = Path(__file__).resolve().parents[1]
@@ -191,8 +193,6 @@ STALL = re.compile(
 def undisturbed(run: Callable[[int], dict]) -> tuple[dict, int]:
     """``run(attempt)``'s report and the attempt, run again (at most three times in all) when the
     machine stalled it, which run health must have said, and said alone: any other reason fails."""
-    import pytest
-
     for attempt in range(3):
         rep = run(attempt)
         if rep["run"]["valid"]:

@@ -326,7 +326,7 @@ class Driver(VsNode):
         )
         self._create_services()
         self.period_ns = round(1e9 / self.cfg["rate_hz"])
-        self.t0_ns = self.get_clock().now().nanoseconds
+        self.t0_ns = self.clock_ns()
         self.cycles = 0
         self.mode = self.cfg["mode"]
         self.serial_link: SerialLink | None = None
@@ -640,7 +640,7 @@ class Driver(VsNode):
         self._update_diag()
 
     def _serial_watchdog(self) -> None:
-        self._check_watchdog(self.get_clock().now().nanoseconds)
+        self._check_watchdog(self.clock_ns())
         link = self.serial_link
         if link is not None and not link.thread.is_alive() and not link.closing:
             # the worker must never die; if it did, say so, hold (nothing is sent) and start a new one

@@ -16,6 +16,7 @@ import statistics
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -336,6 +337,33 @@ def trajectory() -> None:
         emit(f"trajectory_sample_random_{n}", (time.perf_counter() - t4) / len(jumps) * 1e6, "us", points=n)
 
 
+def feedforward() -> None:
+    """What the driver does per streamed command with feedforward on: shape it (``StreamShaper``,
+    for the emulated robot's servo on a controller link) and hold it inside the limits
+    (``Saturator``), on the short profile's joint stream at 1024 Hz."""
+    from vs6577_driver.feedforward import Saturator, StreamShaper, stream_shaping
+    from vs6577_driver.servo_params import load_servo_file
+
+    servo = load_servo_file(Path(__file__).resolve().parent.parent / "config" / "robot_servo_example.yaml")
+    traj = reference.generate(reference.profile("short"))
+    stamps = (10**9 + np.round(traj.t * 1e9).astype(np.int64)).tolist()
+    rows = traj.q.tolist()
+    rounds: dict[str, list[float]] = {"shape": [], "hold": []}
+    for _ in range(5):
+        shaper = StreamShaper(stream_shaping(servo, 1 / 1024, 0.03, link=True))
+        t0 = time.perf_counter()
+        shaped = [c for s_, q in zip(stamps, rows) for c in shaper.push(s_, q)]
+        rounds["shape"].append((time.perf_counter() - t0) / len(rows) * 1e6)
+        sat = Saturator(servo)
+        t0 = time.perf_counter()
+        for s_, u in shaped:
+            sat.push(s_, u)
+        rounds["hold"].append((time.perf_counter() - t0) / len(shaped) * 1e6)
+    n = len(rows)
+    emit("feedforward_shape_per_command", statistics.median(rounds["shape"]), "us", commands=n, rounds=5)
+    emit("feedforward_hold_per_command", statistics.median(rounds["hold"]), "us", commands=n, held=sat.samples)
+
+
 def _trajectory_cdr(t: np.ndarray, q: np.ndarray) -> bytes:
     from builtin_interfaces.msg import Duration
     from rclpy.serialization import serialize_message
@@ -355,6 +383,7 @@ GROUPS: dict[str, Callable[[], None]] = {
     "analysis": analysis,
     "bcap": bcap,
     "identify": identify,
+    "feedforward": feedforward,
 }
 
 

@@ -108,5 +108,5 @@ def test_a_moving_target_once_out_of_reach_is_caught_up_with_not_lagged_while_it
     e = np.array(err)
     caught = int(np.nonzero(e)[0][-1]) + 1
     # on the target within 0.1 s and on it exactly from then on, without passing it on the way
-    # (the old rule, a stop at the target's place, lagged it by v^2 / (2 amax) for as long as it moved)
+    # (closing the gap as if the target were at rest lags it by v^2 / (2 amax) while it moves)
     assert caught * dt < 0.1 and np.all(e[caught:] == 0.0) and e.max() <= 0.0

@@ -343,18 +343,17 @@ def test_feedforward_over_ros_tracks_the_circle_within_20_micrometres(tmp_path_f
 def test_shaped_commands_a_step_asks_beyond_the_limits_saturate_over_ros_as_offline(tmp_path_factory):
     # the step's inverse is an impulse far past the limits: the driver holds the shaped commands
     # inside them (it refuses none), as the offline pipeline does, and the report says where
-    _, rep = _experiment(tmp_path_factory, step=True, one_process=True, feedforward="own")
+    from ros_harness import undisturbed
+
+    rep, _ = undisturbed(lambda k: _experiment(tmp_path_factory, step=True, one_process=True, feedforward="own")[1])
     off = offline.run(reference.profile("short", step=True, **SHORT), command_delay_s=DELAY, feedforward=ServoParams())
     assert off.saturation is not None and off.saturation.samples > 0
     sat = rep["run"]["driver"]["saturation"]
     print("saturated over ROS", sat, "offline", off.saturation)
-    assert "feedforward" not in rep["run"]["driver"]["refused"]
+    assert rep["run"]["driver"]["refused"] == {}
     assert [n > 0 for n in sat["per_joint"]] == [n > 0 for n in off.saturation.per_joint]
     assert sat["saturated"] == pytest.approx(off.saturation.samples, rel=0.05)
     assert sat["first"].startswith("joint_")
-    if not rep["run"]["valid"]:  # a step magnifies the computer's disturbances (the step test above)
-        assert rep["run"]["reasons"], rep["run"]
-        return
     for phase in ("transition", "return"):
         a, b = (r["phases"][phase]["rmse_m"]["3d"] for r in (rep, off.report))
         assert a == pytest.approx(b, rel=0.05), (phase, a, b)

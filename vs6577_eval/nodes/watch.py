@@ -48,14 +48,22 @@ class Watcher:
 
     def start(self) -> None:
         """Enable the driver, then start the trajectory."""
-        self.call("/driver/enable")
         deadline = time.time() + 20.0
+        res = None
+        while res is None and not self.stopped():  # enabling twice holds as once
+            res = self.call("/driver/enable", check=False)
+            if res is None and time.time() > deadline:
+                raise ExperimentError("/driver/enable gave no answer")
+        if res is not None and not res.success:
+            raise ExperimentError(f"/driver/enable refused: {res.message}")
         while True:  # the trajectory refuses until the driver's status says it accepts commands
             res = self.call("/trajectory_publisher/start", check=False)
-            if res.success or self.stopped():
+            # "already started": an earlier call's answer was lost, the call itself was not
+            if (res is not None and (res.success or res.message == "already started")) or self.stopped():
                 return
-            if "not ready" not in res.message or time.time() > deadline:
-                raise ExperimentError(f"/trajectory_publisher/start refused: {res.message}")
+            why = res.message if res is not None else "no answer"
+            if (res is not None and "not ready" not in res.message) or time.time() > deadline:
+                raise ExperimentError(f"/trajectory_publisher/start refused: {why}")
             self._pause(0.1)
 
     def wait_graph(self) -> None:
@@ -104,7 +112,9 @@ class Watcher:
             self.spin(0.02)
 
     def call(self, name: str, check: bool = True) -> Any:
-        """A std_srvs/Trigger service's answer; ExperimentError if it has none (or, with check, refuses)."""
+        """A std_srvs/Trigger service's answer; with check, ExperimentError if it has none or refuses.
+        Without, None for no answer within 10 s: a service can be ready before its answers reach
+        a new client, and the caller asks again."""
         client = self.node.create_client(Trigger, name)
         try:
             deadline = time.time() + 10.0
@@ -116,8 +126,8 @@ class Watcher:
             deadline = time.time() + 10.0
             while not fut.done() and time.time() < deadline:
                 self.spin()
-            res = fut.result()
-            if res is None or (check and not res.success):
+            res = fut.result() if fut.done() else None
+            if check and (res is None or not res.success):
                 raise ExperimentError(f"{name} refused: {getattr(res, 'message', 'no answer')}")
             return res
         finally:

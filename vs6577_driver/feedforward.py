@@ -46,6 +46,9 @@ def stream_shaping(servo: ServoParams, dt: float, command_delay_s: float, link: 
     return Shaping(servo, dt, command_delay_s if link else cycle_advance(command_delay_s, dt))
 
 
+# a gap between two streamed commands longer than this starts a new stream (StreamShaper, Saturator)
+STREAM_GAP_NS = 50_000_000
+
 # a speed or acceleration at its limit to rounding is at it (as the emulated controller's check,
 # rc.SlaveCycle, allows)
 ROUNDING = 1.0 + 1e-9
@@ -147,7 +150,7 @@ class Saturator:
     stamped before the one before it, or a gap of ``gap_ns`` (a new stream, as ``StreamShaper``
     starts one), starts the limiter again from that command, as a run starts from its first."""
 
-    def __init__(self, servo: ServoParams, model: RobotModel = VS6577, gap_ns: int = 50_000_000) -> None:
+    def __init__(self, servo: ServoParams, model: RobotModel = VS6577, gap_ns: int = STREAM_GAP_NS) -> None:
         self.model = replace(model, velocity=tuple(servo.velocity_limit), acceleration=tuple(servo.acceleration_limit))
         self.gap_ns = gap_ns
         self._lim: StepLimiter | None = None
@@ -279,7 +282,7 @@ class StreamShaper:
     def __init__(
         self,
         how: Shaping,
-        gap_ns: int = 50_000_000,
+        gap_ns: int = STREAM_GAP_NS,
         first_cycle: Callable[[], int] | None = None,
         command_delay_ns: int = 0,
     ) -> None:

@@ -15,6 +15,7 @@ from builtin_interfaces.msg import Duration
 # from a ROS install, or built for the tests by test/interfaces/build (scripts/test runs it)
 from control_msgs.action import FollowJointTrajectory
 from control_msgs.msg import JointTolerance
+from emulator_process import EmulatorProcess
 from rclpy.action import ActionClient
 from ros_harness import set_param
 from sensor_msgs.msg import JointState
@@ -205,68 +206,59 @@ def test_speed_scaling_half_takes_twice_the_time_along_the_same_path(ros):
     assert json.loads(statuses[-1].data)["speed_scaling"] == 0.5
 
 
-def test_a_stalled_joint_aborts_the_goal_on_its_path_tolerance(ros, controller_priority):
-    from vs6577_driver.bcap.controller import Controller
-    from vs6577_driver.bcap.emulator import Server
-
+def test_a_stalled_joint_aborts_the_goal_on_its_path_tolerance(ros):
     _, procs, probe = ros
-    ctrl = Controller(stall=(0, 0.5))  # J1 blocks half a second after the motors go on
-    srv = Server(ctrl, crc=False)
-    port = srv.start_tcp("127.0.0.1", 0)
-    try:
-        procs.start("driver", "vs6577_driver.nodes.driver", mode="serial", port=f"socket://127.0.0.1:{port}",
-                    start_enabled=True)  # fmt: skip
-        states = probe.collect(JointState, "joint_states")
-        probe.spin_until(lambda: len(states) > 20, 30, "the serial driver")
-        c = Client(probe)
-        probe.spin_for(1.0)  # the stall begins
-        # the default path tolerance, set at run time, is what the goal (which gives none) runs under
-        assert set_param(probe, "driver", "path_tolerance_rad", [0.05] * 6).successful
-        h = c.send(_goal([(2.0, [0.5, *HOME[1:]])]))
-        r = c.result(h)
-        assert r.status == GoalStatus.STATUS_ABORTED
-        assert r.result.error_code == FollowJointTrajectory.Result.PATH_TOLERANCE_VIOLATED, r.result.error_string
-        assert "joint_1 position error" in r.result.error_string
-        assert not [k for k in ctrl.counts if k.startswith("error_")], ctrl.counts  # no limit was crossed
-    finally:
-        procs.stop_all()
-        srv.close()
+    with EmulatorProcess(stall=(0, 0.5)) as emu:  # J1 blocks half a second after the motors go on
+        try:
+            port = f"socket://127.0.0.1:{emu.port}"
+            procs.start("driver", "vs6577_driver.nodes.driver", mode="serial", port=port, start_enabled=True)
+            states = probe.collect(JointState, "joint_states")
+            probe.spin_until(lambda: len(states) > 20, 30, "the serial driver")
+            c = Client(probe)
+            probe.spin_for(1.0)  # the stall begins
+            # the default path tolerance, set at run time, is what the goal (which gives none) runs under
+            assert set_param(probe, "driver", "path_tolerance_rad", [0.05] * 6).successful
+            h = c.send(_goal([(2.0, [0.5, *HOME[1:]])]))
+            r = c.result(h)
+            assert r.status == GoalStatus.STATUS_ABORTED
+            assert r.result.error_code == FollowJointTrajectory.Result.PATH_TOLERANCE_VIOLATED, r.result.error_string
+            assert "joint_1 position error" in r.result.error_string
+            assert not emu.state().errors(), emu.state().counts  # no limit was crossed
+        finally:
+            procs.stop_all()
 
 
-def test_reset_error_clears_a_controller_fault_and_rearms_the_driver(ros, controller_priority):
+def test_reset_error_clears_a_controller_fault_and_rearms_the_driver(ros):
     from vs6577_driver.bcap import rc
-    from vs6577_driver.bcap.controller import Controller
-    from vs6577_driver.bcap.emulator import Server
 
     _, procs, probe = ros
-    ctrl = Controller()
-    srv = Server(ctrl, crc=False)
-    port = srv.start_tcp("127.0.0.1", 0)
-    try:
-        procs.start("driver", "vs6577_driver.nodes.driver", mode="serial", port=f"socket://127.0.0.1:{port}",
-                    start_enabled=True)  # fmt: skip
-        statuses = probe.collect(String, "robot_status", qos_profile("latched"))
-        probe.spin_until(lambda: statuses and json.loads(statuses[-1].data)["motion_possible"], 30, "motion possible")
-        c = Client(probe)
-        with ctrl.lock:
-            ctrl._fault(rc.BUFFER_EMPTY)
+    with EmulatorProcess() as emu:
+        try:
+            port = f"socket://127.0.0.1:{emu.port}"
+            procs.start("driver", "vs6577_driver.nodes.driver", mode="serial", port=port, start_enabled=True)
+            statuses = probe.collect(String, "robot_status", qos_profile("latched"))
+            probe.spin_until(
+                lambda: statuses and json.loads(statuses[-1].data)["motion_possible"], 30, "motion possible"
+            )
+            c = Client(probe)
+            emu.fault(rc.BUFFER_EMPTY)
 
-        def status() -> dict:
-            return json.loads(statuses[-1].data)
+            def status() -> dict:
+                return json.loads(statuses[-1].data)
 
-        probe.spin_until(lambda: status()["in_error"], 10, "the fault on robot_status")
-        s = status()
-        assert not s["motion_possible"] and "0x84201482" in s["error_text"], s
-        assert s["error_code"] == 0x84201482, s  # the controller's own code (@ERROR_CODE)
-        r = c.result(c.send(_goal([(1.0, [0.2, *HOME[1:]])])))  # refused while motion is not possible
-        assert r.status == GoalStatus.STATUS_ABORTED and "motion is not possible" in r.result.error_string
-        res = probe.call(Trigger, "/driver/reset_error")
-        assert res.success and "0x84201482" in res.message
-        probe.spin_until(lambda: status()["motion_possible"] and not status()["in_error"], 15, "re-armed")
-        assert status()["error_code"] == 0
-        r = c.result(c.send(_goal([(1.0, [0.2, *HOME[1:]])], goal_tol={"joint_1": 0.002})))
-        assert r.status == GoalStatus.STATUS_SUCCEEDED, r.result.error_string
-        assert ctrl.slave_mode != 0 and ctrl.error == 0
-    finally:
-        procs.stop_all()
-        srv.close()
+            probe.spin_until(lambda: status()["in_error"], 10, "the fault on robot_status")
+            s = status()
+            assert not s["motion_possible"] and "0x84201482" in s["error_text"], s
+            assert s["error_code"] == 0x84201482, s  # the controller's own code (@ERROR_CODE)
+            r = c.result(c.send(_goal([(1.0, [0.2, *HOME[1:]])])))  # refused while motion is not possible
+            assert r.status == GoalStatus.STATUS_ABORTED and "motion is not possible" in r.result.error_string
+            res = probe.call(Trigger, "/driver/reset_error")
+            assert res.success and "0x84201482" in res.message
+            probe.spin_until(lambda: status()["motion_possible"] and not status()["in_error"], 15, "re-armed")
+            assert status()["error_code"] == 0
+            r = c.result(c.send(_goal([(1.0, [0.2, *HOME[1:]])], goal_tol={"joint_1": 0.002})))
+            assert r.status == GoalStatus.STATUS_SUCCEEDED, r.result.error_string
+            st = emu.state()
+            assert st.slave_mode != 0 and st.error == 0
+        finally:
+            procs.stop_all()

@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from emulator_process import EmulatorProcess
 from ros_harness import undisturbed
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -17,8 +18,6 @@ from std_srvs.srv import Trigger
 import vs6577_kinematics as kin
 from vs6577_common.nodes.qos import STREAM_QOS
 from vs6577_driver.bcap import rc
-from vs6577_driver.bcap.controller import Controller
-from vs6577_driver.bcap.emulator import Faults, Server
 from vs6577_eval import bag as bags
 from vs6577_eval import experiment
 
@@ -102,19 +101,12 @@ def _start_driver(procs, port: int, **params) -> None:
     )
 
 
-def _errors(ctrl) -> dict:
-    return {k: v for k, v in ctrl.counts.items() if k.startswith("error_")}
-
-
-def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ros, controller_priority):
+def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ros):
     _, procs, probe = ros
-    ctrl = Controller()
-    faults = Faults()
-    srv = Server(ctrl, crc=False, faults=faults)
-    port = srv.start_tcp("127.0.0.1", 0)
+    emu = EmulatorProcess()
     try:
         # velocity_scale 0.25: moves slow enough (J1 ~1.4 rad/s) that step 4 can disable one mid-way
-        _start_driver(procs, port, reconnect_s=0.2, velocity_scale=0.25)
+        _start_driver(procs, emu.port, reconnect_s=0.2, velocity_scale=0.25)
         pub = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
         states = probe.collect(JointState, "joint_states")
         diags = probe.collect(DiagnosticArray, "diagnostics", 50)
@@ -138,30 +130,29 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
         drive(1.5, 0.3)
         assert abs(states[-1].position[0] - 0.3) < 1e-3  # followed the command
         # 1) the link closes mid-run: reported, the driver disabled; nothing moves until enable
-        starts = ctrl.counts.get("1", 0)  # Service_Start calls
-        faults.close_after = srv.requests + 10
+        starts = emu.state().counts.get("1", 0)  # Service_Start calls
+        emu.set_faults(close_after=emu.state().requests + 10)
         drive(1.5, 0.5)
         probe.spin_until(lambda: said("b-CAP link"), 5, "the lost link on diagnostics")
         assert said("call enable")
-        probe.spin_until(lambda: ctrl.counts.get("1", 0) > starts, 5, "the link open again")  # reconnected ...
+        probe.spin_until(lambda: emu.state().counts.get("1", 0) > starts, 5, "the link open again")  # reconnected ...
         probe.spin_for(0.5)
-        assert ctrl.slave_mode == 0  # ... but not in slave mode: it never reconnects and moves on its own
+        assert emu.state().slave_mode == 0  # ... but not in slave mode: it never reconnects and moves on its own
         enable()
         drive(2.0, 0.5)
         assert abs(states[-1].position[0] - 0.5) < 1e-3  # resumed
         # 2) a controller error in slave mode (as a buffer that ran dry): reported with its code,
         # disabled, and enable goes back into slave mode (ClearError first)
-        with ctrl.lock:
-            ctrl._fault(rc.BUFFER_EMPTY)
+        emu.fault(rc.BUFFER_EMPTY)
         probe.spin_until(lambda: said("0x84201482 (position command buffer is empty)"), 5, "the controller error")
         enable()
         drive(1.5, 0.2)
         assert abs(states[-1].position[0] - 0.2) < 1e-3
         # 2b) a well-framed reply with the wrong content (how a worker bug would show): reported
         # as an ERROR, the session restarts; the worker never dies
-        faults.malformed_every = 25
+        emu.set_faults(malformed_every=25)
         drive(0.5, 0.3)
-        faults.malformed_every = 0
+        emu.set_faults(malformed_every=0)
         probe.spin_until(lambda: said("b-CAP worker error"), 5, "the worker error on diagnostics")
         enable()
         drive(1.5, 0.25)
@@ -170,15 +161,16 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
         assert procs.alive("driver")
         # the controller saw no set-point over its speed or acceleration: only empty buffers, the
         # one injected and the one the closed link left it with (the arm was moving)
-        assert set(_errors(ctrl)) == {f"error_{rc.BUFFER_EMPTY:08X}"}, _errors(ctrl)
-        assert _errors(ctrl)[f"error_{rc.BUFFER_EMPTY:08X}"] <= 2, _errors(ctrl)
-        faults_so_far = _errors(ctrl)
+        faults_so_far = emu.state().errors()
+        assert set(faults_so_far) == {f"error_{rc.BUFFER_EMPTY:08X}"}, faults_so_far
+        assert faults_so_far[f"error_{rc.BUFFER_EMPTY:08X}"] <= 2, faults_so_far
         # 3) e-stop: Robot_Halt on the controller, and no set-point until enable
         assert probe.call(Trigger, "/driver/stop").success
-        probe.spin_until(lambda: ctrl.error == rc.ESTOP, 5, "Robot_Halt at the controller")
-        moves = ctrl.counts.get("64", 0)
+        probe.spin_until(lambda: emu.state().error == rc.ESTOP, 5, "Robot_Halt at the controller")
+        moves = emu.state().counts.get("64", 0)
         drive(1.0, 0.6)
-        assert ctrl.slave is None and ctrl.counts.get("64", 0) - moves < 40  # only joint reads, no slave mode
+        st = emu.state()
+        assert not st.slave and st.counts.get("64", 0) - moves < 40  # only joint reads, no slave mode
         assert any(st.level == DiagnosticStatus.ERROR for st in _diag(diags))
         enable()
         drive(2.0, 0.6)
@@ -198,24 +190,22 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
         probe.spin_until(settled, 10, "the arm at rest")
         stopped = states[-1].position[0]
         assert -1.1 < stopped < 0.3
-        assert _errors(ctrl) == faults_so_far, _errors(ctrl)  # braked within the limits: no new error
+        assert emu.state().errors() == faults_so_far, emu.state().errors()  # braked within the limits: no new error
         enable()
         probe.spin_for(1.0)
         assert abs(states[-1].position[0] - stopped) < 0.01
     finally:
         procs.stop_all()
-        srv.close()
+        emu.close()
 
 
-def test_full_speed_moves_stay_inside_the_controllers_per_cycle_checks_when_it_answers_late(ros, controller_priority):
+def test_full_speed_moves_stay_inside_the_controllers_per_cycle_checks_when_it_answers_late(ros):
     """A controller that takes up some set-points late (every 4th, 15 ms): the buffer absorbs it,
     and the set-points, one per cycle, stay inside its speed and acceleration checks at full speed."""
     _, procs, probe = ros
-    ctrl = Controller()
-    srv = Server(ctrl, crc=False, faults=Faults(late_every=4, late_s=0.015))
-    port = srv.start_tcp("127.0.0.1", 0)
+    emu = EmulatorProcess(late_every=4, late_s=0.015)
     try:
-        _start_driver(procs, port)
+        _start_driver(procs, emu.port)
         pub = probe.node.create_publisher(JointState, "joint_command", STREAM_QOS)
         states = probe.collect(JointState, "joint_states")
         probe.spin_until(lambda: len(states) > 5 and pub.get_subscription_count() > 0, 20, "the serial driver")
@@ -229,11 +219,12 @@ def test_full_speed_moves_stay_inside_the_controllers_per_cycle_checks_when_it_a
                 pub.publish(cmd)
                 probe.spin_for(0.05)
         probe.spin_until(lambda: abs(states[-1].position[0] - 1.2) < 1e-3, 10, "J1 at 1.2 rad")
-        assert _errors(ctrl) == {}, _errors(ctrl)
-        assert srv.requests > 400 and procs.alive("driver")
+        st = emu.state()
+        assert st.errors() == {}, st.errors()
+        assert st.requests > 400 and procs.alive("driver")
     finally:
         procs.stop_all()
-        srv.close()
+        emu.close()
 
 
 def test_an_rc7m_is_driven_in_mode_0x002_on_an_8_ms_schedule(ros):
@@ -294,8 +285,8 @@ def test_a_serial_worker_that_ends_is_reported_and_replaced(ros_domain, controll
 
     from vs6577_driver.nodes.driver import Driver
 
-    srv = Server(Controller(), crc=False, faults=Faults())
-    port = srv.start_tcp("127.0.0.1", 0)
+    emu = EmulatorProcess()
+    port = emu.port
     rclpy.init(
         args=[
             "driver",
@@ -335,4 +326,4 @@ def test_a_serial_worker_that_ends_is_reported_and_replaced(ros_domain, controll
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown()
-        srv.close()
+        emu.close()

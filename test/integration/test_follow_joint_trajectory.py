@@ -260,5 +260,12 @@ def test_reset_error_clears_a_controller_fault_and_rearms_the_driver(ros):
             assert r.status == GoalStatus.STATUS_SUCCEEDED, r.result.error_string
             st = emu.state()
             assert st.slave_mode != 0 and st.error == 0
+            # a fault while a goal runs ends it with the controller's error, not as superseded
+            states = probe.collect(JointState, "joint_states")
+            h = c.send(_goal([(3.0, [-0.4, *HOME[1:]])]))
+            probe.spin_until(lambda: states and states[-1].position[0] < 0.1, 10, "the goal under way")
+            emu.fault(rc.BUFFER_EMPTY)
+            r = c.result(h)
+            assert r.status == GoalStatus.STATUS_ABORTED and "0x84201482" in r.result.error_string, r.result
         finally:
             procs.stop_all()

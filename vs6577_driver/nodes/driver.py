@@ -676,9 +676,11 @@ class Driver(VsNode):
     def fault(self, message: str) -> None:
         """The controller or its link failed while moving: disabled, with an ERROR until enable."""
         self.enabled = False
-        self.path.clear(self.clock_ns())
         self.diag.error(message)
+        # the goal ends with this reason before the path drops it: the action's tick, on the
+        # executor's thread, would otherwise see its trajectory gone and call it superseded
         self.action.abort_running(message)
+        self.path.clear(self.clock_ns())
         self._update_diag()
 
     def may_move(self) -> bool:

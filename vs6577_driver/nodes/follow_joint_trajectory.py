@@ -20,6 +20,7 @@ runs without the action and says so.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -99,6 +100,7 @@ class TrajectoryAction:
         self.name = action_name(controller_name)
         self.run: _Run | None = None
         self.checking: _Checking | None = None
+        self._ending = threading.Lock()
         self.checker: Planner[_Checking] = Planner(self._check, lambda why: host.log(f"goal checker error: {why}"),
                                                    name="goal-checker")  # fmt: skip
         try:
@@ -285,9 +287,10 @@ class TrajectoryAction:
         self._end(run.handle, run.future, how, code, message)
 
     def _end(self, handle: Any, future: Future, how: str, code: int, message: str) -> None:
-        if future.done():
-            return
-        end: Callable[[], None] = getattr(handle, how)
-        end()
+        with self._ending:  # the link's thread ends goals too (abort_running): one end a goal
+            if future.done():
+                return
+            end: Callable[[], None] = getattr(handle, how)
+            end()
+            future.set_result(self.kind.Result(error_code=code, error_string=message))
         self.host.log(f"goal {how}: {Outcome(code, '').name}" + (f": {message}" if message else ""))
-        future.set_result(self.kind.Result(error_code=code, error_string=message))

@@ -7,6 +7,7 @@ import io
 import json
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -100,7 +101,8 @@ def controller_priority():
     """For a test that serves the controller emulator, or runs the driver's link, in this process:
     this thread, and the threads it starts, at the priority of the driver's streaming thread
     (SCHED_FIFO, where the OS allows it); afterwards this thread's priority as it was (a driver
-    built here raises its executor's thread, this one). Python threads share one GIL: a thread of
+    built here raises its executor's thread, this one, and sets the GIL's switch interval, also
+    restored). Python threads share one GIL: a thread of
     normal priority that holds it can be held off by a CPU-bound process beside the test, and with
     it every other thread of the process, past slave mode's 48 ms time-out. A test that runs a
     driver process against the emulator serves it from a process of its own instead
@@ -108,13 +110,16 @@ def controller_priority():
     starts run at normal priority (ros_harness.Procs), as they would."""
     from vs6577_driver.nodes.serial_link import FIFO_PRIORITY
 
+    switch = sys.getswitchinterval()
     try:
         before = os.sched_getscheduler(0), os.sched_getparam(0)
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
     except (AttributeError, OSError):
         yield  # no privilege: the test runs as before
+        sys.setswitchinterval(switch)
         return
     try:
         yield
     finally:
         os.sched_setscheduler(0, before[0], before[1])
+        sys.setswitchinterval(switch)

@@ -20,6 +20,7 @@ motion starts again only on ``~/enable``: it never reconnects and moves on its o
 # long: the link's worker: connecting, slave mode and via-points share its state and thread
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -55,6 +56,11 @@ AT_REST = 1e-6
 # alone at real-time priority would wait for a GIL that a CPU-bound process had preempted.
 FIFO_PRIORITY = 20
 FIFO_PRIORITY_EXECUTOR = 10
+# How long a thread that wants the GIL waits before the one holding it must hand it over (s;
+# Python's default 5 ms). The streaming thread takes the GIL again after each system call of a
+# cycle (its send, its reply's read): while another thread checks a trajectory, each would wait
+# up to this long, several times a cycle (docs/controller.md).
+GIL_SWITCH_S = 0.0005
 
 
 @dataclass(frozen=True)
@@ -177,6 +183,7 @@ class SerialLink:
         self._stop = threading.Event()
         self.thread = threading.Thread()
         self.executor_priority = fifo(FIFO_PRIORITY_EXECUTOR)  # this is the executor's thread
+        sys.setswitchinterval(GIL_SWITCH_S)  # the process's: the link is why it runs
         self.start()
 
     def start(self) -> None:

@@ -5,6 +5,7 @@ against the emulator on a real pty."""
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 
@@ -20,7 +21,7 @@ from vs6577_driver.bcap.client import BcapClient, open_link
 from vs6577_driver.bcap.controller import Controller
 from vs6577_driver.bcap.emulator import Server
 from vs6577_driver.bcap.session import BcapArm, move_round_trip_s, poll_round_trip_s
-from vs6577_driver.nodes.serial_link import LinkSettings, SerialLink, via_period_error
+from vs6577_driver.nodes.serial_link import GIL_SWITCH_S, LinkSettings, SerialLink, via_period_error
 from vs6577_driver.via_points import LEAD_CYCLES, POLLS_PER_PERIOD, segment, via_period_s
 from vs6577_kinematics.model import VS6577
 
@@ -383,6 +384,18 @@ def test_the_link_follows_a_path_through_via_points_and_comes_to_rest_when_disab
     x = (2 * math.pi / 3.0) * link.via_period_s / 2
     smoothing = 0.2 * (1 - (math.sin(x) / x) ** 3) / math.sqrt(2)
     assert min(rms) <= 1.3 * smoothing + 0.001, (min(rms), smoothing)
+
+
+def test_a_link_makes_its_process_hand_the_gil_over_within_gil_switch_s(controller_priority):
+    """Its thread takes the GIL back after each system call of a cycle: within GIL_SWITCH_S,
+    not Python's 5 ms, of a thread that checks a trajectory meanwhile."""
+    sys.setswitchinterval(0.005)
+    _, srv, _, link = _on_pty(115200, lambda t: list(HOME))
+    try:
+        assert GIL_SWITCH_S < 0.005 and sys.getswitchinterval() == pytest.approx(GIL_SWITCH_S)
+    finally:
+        link.close()
+        srv.close()
 
 
 def test_a_via_period_the_line_cannot_keep_is_refused_with_the_least_it_can():

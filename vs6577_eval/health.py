@@ -36,6 +36,7 @@ import numpy as np
 
 from vs6577_common.driver_status import DriverStatus
 from vs6577_common.topics import FK_POSE, JOINT_COMMAND, JOINT_STATES, REFERENCE_POSE
+from vs6577_driver.feedforward import Saturation
 
 from .metrics import Track, lag_at_limit
 
@@ -380,9 +381,8 @@ def _driver(statuses: list[DriverStatus], span: _Span, reasons: list[str]) -> di
 def _saturated_during(base: Mapping[str, Any], final: Mapping[str, Any]) -> dict[str, Any]:
     """The shaped or corrected commands the driver held inside the limits during the run (they are
     followed as held: the run stays valid, and says so)."""
-    if not final:
-        return {"saturated": 0, "per_joint": [0] * 6, "first": ""}
-    b = base or {"saturated": 0, "per_joint": [0] * 6}
-    n = final["saturated"] - b["saturated"]
-    per_joint = [x - y for x, y in zip(final["per_joint"], b["per_joint"])]
-    return {"saturated": n, "per_joint": per_joint, "first": final["first"] if n and not b["saturated"] else ""}
+    f = Saturation.from_dict(final) if final else Saturation()
+    b = Saturation.from_dict(base) if base else Saturation()
+    n = f.samples - b.samples
+    per_joint = tuple(x - y for x, y in zip(f.per_joint, b.per_joint))
+    return Saturation(n, per_joint, f.first if n and not b.samples else "").as_dict()

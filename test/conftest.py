@@ -100,14 +100,14 @@ def ros_domain(monkeypatch):
 def controller_priority():
     """For a test that serves the controller emulator, or runs the driver's link, in this process:
     this thread, and the threads it starts, at the priority of the driver's streaming thread
-    (SCHED_FIFO, where the OS allows it); afterwards this thread's priority as it was (a driver
-    built here raises its executor's thread, this one, and sets the GIL's switch interval, also
-    restored). Python threads share one GIL: a thread of
-    normal priority that holds it can be held off by a CPU-bound process beside the test, and with
-    it every other thread of the process, past slave mode's 48 ms time-out. A test that runs a
-    driver process against the emulator serves it from a process of its own instead
-    (emulator_process.py), as a controller runs apart from the host. Node processes the test
-    starts run at normal priority (ros_harness.Procs), as they would."""
+    (SCHED_FIFO, where the OS allows it); afterwards this thread's priority and the GIL's switch
+    interval as they were (a driver's link built here raises its executor's thread, this one, and
+    sets the interval). Python threads share one GIL: a thread of normal priority that holds it can
+    be held off by a CPU-bound process beside the test, and with it every other thread of the
+    process, past slave mode's 48 ms time-out. A test that runs a driver process against the
+    emulator serves it from a process of its own instead (emulator_process.py), as a controller
+    runs apart from the host. Node processes the test starts run at normal priority
+    (ros_harness.Procs), as they would."""
     from vs6577_driver.nodes.serial_link import FIFO_PRIORITY
 
     switch = sys.getswitchinterval()

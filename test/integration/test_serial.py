@@ -169,8 +169,8 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
         probe.spin_until(lambda: emu.state().error == rc.ESTOP, 5, "Robot_Halt at the controller")
         moves = emu.state().counts.get("64", 0)
         drive(1.0, 0.6)
-        st = emu.state()
-        assert not st.slave and st.counts.get("64", 0) - moves < 40  # only joint reads, no slave mode
+        halted = emu.state()
+        assert not halted.slave and halted.counts.get("64", 0) - moves < 40  # only joint reads, no slave mode
         assert any(st.level == DiagnosticStatus.ERROR for st in _diag(diags))
         enable()
         drive(2.0, 0.6)

@@ -87,10 +87,13 @@ def main(argv: list[str] | None = None) -> int:
         s = learn.LearnSettings(iterations=args.iterations, model=model, command_delay_s=0.03)
         how = stream_shaping(model, 1.0 / offline.DRIVER_RATE_HZ, 0.03, link=True)
 
+        learning = experiment.learning_runs(out, {"feedforward": str(model_file)}, "robot_learn", **emu)
+
         def run(k: int, correction: Any) -> tuple[dict[str, Any], Any]:
-            over = {"feedforward": str(model_file), **({"correction": str(correction)} if correction else {})}
-            rep = ros(f"robot_learn_{k}", driver=over, **emu)
-            return rep, out / f"robot_learn_{k}" / "bag"
+            rep, bag = learning(k, correction)
+            if not rep["run"]["valid"]:
+                print(f"note: robot_learn_{k} is not valid: {rep['run']['reasons']}", file=sys.stderr)
+            return rep, bag
 
         learned = learn.learn_over_ros(traj, s, run, how, out / "learn")
         for k, h in enumerate(learned.history):

@@ -65,3 +65,19 @@ def test_a_correction_learned_offline_runs_over_ros_as_it_did_offline(tmp_path, 
     assert json.loads(wrong.stdout.strip().splitlines()[-1])["circle"]["rmse_m"]["3d"] > 3 * _circle(rep)
     refused = run_cli("experiment", "--correction", corr, "--no-plots", "--out", tmp_path / "no")
     assert refused.returncode == 2 and "give the --feedforward it was learned with" in refused.stderr
+
+
+def test_learning_over_ros_learns_from_each_runs_bag(tmp_path, ros_domain):
+    """`vs6577 learn --ros`: each run the experiment on the simulated driver, the correction
+    learned from its bag; the second run, with it, far below the first."""
+    out = tmp_path / "learn"
+    p = run_cli("learn", "--ros", "--no-feedforward", "--iterations", "1", "--out", out)
+    assert p.returncode == 0, p.stdout + p.stderr
+    conv = json.loads((out / "convergence.json").read_text())
+    assert conv["runs"] == 2, conv
+    first, second = (r["circle"] for r in conv["rmse_3d_m"])
+    assert second < first / 100, conv  # the model is the plant: one update takes out nearly all
+    assert (out / "correction.npz").exists() and (out / "run_1" / "bag" / "metadata.yaml").exists()
+    assert _report(out / "run_0")["run"]["driver"]["correction"] == ""
+    applied = _report(out / "run_1")["run"]["driver"]["correction"]
+    assert applied.startswith(f"{(out / 'correction_1.npz').resolve()} sha256:"), applied

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .common import command_delay_arg, emulator_args, load_reference, profile_args
+from .common import command_delay_arg, emulator_args, load_reference, profile_args, runner_call
 
 
 def register(sub: Any) -> argparse.ArgumentParser:
@@ -54,7 +54,9 @@ def run(args: argparse.Namespace) -> int:
     if args.ros and args.emulator:
         raise ValueError("--ros runs the simulated driver, --emulator the emulated robot: give one")
     if args.ros or args.emulator:
-        result = _over_ros(args, traj, s)
+        result, code = runner_call("learn", lambda: _over_ros(args, traj, s))
+        if result is None:
+            return code
     else:
         if args.emulator_servo:
             raise ValueError("--emulator-servo is the emulated robot's servo: it needs --emulator")
@@ -83,23 +85,18 @@ def _over_ros(args: argparse.Namespace, traj: Any, s: Any) -> Any:
         driver["feedforward"] = str(Path(args.model).resolve())
     # the inverse the update takes: as the driver shapes in that mode, at its servo rate
     how = stream_shaping(s.model, 1.0 / offline.DRIVER_RATE_HZ, args.command_delay_s, link=bool(args.emulator))
+    runs = experiment.learning_runs(
+        out,
+        driver,
+        profile=args.profile or ("" if args.path else "short"),
+        path=str(Path(args.path).resolve()) if args.path else "",
+        emulator=args.emulator,
+        emulator_servo=str(Path(args.emulator_servo).resolve()) if args.emulator_servo else "",
+        one_process=not args.emulator,
+    )
 
-    def run(k: int, correction: Any) -> tuple[dict[str, Any], Any]:
-        over = dict(driver, **({"correction": str(Path(correction).resolve())} if correction else {}))
-        settings = experiment.Settings(
-            out_dir=out / f"run_{k}",
-            profile=args.profile or ("" if args.path else "short"),
-            path=str(Path(args.path).resolve()) if args.path else "",
-            overrides=experiment.check_overrides({"driver": over}),
-            emulator=args.emulator,
-            emulator_servo=str(Path(args.emulator_servo).resolve()) if args.emulator_servo else "",
-            one_process=not args.emulator,
-            quiet=True,
-        )
+    def run(k: int, correction: Path | None) -> tuple[dict[str, Any], Path]:
         print(f"run {k}{' with ' + str(correction) if correction else ''}", flush=True)
-        rep = experiment.run(settings, plots_too=False)
-        if experiment.interrupted(rep):
-            raise ValueError(f"run {k} was interrupted: the learning stops; what it did is in {out}")
-        return rep, out / f"run_{k}" / "bag"
+        return runs(k, correction)
 
     return learn.learn_over_ros(traj, s, run, how, out)

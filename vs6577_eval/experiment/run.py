@@ -13,10 +13,12 @@ from __future__ import annotations
 import json
 import signal
 import time
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from .processes import Processes
-from .settings import ExperimentError, KilledError, Settings
+from .settings import ExperimentError, KilledError, Settings, check_overrides
 
 
 class Experiment:
@@ -123,3 +125,22 @@ def run(s: Settings, plots_too: bool = True) -> dict[str, Any]:
         names = ", ".join(p.name for p in paths)
     exp.say(f"\nbag: {exp.bag}\nreport: {exp.out / 'report.json'}, {exp.out / 'report.md'}\nplots: {names}")
     return rep
+
+
+def learning_runs(
+    out: Path, driver: dict[str, Any], label: str = "run", **settings: Any
+) -> Callable[[int, Path | None], tuple[dict[str, Any], Path]]:
+    """``learn.learn_over_ros``'s ``run``: run k of the experiment, in OUT/LABEL_k, with the driver
+    overrides ``driver`` and the correction file given (none for the first run); its report and
+    bag. ``settings`` are the runs' other Settings. A run a signal interrupted stops the learning."""
+
+    def one(k: int, correction: Path | None) -> tuple[dict[str, Any], Path]:
+        over = dict(driver, **({"correction": str(Path(correction).resolve())} if correction else {}))
+        where = out / f"{label}_{k}"
+        s = Settings(out_dir=where, overrides=check_overrides({"driver": over}), quiet=True, **settings)
+        rep = run(s, plots_too=False)
+        if interrupted(rep):
+            raise ExperimentError(f"run {k} was interrupted: the learning stops; what it did is in {out}")
+        return rep, where / "bag"
+
+    return one

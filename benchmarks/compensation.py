@@ -58,14 +58,16 @@ def main(argv: list[str] | None = None) -> int:
     traj = reference.generate(reference.profile("short"))
     robot = load_servo_file(ROBOT)
 
+    def noted(label: str, rep: dict[str, Any]) -> dict[str, Any]:
+        if not rep["run"]["valid"]:
+            print(f"note: {label} is not valid: {rep['run']['reasons']}", file=sys.stderr)
+        return rep
+
     def ros(label: str, **kw: Any) -> dict[str, Any]:
         over = kw.pop("driver", {})
         s = experiment.Settings(out_dir=out / label, overrides=experiment.check_overrides({"driver": over}) if over
                                 else {}, quiet=True, **kw)  # fmt: skip
-        rep = experiment.run(s, plots_too=False)
-        if not rep["run"]["valid"]:
-            print(f"note: {label} is not valid: {rep['run']['reasons']}", file=sys.stderr)
-        return rep
+        return noted(label, experiment.run(s, plots_too=False))
 
     if not args.skip_ros:
         unc = ros("sim_uncompensated")
@@ -91,9 +93,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def run(k: int, correction: Any) -> tuple[dict[str, Any], Any]:
             rep, bag = learning(k, correction)
-            if not rep["run"]["valid"]:
-                print(f"note: robot_learn_{k} is not valid: {rep['run']['reasons']}", file=sys.stderr)
-            return rep, bag
+            return noted(f"robot_learn_{k}", rep), bag
 
         learned = learn.learn_over_ros(traj, s, run, how, out / "learn")
         for k, h in enumerate(learned.history):

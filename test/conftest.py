@@ -111,15 +111,15 @@ def controller_priority():
     from vs6577_driver.nodes.serial_link import FIFO_PRIORITY
 
     switch = sys.getswitchinterval()
+    before: tuple | None = None
     try:
         before = os.sched_getscheduler(0), os.sched_getparam(0)
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
     except (AttributeError, OSError):
-        yield  # no privilege: the test runs as before
-        sys.setswitchinterval(switch)
-        return
+        before = None  # no privilege: the test runs at the priority it has
     try:
         yield
     finally:
-        os.sched_setscheduler(0, before[0], before[1])
+        if before is not None:
+            os.sched_setscheduler(0, before[0], before[1])
         sys.setswitchinterval(switch)

@@ -48,7 +48,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import rclpy.parameter
-from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
@@ -60,6 +59,7 @@ from vs6577_common.driver_status import DriverStatus, Lateness
 from vs6577_common.nodes.base import VsNode
 from vs6577_common.nodes.clock import NodeClock
 from vs6577_common.nodes.diagnostics import Diagnostics
+from vs6577_common.nodes.publish_thread import PublishThread
 from vs6577_common.nodes.qos import STATUS_QOS, STREAM_QOS, qos_profile
 from vs6577_common.nodes.runtime import run_node
 from vs6577_common.params import Param, ParameterError
@@ -79,8 +79,9 @@ from vs6577_driver.correction import Applied, Correction, CorrectionError
 from vs6577_driver.feedforward import Saturator, StreamShaper, stream_shaping
 from vs6577_driver.joint_trajectory import MAX_POINTS, NS, TrajectoryError, prepare
 from vs6577_driver.nodes.follow_joint_trajectory import TrajectoryAction
-from vs6577_driver.nodes.serial_link import LinkSettings, SerialLink, via_period_error
+from vs6577_driver.nodes.serial_link import FIFO_PRIORITY_PUBLISH, LinkSettings, SerialLink, via_period_error
 from vs6577_driver.planner import Planner
+from vs6577_driver.realtime import fifo
 from vs6577_driver.servo import ServoModel
 from vs6577_driver.servo_params import SERVO_KEYS, ServoConfigError, ServoParams, load_servo_file
 from vs6577_kinematics.model import JOINT_NAMES, RobotModel, finite
@@ -339,6 +340,15 @@ class Driver(VsNode):
             why = via_period_error(settings)
             if why:
                 raise ParameterError(why)
+            # joint_states from the link leave on a thread of their own, without holding the GIL
+            # (publish_thread.py): a publish waiting in Fast DDS never holds off a set-point
+            self.position_writer = cdr.JointStateWriter(JOINT_NAMES)
+            self.joint_thread = PublishThread(
+                self.pub,
+                "joint-states",
+                on_start=lambda: self.diag.values.__setitem__("publish_priority", fifo(FIFO_PRIORITY_PUBLISH)),
+                on_error=lambda why: self.get_logger().error(f"joint_states not published: {why}"),
+            )
             self.serial_link = SerialLink(settings, self)
             self.cycle_hz = self.serial_link.rate_hz
             self.create_timer(0.05, self._serial_watchdog)
@@ -696,14 +706,9 @@ class Driver(VsNode):
         return self.clock_ns()
 
     def publish_joints(self, q: Sequence[float], v: Sequence[float] | None, age_ns: int = 0) -> None:
-        msg = JointState()
-        msg.name = list(JOINT_NAMES)
-        msg.header.stamp = Time(nanoseconds=self.clock_ns() - age_ns).to_msg()
-        msg.position = list(q)
-        msg.velocity = list(v) if v is not None else []
-        self.pub.publish(msg)
-        self.published_any = True
         now = self.clock_ns() - age_ns
+        self.joint_thread.put(self.writer.pack(now, q, v) if v is not None else self.position_writer.pack(now, q))
+        self.published_any = True
         if v is None:  # the controller gave positions only: the velocity since the last reading
             dt = (now - self._last_state_ns) / 1e9
             v = [(a - b) / dt for a, b in zip(q, self._last_q)] if 0.0 < dt < 0.5 else [0.0] * 6
@@ -758,6 +763,12 @@ class Driver(VsNode):
         self.action.close()
         if self.serial_link is not None:
             self.serial_link.close()
+            jt = self.joint_thread
+            jt.close()
+            self.get_logger().info(
+                f"joint_states: {jt.published} published, {jt.failed} refused; longest publish "
+                f"{1e3 * jt.worst_s:.2f} ms, at most {jt.most_waiting} waiting"
+            )
         self.publish_status()
 
     def _update_diag(self) -> None:

@@ -52,9 +52,11 @@ POLL_S = 0.05
 # a set-point's speed below this (rad/s) is at rest: a stop may leave slave mode
 AT_REST = 1e-6
 # Real-time priorities where the OS allows them (Linux SCHED_FIFO, 1..99): the streaming thread,
-# and below it the node's executor thread. Both, because they share the GIL: a streaming thread
-# alone at real-time priority would wait for a GIL that a CPU-bound process had preempted.
+# below it the thread that publishes joint_states, and below both the node's executor thread. All,
+# because they share the GIL: a streaming thread alone at real-time priority would wait for a GIL
+# that a CPU-bound process had preempted.
 FIFO_PRIORITY = 20
+FIFO_PRIORITY_PUBLISH = 15
 FIFO_PRIORITY_EXECUTOR = 10
 # How long a thread that wants the GIL waits before the one holding it must hand it over (s;
 # Python's default 5 ms). The streaming thread takes the GIL again after each system call of a
@@ -101,7 +103,8 @@ class LinkHost(Protocol):
     def now_ns(self) -> int: ...
 
     def publish_joints(self, q: Sequence[float], v: Sequence[float] | None, age_ns: int = 0) -> None:
-        """The joints measured age_ns before now."""
+        """The joints measured age_ns before now; handed over, never waited for (the link's thread
+        must not wait for the middleware)."""
 
     def fault(self, message: str) -> None:
         """The controller or the link failed while the arm could move: disable, report."""
@@ -177,9 +180,7 @@ class SerialLink:
         self.priority = "normal"
         self.q: list[float] | None = None  # the newest set-point sent (rad)
         self.cycles = 0
-        # the longest time between two set-points sent, and the longest joint_states publish (s)
-        self.worst_gap_s = 0.0
-        self.worst_publish_s = 0.0
+        self.worst_gap_s = 0.0  # the longest time between two set-points sent (s)
         self._stop = threading.Event()
         self.thread = threading.Thread()
         self.executor_priority = fifo(FIFO_PRIORITY_EXECUTOR)  # this is the executor's thread
@@ -324,18 +325,15 @@ class SerialLink:
                 full = arm.c.last_code == rc.BUFFER_FULL_OK
                 self.q = q
                 self.cycles += 1
-                t_pub = time.monotonic()
                 h.publish_joints(q_meas, limiter.v)
-                self.worst_publish_s = max(self.worst_publish_s, time.monotonic() - t_pub)
         except ControllerFaultError as exc:
             h.fault(f"controller error in slave mode: {exc}; the arm stopped, disabled: call enable to resume")
         finally:
             self.streaming = False
             h.report("set_point_gap_max_ms", f"{1e3 * self.worst_gap_s:.2f}")
-            h.report("publish_max_ms", f"{1e3 * self.worst_publish_s:.2f}")
             h.log(
                 f"slave mode left after {self.cycles} set-points; longest gap between two "
-                f"{1e3 * self.worst_gap_s:.2f} ms, longest joint_states publish {1e3 * self.worst_publish_s:.2f} ms"
+                f"{1e3 * self.worst_gap_s:.2f} ms"
             )
             arm.leave_slave()
             h.state_changed()

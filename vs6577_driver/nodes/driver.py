@@ -336,20 +336,7 @@ class Driver(VsNode):
             self.cycle_hz = float(self.cfg["rate_hz"])
             self.timer = self.create_timer(min(0.001, 1.0 / self.cfg["rate_hz"]), self._tick)
         else:
-            settings = LinkSettings.of(self.cfg, self.model)
-            why = via_period_error(settings)
-            if why:
-                raise ParameterError(why)
-            # joint_states from the link leave on a thread of their own, without holding the GIL
-            # (publish_thread.py): a publish waiting in Fast DDS never holds off a set-point
-            self.position_writer = cdr.JointStateWriter(JOINT_NAMES)
-            self.joint_thread = PublishThread(
-                self.pub,
-                "joint-states",
-                on_start=lambda: self.diag.values.__setitem__("publish_priority", fifo(FIFO_PRIORITY_PUBLISH)),
-                on_error=lambda why: self.get_logger().error(f"joint_states not published: {why}"),
-            )
-            self.serial_link = SerialLink(settings, self)
+            self.serial_link = self._open_link()
             self.cycle_hz = self.serial_link.rate_hz
             self.create_timer(0.05, self._serial_watchdog)
         self.create_timer(1.0, self.publish_status)
@@ -704,6 +691,22 @@ class Driver(VsNode):
 
     def now_ns(self) -> int:
         return self.clock_ns()
+
+    def _open_link(self) -> SerialLink:
+        settings = LinkSettings.of(self.cfg, self.model)
+        why = via_period_error(settings)
+        if why:
+            raise ParameterError(why)
+        # joint_states from the link leave on a thread of their own, without holding the GIL
+        # (publish_thread.py): a publish waiting in Fast DDS never holds off a set-point
+        self.position_writer = cdr.JointStateWriter(JOINT_NAMES)
+        self.joint_thread = PublishThread(
+            self.pub,
+            "joint-states",
+            on_start=lambda: self.diag.values.__setitem__("publish_priority", fifo(FIFO_PRIORITY_PUBLISH)),
+            on_error=lambda why: self.get_logger().error(f"joint_states not published: {why}"),
+        )
+        return SerialLink(settings, self)
 
     def publish_joints(self, q: Sequence[float], v: Sequence[float] | None, age_ns: int = 0) -> None:
         now = self.clock_ns() - age_ns

@@ -3,6 +3,8 @@ documents it (rc.py, docs/controller.md): slave mode and its 8 ms cycle, Robot_M
 e-stop, the variables; the driver's servo model behind it, stepped in real time. The emulator
 (emulator.py) serves it on a pty, TCP or UDP."""
 
+# long: one state machine, every request a controller answers, as DENSO documents it
+
 from __future__ import annotations
 
 import math
@@ -12,6 +14,7 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
+from vs6577_driver.bcap.held_off import HeldOff
 from vs6577_driver.bcap.stall import Stall
 from vs6577_driver.servo import ServoModel
 from vs6577_driver.servo_params import ServoParams
@@ -66,6 +69,8 @@ class Controller:
         """stall: a test fault (stall.py), not a controller behaviour."""
         self.lock = threading.RLock()
         self.stall = Stall(*stall) if stall is not None else None
+        self.held_off = HeldOff()
+        self.on_note: Callable[[str], None] = lambda text: None  # each fault, for the emulator's log
         self.servo = ServoModel(servo or ServoParams(), 0.001, list(q0 if q0 is not None else model.home))
         self.generation = generation
         self.limits = rc.CycleLimits(model.lower, model.upper, model.velocity, model.acceleration)
@@ -144,6 +149,7 @@ class Controller:
         self.servo.brake()
         self.target = self.servo.target
         self.counts[f"error_{code:08X}"] = self.counts.get(f"error_{code:08X}", 0) + 1
+        self.on_note(self.held_off.fault(code, self._clock()))
 
     def _new_handle(self, kind: str) -> int:
         h = self.next_handle
@@ -283,9 +289,14 @@ class Controller:
 
     def _hold(self, done: Callable[[], bool]) -> None:
         """Hold a reply, the controller running meanwhile, until done() (asked under the lock)."""
+        last = time.monotonic()
         while True:
             with self.lock:
+                now = time.monotonic()
+                self.held_off.look(now - last, self.slave_mode != 0)
+                last = now
                 self.advance()
+                self.held_off.now_s = 0.0
                 if done():
                     return
             time.sleep(HELD_POLL_S)

@@ -325,6 +325,7 @@ def serve(args: Any) -> int:
         srv = Server(ctrl, crc=False, faults=faults, baud=args.baud)
         start = srv.start_tcp if args.tcp else srv.start_udp
         print(f"{host or '127.0.0.1'}:{start(host or '127.0.0.1', int(port or 5007))}", flush=True)
+    ctrl.on_note = lambda text: print(f"vs6577 emulator: {text}", file=sys.stderr, flush=True)
     freeze_heap()
     try:
         while True:
@@ -334,4 +335,5 @@ def serve(args: Any) -> int:
         pass
     finally:
         srv.close()
+        print(f"vs6577 emulator: {ctrl.held_off.summary()}", file=sys.stderr, flush=True)
     return 0

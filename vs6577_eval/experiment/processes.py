@@ -142,11 +142,14 @@ class Processes:
         cmd = [self.s.python, "-m", "vs6577_eval.cli", "emulator", *link]
         if self.s.emulator_servo:
             cmd += ["--servo", str(Path(self.s.emulator_servo).resolve())]
-        self.emulator = self._spawn(cmd, env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        log = open(self.out / "logs" / "emulator.log", "w")  # its faults, and how often it was held off
+        self.logs["emulator"] = log
+        self.emulator = self._spawn(cmd, env, stdout=subprocess.PIPE, stderr=log, text=True)
         assert self.emulator.stdout is not None
         where = self.emulator.stdout.readline().strip()
         if not (where.startswith("/dev/") or (net and where.startswith("127.0.0.1:"))):
-            raise ExperimentError(f"the emulator did not start: {where}")
+            why = where or (self.out / "logs" / "emulator.log").read_text()[-2000:]
+            raise ExperimentError(f"the emulator did not start: {why}")
         scheme = {"tcp": "socket://", "udp": "udp://"}.get(self.s.emulator, "")
         self.emulator_port = scheme + where
 
@@ -195,6 +198,9 @@ class Processes:
                 self.emulator.wait(5)
             except subprocess.TimeoutExpired:
                 self.emulator.kill()
+                self.emulator.wait()
+        if "emulator" in self.logs:
+            self.logs["emulator"].close()
 
     def cpu(self) -> dict[str, float]:
         """CPU seconds of each node process so far."""

@@ -6,6 +6,7 @@ import math
 import random
 import socket
 import struct
+import threading
 import time
 from datetime import datetime
 
@@ -213,6 +214,8 @@ def test_clear_error_in_slave_mode_is_refused_and_ends_it(emu):
 def test_slvmove_every_20_ms_while_moving_faults_with_buffer_empty_within_three_cycles(emu):
     # what a 115200 baud line delivers: a set-point each ~20 ms round trip
     c, _, client = emu()
+    notes: list[str] = []
+    c.on_note = notes.append
     arm = BcapArm(client)
     q = arm.start()
     v, t0 = 0.0, time.monotonic()
@@ -230,6 +233,40 @@ def test_slvmove_every_20_ms_while_moving_faults_with_buffer_empty_within_three_
     assert c.error == rc.BUFFER_EMPTY, rc.describe(c.error)
     assert c.slave_mode == 0 and c.counts.get(f"error_{rc.BUFFER_EMPTY:08X}") == 1
     assert k <= 3  # within the first few set-points: the 3-slot buffer empties in three cycles
+    # the emulator waited for the client, it was not held off: its log blames nobody else
+    assert len(notes) == 1 and notes[0].startswith("0x84201482") and "held off" not in notes[0], notes
+
+
+def test_a_fault_in_cycles_run_after_the_emulator_was_held_off_says_so(emu):
+    # the emulator's own stall, made by taking its lock while it holds a reply: the cycles it then
+    # owes run at once and empty the buffer, and its log says that it was held off meanwhile
+    c, _, client = emu()
+    notes: list[str] = []
+    c.on_note = notes.append
+    arm = BcapArm(client)
+    q = arm.start()
+    v = 0.0
+    for _ in range(20):  # joint 1 moving, the buffer full
+        v = min(0.2, v + 5.0 * rc.CYCLE_S)
+        q = [q[0] + v * rc.CYCLE_S, *q[1:]]
+        arm.move(q)
+    assert c.error == 0 and not notes and c.held_off.times == 0
+
+    def stall() -> None:
+        with c.lock:
+            taken.set()
+            time.sleep(0.1)
+
+    taken = threading.Event()
+    th = threading.Thread(target=stall)
+    th.start()
+    taken.wait()
+    with pytest.raises(bc.BcapError):
+        arm.move([q[0] + v * rc.CYCLE_S, *q[1:]])  # its reply held while the lock is taken
+    th.join()
+    assert c.error == rc.BUFFER_EMPTY, rc.describe(c.error)
+    assert c.held_off.times == 1 and c.held_off.longest_s > rc.CYCLE_S
+    assert len(notes) == 1 and "held off" in notes[0] and notes[0].startswith("0x84201482"), notes
 
 
 def test_the_held_reply_paces_the_client_at_the_controller_cycle(emu):

@@ -63,7 +63,7 @@ def test_experiment_in_ethernet_slave_mode_against_the_emulator(tmp_path, ros_do
     assert sent is not None and int(sent[2]) == 0 and int(sent[1]) >= len(js.t), (sent, len(js.t))
     # the emulator's log: how often it was itself held off while it held a reply
     emu_log = (run_dir / "logs" / "emulator.log").read_text()
-    assert "vs6577 emulator: held off for more than a cycle while holding a reply in slave mode: " in emu_log
+    assert "vs6577 emulator: held off for more than a cycle with a set-point in hand in slave mode: " in emu_log
 
 
 def test_experiment_through_via_points_on_a_serial_line_too_slow_for_slave_mode(tmp_path, ros_domain):

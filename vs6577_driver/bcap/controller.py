@@ -158,10 +158,11 @@ class Controller:
         return h
 
     # -- functions -------------------------------------------------------------------------
-    def handle(self, pkt: Packet) -> tuple[int, list[Any]]:
+    def handle(self, pkt: Packet, waited_s: float = 0.0) -> tuple[int, list[Any]]:
+        """The reply to pkt, which arrived waited_s ago (where the link stamps arrivals)."""
         fid, a = pkt.code, pkt.args
         if fid == ID_ROBOT_EXECUTE and len(a) > 1 and str(a[1]) == "slvMove":
-            self._hold_for_a_slot()
+            self._hold_for_a_slot(waited_s)
         if fid == ID_ROBOT_MOVE:
             return self._robot_move(a)
         with self.lock:
@@ -287,9 +288,10 @@ class Controller:
             return self.error or rc.IN_ERROR, []
         return S_OK, []
 
-    def _hold(self, done: Callable[[], bool]) -> None:
-        """Hold a reply, the controller running meanwhile, until done() (asked under the lock)."""
-        last = time.monotonic()
+    def _hold(self, done: Callable[[], bool], waited_s: float = 0.0) -> None:
+        """Hold a reply, the controller running meanwhile, until done() (asked under the lock);
+        the request arrived waited_s ago, and its first look counts from then."""
+        last = time.monotonic() - waited_s
         while True:
             with self.lock:
                 now = time.monotonic()
@@ -312,14 +314,14 @@ class Controller:
         with self.lock:
             return not stopped()
 
-    def _hold_for_a_slot(self) -> None:
+    def _hold_for_a_slot(self, waited_s: float = 0.0) -> None:
         """Mode 0x2**: the slvMove reply waits until the buffer has a free slot (the cycle frees one)."""
 
         def free() -> bool:
             sc = self.slave
             return sc is None or not sc.active or sc.family != rc.HELD or bool(sc.free)
 
-        self._hold(free)
+        self._hold(free, waited_s)
 
     def _refused_in_slave(self) -> tuple[int, list[Any]]:
         # refused, and as any error on the controller it ends slave mode

@@ -27,6 +27,7 @@ from __future__ import annotations
 import gc
 import os
 import socket
+import struct
 import sys
 import threading
 import time
@@ -60,6 +61,31 @@ class Faults:
 # SCHED_FIFO priority of `vs6577 emulator`'s process: a controller's cycle does not wait for the
 # machines beside it
 EMULATOR_PRIORITY = 30
+# Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS; Python's socket module does not name it): the kernel
+# stamps each packet's arrival, so the emulator knows how long a request waited for it to read
+SO_TIMESTAMPNS = 35
+_TIMESPEC = struct.Struct("@qq")
+
+
+def stamp_arrivals(sock: socket.socket) -> bool:
+    """Ask the kernel to stamp each arrival on sock (Linux); False where it cannot."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    except OSError:
+        return False
+    return True
+
+
+def receive(sock: socket.socket) -> tuple[bytes, Any, float | None]:
+    """recvfrom, with the kernel's arrival stamp (CLOCK_REALTIME, s) where ``stamp_arrivals``."""
+    data, anc, _, peer = sock.recvmsg(65536, socket.CMSG_SPACE(_TIMESPEC.size))
+    for level, kind, raw in anc:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(raw) >= _TIMESPEC.size:
+            sec, nsec = _TIMESPEC.unpack_from(raw)
+            return data, peer, sec + 1e-9 * nsec
+    return data, peer, None
 
 
 class Server:
@@ -75,6 +101,7 @@ class Server:
         self.replies = 0
         self.resent = 0  # resends answered from the reply before
         self._last: tuple[int, int, list[Any]] | None = None  # (first try's serial, code, values)
+        self.arrived_s: float | None = None  # the kernel's stamp of the last request read (TCP, UDP)
         self.threads: list[threading.Thread] = []
 
     def serve_fd(self, read: Any, write: Any, close: Any) -> None:
@@ -111,7 +138,8 @@ class Server:
             code, ret = last[1], last[2]
             self.resent += 1
         else:
-            code, ret = self.c.handle(pkt)
+            waited_s = time.time() - self.arrived_s if self.arrived_s is not None else 0.0
+            code, ret = self.c.handle(pkt, max(0.0, waited_s))
             self._last = (pkt.reserved or pkt.serial, code, ret)
         if self.faults.malformed_every and (n % self.faults.malformed_every) == 0 and ret:
             ret = ["not what the client asked for"]  # well framed, wrong content
@@ -173,10 +201,14 @@ class Server:
                     return
                 conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 conn.settimeout(0.05)
+                stamped = stamp_arrivals(conn)
 
-                def read(c: socket.socket = conn) -> bytes | None:
+                def read(c: socket.socket = conn, stamped: bool = stamped) -> bytes | None:
                     try:
-                        return c.recv(65536)
+                        if not stamped:
+                            return c.recv(65536)
+                        data, _, self.arrived_s = receive(c)  # a TCP stamp is its last segment's
+                        return data
                     except TimeoutError:
                         return None
 
@@ -192,12 +224,13 @@ class Server:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind((host, port))
         sock.settimeout(0.1)
+        stamp_arrivals(sock)
         self._udp = sock
 
         def loop() -> None:
             while not self.stop.is_set():
                 try:
-                    data, peer = sock.recvfrom(65536)
+                    data, peer, self.arrived_s = receive(sock)
                 except TimeoutError:
                     continue
                 except OSError:

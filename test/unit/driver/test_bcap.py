@@ -442,6 +442,37 @@ def test_udp_carries_slave_mode_and_a_resend_is_answered_not_done_twice(controll
         srv.close()
 
 
+def test_a_set_point_read_late_from_the_emulators_socket_counts_from_its_arrival(controller_priority):
+    """Over TCP the kernel stamps each request's arrival: an emulator that reads a set-point late
+    (here the test fault of a busy controller, 100 ms before it takes one up) says that the fault
+    that follows came while it was held off, and a punctual emulator's count stays at zero."""
+    for late_s in (0.0, 0.1):
+        c = Controller()
+        notes: list[str] = []
+        c.on_note = notes.append
+        srv = Server(c, crc=False, faults=Faults(late_every=30 if late_s else 0, late_s=late_s))
+        port = srv.start_tcp("127.0.0.1", 0)
+        try:
+            client = BcapClient.connect(f"socket://127.0.0.1:{port}", timeout=1.0, retries=1)
+            arm = BcapArm(client)
+            q, v = arm.start(), 0.0
+            try:
+                for _ in range(100):  # joint 1 moving, the buffer full
+                    v = min(0.2, v + 5.0 * rc.CYCLE_S)
+                    q = [q[0] + v * rc.CYCLE_S, *q[1:]]
+                    arm.move(q)
+            except bc.BcapError:
+                pass
+        finally:
+            srv.close()
+        if not late_s:
+            assert c.error == 0 and not notes and c.held_off.times == 0, (notes, c.held_off.longest_s)
+            continue
+        assert c.error == rc.BUFFER_EMPTY, rc.describe(c.error)
+        assert c.held_off.times == 1 and c.held_off.longest_s > 0.09, c.held_off.longest_s
+        assert len(notes) == 1 and "held off" in notes[0], notes
+
+
 def test_a_tcp_reply_is_read_in_one_call_and_a_closed_connection_is_an_os_error(controller_priority):
     """Each read of the link hands the GIL over twice; beside a busy executor a reply read a byte
     a call (pyserial's socket://) took tens of milliseconds, past the controller's cycle."""

@@ -211,17 +211,28 @@ def test_clear_error_in_slave_mode_is_refused_and_ends_it(emu):
     assert e.value.hresult in (rc.IN_ERROR, rc.NOT_SLAVE)
 
 
+def _ramp(q: list[float], v: float, vmax: float = 0.2, accel: float = 5.0) -> tuple[list[float], float]:
+    """The next set-point of joint 1 speeding up at accel to vmax (rad/s, rad/s^2), and its speed."""
+    v = min(vmax, v + accel * rc.CYCLE_S)
+    return [q[0] + v * rc.CYCLE_S, *q[1:]], v
+
+
+def _notes(c: Controller) -> list[str]:
+    """What the emulator would log for c (its faults), as it comes."""
+    notes: list[str] = []
+    c.on_note = notes.append
+    return notes
+
+
 def test_slvmove_every_20_ms_while_moving_faults_with_buffer_empty_within_three_cycles(emu):
     # what a 115200 baud line delivers: a set-point each ~20 ms round trip
     c, _, client = emu()
-    notes: list[str] = []
-    c.on_note = notes.append
+    notes = _notes(c)
     arm = BcapArm(client)
     q = arm.start()
     v, t0 = 0.0, time.monotonic()
     for k in range(30):
-        v = min(0.5, v + 10.0 * rc.CYCLE_S)
-        q = [q[0] + v * rc.CYCLE_S, *q[1:]]
+        q, v = _ramp(q, v, 0.5, 10.0)
         try:
             arm.move(q)
         except bc.BcapError:
@@ -241,14 +252,11 @@ def test_a_fault_in_cycles_run_after_the_emulator_was_held_off_says_so(emu):
     # the emulator's own stall, made by taking its lock while it holds a reply: the cycles it then
     # owes run at once and empty the buffer, and its log says that it was held off meanwhile
     c, _, client = emu()
-    notes: list[str] = []
-    c.on_note = notes.append
+    notes = _notes(c)
     arm = BcapArm(client)
-    q = arm.start()
-    v = 0.0
+    q, v = arm.start(), 0.0
     for _ in range(20):  # joint 1 moving, the buffer full
-        v = min(0.2, v + 5.0 * rc.CYCLE_S)
-        q = [q[0] + v * rc.CYCLE_S, *q[1:]]
+        q, v = _ramp(q, v)
         arm.move(q)
     assert c.error == 0 and not notes and c.held_off.times == 0
 
@@ -262,7 +270,7 @@ def test_a_fault_in_cycles_run_after_the_emulator_was_held_off_says_so(emu):
     th.start()
     taken.wait()
     with pytest.raises(bc.BcapError):
-        arm.move([q[0] + v * rc.CYCLE_S, *q[1:]])  # its reply held while the lock is taken
+        arm.move(_ramp(q, v)[0])  # its reply held while the lock is taken
     th.join()
     assert c.error == rc.BUFFER_EMPTY, rc.describe(c.error)
     assert c.held_off.times == 1 and c.held_off.longest_s > rc.CYCLE_S
@@ -448,8 +456,7 @@ def test_a_set_point_read_late_from_the_emulators_socket_counts_from_its_arrival
     that follows came while it was held off, and a punctual emulator's count stays at zero."""
     for late_s in (0.0, 0.1):
         c = Controller()
-        notes: list[str] = []
-        c.on_note = notes.append
+        notes = _notes(c)
         srv = Server(c, crc=False, faults=Faults(late_every=30 if late_s else 0, late_s=late_s))
         port = srv.start_tcp("127.0.0.1", 0)
         try:
@@ -458,8 +465,7 @@ def test_a_set_point_read_late_from_the_emulators_socket_counts_from_its_arrival
             q, v = arm.start(), 0.0
             try:
                 for _ in range(100):  # joint 1 moving, the buffer full
-                    v = min(0.2, v + 5.0 * rc.CYCLE_S)
-                    q = [q[0] + v * rc.CYCLE_S, *q[1:]]
+                    q, v = _ramp(q, v)
                     arm.move(q)
             except bc.BcapError:
                 pass

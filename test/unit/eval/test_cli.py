@@ -106,8 +106,12 @@ def test_a_signal_during_identify_ends_it_with_one_line_and_no_traceback(sig, tm
     from vs6577_eval.bag import synth
 
     bag = synth.paper_bag(tmp_path / "bag", BRIEF, servo=synth.known_servo(), step=True, tracking_error=False)
+    # as from a terminal: Ctrl-C at its default, even where the suite runs with SIGINT ignored (a
+    # shell's background job), which Python and so `vs6577 identify` would respect
+    identify = [sys.executable, "-m", "vs6577_eval.cli", "identify", str(bag), "--quiet"]
+    launch = f"import os, signal; signal.signal(signal.SIGINT, signal.SIG_DFL); os.execv({identify[0]!r}, {identify!r})"
     p = subprocess.Popen(
-        [sys.executable, "-m", "vs6577_eval.cli", "identify", str(bag), "--quiet"],
+        [sys.executable, "-c", launch],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -383,7 +383,9 @@ def test_the_link_follows_a_path_through_via_points_and_comes_to_rest_when_disab
     # sine loses 1 - sinc(w T / 2)^3 of its amplitude
     x = (2 * math.pi / 3.0) * link.via_period_s / 2
     smoothing = 0.2 * (1 - (math.sin(x) / x) ** 3) / math.sqrt(2)
-    assert min(rms) <= 1.3 * smoothing + 0.001, (min(rms), smoothing)
+    # the link's own account goes with a failure: segments late (unblended), its longest calls
+    account = {k: host.values.get(k) for k in ("via_points_late", "robot_move_max_ms", "poll_gap_max_ms")}
+    assert min(rms) <= 1.3 * smoothing + 0.001, (min(rms), smoothing, account)
 
 
 def test_a_link_makes_its_process_hand_the_gil_over_within_gil_switch_s(controller_priority):

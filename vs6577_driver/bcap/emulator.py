@@ -67,15 +67,13 @@ SO_TIMESTAMPNS = 35
 _TIMESPEC = struct.Struct("@qq")
 
 
-def stamp_arrivals(sock: socket.socket) -> bool:
-    """Ask the kernel to stamp each arrival on sock (Linux); False where it cannot."""
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
-    except OSError:
-        return False
-    return True
+def stamp_arrivals(sock: socket.socket) -> None:
+    """Ask the kernel to stamp each arrival on sock (Linux); elsewhere ``receive`` finds no stamp."""
+    if sys.platform.startswith("linux"):
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+        except OSError:
+            pass
 
 
 def receive(sock: socket.socket) -> tuple[bytes, Any, float | None]:
@@ -201,12 +199,10 @@ class Server:
                     return
                 conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 conn.settimeout(0.05)
-                stamped = stamp_arrivals(conn)
+                stamp_arrivals(conn)
 
-                def read(c: socket.socket = conn, stamped: bool = stamped) -> bytes | None:
+                def read(c: socket.socket = conn) -> bytes | None:
                     try:
-                        if not stamped:
-                            return c.recv(65536)
                         data, _, self.arrived_s = receive(c)  # a TCP stamp is its last segment's
                         return data
                     except TimeoutError:

@@ -703,7 +703,7 @@ class Driver(VsNode):
         self.joint_thread = PublishThread(
             self.pub,
             "joint-states",
-            on_start=lambda: self.diag.values.__setitem__("publish_priority", fifo(FIFO_PRIORITY_PUBLISH)),
+            on_start=lambda: self.report("publish_priority", fifo(FIFO_PRIORITY_PUBLISH)),
             on_error=lambda why: self.get_logger().error(f"joint_states not published: {why}"),
         )
         return SerialLink(settings, self)

@@ -142,29 +142,34 @@ class Processes:
         cmd = [self.s.python, "-m", "vs6577_eval.cli", "emulator", *link]
         if self.s.emulator_servo:
             cmd += ["--servo", str(Path(self.s.emulator_servo).resolve())]
-        log = open(self.out / "logs" / "emulator.log", "w")  # its faults, and how often it was held off
-        self.logs["emulator"] = log
+        log = self._open_log("emulator")  # its faults, and how often it was held off
         self.emulator = self._spawn(cmd, env, stdout=subprocess.PIPE, stderr=log, text=True)
         assert self.emulator.stdout is not None
         where = self.emulator.stdout.readline().strip()
         if not (where.startswith("/dev/") or (net and where.startswith("127.0.0.1:"))):
-            why = where or (self.out / "logs" / "emulator.log").read_text()[-2000:]
+            why = where or self._log_tail("emulator")
             raise ExperimentError(f"the emulator did not start: {why}")
         scheme = {"tcp": "socket://", "udp": "udp://"}.get(self.s.emulator, "")
         self.emulator_port = scheme + where
 
     def _start(self, name: str, cmd: list[str], env: dict[str, str]) -> None:
+        self.procs[name] = self._spawn(cmd, env, stdout=self._open_log(name), stderr=subprocess.STDOUT)
+
+    def _open_log(self, name: str) -> Any:
+        """logs/NAME.log, open for a process to write; closed when it is stopped."""
         log = open(self.out / "logs" / f"{name}.log", "w")
         self.logs[name] = log
-        self.procs[name] = self._spawn(cmd, env, stdout=log, stderr=subprocess.STDOUT)
+        return log
+
+    def _log_tail(self, name: str) -> str:
+        return (self.out / "logs" / f"{name}.log").read_text()[-2000:]
 
     def check_alive(self) -> None:
         if self.stopping:  # stopping anyway; a node killed by a second signal is no surprise
             return
         for name, p in self.procs.items():
             if p.poll() is not None:
-                tail = (self.out / "logs" / f"{name}.log").read_text()[-2000:]
-                raise ExperimentError(f"node {name} exited early with code {p.returncode}:\n{tail}")
+                raise ExperimentError(f"node {name} exited early with code {p.returncode}:\n{self._log_tail(name)}")
 
     def stop(self, names: Sequence[str], timeout_s: float) -> None:
         for n in names:

@@ -190,12 +190,25 @@ STALL = re.compile(
 )
 
 
+# A controller link stalled past what its buffer holds: the controller faults and the driver is
+# disabled (the driver measures the stall and says so); the run's other reasons follow from that
+STALL_FAULT = re.compile(r"driver: faulted .*: the link stalled longer than the buffer lasts")
+
+
+def stalled(reasons: list[str]) -> bool:
+    """Whether run health's reasons are a stall of the machine's and nothing else."""
+    if any(STALL_FAULT.match(r) for r in reasons):
+        return True
+    return bool(reasons) and all(STALL.match(r) for r in reasons)
+
+
 def undisturbed(run: Callable[[int], dict]) -> tuple[dict, int]:
     """``run(attempt)``'s report and the attempt, run again (at most three times in all) when the
-    machine stalled it, which run health must have said, and said alone: any other reason fails."""
+    machine stalled it, which run health must have said, and said alone (or as the fault the rest
+    follows from): any other reason fails."""
     for attempt in range(3):
         rep = run(attempt)
         if rep["run"]["valid"]:
             return rep, attempt
-        assert rep["run"]["reasons"] and all(STALL.match(r) for r in rep["run"]["reasons"]), rep["run"]["reasons"]
+        assert stalled(rep["run"]["reasons"]), rep["run"]["reasons"]
     pytest.fail("three runs in a row were stalled by the machine")

@@ -43,6 +43,8 @@ class DriverStatus:
     accepted: int = 0  # commands accepted so far
     refused: Mapping[str, int] = field(default_factory=dict)  # refusals so far, by reason
     watchdog_trips_ns: Sequence[int] = ()  # the last 100
+    # the controller's or the link's faults that disabled the driver, the last 10: (stamp_ns, what)
+    faults: Sequence[tuple[int, str]] = ()
     lateness: Lateness = field(default_factory=Lateness)
     # how the commands are shaped: "" none, "own" (the simulated servo's model), or a servo
     # file's path and its sha256 ("PATH sha256:HEX"), so a bag says how its commands were made
@@ -119,6 +121,14 @@ def _typed(name: str, value: Any) -> Any:
         return dict(value)
     if name == "watchdog_trips_ns":
         return tuple(int(t) for t in value)
+    if name == "faults":
+        try:
+            faults = tuple((t, what) for t, what in value)
+        except (TypeError, ValueError):
+            faults = ((None, None),)
+        if not all(isinstance(t, int) and not isinstance(t, bool) and isinstance(w, str) for t, w in faults):
+            raise StatusError(f"driver_status faults must be a list of [stamp_ns, text], got {value!r}")
+        return faults
     if name == "lateness":
         if not isinstance(value, Mapping):
             raise StatusError(f"driver_status lateness must be an object, got {value!r}")

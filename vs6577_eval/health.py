@@ -359,6 +359,9 @@ def _driver(statuses: list[DriverStatus], span: _Span, reasons: list[str]) -> di
     refused = {k: v - base.get(k, 0) for k, v in final.refused.items() if v - base.get(k, 0) > 0}
     if not ready:
         reasons.append("driver: not accepting commands when the trajectory started (call its enable service first)")
+    faults = [(t, what) for t, what in final.faults if span.t0 <= t <= span.t_end]
+    for t, what in faults:
+        reasons.append(f"driver: faulted {(t - span.t0) / 1e9:.1f} s into the trajectory: {what}")
     if trips:
         reasons.append(
             f"driver: the watchdog fired {len(trips)} time(s) during the trajectory (commands stopped for watchdog_s)"
@@ -370,6 +373,7 @@ def _driver(statuses: list[DriverStatus], span: _Span, reasons: list[str]) -> di
     return {
         "enabled_before_start": ready,
         "watchdog_trips": len(trips),
+        "faults": [what for _, what in faults],
         "refused": refused,
         "mode": final.mode,
         "feedforward": final.feedforward,

@@ -4,7 +4,9 @@ real DDS and a real TCP link or pty."""
 from __future__ import annotations
 
 import math
+import os
 import re
+import signal
 import time
 
 import numpy as np
@@ -164,13 +166,32 @@ def test_serial_driver_survives_a_closed_link_a_controller_error_and_an_estop(ro
         enable()
         drive(1.5, 0.25)
         assert abs(states[-1].position[0] - 0.25) < 1e-3
-        assert _no_jump(states) <= 1.0 + 1e-6  # never faster than the joint limits, all along
+        # 2c) the driver's host held off while the arm moves (SIGSTOP for 0.1 s): the buffer runs
+        # dry, and the driver says the link stalled for longer than the buffer lasts
+        cmd.position = [0.9, 0.0, math.pi / 2, 0.0, 0.3, 0.0]
+        pub.publish(cmd)
+        probe.spin_until(lambda: states[-1].position[0] > 0.3, 5, "the move toward 0.9")
+        before_stall = list(states)
+        os.kill(procs.procs["driver"].pid, signal.SIGSTOP)
+        time.sleep(0.1)
+        os.kill(procs.procs["driver"].pid, signal.SIGCONT)
+        probe.spin_until(lambda: said("the link stalled longer than the buffer lasts (24 ms)"), 5, "the stall")
+        assert said("(position command buffer is empty)")
+        probe.spin_for(0.3)
+        after_stall = len(states)
+        enable()
+        drive(1.5, 0.25)
+        assert abs(states[-1].position[0] - 0.25) < 1e-3
+        # never faster than the joint limits, all along. Across the stall the readings that waited in
+        # the socket are stamped when the driver read them, so there the controller's own account
+        # below (no speed or acceleration error) is the measure
+        assert _no_jump(before_stall) <= 1.0 + 1e-6 and _no_jump(states[after_stall:]) <= 1.0 + 1e-6
         assert procs.alive("driver")
         # the controller saw no set-point over its speed or acceleration: only empty buffers, the
-        # one injected and the one the closed link left it with (the arm was moving)
+        # one injected, the stall's, and the one the closed link left it with (the arm was moving)
         faults_so_far = emu.state().errors()
         assert set(faults_so_far) == {f"error_{rc.BUFFER_EMPTY:08X}"}, faults_so_far
-        assert faults_so_far[f"error_{rc.BUFFER_EMPTY:08X}"] <= 2, faults_so_far
+        assert faults_so_far[f"error_{rc.BUFFER_EMPTY:08X}"] <= 3, faults_so_far
         # 3) e-stop: Robot_Halt on the controller, and no set-point until enable
         assert probe.call(Trigger, "/driver/stop").success
         probe.spin_until(lambda: emu.state().error == rc.ESTOP, 5, "Robot_Halt at the controller")

@@ -295,6 +295,7 @@ class Driver(VsNode):
         self.last_command_ns: int | None = None
         self.watchdog_tripped = False
         self.watchdog_trips_ns: list[int] = []
+        self.faults: list[tuple[int, str]] = []
         self.path = CommandPath(
             self.servo.target,
             self.model,
@@ -673,6 +674,7 @@ class Driver(VsNode):
     def fault(self, message: str) -> None:
         """The controller or its link failed while moving: disabled, with an ERROR until enable."""
         self.enabled = False
+        self.faults.append((self.clock_ns(), message))
         self.diag.error(message)
         # the goal ends with this reason before the path drops it: the action's tick, on the
         # executor's thread, would otherwise see its trajectory gone and call it superseded
@@ -753,6 +755,7 @@ class Driver(VsNode):
             accepted=self.accepted,
             refused={k: v for k, v in self.diag.counts.items() if k not in ("watchdog", "overrun")},
             watchdog_trips_ns=self.watchdog_trips_ns[-100:],
+            faults=self.faults[-10:],
             lateness=Lateness(s0, [(t - s0) // 1000 for t in stamps], [v // 1000 for v in late]),
             feedforward=self.feedforward,
             correction=self.correction.label if self.correction is not None else "",

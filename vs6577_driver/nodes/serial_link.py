@@ -287,6 +287,7 @@ class SerialLink:
         held = self.mode & rc.FAMILY_MASK == rc.HELD
         t_ns = h.now_ns()  # the set-point schedule: exact 8 ms steps on the node's clock
         next_send = last_sent = time.monotonic()
+        reply_s = 0.0  # how long the last set-point's reply took
         full = False
         try:
             while not self._stop.is_set():
@@ -306,8 +307,9 @@ class SerialLink:
                         time.sleep(delay)
                 next_send = time.monotonic() + rc.CYCLE_S
                 sent = time.monotonic()
+                gap_s = sent - last_sent
                 if self.cycles:
-                    self.worst_gap_s = max(self.worst_gap_s, sent - last_sent)
+                    self.worst_gap_s = max(self.worst_gap_s, gap_s)
                 last_sent = sent
                 try:
                     q_meas = arm.move(q)
@@ -319,7 +321,10 @@ class SerialLink:
                         continue
                     if exc.hresult == E_TIMEOUT:  # the link, not the controller
                         raise
-                    raise ControllerFaultError(self._cause(arm, exc, "slvMove")) from None
+                    own_s = time.monotonic() - sent
+                    cause = self._cause(arm, exc, "slvMove")  # sets error_code, which _stalled reads
+                    raise ControllerFaultError(cause + self._stalled(gap_s, reply_s, own_s, exc.hresult)) from None
+                reply_s = time.monotonic() - sent
                 # 0x0**: a reply that the buffer is now full waits a cycle before the next; any other
                 # success sends the next at once, so the buffer fills before the arm moves and stays full
                 full = arm.c.last_code == rc.BUFFER_FULL_OK
@@ -425,6 +430,19 @@ class SerialLink:
             arm.leave_motion()
             self.streaming = False  # once the motors are off and the arm given back
             h.state_changed()
+
+    def _stalled(self, gap_s: float, reply_s: float, own_s: float, hresult: int) -> str:
+        """When a refused set-point went and how long its reply took: the buffer lasts SLOTS
+        cycles, so a buffer empty after a longer gap or wait is a stall of the link (the driver's
+        host, the network or the controller's reply), not a stream too slow."""
+        lasts_s = rc.SLOTS[self.mode & rc.FAMILY_MASK] * rc.CYCLE_S
+        text = (
+            f"; sent {1e3 * gap_s:.1f} ms after the set-point before it (its reply {1e3 * reply_s:.1f} ms), "
+            f"refused after {1e3 * own_s:.1f} ms"
+        )
+        if max(gap_s, own_s) > lasts_s and rc.BUFFER_EMPTY in (self.error_code, hresult):
+            text += f": the link stalled longer than the buffer lasts ({1e3 * lasts_s:.0f} ms)"
+        return text
 
     def _cause(self, arm: BcapArm, exc: BcapError, call: str) -> str:
         """The controller's own error (@ERROR_CODE) where the reply only says one is latched; the

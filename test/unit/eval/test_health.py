@@ -103,6 +103,7 @@ def test_an_undisturbed_run_is_valid_and_counts_add_up():
     assert run["driver"] == {
         "enabled_before_start": True,
         "watchdog_trips": 0,
+        "faults": [],
         "refused": {},
         "mode": "sim",
         "feedforward": "",
@@ -210,6 +211,15 @@ def test_driver_not_ready_watchdog_and_refusals():
     assert run["driver"]["watchdog_trips"] == 1  # the one after the end does not count
     assert run["driver"]["refused"] == {"disabled": 5}
     assert not run["valid"]
+    r = make()
+    why = "controller error in slave mode: position command buffer is empty"
+    r["status"][1] = dict(
+        r["status"][1], faults=[[T0 - 1, "before"], [T0 + 1_500_000_000, why]], refused={"disabled": 5}
+    )
+    run = assess(r)
+    # the fault says why the driver refused what came after it; one before the start is not this run's
+    assert run["driver"]["faults"] == [why] and not run["valid"]
+    assert f"driver: faulted 1.5 s into the trajectory: {why}" in run["reasons"]
 
 
 def test_commands_the_driver_held_at_the_limits_during_the_run_are_counted_and_the_run_stays_valid():
@@ -317,7 +327,7 @@ def test_a_serial_stream_is_expected_at_the_rate_its_link_gave():
 def test_a_driver_status_reads_back_as_it_was_written_and_a_wrong_one_is_refused():
     st = DriverStatus(stamp_ns=5, mode="serial", accepting=True, cycle_hz=125.0, refused={"limits": 2},
                       saturation={"saturated": 1, "per_joint": [0, 1, 0, 0, 0, 0], "first": "joint_2"},
-                      watchdog_trips_ns=(1, 2), lateness=Lateness(10, [0, 1], [-3, 4]),
+                      watchdog_trips_ns=(1, 2), lateness=Lateness(10, [0, 1], [-3, 4]), faults=((3, "why"),),
                       feedforward="servo.yaml sha256:ab12")  # fmt: skip
     back = DriverStatus.from_json(st.to_json())
     assert back.to_json() == st.to_json() and back.feedforward == "servo.yaml sha256:ab12"
@@ -329,6 +339,7 @@ def test_a_driver_status_reads_back_as_it_was_written_and_a_wrong_one_is_refused
         (1, 2),
     )
     assert list(back.lateness.stamps_us) == [0, 1] and list(back.lateness.late_us) == [-3, 4]
+    assert back.faults == ((3, "why"),)
     old = DriverStatus.from_json('{"stamp_ns": 7, "mode": "sim", "a_newer_field": 1}')  # fewer or more fields
     assert old.stamp_ns == 7 and old.command_delay_s == 0.0 and not old.accepting and old.feedforward == ""
     for text, why in [
@@ -339,6 +350,8 @@ def test_a_driver_status_reads_back_as_it_was_written_and_a_wrong_one_is_refused
         ('{"stamp_ns": 1, "feedforward": 3}', "feedforward must be a string"),
         ('{"stamp_ns": 1, "lateness": {"stamps_us": [1, 2], "late_us": [1]}}', "2 stamps but 1"),
         ('{"stamp_ns": 1, "saturation": {"saturated": 1, "per_joint": [1], "first": ""}}', "per_joint \\(6\\)"),
+        ('{"stamp_ns": 1, "faults": [[1, 2]]}', "faults must be a list of \\[stamp_ns, text\\]"),
+        ('{"stamp_ns": 1, "faults": ["why"]}', "faults must be a list"),
     ]:
         with pytest.raises(StatusError, match=why):
             DriverStatus.from_json(text)

@@ -393,12 +393,18 @@ class SerialLink:
                         raise ControllerFaultError(self._cause(arm, exc, exc.function)) from None
                     self.q = list(seg.target)
                     sent += 1
-                    # held until the controller took it: it started at the latest cycle before now
+                    # held until the controller took it: it started at the latest cycle before now,
+                    # and the reply can only be later than that (a busy machine), never earlier
                     worst_move_ns = max(worst_move_ns, h.now_ns() - t_call)
                     began = h.now_ns() - move_age_ns
                     if began > start_ns + rc.CYCLE_NS // 2:
                         late += 1  # it arrived after the one before had begun to brake: no blend
-                    start_ns = max(start_ns, began)
+                        start_ns = began
+                    else:
+                        # on time: the controller's start where it is earlier (with nothing running it
+                        # starts a move as it arrives, LEAD_CYCLES early); a reply a little late
+                        # moves nothing, so the schedule never keeps a delay of the machine's
+                        start_ns = min(start_ns, began)
                     rest_ns = start_ns + round(seg.duration_s * 1e9)
                     # never sooner than a period: a crawl (SPEED and ACCEL rounded up to the
                     # option's last decimal) ends early and waits, and the polls keep their place

@@ -374,14 +374,18 @@ def test_the_link_follows_a_path_through_via_points_and_comes_to_rest_when_disab
     # the polls the period holds, and never a gap that would look like a lost stream
     assert rate >= 0.9 * link.rate_hz, (rate, link.rate_hz)
     assert np.diff(tt).max() < 2.5 / link.rate_hz
-    # the servo behind the emulator lags (4 Hz, damping 1: 80 ms); the via-points add none: the
-    # path delayed by the servo's lag fits the joints best
-    delays = np.arange(0.0, 0.3, 0.005)
+    # the servo behind the emulator lags (4 Hz, damping 1: its phase at the wave's 1/3 Hz is
+    # 2 atan(w / wn), 79.4 ms); the via-points add none but the controller's cycle (each cycle
+    # holds the motion's position at its start: up to 8 ms). The path delayed by that fits best
+    w, wn = 2 * math.pi / 3.0, 2 * math.pi * 4.0
+    servo_lag = 2 * math.atan(w / wn) / w
+    delays = np.arange(0.0, 0.3, 0.0005)
     rms = [np.sqrt(((q[sel][:, 0] - np.array([_wave(x - d)[0] for x in tt])) ** 2).mean()) for d in delays]
-    assert 0.06 <= delays[int(np.argmin(rms))] <= 0.10, delays[int(np.argmin(rms))]
+    best = delays[int(np.argmin(rms))]
+    assert servo_lag <= best <= servo_lag + rc.CYCLE_S, (best, servo_lag)
     # what is left is the smoothing of a quadratic B-spline (three boxes of one period): J1's
     # sine loses 1 - sinc(w T / 2)^3 of its amplitude
-    x = (2 * math.pi / 3.0) * link.via_period_s / 2
+    x = w * link.via_period_s / 2
     smoothing = 0.2 * (1 - (math.sin(x) / x) ** 3) / math.sqrt(2)
     # the link's own account goes with a failure: segments late (unblended), its longest calls
     account = {k: host.values.get(k) for k in ("via_points_late", "robot_move_max_ms", "poll_gap_max_ms")}

@@ -124,9 +124,10 @@ def _typed(name: str, value: Any) -> Any:
     if name == "faults":
         try:
             faults = tuple((t, what) for t, what in value)
+            ok = all(isinstance(t, int) and not isinstance(t, bool) and isinstance(w, str) for t, w in faults)
         except (TypeError, ValueError):
-            faults = ((None, None),)
-        if not all(isinstance(t, int) and not isinstance(t, bool) and isinstance(w, str) for t, w in faults):
+            ok = False
+        if not ok:
             raise StatusError(f"driver_status faults must be a list of [stamp_ns, text], got {value!r}")
         return faults
     if name == "lateness":

@@ -81,8 +81,9 @@ def test_experiment_through_via_points_on_a_serial_line_too_slow_for_slave_mode(
     ended = re.search(r"via-points ended after (\d+) segments, (\d+) of them late", log)
     assert ended is not None and int(ended[1]) > 0.95 * 8.0 / 0.104 and int(ended[2]) == 0, ended
     # the via-points are planned from commands 1.5 periods ahead (the experiment's lead): no lag
-    # beyond sim mode's (servo 80 ms + 30 ms command delay)
-    assert 0.09 < c["lag_s"] < 0.13
+    # beyond sim mode's (servo 80 ms + 30 ms command delay) and the controller's cycle (up to 8
+    # ms), and none less: the arm never runs ahead of the command
+    assert 0.105 < c["lag_s"] < 0.125
     assert c["rmse_compensated_m"]["3d"] < 0.002
 
 

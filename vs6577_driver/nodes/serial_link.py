@@ -150,6 +150,11 @@ def via_period_error(s: LinkSettings) -> str | None:
     )
 
 
+# how much of a cycle a move's reply may be late before the move counts as started a cycle late:
+# room for the schedule's own error (it sits at the earliest reply seen, up to this after the cycle)
+LATE_SLACK_NS = 1_000_000
+
+
 class ControllerFaultError(Exception):
     """The controller raised an error in slave mode: it has left slave mode."""
 
@@ -350,8 +355,8 @@ class SerialLink:
         period_ns = round(self.via_period_s * 1e9)
         poll_ns = round(poll_round_trip_s(s.baud) * 1e9)
         # a Robot_Move is sent so that it arrives LEAD_CYCLES before the controller can start it
-        lead_ns = round((move_round_trip_s(s.baud) - line_s(MOVE_REPLY_BYTES, s.baud)) * 1e9)
-        lead_ns += LEAD_CYCLES * rc.CYCLE_NS
+        arrive_ns = round((move_round_trip_s(s.baud) - line_s(MOVE_REPLY_BYTES, s.baud)) * 1e9)  # on the line
+        lead_ns = arrive_ns + LEAD_CYCLES * rc.CYCLE_NS
         # a reply's own time on the line: the joints it carries are this old when it arrives, and a
         # held Robot_Move reply left the controller this long before
         poll_age_ns = round(line_s(POLL_REPLY_BYTES, s.baud) * 1e9)
@@ -377,6 +382,7 @@ class SerialLink:
                     if now >= rest_ns:
                         return  # at rest at the last via-point
                 elif now >= start_ns - lead_ns:
+                    due_ns = start_ns  # the one before begins to brake: the controller may start this
                     start_ns = max(start_ns, now)  # late: the segment starts when it arrives
                     target = h.set_point_at(start_ns + period_ns * 3 // 2)
                     seg = segment(self.q, target, self.via_period_s, m.velocity, m.acceleration,
@@ -397,8 +403,11 @@ class SerialLink:
                     # and the reply can only be later than that (a busy machine), never earlier
                     worst_move_ns = max(worst_move_ns, h.now_ns() - t_call)
                     began = h.now_ns() - move_age_ns
-                    if began > start_ns + rc.CYCLE_NS // 2:
-                        late += 1  # it arrived after the one before had begun to brake: no blend
+                    # late: sent too late to arrive before it was due, or started a cycle or more
+                    # after it (the controller starts a move at a cycle); a reply up to a cycle
+                    # late is a busy machine's, not a late start
+                    if t_call + arrive_ns > due_ns or began > due_ns + rc.CYCLE_NS - LATE_SLACK_NS:
+                        late += 1  # it reached the controller after the one before had begun to brake: no blend
                         start_ns = began
                     else:
                         # on time: the controller's start where it is earlier (with nothing running it

@@ -392,6 +392,28 @@ def test_the_link_follows_a_path_through_via_points_and_comes_to_rest_when_disab
     assert min(rms) <= 1.3 * smoothing + 0.001, (min(rms), smoothing, account)
 
 
+@pytest.mark.parametrize(("delay_s", "late_every", "late"), [(0.006, 0, False), (0.0, 5, True)])
+def test_a_segment_is_late_only_when_the_controller_took_it_late(delay_s, late_every, late, controller_priority):
+    """Every reply 6 ms late (a busy machine: more than half a cycle, less than one) is no late
+    segment; every 5th request taken up 30 ms after it came (a move then reaches the controller
+    after the one before began to brake, or a poll holds the next move past its lead) is."""
+    ctrl, srv, host, link = _on_pty(115200, _wave)
+    srv.faults.delay_s, srv.faults.late_every, srv.faults.late_s = delay_s, late_every, 0.03
+    try:
+        time.sleep(4.0)
+        host.enabled = False
+        deadline = time.monotonic() + 5
+        while link.streaming and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert not link.streaming
+    finally:
+        link.close()
+        srv.close()
+    assert not host.faults and not host.errors and ctrl.error == 0, (host.faults, host.errors)
+    n_late, n_sent = (int(x) for x in host.values["via_points_late"].split(" of "))
+    assert n_sent > 20 and (n_late > 0) == late, host.values
+
+
 def test_a_link_makes_its_process_hand_the_gil_over_within_gil_switch_s(controller_priority):
     """Its thread takes the GIL back after each system call of a cycle: within GIL_SWITCH_S,
     not Python's 5 ms, of a thread that checks a trajectory meanwhile."""

@@ -33,6 +33,35 @@ POLLS_PER_PERIOD = 3
 POLL_SLACK = 0.15
 
 
+# how much of a cycle a reply may come after its due time and still count as a cycle late: the
+# schedule's own error (it sits at the earliest reply seen, a little after the controller's cycle)
+LATE_SLACK_NS = 1_000_000
+
+
+class Starts:
+    """When the controller started each segment, judged from the link's side. A Robot_Move's reply
+    is held until the controller starts it, so it never comes before the start, and later by what a
+    busy machine adds. A move sent in time starts when it is due (the one before brakes), or sooner
+    (the first, with nothing running, as it arrives); one sent late starts when it arrives, a cycle
+    or more after. A controller that took one late starts every later one as much later: replies a
+    cycle or more after their due time twice running are that; once is a busy machine."""
+
+    def __init__(self) -> None:
+        self.after_ns = 0  # how long after its due time the last reply came (0: sent late)
+
+    def start(self, due_ns: int, began_ns: int, sent_late: bool) -> tuple[int, bool]:
+        """The segment's start, on the clock of due_ns and began_ns (the reply's time less its
+        time on the line), and whether it started late (unblended)."""
+        after, before = began_ns - due_ns, self.after_ns
+        self.after_ns = 0 if sent_late else after
+        if sent_late:
+            return began_ns, True
+        a_cycle = rc.CYCLE_NS - LATE_SLACK_NS
+        if after >= a_cycle and before >= a_cycle:
+            return due_ns + min(after, before), True
+        return min(due_ns, began_ns), False
+
+
 def via_period_s(move_round_trip_s: float, poll_round_trip_s: float) -> float:
     """One Robot_Move sent LEAD_CYCLES ahead and POLLS_PER_PERIOD joint polls, in whole 8 ms cycles."""
     need = move_round_trip_s + LEAD_CYCLES * rc.CYCLE_S + POLLS_PER_PERIOD * (1.0 + POLL_SLACK) * poll_round_trip_s

@@ -42,7 +42,7 @@ from vs6577_driver.bcap.session import (
 )
 from vs6577_driver.limits import StepLimiter
 from vs6577_driver.realtime import fifo
-from vs6577_driver.via_points import LEAD_CYCLES, POLLS_PER_PERIOD, segment, via_period_s
+from vs6577_driver.via_points import LEAD_CYCLES, POLLS_PER_PERIOD, Starts, segment, via_period_s
 from vs6577_kinematics.model import RobotModel
 
 # reply time-out outside slave mode (Motor on takes a while on a real controller)
@@ -148,11 +148,6 @@ def via_period_error(s: LinkSettings) -> str | None:
         f"via_period_s {s.via_period_s:g} s is shorter than a Robot_Move at {s.baud} baud and its lead "
         f"({least:.3f} s); give at least that, or 0 for one move and {POLLS_PER_PERIOD} joint polls a period"
     )
-
-
-# how much of a cycle a move's reply may be late before the move counts as started a cycle late:
-# room for the schedule's own error (it sits at the earliest reply seen, up to this after the cycle)
-LATE_SLACK_NS = 1_000_000
 
 
 class ControllerFaultError(Exception):
@@ -372,6 +367,7 @@ class SerialLink:
         m = s.model
         start_ns = h.now_ns()  # the next segment's start, on the node's clock
         rest_ns = start_ns  # when the last segment sent has ended
+        starts = Starts()
         sent = late = 0
         worst_move_ns = worst_poll_gap_ns = 0  # the longest Robot_Move call, the longest time without a poll
         last_poll_ns = start_ns
@@ -399,21 +395,10 @@ class SerialLink:
                         raise ControllerFaultError(self._cause(arm, exc, exc.function)) from None
                     self.q = list(seg.target)
                     sent += 1
-                    # held until the controller took it: it started at the latest cycle before now,
-                    # and the reply can only be later than that (a busy machine), never earlier
+                    # held until the controller took it: it started at the latest cycle before now
                     worst_move_ns = max(worst_move_ns, h.now_ns() - t_call)
-                    began = h.now_ns() - move_age_ns
-                    # late: sent too late to arrive before it was due, or started a cycle or more
-                    # after it (the controller starts a move at a cycle); a reply up to a cycle
-                    # late is a busy machine's, not a late start
-                    if t_call + arrive_ns > due_ns or began > due_ns + rc.CYCLE_NS - LATE_SLACK_NS:
-                        late += 1  # it reached the controller after the one before had begun to brake: no blend
-                        start_ns = began
-                    else:
-                        # on time: the controller's start where it is earlier (with nothing running it
-                        # starts a move as it arrives, LEAD_CYCLES early); a reply a little late
-                        # moves nothing, so the schedule never keeps a delay of the machine's
-                        start_ns = min(start_ns, began)
+                    start_ns, unblended = starts.start(due_ns, h.now_ns() - move_age_ns, t_call + arrive_ns > due_ns)
+                    late += unblended
                     rest_ns = start_ns + round(seg.duration_s * 1e9)
                     # never sooner than a period: a crawl (SPEED and ACCEL rounded up to the
                     # option's last decimal) ends early and waits, and the polls keep their place

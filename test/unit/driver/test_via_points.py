@@ -22,7 +22,7 @@ from vs6577_driver.bcap.controller import Controller
 from vs6577_driver.bcap.emulator import Server
 from vs6577_driver.bcap.session import BcapArm, move_round_trip_s, poll_round_trip_s
 from vs6577_driver.nodes.serial_link import GIL_SWITCH_S, LinkSettings, SerialLink, via_period_error
-from vs6577_driver.via_points import LEAD_CYCLES, POLLS_PER_PERIOD, segment, via_period_s
+from vs6577_driver.via_points import LEAD_CYCLES, POLLS_PER_PERIOD, Starts, segment, via_period_s
 from vs6577_kinematics.model import VS6577
 
 V, A = VS6577.velocity, VS6577.acceleration
@@ -390,6 +390,21 @@ def test_the_link_follows_a_path_through_via_points_and_comes_to_rest_when_disab
     # the link's own account goes with a failure: segments late (unblended), its longest calls
     account = {k: host.values.get(k) for k in ("via_points_late", "robot_move_max_ms", "poll_gap_max_ms")}
     assert min(rms) <= 1.3 * smoothing + 0.001, (min(rms), smoothing, account)
+
+
+def test_a_segment_starts_when_the_controller_took_it_whatever_a_busy_machine_adds_to_its_reply():
+    ms = 1_000_000
+    due = 1000 * ms
+    s = Starts()
+    assert s.start(due, due - 13 * ms, False) == (due - 13 * ms, False)  # the first: as it arrived, early
+    assert s.start(due, due + 6 * ms, False) == (due, False)  # a reply 6 ms late: on time
+    assert s.start(due, due + 30 * ms, False) == (due, False)  # once 30 ms late: a busy machine
+    assert s.start(due, due + 0 * ms, False) == (due, False)
+    assert s.start(due, due + 20 * ms, True) == (due + 20 * ms, True)  # sent too late: when it came
+    # the controller took one a cycle late: every reply after it is as late, twice running
+    assert s.start(due, due + 8 * ms + 300_000, False) == (due, False)
+    assert s.start(due, due + 8 * ms + 100_000, False) == (due + 8 * ms + 100_000, True)
+    assert s.start(due, due + 200_000, False) == (due, False)  # and the schedule follows it from there
 
 
 @pytest.mark.parametrize(("delay_s", "late_every", "late"), [(0.006, 0, False), (0.0, 5, True)])

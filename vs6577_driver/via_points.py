@@ -48,6 +48,8 @@ class Starts:
 
     def __init__(self) -> None:
         self.after_ns = 0  # how long after its due time the last reply came (0: sent late)
+        self.sent_late = 0  # segments that started late, by why
+        self.taken_late = 0
 
     def start(self, due_ns: int, began_ns: int, sent_late: bool) -> tuple[int, bool]:
         """The segment's start, on the clock of due_ns and began_ns (the reply's time less its
@@ -55,9 +57,11 @@ class Starts:
         after, before = began_ns - due_ns, self.after_ns
         self.after_ns = 0 if sent_late else after
         if sent_late:
+            self.sent_late += 1
             return began_ns, True
         a_cycle = rc.CYCLE_NS - LATE_SLACK_NS
         if after >= a_cycle and before >= a_cycle:
+            self.taken_late += 1
             return due_ns + min(after, before), True
         return min(due_ns, began_ns), False
 

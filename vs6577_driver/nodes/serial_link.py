@@ -418,7 +418,8 @@ class SerialLink:
             h.report("robot_move_max_ms", f"{worst_move_ns / 1e6:.1f}")
             h.report("poll_gap_max_ms", f"{worst_poll_gap_ns / 1e6:.1f}")
             h.log(
-                f"via-points ended after {sent} segments, {late} of them late (started unblended); longest "
+                f"via-points ended after {sent} segments, {late} of them late (started unblended: "
+                f"{starts.sent_late} sent late, {starts.taken_late} taken late by the controller); longest "
                 f"Robot_Move call {worst_move_ns / 1e6:.1f} ms, longest time between two joint polls "
                 f"{worst_poll_gap_ns / 1e6:.1f} ms"
             )

@@ -405,6 +405,7 @@ def test_a_segment_starts_when_the_controller_took_it_whatever_a_busy_machine_ad
     assert s.start(due, due + 8 * ms + 300_000, False) == (due, False)
     assert s.start(due, due + 8 * ms + 100_000, False) == (due + 8 * ms + 100_000, True)
     assert s.start(due, due + 200_000, False) == (due, False)  # and the schedule follows it from there
+    assert (s.sent_late, s.taken_late) == (1, 1)
 
 
 @pytest.mark.parametrize(("delay_s", "late_every", "late"), [(0.006, 0, False), (0.0, 5, True)])

@@ -62,6 +62,7 @@ class Starts:
         a_cycle = rc.CYCLE_NS - LATE_SLACK_NS
         if after >= a_cycle and before >= a_cycle:
             self.taken_late += 1
+            self.after_ns = 0  # the schedule starts again from here
             return due_ns + min(after, before), True
         return min(due_ns, began_ns), False
 

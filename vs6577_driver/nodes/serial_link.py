@@ -350,7 +350,8 @@ class SerialLink:
         period_ns = round(self.via_period_s * 1e9)
         poll_ns = round(poll_round_trip_s(s.baud) * 1e9)
         # a Robot_Move is sent so that it arrives LEAD_CYCLES before the controller can start it
-        arrive_ns = round((move_round_trip_s(s.baud) - line_s(MOVE_REPLY_BYTES, s.baud)) * 1e9)  # on the line
+        # from sending a Robot_Move until the controller has it whole
+        arrive_ns = round((move_round_trip_s(s.baud) - line_s(MOVE_REPLY_BYTES, s.baud)) * 1e9)
         lead_ns = arrive_ns + LEAD_CYCLES * rc.CYCLE_NS
         # a reply's own time on the line: the joints it carries are this old when it arrives, and a
         # held Robot_Move reply left the controller this long before

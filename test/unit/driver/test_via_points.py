@@ -404,7 +404,8 @@ def test_a_segment_starts_when_the_controller_took_it_whatever_a_busy_machine_ad
     # the controller took one a cycle late: every reply after it is as late, twice running
     assert s.start(due, due + 8 * ms + 300_000, False) == (due, False)
     assert s.start(due, due + 8 * ms + 100_000, False) == (due + 8 * ms + 100_000, True)
-    assert s.start(due, due + 200_000, False) == (due, False)  # and the schedule follows it from there
+    assert s.start(due, due + 9 * ms, False) == (due, False)  # the schedule starts from there: once is once
+    assert s.start(due, due + 200_000, False) == (due, False)
     assert (s.sent_late, s.taken_late) == (1, 1)
 
 

@@ -36,6 +36,9 @@ POLL_SLACK = 0.15
 # how much of a cycle a reply may come after its due time and still count as a cycle late: the
 # schedule's own error (it sits at the earliest reply seen, a little after the controller's cycle)
 LATE_SLACK_NS = 1_000_000
+# how closely two replies in a row must agree to say the controller's starts moved: a shift moves
+# both by the same whole cycles; a busy machine delays each by what it happens to
+AGREE_NS = 2_000_000
 
 
 class Starts:
@@ -44,7 +47,8 @@ class Starts:
     busy machine adds. A move sent in time starts when it is due (the one before brakes), or sooner
     (the first, with nothing running, as it arrives); one sent late starts when it arrives, a cycle
     or more after. A controller that took one late starts every later one as much later: replies a
-    cycle or more after their due time twice running are that; once is a busy machine."""
+    cycle or more after their due time twice running, by as much (within AGREE_NS), are that; once,
+    or by different amounts, is a busy machine."""
 
     def __init__(self) -> None:
         self.after_ns = 0  # how long after its due time the last reply came (0: sent late)
@@ -60,7 +64,7 @@ class Starts:
             self.sent_late += 1
             return began_ns, True
         a_cycle = rc.CYCLE_NS - LATE_SLACK_NS
-        if after >= a_cycle and before >= a_cycle:
+        if after >= a_cycle and before >= a_cycle and abs(after - before) <= AGREE_NS:
             self.taken_late += 1
             self.after_ns = 0  # the schedule starts again from here
             return due_ns + min(after, before), True

@@ -401,6 +401,10 @@ def test_a_segment_starts_when_the_controller_took_it_whatever_a_busy_machine_ad
     assert s.start(due, due + 30 * ms, False) == (due, False)  # once 30 ms late: a busy machine
     assert s.start(due, due + 0 * ms, False) == (due, False)
     assert s.start(due, due + 20 * ms, True) == (due + 20 * ms, True)  # sent too late: when it came
+    # two replies in a row late by different amounts: a busy machine twice
+    assert s.start(due, due + 9 * ms, False) == (due, False)
+    assert s.start(due, due + 13 * ms, False) == (due, False)
+    assert s.start(due, due, False) == (due, False)
     # the controller took one a cycle late: every reply after it is as late, twice running
     assert s.start(due, due + 8 * ms + 300_000, False) == (due, False)
     assert s.start(due, due + 8 * ms + 100_000, False) == (due + 8 * ms + 100_000, True)

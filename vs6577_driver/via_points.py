@@ -55,6 +55,11 @@ class Starts:
         self.sent_late = 0  # segments that started late, by why
         self.taken_late = 0
 
+    @property
+    def late(self) -> int:
+        """Segments that started late (unblended), for either reason."""
+        return self.sent_late + self.taken_late
+
     def start(self, due_ns: int, began_ns: int, sent_late: bool) -> tuple[int, bool]:
         """The segment's start, on the clock of due_ns and began_ns (the reply's time less its
         time on the line), and whether it started late (unblended)."""

@@ -369,7 +369,7 @@ class SerialLink:
         start_ns = h.now_ns()  # the next segment's start, on the node's clock
         rest_ns = start_ns  # when the last segment sent has ended
         starts = Starts()
-        sent = late = 0
+        sent = 0
         worst_move_ns = worst_poll_gap_ns = 0  # the longest Robot_Move call, the longest time without a poll
         last_poll_ns = start_ns
         try:
@@ -398,8 +398,7 @@ class SerialLink:
                     sent += 1
                     # held until the controller took it: it started at the latest cycle before now
                     worst_move_ns = max(worst_move_ns, h.now_ns() - t_call)
-                    start_ns, unblended = starts.start(due_ns, h.now_ns() - move_age_ns, t_call + arrive_ns > due_ns)
-                    late += unblended
+                    start_ns, _ = starts.start(due_ns, h.now_ns() - move_age_ns, t_call + arrive_ns > due_ns)
                     rest_ns = start_ns + round(seg.duration_s * 1e9)
                     # never sooner than a period: a crawl (SPEED and ACCEL rounded up to the
                     # option's last decimal) ends early and waits, and the polls keep their place
@@ -415,11 +414,11 @@ class SerialLink:
         except ControllerFaultError as exc:
             h.fault(f"controller error in via-point motion: {exc}; the arm stopped, disabled: call enable to resume")
         finally:
-            h.report("via_points_late", f"{late} of {sent}")
+            h.report("via_points_late", f"{starts.late} of {sent}")
             h.report("robot_move_max_ms", f"{worst_move_ns / 1e6:.1f}")
             h.report("poll_gap_max_ms", f"{worst_poll_gap_ns / 1e6:.1f}")
             h.log(
-                f"via-points ended after {sent} segments, {late} of them late (started unblended: "
+                f"via-points ended after {sent} segments, {starts.late} of them late (started unblended: "
                 f"{starts.sent_late} sent late, {starts.taken_late} taken late by the controller); longest "
                 f"Robot_Move call {worst_move_ns / 1e6:.1f} ms, longest time between two joint polls "
                 f"{worst_poll_gap_ns / 1e6:.1f} ms"

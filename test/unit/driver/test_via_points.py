@@ -410,7 +410,7 @@ def test_a_segment_starts_when_the_controller_took_it_whatever_a_busy_machine_ad
     assert s.start(due, due + 8 * ms + 100_000, False) == (due + 8 * ms + 100_000, True)
     assert s.start(due, due + 9 * ms, False) == (due, False)  # the schedule starts from there: once is once
     assert s.start(due, due + 200_000, False) == (due, False)
-    assert (s.sent_late, s.taken_late) == (1, 1)
+    assert (s.sent_late, s.taken_late, s.late) == (1, 1, 2)
 
 
 @pytest.mark.parametrize(("delay_s", "late_every", "late"), [(0.006, 0, False), (0.0, 5, True)])

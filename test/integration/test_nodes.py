@@ -369,3 +369,34 @@ def test_a_servo_state_that_is_not_finite_is_never_published(ros_domain):
             node.planner.close()
             node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def test_the_driver_keeps_only_the_faults_its_status_reports(ros_domain):
+    # a driver that runs for weeks and faults again and again holds the newest FAULTS_KEPT faults,
+    # and driver_status gives those, newest last
+    import json
+    import os
+
+    import rclpy
+
+    from vs6577_driver.nodes.driver import FAULTS_KEPT, Driver
+
+    os.environ.update(ros_domain)
+    context = rclpy.Context()
+    rclpy.init(context=context, args=["--ros-args", "-p", "start_enabled:=true"])
+    node = None
+    try:
+        node = Driver(context=context)
+        sent = []
+        node.status_pub.publish = sent.append
+        for k in range(3 * FAULTS_KEPT):
+            node.fault(f"fault {k}")
+        node.publish_status()
+        faults = json.loads(sent[-1].data)["faults"]
+        assert [what for _t, what in faults] == [f"fault {k}" for k in range(2 * FAULTS_KEPT, 3 * FAULTS_KEPT)]
+        assert len(node.faults) == FAULTS_KEPT and not node.enabled
+    finally:
+        if node is not None:
+            node.planner.close()
+            node.destroy_node()
+        rclpy.shutdown(context=context)

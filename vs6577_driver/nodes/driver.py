@@ -43,6 +43,7 @@ from __future__ import annotations
 import json
 import sys
 from array import array
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -86,6 +87,10 @@ from vs6577_driver.servo import ServoModel
 from vs6577_driver.servo_params import SERVO_KEYS, ServoConfigError, ServoParams, load_servo_file
 from vs6577_kinematics.model import JOINT_NAMES, RobotModel, finite
 from vs6577_kinematics.nodes.arm import ROBOT_MODEL, JointStream, robot_model
+
+# the newest watchdog trips and faults driver_status reports, and all the driver keeps
+WATCHDOG_TRIPS_KEPT = 100
+FAULTS_KEPT = 10
 
 
 def _sha256(path: str) -> str:
@@ -294,8 +299,8 @@ class Driver(VsNode):
         self.estopped = False
         self.last_command_ns: int | None = None
         self.watchdog_tripped = False
-        self.watchdog_trips_ns: list[int] = []
-        self.faults: list[tuple[int, str]] = []
+        self.watchdog_trips_ns: deque[int] = deque(maxlen=WATCHDOG_TRIPS_KEPT)
+        self.faults: deque[tuple[int, str]] = deque(maxlen=FAULTS_KEPT)
         self.path = CommandPath(
             self.servo.target,
             self.model,
@@ -754,8 +759,8 @@ class Driver(VsNode):
             command_horizon_s=self.cfg["command_horizon_s"],
             accepted=self.accepted,
             refused={k: v for k, v in self.diag.counts.items() if k not in ("watchdog", "overrun")},
-            watchdog_trips_ns=self.watchdog_trips_ns[-100:],
-            faults=self.faults[-10:],
+            watchdog_trips_ns=list(self.watchdog_trips_ns),
+            faults=list(self.faults),
             lateness=Lateness(s0, [(t - s0) // 1000 for t in stamps], [v // 1000 for v in late]),
             feedforward=self.feedforward,
             correction=self.correction.label if self.correction is not None else "",

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from vs6577_driver.bcap import rc
-from vs6577_driver.bcap.motion import leading_joint, ptp_profile, round_up
+from vs6577_driver.bcap.motion import as_sent, leading_joint, ptp_profile, round_up
 
 # a Robot_Move arrives this many cycles before the controller can start it: room for the
 # sending thread to be late (a busy machine, the GIL) without losing the blend
@@ -101,7 +101,9 @@ def segment(
     ext_speed_pct: float = 100.0,
     ext_accel_pct: float = 100.0,
 ) -> Segment | None:
-    """The Robot_Move from q_from to q_to, timed for one period; None where nothing moves."""
+    """The Robot_Move from q_from to q_to, timed for one period; None where nothing moves. Its
+    target is q_to as the controller reads it (``as_sent``); q_from is the target before, as sent."""
+    q_to = as_sent(q_to)
     dq = [b - a for a, b in zip(q_from, q_to)]
     if max(abs(d) for d in dq) < STILL_RAD:
         return None

@@ -47,7 +47,7 @@ from .codec import (
     Packet,
     Variant,
 )
-from .motion import Motion, MoveError, parse_move
+from .motion import LateStarts, Motion, MoveError, parse_move
 
 # what the controller refuses while in slave mode (pendant text, denso_robot_ros#42); assumed: which ones
 REFUSED_IN_SLAVE_MODE = ("ClearError", "Motor", "TakeArm", "GiveArm")
@@ -70,6 +70,7 @@ class Controller:
         self.lock = threading.RLock()
         self.stall = Stall(*stall) if stall is not None else None
         self.held_off = HeldOff()
+        self.late_starts = LateStarts()
         self.on_note: Callable[[str], None] = lambda text: None  # each fault, for the emulator's log
         self.servo = ServoModel(servo or ServoParams(), 0.001, list(q0 if q0 is not None else model.home))
         self.generation = generation
@@ -277,12 +278,16 @@ class Controller:
                 return self.error or rc.IN_ERROR, []
             # at the first cycle after it arrived and the motion before let it start (a move has made no
             # progress at its start, so the cycle that just ran is as good); an older one is gone: the next
-            start = rc.next_cycle(max(arrived, motion.free_at()))
+            let = motion.free_at()
+            start = rc.next_cycle(max(arrived, let))
             if start < self.cycles_run * rc.CYCLE_S - 1e-6:
                 start = rc.next_cycle(self._clock())
             speed = move.speed_pct * self.ext["@EXTSPEED"] / 100.0
             accel = move.accel_pct * self.ext["@EXTACCEL"] / 100.0
             running = motion.start(replace(move, speed_pct=speed, accel_pct=accel), start)
+            late = self.late_starts.count(start, let, arrived) if running is not None else ""
+        if late:
+            self.on_note(f"a Robot_Move started {late}")
         # the reply comes once the motion has started (Next), or has let the next one start
         if not self._wait(lambda: start if running is None or move.next_ else running.released):
             return self.error or rc.IN_ERROR, []

@@ -365,4 +365,5 @@ def serve(args: Any) -> int:
     finally:
         srv.close()
         print(f"vs6577 emulator: {ctrl.held_off.summary()}", file=sys.stderr, flush=True)
+        print(f"vs6577 emulator: {ctrl.late_starts.summary()}", file=sys.stderr, flush=True)
     return 0

@@ -28,6 +28,8 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from . import rc
+
 COMP_PTP = 1  # MOVE P; 2 (MOVE L) and the others are not modelled
 PASS, STOP, ENCODER = "@P", "@0", "@E"
 # the option values the controller is sent are rounded to this many decimals (percent)
@@ -102,10 +104,20 @@ class Move:
     next_: bool  # the Next option
 
 
+def _degrees(v: float) -> str:
+    return f"{math.degrees(v):.6f}"
+
+
 def pose_string(q: Sequence[float], passing: bool = True) -> str:
     """A joint pose for Robot_Move: ``@P J(j1, ..., j6)`` in degrees."""
-    deg = ", ".join(f"{math.degrees(v):.6f}" for v in q)
-    return f"{PASS if passing else STOP} J({deg})"
+    return f"{PASS if passing else STOP} J({', '.join(_degrees(v) for v in q)})"
+
+
+def as_sent(q: Sequence[float]) -> tuple[float, ...]:
+    """The joints (rad) as the controller reads them from ``pose_string``: rounded to its
+    decimals. A move planned from these has the controller's own displacement, so the cycle its
+    deceleration begins in is the controller's too."""
+    return tuple(math.radians(float(_degrees(v))) for v in q)
 
 
 def option_string(speed_pct: float, accel_pct: float, next_: bool = True) -> str:
@@ -228,3 +240,41 @@ class Motion:
         """Stop where the command is (the caller brakes the servo)."""
         self.base = self.target = self.position(t)
         self.running.clear()
+
+
+@dataclass
+class LateStarts:
+    """The emulator's own account of the motions it started: how many, and how many of them a
+    cycle or more after the motion before let them, by why: they reached it after that (sent
+    late, or sent as planned after a crawl), or the emulator looked again only later (it was held
+    off). The driver judges its own lateness from its side (``via_points.Starts``); this says
+    what the controller did."""
+
+    started: int = 0
+    arrived_late: int = 0
+    held_off: int = 0
+
+    @property
+    def late(self) -> int:
+        return self.arrived_late + self.held_off
+
+    def count(self, start: float, let: float, arrived: float) -> str:
+        """A motion started at ``start``, the one before letting it from ``let`` (-inf: none
+        running, and then it may start as it ``arrived``); a late one's note, else ''."""
+        self.started += 1
+        due = rc.next_cycle(let if let > -math.inf else arrived)
+        if start <= due + 1e-6:
+            return ""
+        why = f"{1e3 * (start - due):.1f} ms after the one before let it, at t = {start:.3f} s: "
+        if rc.next_cycle(arrived) >= start - 1e-6:
+            self.arrived_late += 1
+            return why + f"it arrived {1e3 * (arrived - due):.2f} ms after that"
+        self.held_off += 1
+        return why + "the emulator was held off"
+
+    def summary(self) -> str:
+        return (
+            f"Robot_Move: {self.started} motions started, {self.late} of them a cycle or more after "
+            f"the one before let them ({self.arrived_late} arrived after that, {self.held_off} when "
+            "the emulator was held off)"
+        )

@@ -134,6 +134,28 @@ def test_a_segment_takes_one_period_and_respects_the_scale_and_the_external_spee
     assert segment(HOME, HOME, T, V, A) is None
 
 
+def test_a_segments_deceleration_begins_in_the_cycle_the_controller_computes():
+    """Each segment's deceleration is planned to begin on a cycle; the controller reads the target
+    from the pose string, rounded to its decimals, and computes its own. Planned from the pose as
+    sent, the next segment is due in the cycle the controller lets it start in, on slow paths too,
+    where the rounding is the largest share of a segment (planned from the unrounded joints, about
+    one slow segment in 200 came a cycle later)."""
+    rng = np.random.default_rng(7)
+    T = 0.104
+    q, at_controller = list(HOME), mo.as_sent(HOME)
+    for _ in range(5000):
+        way = rng.normal(size=6)
+        step = 10 ** rng.uniform(-5, -1) * T * way / np.linalg.norm(way)  # 10 µrad/s to 0.1 rad/s
+        seg = segment(q, [a + d for a, d in zip(q, step)], T, V, A)
+        if seg is None:
+            continue
+        move = mo.parse_move(mo.COMP_PTP, mo.pose_string(seg.target), mo.option_string(seg.speed_pct, seg.accel_pct))
+        dq = [b - a for a, b in zip(at_controller, move.target)]
+        prof = mo.ptp_profile(dq, move.speed_pct, move.accel_pct, V, A)
+        assert prof is not None and rc.next_cycle(prof.decel_start) == pytest.approx(seg.pass_s, abs=1e-9)
+        q, at_controller = list(seg.target), move.target
+
+
 def test_the_via_period_leaves_room_for_a_move_and_the_polls():
     for baud in (38400, 115200):
         T = via_period_s(move_round_trip_s(baud), poll_round_trip_s(baud))
@@ -160,7 +182,7 @@ def paths(draw):
 def test_the_controllers_blend_of_the_segments_stays_inside_the_scaled_limits(path, period, ext):
     """Segments planned by via_points, run by the motion model one after another as the controller
     takes them: at every 8 ms cycle the command's speed and acceleration stay inside scale x limits,
-    and the arm ends at the last via-point."""
+    and the arm ends at the last via-point (as the pose string gives it)."""
     scale, pts = path
     m = mo.Motion(pts[0], [v * ext / 100 for v in V], [a * ext / 100 for a in A])
     t, q = 0.0, pts[0]
@@ -170,7 +192,7 @@ def test_the_controllers_blend_of_the_segments_stays_inside_the_scaled_limits(pa
             continue
         m.start(mo.Move(s.target, s.speed_pct, s.accel_pct, True, True), t)
         t += s.pass_s
-        q = p
+        q = s.target  # as the controller read it, as the link keeps it
     end = max((r.end for r in m.running), default=0.0)
     cycles = np.arange(0.0, end + 3 * rc.CYCLE_S, rc.CYCLE_S)
     cmd = np.array([m.position(c) for c in cycles])
@@ -432,7 +454,11 @@ def test_a_segment_is_late_only_when_the_controller_took_it_late(delay_s, late_e
         srv.close()
     assert not host.faults and not host.errors and ctrl.error == 0, (host.faults, host.errors)
     n_late, n_sent = (int(x) for x in host.values["via_points_late"].split(" of "))
+    # the driver judges from its side what the controller did: its count is the controller's (the
+    # wave has no crawl, whose follower the emulator counts late and the driver sends as planned)
+    emu = ctrl.late_starts
     assert n_sent > 20 and (n_late > 0) == late, host.values
+    assert emu.started == n_sent and emu.late == n_late, (emu, host.values)
 
 
 def test_a_link_makes_its_process_hand_the_gil_over_within_gil_switch_s(controller_priority):

@@ -100,10 +100,12 @@ def segment(
     scale: float = 1.0,
     ext_speed_pct: float = 100.0,
     ext_accel_pct: float = 100.0,
+    limits: tuple[Sequence[float], Sequence[float]] | None = None,
 ) -> Segment | None:
     """The Robot_Move from q_from to q_to, timed for one period; None where nothing moves. Its
-    target is q_to as the controller reads it (``as_sent``); q_from is the target before, as sent."""
-    q_to = as_sent(q_to)
+    target is q_to as the controller reads it (``as_sent``), within the joint ``limits`` (lower,
+    upper) where given; q_from is the target before, as sent."""
+    q_to = as_sent(q_to, *(limits or (None, None)))
     dq = [b - a for a, b in zip(q_from, q_to)]
     if max(abs(d) for d in dq) < STILL_RAD:
         return None

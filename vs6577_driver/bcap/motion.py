@@ -113,11 +113,22 @@ def pose_string(q: Sequence[float], passing: bool = True) -> str:
     return f"{PASS if passing else STOP} J({', '.join(_degrees(v) for v in q)})"
 
 
-def as_sent(q: Sequence[float]) -> tuple[float, ...]:
+def as_sent(
+    q: Sequence[float], lower: Sequence[float] | None = None, upper: Sequence[float] | None = None
+) -> tuple[float, ...]:
     """The joints (rad) as the controller reads them from ``pose_string``: rounded to its
     decimals. A move planned from these has the controller's own displacement, so the cycle its
-    deceleration begins in is the controller's too."""
-    return tuple(math.radians(float(_degrees(v))) for v in q)
+    deceleration begins in is the controller's too. Within [lower, upper] where given: a joint
+    at a limit that is no whole number of the last decimal rounds inward, never past it."""
+    out = []
+    for j, v in enumerate(q):
+        x = math.radians(float(_degrees(v)))
+        if lower is not None and x < lower[j]:
+            x = math.radians(math.ceil(math.degrees(lower[j]) * 1e6) / 1e6)
+        if upper is not None and x > upper[j]:
+            x = math.radians(math.floor(math.degrees(upper[j]) * 1e6) / 1e6)
+        out.append(x)
+    return tuple(out)
 
 
 def option_string(speed_pct: float, accel_pct: float, next_: bool = True) -> str:

@@ -383,7 +383,7 @@ class SerialLink:
                     start_ns = max(start_ns, now)  # late: the segment starts when it arrives
                     target = h.set_point_at(start_ns + period_ns * 3 // 2)
                     seg = segment(self.q, target, self.via_period_s, m.velocity, m.acceleration,
-                                  s.velocity_scale, ext_speed, ext_accel)  # fmt: skip
+                                  s.velocity_scale, ext_speed, ext_accel, (m.lower, m.upper))  # fmt: skip
                     if seg is None:
                         start_ns += period_ns
                         continue

@@ -156,6 +156,21 @@ def test_a_segments_deceleration_begins_in_the_cycle_the_controller_computes():
         q, at_controller = list(seg.target), move.target
 
 
+def test_a_segment_to_a_joint_limit_stays_inside_it_as_the_controller_reads_it():
+    """A limit that is no whole number of the pose string's last decimal (1e-6 degree): a target
+    at it would round past it, 7e-9 rad, a software limit at a controller that checks to 1e-9."""
+    hi, lo = math.radians(10.0000006), math.radians(-10.0000006)
+    lower, upper = [lo, *VS6577.lower[1:]], [hi, *VS6577.upper[1:]]
+    for at in (hi, lo):
+        q_to = [at, *HOME[1:]]
+        assert abs(mo.as_sent(q_to)[0]) > hi + 5e-9  # rounded to the nearest, it is past the limit
+        seg = segment(HOME, q_to, 0.104, V, A, limits=(lower, upper))
+        assert seg is not None
+        read = mo.parse_move(mo.COMP_PTP, mo.pose_string(seg.target), mo.option_string(seg.speed_pct, seg.accel_pct))
+        assert lo <= read.target[0] <= hi and read.target == seg.target
+        assert abs(read.target[0]) == pytest.approx(hi, abs=2e-8)  # one decimal inward, no more
+
+
 def test_the_via_period_leaves_room_for_a_move_and_the_polls():
     for baud in (38400, 115200):
         T = via_period_s(move_round_trip_s(baud), poll_round_trip_s(baud))

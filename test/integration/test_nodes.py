@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 import time
@@ -333,9 +334,9 @@ def test_a_node_reports_the_peers_each_of_its_endpoints_has_matched(ros):
         assert sum(c for entries in MATCHED.values() for k, t, c in entries if k == "pub" and t == topic) == n
 
 
-def test_a_servo_state_that_is_not_finite_is_never_published(ros_domain):
-    # the driver node itself, in this process: its servo state poisoned by hand (no input can do it
-    # now), and the cycle that follows holds at the last finite state, disabled, with an ERROR
+@contextlib.contextmanager
+def _driver_here(ros_domain):
+    """The driver node itself, in this process, enabled; closed on the way out."""
     import os
 
     import rclpy
@@ -348,6 +349,20 @@ def test_a_servo_state_that_is_not_finite_is_never_published(ros_domain):
     node = None
     try:
         node = Driver(context=context)
+        yield node
+    finally:
+        if node is not None:
+            node.planner.close()
+            node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def test_a_servo_state_that_is_not_finite_is_never_published(ros_domain):
+    # its servo state poisoned by hand (no input can do it now), and the cycle that follows holds
+    # at the last finite state, disabled, with an ERROR
+    from vs6577_common import cdr
+
+    with _driver_here(ros_domain) as node:
         published = []
         node.pub.publish = published.append  # the CDR bytes each cycle would send
         node._tick()
@@ -357,36 +372,21 @@ def test_a_servo_state_that_is_not_finite_is_never_published(ros_domain):
         time.sleep(0.01)
         node._tick()
         assert published, "no cycle ran"
-        from vs6577_common import cdr
-
         for raw in published:
             _t, _names, pos, vel = cdr.joint_state(bytes(raw))
             assert all(math.isfinite(x) for x in (*pos, *vel))
         assert not node.enabled and "not finite" in (node.diag._error or "")
         assert node.servo.measured() == pytest.approx(good)
-    finally:
-        if node is not None:
-            node.planner.close()
-            node.destroy_node()
-        rclpy.shutdown(context=context)
 
 
 def test_the_driver_keeps_only_the_faults_its_status_reports(ros_domain):
     # a driver that runs for weeks and faults again and again holds the newest FAULTS_KEPT faults,
     # and driver_status gives those, newest last
     import json
-    import os
 
-    import rclpy
+    from vs6577_driver.nodes.driver import FAULTS_KEPT
 
-    from vs6577_driver.nodes.driver import FAULTS_KEPT, Driver
-
-    os.environ.update(ros_domain)
-    context = rclpy.Context()
-    rclpy.init(context=context, args=["--ros-args", "-p", "start_enabled:=true"])
-    node = None
-    try:
-        node = Driver(context=context)
+    with _driver_here(ros_domain) as node:
         sent = []
         node.status_pub.publish = sent.append
         for k in range(3 * FAULTS_KEPT):
@@ -395,8 +395,3 @@ def test_the_driver_keeps_only_the_faults_its_status_reports(ros_domain):
         faults = json.loads(sent[-1].data)["faults"]
         assert [what for _t, what in faults] == [f"fault {k}" for k in range(2 * FAULTS_KEPT, 3 * FAULTS_KEPT)]
         assert len(node.faults) == FAULTS_KEPT and not node.enabled
-    finally:
-        if node is not None:
-            node.planner.close()
-            node.destroy_node()
-        rclpy.shutdown(context=context)

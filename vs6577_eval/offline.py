@@ -127,9 +127,14 @@ def stamp_jitter(t_ns: np.ndarray) -> StampJitter:
         raise ValueError(f"stamp_jitter needs at least 3 stamps, got {t.shape[0]}")
     # each reading's cycle is the nearest on the grid fitted so far, over twice as many readings a
     # round: the fit's period error then never carries the grid half a period off (a stamp is off
-    # its cycle by much less)
-    m = min(t.shape[0], 64)
-    slope, icpt = float(np.median(np.diff(t))), float(t[0])
+    # its cycle by much less). The first guess is the mean step between readings, those steps that
+    # skip a cycle left out: the median step is off the period by a stamp's offset where the steps
+    # take two values (replies that alternate between two delays), enough to carry 64 readings
+    # more than half a period off
+    dt = np.diff(t)
+    med = float(np.median(dt))
+    m = min(t.shape[0], 8)
+    slope, icpt = float(np.mean(dt[dt < 1.5 * med])), float(t[0])
     while True:
         k = np.round((t[:m] - icpt) / slope)
         slope, icpt = (float(x) for x in np.polyfit(k, t[:m], 1))

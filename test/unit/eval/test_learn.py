@@ -106,6 +106,12 @@ def test_readings_stamped_off_their_cycle_raise_the_floor_by_what_their_jitter_m
     assert j.period_ns == pytest.approx(8e6, abs=10.0)
     # each stamp's own cycle found across the missing ones: the offsets, less their own trend
     assert np.allclose(j.offsets_ns, off - np.polyval(np.polyfit(k, off, 1), k), atol=1.0)
+    # replies that alternate between two delays, as a link's do: the steps between stamps take two
+    # values (8.2 and 7.7 ms, the median 8.2), the period is still 8 ms and the offsets 0.2 ms
+    pattern = np.array([0.0, 0.2e6, 0.4e6, 0.6e6, 0.3e6])
+    alt = np.resize(pattern, 3750) + rng.normal(0.0, 20e3, 3750)
+    a = offline.stamp_jitter(7e9 + 8_000_000 * np.arange(3750) + alt)
+    assert a.period_ns == pytest.approx(8e6, abs=10.0) and np.std(a.offsets_ns) == pytest.approx(np.std(alt), rel=0.01)
     traj = reference.generate(BRIEF)
     robot = load_servo_file(ROBOT)
     floor = offline.measurement_floor(traj, robot)["phases"]

@@ -60,20 +60,20 @@ class Starts:
         """Segments that started late (unblended), for either reason."""
         return self.sent_late + self.taken_late
 
-    def start(self, due_ns: int, began_ns: int, sent_late: bool) -> tuple[int, bool]:
+    def start(self, due_ns: int, began_ns: int, sent_late: bool) -> int:
         """The segment's start, on the clock of due_ns and began_ns (the reply's time less its
-        time on the line), and whether it started late (unblended)."""
+        time on the line); a late one is counted (``sent_late``, ``taken_late``)."""
         after, before = began_ns - due_ns, self.after_ns
         self.after_ns = 0 if sent_late else after
         if sent_late:
             self.sent_late += 1
-            return began_ns, True
+            return began_ns
         a_cycle = rc.CYCLE_NS - LATE_SLACK_NS
         if after >= a_cycle and before >= a_cycle and abs(after - before) <= AGREE_NS:
             self.taken_late += 1
             self.after_ns = 0  # the schedule starts again from here
-            return due_ns + min(after, before), True
-        return min(due_ns, began_ns), False
+            return due_ns + min(after, before)
+        return min(due_ns, began_ns)
 
 
 def via_period_s(move_round_trip_s: float, poll_round_trip_s: float) -> float:

@@ -398,7 +398,7 @@ class SerialLink:
                     sent += 1
                     # held until the controller took it: it started at the latest cycle before now
                     worst_move_ns = max(worst_move_ns, h.now_ns() - t_call)
-                    start_ns, _ = starts.start(due_ns, h.now_ns() - move_age_ns, t_call + arrive_ns > due_ns)
+                    start_ns = starts.start(due_ns, h.now_ns() - move_age_ns, t_call + arrive_ns > due_ns)
                     rest_ns = start_ns + round(seg.duration_s * 1e9)
                     # never sooner than a period: a crawl (SPEED and ACCEL rounded up to the
                     # option's last decimal) ends early and waits, and the polls keep their place

@@ -432,22 +432,28 @@ def test_the_link_follows_a_path_through_via_points_and_comes_to_rest_when_disab
 def test_a_segment_starts_when_the_controller_took_it_whatever_a_busy_machine_adds_to_its_reply():
     ms = 1_000_000
     due = 1000 * ms
-    s = Starts()
-    assert s.start(due, due - 13 * ms, False) == (due - 13 * ms, False)  # the first: as it arrived, early
-    assert s.start(due, due + 6 * ms, False) == (due, False)  # a reply 6 ms late: on time
-    assert s.start(due, due + 30 * ms, False) == (due, False)  # once 30 ms late: a busy machine
-    assert s.start(due, due + 0 * ms, False) == (due, False)
-    assert s.start(due, due + 20 * ms, True) == (due + 20 * ms, True)  # sent too late: when it came
+    starts = Starts()
+
+    def start(due_ns: int, began_ns: int, sent_late: bool) -> tuple[int, bool]:
+        """The segment's start, and whether it was counted late."""
+        late = starts.late
+        return starts.start(due_ns, began_ns, sent_late), starts.late > late
+
+    assert start(due, due - 13 * ms, False) == (due - 13 * ms, False)  # the first: as it arrived, early
+    assert start(due, due + 6 * ms, False) == (due, False)  # a reply 6 ms late: on time
+    assert start(due, due + 30 * ms, False) == (due, False)  # once 30 ms late: a busy machine
+    assert start(due, due + 0 * ms, False) == (due, False)
+    assert start(due, due + 20 * ms, True) == (due + 20 * ms, True)  # sent too late: when it came
     # two replies in a row late by different amounts: a busy machine twice
-    assert s.start(due, due + 9 * ms, False) == (due, False)
-    assert s.start(due, due + 13 * ms, False) == (due, False)
-    assert s.start(due, due, False) == (due, False)
+    assert start(due, due + 9 * ms, False) == (due, False)
+    assert start(due, due + 13 * ms, False) == (due, False)
+    assert start(due, due, False) == (due, False)
     # the controller took one a cycle late: every reply after it is as late, twice running
-    assert s.start(due, due + 8 * ms + 300_000, False) == (due, False)
-    assert s.start(due, due + 8 * ms + 100_000, False) == (due + 8 * ms + 100_000, True)
-    assert s.start(due, due + 9 * ms, False) == (due, False)  # the schedule starts from there: once is once
-    assert s.start(due, due + 200_000, False) == (due, False)
-    assert (s.sent_late, s.taken_late, s.late) == (1, 1, 2)
+    assert start(due, due + 8 * ms + 300_000, False) == (due, False)
+    assert start(due, due + 8 * ms + 100_000, False) == (due + 8 * ms + 100_000, True)
+    assert start(due, due + 9 * ms, False) == (due, False)  # the schedule starts from there: once is once
+    assert start(due, due + 200_000, False) == (due, False)
+    assert (starts.sent_late, starts.taken_late, starts.late) == (1, 1, 2)
 
 
 @pytest.mark.parametrize(("delay_s", "late_every", "late"), [(0.006, 0, False), (0.0, 5, True)])

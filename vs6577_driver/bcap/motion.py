@@ -34,6 +34,8 @@ COMP_PTP = 1  # MOVE P; 2 (MOVE L) and the others are not modelled
 PASS, STOP, ENCODER = "@P", "@0", "@E"
 # the option values the controller is sent are rounded to this many decimals (percent)
 DECIMALS = 3
+# and a pose's joints to this many (degrees)
+POSE_DECIMALS = 6
 
 
 class MoveError(ValueError):
@@ -105,7 +107,7 @@ class Move:
 
 
 def _degrees(v: float) -> str:
-    return f"{math.degrees(v):.6f}"
+    return f"{math.degrees(v):.{POSE_DECIMALS}f}"
 
 
 def pose_string(q: Sequence[float], passing: bool = True) -> str:
@@ -120,13 +122,14 @@ def as_sent(
     decimals. A move planned from these has the controller's own displacement, so the cycle its
     deceleration begins in is the controller's too. Within [lower, upper] where given: a joint
     at a limit that is no whole number of the last decimal rounds inward, never past it."""
+    k = 10**POSE_DECIMALS
     out = []
     for j, v in enumerate(q):
         x = math.radians(float(_degrees(v)))
         if lower is not None and x < lower[j]:
-            x = math.radians(math.ceil(math.degrees(lower[j]) * 1e6) / 1e6)
+            x = math.radians(math.ceil(math.degrees(lower[j]) * k) / k)
         if upper is not None and x > upper[j]:
-            x = math.radians(math.floor(math.degrees(upper[j]) * 1e6) / 1e6)
+            x = math.radians(math.floor(math.degrees(upper[j]) * k) / k)
         out.append(x)
     return tuple(out)
 

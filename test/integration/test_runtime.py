@@ -288,6 +288,15 @@ def test_a_bad_robot_model_exits_2_with_a_message(ros, tmp_path):
         assert "Traceback" not in log, log
 
 
+def test_a_controller_port_no_socket_can_reach_exits_2_with_a_message(ros):
+    _, procs, _ = ros
+    p = procs.start("driver", NODES["driver"], mode="serial", port="socket://10.0.0.2:500700")
+    assert p.wait(30) == 2
+    log = procs.log("driver")
+    assert "port 'socket://10.0.0.2:500700': the port must be a number 1 to 65535 (b-CAP's is 5007)" in log, log
+    assert "Traceback" not in log, log
+
+
 def test_diagnostics_is_absolute_and_names_the_namespace(ros):
     # under a namespace every topic moves except /diagnostics, where aggregators listen
     _, procs, probe = ros

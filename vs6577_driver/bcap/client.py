@@ -12,6 +12,7 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+from .address import host_port
 from .codec import (
     E_TIMEOUT,
     FUNCTION_NAMES,
@@ -65,8 +66,7 @@ class SocketLink:
         import socket
 
         udp = is_udp(url)
-        host, _, port = url.split("://", 1)[1].rpartition(":")
-        address = (host, int(port or 5007))
+        address = host_port(url)
         if udp:
             self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self.sock.connect(address)

@@ -38,6 +38,7 @@ from typing import Any
 from vs6577_driver.realtime import fifo
 
 from . import rc
+from .address import LOCAL, host_port
 from .codec import (
     FrameReader,
     Packet,
@@ -180,7 +181,7 @@ class Server:
         return path
 
     # -- TCP ----------------------------------------------------------------------------------
-    def start_tcp(self, host: str = "127.0.0.1", port: int = 5007) -> int:
+    def start_tcp(self, host: str = LOCAL, port: int = rc.PORT) -> int:
         """Listen on host:port (0 = any free port); returns the port. One client at a time, like an RC8 slot."""
         srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -215,7 +216,7 @@ class Server:
         return int(srv.getsockname()[1])
 
     # -- UDP ----------------------------------------------------------------------------------
-    def start_udp(self, host: str = "127.0.0.1", port: int = 5007) -> int:
+    def start_udp(self, host: str = LOCAL, port: int = rc.PORT) -> int:
         """Serve b-CAP over UDP, one packet a datagram (DENSO's slave-mode transport); returns the port."""
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind((host, port))
@@ -342,6 +343,12 @@ def serve(args: Any) -> int:
             print(f"vs6577 emulator: --stall takes a joint 1-6 and seconds >= 0, got {args.stall}", file=sys.stderr)
             return 2
         stall = (joint - 1, after)
+    if args.tcp or args.udp:
+        try:
+            host, port = host_port(args.tcp or args.udp, server=True)
+        except ValueError as exc:
+            print(f"vs6577 emulator: --{'tcp' if args.tcp else 'udp'} {exc}", file=sys.stderr)
+            return 2
     ctrl = Controller(servo=servo, generation=rc.GENERATIONS[args.controller], stall=stall)
     # a controller runs its cycle in real time: where the OS allows it, so does the emulator, and a
     # CPU-bound process beside it cannot stall a cycle that the real one would run on time
@@ -350,10 +357,13 @@ def serve(args: Any) -> int:
         srv = Server(ctrl, crc=True, faults=faults, baud=args.baud)
         print(srv.start_pty(), flush=True)
     else:
-        host, _, port = (args.tcp or args.udp).rpartition(":")
         srv = Server(ctrl, crc=False, faults=faults, baud=args.baud)
         start = srv.start_tcp if args.tcp else srv.start_udp
-        print(f"{host or '127.0.0.1'}:{start(host or '127.0.0.1', int(port or 5007))}", flush=True)
+        try:
+            print(f"{host}:{start(host, port)}", flush=True)
+        except OSError as exc:
+            print(f"vs6577 emulator: cannot serve on {host}:{port}: {exc}", file=sys.stderr)
+            return 2
     ctrl.on_note = lambda text: print(f"vs6577 emulator: {text}", file=sys.stderr, flush=True)
     freeze_heap()
     try:

@@ -28,6 +28,8 @@ CYCLE_NS = 8_000_000
 TIMEOUT_SYNC_S = 0.016
 TIMEOUT_ASYNC_S = 0.008
 RETRIES = 3
+# the port a controller serves b-CAP on, over TCP and UDP (bcap_core bcap_client.c, bcap_server.c)
+PORT = 5007
 
 # -- the mode word (denso_robot.h SLVMODE_*) ---------------------------------------------------
 POSE_P, POSE_J, POSE_T = 0x001, 0x002, 0x003

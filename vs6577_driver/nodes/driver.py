@@ -80,7 +80,7 @@ from vs6577_driver.correction import Applied, Correction, CorrectionError
 from vs6577_driver.feedforward import Saturator, StreamShaper, stream_shaping
 from vs6577_driver.joint_trajectory import MAX_POINTS, NS, TrajectoryError, prepare
 from vs6577_driver.nodes.follow_joint_trajectory import TrajectoryAction
-from vs6577_driver.nodes.serial_link import FIFO_PRIORITY_PUBLISH, LinkSettings, SerialLink, via_period_error
+from vs6577_driver.nodes.serial_link import FIFO_PRIORITY_PUBLISH, LinkSettings, SerialLink, settings_error
 from vs6577_driver.planner import Planner
 from vs6577_driver.realtime import fifo
 from vs6577_driver.servo import ServoModel
@@ -703,7 +703,7 @@ class Driver(VsNode):
 
     def _open_link(self) -> SerialLink:
         settings = LinkSettings.of(self.cfg, self.model)
-        why = via_period_error(settings)
+        why = settings_error(settings)
         if why:
             raise ParameterError(why)
         # joint_states from the link leave on a thread of their own, without holding the GIL

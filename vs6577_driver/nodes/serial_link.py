@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from vs6577_driver.bcap import rc
+from vs6577_driver.bcap.address import host_port
 from vs6577_driver.bcap.client import BcapClient, is_ethernet
 from vs6577_driver.bcap.codec import E_TIMEOUT, BcapError
 from vs6577_driver.bcap.session import (
@@ -137,9 +138,16 @@ def slave_mode_for(generation: rc.Generation) -> int:
     return rc.DENSO_DEFAULT_MODE if rc.DENSO_DEFAULT_MODE in generation.modes else rc.BUFFERED | rc.POSE_J
 
 
-def via_period_error(s: LinkSettings) -> str | None:
-    """Why ``via_period_s`` cannot be kept on this link, or None."""
-    if is_ethernet(s.port) or s.via_period_s == 0.0:
+def settings_error(s: LinkSettings) -> str | None:
+    """Why the link cannot run with these settings (an Ethernet port's address, a ``via_period_s``
+    this serial line cannot keep), or None."""
+    if is_ethernet(s.port):
+        try:
+            host_port(s.port)
+        except ValueError as exc:
+            return f"port {exc}"
+        return None
+    if s.via_period_s == 0.0:
         return None
     least = move_round_trip_s(s.baud) + LEAD_CYCLES * rc.CYCLE_S
     if s.via_period_s >= least:

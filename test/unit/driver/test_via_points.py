@@ -21,7 +21,7 @@ from vs6577_driver.bcap.client import BcapClient, open_link
 from vs6577_driver.bcap.controller import Controller
 from vs6577_driver.bcap.emulator import Server
 from vs6577_driver.bcap.session import BcapArm, move_round_trip_s, poll_round_trip_s
-from vs6577_driver.nodes.serial_link import GIL_SWITCH_S, LinkSettings, SerialLink, via_period_error
+from vs6577_driver.nodes.serial_link import GIL_SWITCH_S, LinkSettings, SerialLink, settings_error
 from vs6577_driver.via_points import LEAD_CYCLES, POLLS_PER_PERIOD, Starts, segment, via_period_s
 from vs6577_kinematics.model import VS6577
 
@@ -499,11 +499,11 @@ def test_a_link_makes_its_process_hand_the_gil_over_within_gil_switch_s(controll
 
 
 def test_a_via_period_the_line_cannot_keep_is_refused_with_the_least_it_can():
-    why = via_period_error(_settings("/dev/ttyUSB0", 38400, 0.05))
+    why = settings_error(_settings("/dev/ttyUSB0", 38400, 0.05))
     assert why is not None and "shorter than a Robot_Move at 38400 baud" in why and "0.108 s" in why
-    assert via_period_error(_settings("/dev/ttyUSB0", 38400, 0.2)) is None
-    assert via_period_error(_settings("/dev/ttyUSB0", 38400, 0.0)) is None  # 0: the line's own
-    assert via_period_error(_settings("socket://10.0.0.1:5007", 38400, 0.05)) is None  # slave mode there
+    assert settings_error(_settings("/dev/ttyUSB0", 38400, 0.2)) is None
+    assert settings_error(_settings("/dev/ttyUSB0", 38400, 0.0)) is None  # 0: the line's own
+    assert settings_error(_settings("socket://10.0.0.1:5007", 38400, 0.05)) is None  # slave mode there
 
 
 def test_an_estop_during_via_points_halts_the_controllers_motion(controller_priority):

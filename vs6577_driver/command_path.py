@@ -38,6 +38,7 @@ class _Pending:
 
 
 ENDED_KEPT = 64  # trajectories whose outcome ``outcome`` still tells
+COMMAND_DELAY_MAX_S = 1.0  # the longest jitter buffer (``command_delay_ns``) the driver takes
 
 
 def _ignore(*_: object) -> None:

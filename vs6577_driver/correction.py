@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -41,14 +42,24 @@ class Correction:
     @classmethod
     def load(cls, file: str | Path) -> Correction:
         p = Path(file)
+        what = "the .npz `vs6577 learn` writes"
+        missing: list[str] = []
         try:
             digest = hashlib.sha256(p.read_bytes()).hexdigest()
+            if not zipfile.is_zipfile(p):
+                raise CorrectionError(f"{file} is not a correction ({what}: correction_rad, path, samples, ...)")
             with np.load(p) as z:
-                rad = np.asarray(z["correction_rad"], dtype=float)
-                path, samples = str(z["path"]), int(z["samples"])
-                model = str(z["feedforward_model"])
-        except (OSError, KeyError, ValueError) as exc:
+                missing = [k for k in ("correction_rad", "path", "samples", "feedforward_model") if k not in z.files]
+                if not missing:
+                    rad = np.asarray(z["correction_rad"], dtype=float)
+                    path, samples = str(z["path"]), int(z["samples"])
+                    model = str(z["feedforward_model"])
+        except CorrectionError:
+            raise
+        except (OSError, ValueError, zipfile.BadZipFile) as exc:
             raise CorrectionError(f"cannot read the correction {file}: {exc}") from None
+        if missing:
+            raise CorrectionError(f"the correction {file} has no {', '.join(missing)}: it is not {what}")
         if rad.ndim != 2 or rad.shape != (samples, 6) or not np.isfinite(rad).all():
             raise CorrectionError(f"the correction {file} is not {samples} finite rows of 6 joints")
         return cls(rad, path, model, f"{file} sha256:{digest}")

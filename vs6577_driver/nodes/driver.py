@@ -75,7 +75,7 @@ from vs6577_common.topics import (
     TRAJECTORY_WINDOWS,
 )
 from vs6577_driver import goal, speed_scaling
-from vs6577_driver.command_path import CommandPath
+from vs6577_driver.command_path import COMMAND_DELAY_MAX_S, CommandPath
 from vs6577_driver.correction import Applied, Correction, CorrectionError
 from vs6577_driver.feedforward import Saturator, StreamShaper, stream_shaping
 from vs6577_driver.joint_trajectory import MAX_POINTS, NS, TrajectoryError, prepare
@@ -189,7 +189,7 @@ class Driver(VsNode):
             "0: use each command as soon as it arrives; > 0: apply it at its header stamp + this delay "
             "(a jitter buffer: transport delays below it do not change the motion)",
             0.0,
-            1.0,
+            COMMAND_DELAY_MAX_S,
         ),
         Param(
             "max_trajectory_points",

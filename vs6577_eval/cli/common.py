@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from typing import Any
@@ -32,12 +33,27 @@ def command_delay_arg(sp: argparse.ArgumentParser) -> None:
     sp.add_argument(
         "--command-delay",
         dest="command_delay_s",
-        type=float,
+        type=command_delay,
         default=0.03,
         metavar="S",
         help="how long each command waits before the servo follows it, as the driver's command_delay_s "
         "(default 0.03, as config/experiment.yaml)",
     )
+
+
+def command_delay(text: str) -> float:
+    """`--command-delay` (s): what the driver's command_delay_s takes."""
+    from vs6577_driver.command_path import COMMAND_DELAY_MAX_S
+
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not 0.0 <= v <= COMMAND_DELAY_MAX_S:  # NaN too
+        raise argparse.ArgumentTypeError(
+            f"takes seconds in [0, {COMMAND_DELAY_MAX_S:g}], as the driver's command_delay_s, got {text!r}"
+        )
+    return v
 
 
 def load_reference(args: argparse.Namespace, rate_hz: float | None = None) -> Trajectory:

@@ -8,7 +8,7 @@ import sys
 import time
 from typing import Any
 
-from .common import command_delay_arg, load_reference, profile_args
+from .common import command_delay, command_delay_arg, load_reference, profile_args
 
 
 class _Deprecated(argparse.Action):
@@ -24,7 +24,7 @@ def register(sub: Any) -> argparse.ArgumentParser:
     profile_args(sp)
     sp.add_argument("--no-lag", action="store_true", help="skip the lag estimation (faster)")
     command_delay_arg(sp)
-    sp.add_argument("--latency", dest="command_delay_s", type=float, action=_Deprecated, help=argparse.SUPPRESS)
+    sp.add_argument("--latency", dest="command_delay_s", type=command_delay, action=_Deprecated, help=argparse.SUPPRESS)
     sp.add_argument(
         "--servo", metavar="FILE", help="servo YAML (as the driver's servo_config; `vs6577 identify --out` writes one)"
     )

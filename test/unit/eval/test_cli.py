@@ -191,6 +191,11 @@ def test_a_string_parameter_keeps_a_hash_and_a_quote_on_the_ros_command_line():
         (["compare", "A", "B", "--labels", "sim,ro|bot"], "'ro|bot' holds a character of the Markdown tables"),
         (["compare", "A", "./A", "--labels", "sim,robot"], "A is given twice"),
         (["analyze", "A", "A"], "A is given twice"),
+        (["offline", "--correction", "README.md"], "README.md is not a correction (the .npz `vs6577 learn` writes"),
+        (["emulator", "--tcp", "127.0.0.1:99999"], "the port must be a number 0 to 65535 (b-CAP's is 5007), got '99"),
+        (["emulator", "--udp", "localhost:x"], "--udp 'localhost:x': the port must be a number 0 to 65535"),
+        (["probe", "udp://127.0.0.1:65536"], "the port must be a number 1 to 65535 (b-CAP's is 5007), got '65536'"),
+        (["probe", "socket://:5007"], "'socket://:5007' names no host: give HOST[:PORT]"),
     ],
 )
 def test_small_mistakes_get_one_short_line(args, fragment):
@@ -199,6 +204,27 @@ def test_small_mistakes_get_one_short_line(args, fragment):
     proc = run_cli(*args)
     assert proc.returncode == 2 and fragment in proc.stderr, proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and len(proc.stderr) < 300, proc.stderr
+
+
+@pytest.mark.parametrize("delay", ["-0.03", "nan", "1.5", "30ms"])
+def test_a_command_delay_the_driver_would_refuse_is_refused(delay):
+    for cmd in (["offline"], ["learn", "--out", "x"], ["offline", "--latency"]):
+        proc = run_cli(*cmd, *([] if cmd[-1] == "--latency" else ["--command-delay"]), delay)
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+        assert f"takes seconds in [0, 1], as the driver's command_delay_s, got '{delay}'" in proc.stderr
+
+
+def test_an_emulator_that_cannot_serve_where_it_is_told_says_so_and_exits_2():
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen(1)
+        port = taken.getsockname()[1]
+        proc = run_cli("emulator", "--tcp", f"127.0.0.1:{port}")
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.startswith(f"vs6577 emulator: cannot serve on 127.0.0.1:{port}: ") and "in use" in proc.stderr
+    assert "Traceback" not in proc.stderr
 
 
 def test_ros_arguments_rcl_cannot_parse_are_one_line_and_exit_2():

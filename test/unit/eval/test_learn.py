@@ -246,5 +246,10 @@ def test_the_driver_places_a_correction_by_its_reference_sample_and_refuses_anot
     with pytest.raises(CorrectionError, match="learn it again for this path"):
         Applied(loaded, dict(windows, samples=len(traj) + 1))
     (tmp_path / "bad.npz").write_bytes(b"not a correction")
-    with pytest.raises(CorrectionError, match="cannot read the correction"):
+    with pytest.raises(CorrectionError, match=r"bad.npz is not a correction \(the .npz `vs6577 learn` writes"):
         Correction.load(tmp_path / "bad.npz")
+    np.savez(tmp_path / "other.npz", correction_rad=c)  # another .npz, or one cut short
+    with pytest.raises(CorrectionError, match=r"other\.npz has no path, samples, feedforward_model: it is not"):
+        Correction.load(tmp_path / "other.npz")
+    with pytest.raises(CorrectionError, match=r"cannot read the correction .*none\.npz: .*No such file"):
+        Correction.load(tmp_path / "none.npz")

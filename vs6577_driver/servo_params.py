@@ -16,12 +16,15 @@ class ServoConfigError(ValueError):
 
 
 PER_JOINT = ("natural_hz", "damping", "dead_time_s", "backlash_rad", "encoder_counts", "noise_rad")
-_RANGES = {
+# what each parameter takes, here and as the driver's parameter of that name
+RANGES: dict[str, tuple[float, float]] = {
     "natural_hz": (0.1, 200.0),
     "damping": (0.1, 10.0),
     "dead_time_s": (0.0, 1.0),
     "backlash_rad": (0.0, 0.1),
     "noise_rad": (0.0, 0.1),
+    "encoder_counts": (0, 1 << 31),  # 0: no quantisation
+    "seed": (0, (1 << 31) - 1),
 }
 
 
@@ -56,10 +59,10 @@ class ServoParams:
                 object.__setattr__(self, name, tuple(v))
             for x in self.joint(name):
                 if name == "encoder_counts":
-                    if not (isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= 1 << 31):
-                        raise ServoConfigError(f"encoder_counts must be an integer in [0, 2^31] (0 = off), got {x!r}")
+                    _check_integer(name, x, " (0 = off)")
                 else:
-                    _check_range(name, x, *_RANGES[name])
+                    _check_range(name, x, *RANGES[name])
+        _check_integer("seed", self.seed)
         for name in ("velocity_limit", "acceleration_limit"):
             v = getattr(self, name)
             if len(v) != 6 or not all(math.isfinite(x) and x > 0 for x in v):
@@ -128,6 +131,12 @@ def load_servo_file(path: str | Path, model: RobotModel = VS6577) -> ServoParams
         raise ServoConfigError(f"{path}: {exc}") from None
     except (TypeError, ValueError) as exc:
         raise ServoConfigError(f"{path}: a value has the wrong type ({exc})") from None
+
+
+def _check_integer(name: str, value: Any, what: str = "") -> None:
+    lo, hi = RANGES[name]
+    if not (isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi):
+        raise ServoConfigError(f"{name} must be an integer in [{int(lo)}, {int(hi)}]{what}, got {value!r}")
 
 
 def _check_range(name: str, value: float, lo: float, hi: float) -> None:

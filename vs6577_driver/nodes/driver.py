@@ -84,7 +84,7 @@ from vs6577_driver.nodes.serial_link import FIFO_PRIORITY_PUBLISH, LinkSettings,
 from vs6577_driver.planner import Planner
 from vs6577_driver.realtime import fifo
 from vs6577_driver.servo import ServoModel
-from vs6577_driver.servo_params import SERVO_KEYS, ServoConfigError, ServoParams, load_servo_file
+from vs6577_driver.servo_params import RANGES, SERVO_KEYS, ServoConfigError, ServoParams, load_servo_file
 from vs6577_kinematics.model import JOINT_NAMES, RobotModel, finite
 from vs6577_kinematics.nodes.arm import ROBOT_MODEL, JointStream, robot_model
 
@@ -206,13 +206,15 @@ class Driver(VsNode):
             "YAML file with servo parameters (keys of ServoParams, one value or six per joint, as `vs6577 identify` "
             "writes); '' = the parameters below",
         ),
-        Param("natural_hz", 4.0, "servo position-loop bandwidth (Hz)", 0.1, 200.0),
-        Param("damping", 1.0, "servo damping ratio", 0.1, 10.0),
-        Param("dead_time_s", 0.0, "command dead time (s)", 0.0, 1.0),
-        Param("backlash_rad", 0.0, "gear backlash (rad)", 0.0, 0.1),
-        Param("encoder_counts", 0, "encoder counts per joint revolution (0 = no quantisation)", 0, 2**31 - 1),
-        Param("noise_rad", 0.0, "std of measurement noise (rad)", 0.0, 0.1),
-        Param("seed", 0, "noise seed", 0, 2**31 - 1),
+        Param("natural_hz", 4.0, "servo position-loop bandwidth (Hz)", *RANGES["natural_hz"]),
+        Param("damping", 1.0, "servo damping ratio", *RANGES["damping"]),
+        Param("dead_time_s", 0.0, "command dead time (s)", *RANGES["dead_time_s"]),
+        Param("backlash_rad", 0.0, "gear backlash (rad)", *RANGES["backlash_rad"]),
+        Param(
+            "encoder_counts", 0, "encoder counts per joint revolution (0 = no quantisation)", *RANGES["encoder_counts"]
+        ),
+        Param("noise_rad", 0.0, "std of measurement noise (rad)", *RANGES["noise_rad"]),
+        Param("seed", 0, "noise seed", *RANGES["seed"]),
         Param(
             "correction",
             "",

@@ -107,6 +107,11 @@ def test_halt_and_brake():
         ({"damping": float("nan")}, "damping"),
         ({"encoder_counts": -1}, "encoder_counts"),
         ({"velocity_limit": (1.0,) * 5}, "velocity_limit"),
+        # the noise's seed, as the driver's seed parameter takes it (numpy refuses a negative one)
+        ({"seed": -1}, r"seed must be an integer in \[0, 2147483647\], got -1"),
+        ({"seed": 1.5}, "seed must be an integer"),
+        ({"seed": 2**31}, "seed must be an integer"),
+        ({"seed": True}, "seed must be an integer"),
     ],
 )
 def test_bad_servo_parameters(kw, fragment):

@@ -114,9 +114,11 @@ def load_servo_file(path: str | Path, model: RobotModel = VS6577) -> ServoParams
     what is wrong with it. The driver's servo_config and `vs6577 offline --servo` read this."""
     import yaml
 
+    from vs6577_common import config_yaml
+
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = config_yaml.load(path.read_text())
     except OSError as exc:
         raise ServoConfigError(f"{path}: {exc.strerror or exc}") from None
     except yaml.YAMLError as exc:

@@ -28,6 +28,8 @@ from typing import Any
 
 import yaml
 
+from vs6577_common import config_yaml
+
 from .laws import LAWS
 
 KINDS = ("move_joint", "move_pose", "line", "arc", "circle", "dwell", "tum")
@@ -301,7 +303,7 @@ def load_path(file: str | Path) -> PathSpec:
     """Read a path file; PathError naming the file and what is wrong."""
     p = Path(file)
     try:
-        data = yaml.safe_load(p.read_text())
+        data = config_yaml.load(p.read_text())
     except OSError as exc:
         raise PathError(f"cannot read path file {p}: {exc.strerror or exc}") from None
     except yaml.YAMLError as exc:

@@ -112,17 +112,13 @@ SERVO_KEYS = ("natural_hz", "damping", "dead_time_s", "backlash_rad", "encoder_c
 def load_servo_file(path: str | Path, model: RobotModel = VS6577) -> ServoParams:
     """ServoParams from a YAML file (a mapping, optionally under a `servo:` key); ServoConfigError saying
     what is wrong with it. The driver's servo_config and `vs6577 offline --servo` read this."""
-    import yaml
-
     from vs6577_common import config_yaml
 
     path = Path(path)
     try:
-        data = config_yaml.load(path.read_text())
-    except OSError as exc:
-        raise ServoConfigError(f"{path}: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise ServoConfigError(f"{path} is not valid YAML: {str(exc).splitlines()[0]}") from None
+        data = config_yaml.read(path, "servo file")
+    except config_yaml.ConfigError as exc:
+        raise ServoConfigError(str(exc)) from None
     if isinstance(data, dict) and isinstance(data.get("servo"), dict):
         data = data["servo"]
     if not isinstance(data, dict):

@@ -264,11 +264,11 @@ def model_from_dict(data: dict[str, Any]) -> RobotModel:
 
 
 def load_model(path: str | Path) -> RobotModel:
-    """Load an OPW-class arm from a YAML file (see config/vs6577_model.yaml)."""
+    """Load an OPW-class arm from a YAML file (see config/vs6577_model.yaml); ConfigError where the
+    file cannot be read or is not YAML, ModelError where what it says is not an arm."""
     from vs6577_common import config_yaml
 
-    text = Path(path).read_text(encoding="utf-8")
-    data = config_yaml.load(text)
+    data = config_yaml.read(path, "robot model")
     if not isinstance(data, dict):
         raise ModelError(f"{path}: expected a mapping at the top level")
     if "robot" in data and isinstance(data["robot"], dict):

@@ -26,8 +26,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from vs6577_common import config_yaml
 
 from .laws import LAWS
@@ -303,11 +301,9 @@ def load_path(file: str | Path) -> PathSpec:
     """Read a path file; PathError naming the file and what is wrong."""
     p = Path(file)
     try:
-        data = config_yaml.load(p.read_text())
-    except OSError as exc:
-        raise PathError(f"cannot read path file {p}: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise PathError(f"path file {p} is not valid YAML: {exc}") from None
+        data = config_yaml.read(p, "path file")
+    except config_yaml.ConfigError as exc:
+        raise PathError(str(exc)) from None
     try:
         return parse(data, str(p), p.parent)
     except PathError as exc:

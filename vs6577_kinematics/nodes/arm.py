@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+from vs6577_common.config_yaml import ConfigError
 from vs6577_common.params import Param, ParameterError
 from vs6577_kinematics.model import ModelError, RobotModel, default_model_path, finite, load_model, order_joints
 
@@ -58,7 +59,7 @@ def robot_model(cfg: dict[str, Any]) -> RobotModel:
     path = cfg["robot_model"]
     try:
         return load_model(path)
-    except OSError as exc:
-        raise ParameterError(f"robot_model {path}: {exc.strerror or exc}") from None
+    except ConfigError as exc:  # it names the file
+        raise ParameterError(f"robot_model: {exc}") from None
     except (ModelError, ValueError, TypeError, KeyError) as exc:
         raise ParameterError(f"robot_model {path}: {exc}") from None

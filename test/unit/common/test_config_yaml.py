@@ -1,4 +1,5 @@
-"""A number written with an exponent and no dot reads as a number in every file the package reads."""
+"""The YAML files the package reads: a number written with an exponent and no dot is a number, and a
+file that cannot be read or is not YAML is named with what is wrong."""
 
 from __future__ import annotations
 
@@ -37,3 +38,40 @@ def test_servo_path_and_arm_files_take_a_number_written_1e_minus_5(tmp_path):
     assert arm.read_text() != text
     model, ours = load_model(arm), load_model(share_file(*MODEL_FILE))
     assert model.dh[0] == ours.dh[0] and model.dh[0].d == 0.335
+
+
+def test_a_file_that_is_missing_binary_or_not_yaml_is_named_with_what_is_wrong(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("servo:\n  natural_hz: [6\n")
+    binary = tmp_path / "b.yaml"
+    binary.write_bytes(b"\x7fELF\x02\x01\x01\x00\xff\xfe")
+    for f, fragment in (
+        (tmp_path / "none.yaml", "cannot read servo file {f}: No such file or directory"),
+        (binary, "servo file {f} is not a text file (invalid start byte at byte 8): give YAML"),
+        (bad, "servo file {f} is not valid YAML: expected ',' or ']', but got '<stream end>' at line 3, column 1"),
+    ):
+        with pytest.raises(config_yaml.ConfigError) as exc:
+            config_yaml.read(f, "servo file")
+        assert str(exc.value) == fragment.format(f=f)
+    # each loader says it as its own error, which the nodes and the command line report in one line
+    from vs6577_common.params import ParameterError
+    from vs6577_driver.servo_params import ServoConfigError
+    from vs6577_eval.paths.spec import PathError
+    from vs6577_kinematics.nodes.arm import robot_model
+
+    not_yaml = "{what} {f} is not valid YAML: expected ',' or ']', but got '<stream end>' at line 3, column 1"
+    for load, error, message in (
+        (load_servo_file, ServoConfigError, not_yaml.format(what="servo file", f=bad)),
+        (load_path, PathError, not_yaml.format(what="path file", f=bad)),
+        (
+            lambda f: robot_model({"robot_model": str(f)}),
+            ParameterError,
+            "robot_model: " + not_yaml.format(what="robot model", f=bad),
+        ),
+    ):
+        with pytest.raises(error) as exc:
+            load(bad)
+        assert str(exc.value) == message
+    with pytest.raises(ParameterError) as exc:
+        robot_model({"robot_model": str(tmp_path / "none.yaml")})
+    assert str(exc.value) == f"robot_model: cannot read robot model {tmp_path / 'none.yaml'}: No such file or directory"

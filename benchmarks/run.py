@@ -341,15 +341,22 @@ def feedforward() -> None:
     """What the driver does per streamed command with feedforward on: shape it (``StreamShaper``,
     for the emulated robot's servo on a controller link) and hold it inside the limits
     (``Saturator``), on the short profile's joint stream at 1024 Hz."""
-    from vs6577_driver.feedforward import Saturator, StreamShaper, stream_shaping
+    from vs6577_driver.feedforward import StreamShaper, stream_shaping
+    from vs6577_driver.saturation import Saturator
     from vs6577_driver.servo_params import load_servo_file
 
     servo = load_servo_file(Path(__file__).resolve().parent.parent / "config" / "robot_servo_example.yaml")
     traj = reference.generate(reference.profile("short"))
     stamps = (10**9 + np.round(traj.t * 1e9).astype(np.int64)).tolist()
     rows = traj.q.tolist()
-    rounds: dict[str, list[float]] = {"shape": [], "hold": []}
+    rounds: dict[str, list[float]] = {"shape": [], "shape_filtered": [], "hold": []}
     for _ in range(5):
+        # with the reference filtered at 20 Hz (feedforward_filter_hz), whose taps reach 28 samples either side
+        filtered = StreamShaper(stream_shaping(servo, 1 / 1024, 0.03, link=True, filter_hz=20.0))
+        t0 = time.perf_counter()
+        for s_, q in zip(stamps, rows):
+            filtered.push(s_, q)
+        rounds["shape_filtered"].append((time.perf_counter() - t0) / len(rows) * 1e6)
         shaper = StreamShaper(stream_shaping(servo, 1 / 1024, 0.03, link=True))
         t0 = time.perf_counter()
         shaped = [c for s_, q in zip(stamps, rows) for c in shaper.push(s_, q)]
@@ -361,6 +368,7 @@ def feedforward() -> None:
         rounds["hold"].append((time.perf_counter() - t0) / len(shaped) * 1e6)
     n = len(rows)
     emit("feedforward_shape_per_command", statistics.median(rounds["shape"]), "us", commands=n, rounds=5)
+    emit("feedforward_shape_filtered_per_command", statistics.median(rounds["shape_filtered"]), "us", filter_hz=20.0)
     emit("feedforward_hold_per_command", statistics.median(rounds["hold"]), "us", commands=n, held=sat.samples)
 
 

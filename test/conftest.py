@@ -41,6 +41,34 @@ def brief_path_file(directory: Path) -> Path:
     return file
 
 
+def cornered_path_file(directory: Path) -> Path:
+    """A path with corners: a 2 cm circle's poses sampled at 100 Hz in a TUM file, which the path
+    replays piecewise linear (its speed steps at every pose), between two smooth joint moves."""
+    import math
+
+    import vs6577_kinematics as kin
+
+    t = np.arange(0.0, 4.0 + 1e-9, 0.01)
+    phi = 2 * math.pi * (t / 4.0 - np.sin(2 * math.pi * t / 4.0) / (2 * math.pi))  # from rest to rest
+    r, (x, y, z) = 0.02, (0.35, 0.0, 0.60)
+    poses = np.tile(np.eye(4), (t.shape[0], 1, 1))
+    poses[:, :3, :3] = kin.rpy_to_matrix((0.0, math.pi, 0.0))
+    poses[:, :3, 3] = np.stack([x + r * np.cos(phi) - r, y + r * np.sin(phi), np.full_like(t, z)], axis=1)
+    np.savetxt(
+        directory / "circle_100hz.txt",
+        np.hstack([t[:, None], poses[:, :3, 3], kin.matrix_to_quaternion(poses)]),
+        header="t x y z qx qy qz qw",
+    )
+    file = directory / "cornered.yaml"
+    file.write_text(
+        "name: cornered\nsegments:\n"
+        f"  - {{name: approach, move_pose: {{xyz: [{x}, {y}, {z}], rpy_deg: [0, 180, 0]}}, duration_s: 3.0}}\n"
+        "  - {name: replay, tum: {file: circle_100hz.txt}}\n"
+        "  - {name: home, move_joint: start, duration_s: 3.0}\n"
+    )
+    return file
+
+
 def run_cli(*args: object) -> subprocess.CompletedProcess:
     """`vs6577 ARGS` in this process: cli.main, the installed command's own code, with its exit code,
     stdout and stderr, without an interpreter start and imports per call (~0.4 s each). An exception
@@ -112,7 +140,7 @@ def ros_domain(monkeypatch):
 
 
 @pytest.fixture()
-def controller_priority():
+def controller_priority(tmp_path_factory):
     """For a test that serves the controller emulator, or runs the driver's link, in this process:
     this thread, and the threads it starts, at the priority of the driver's streaming thread
     (SCHED_FIFO, where the OS allows it); afterwards this thread's priority and the GIL's switch
@@ -122,9 +150,16 @@ def controller_priority():
     process, past slave mode's 48 ms time-out. A test that runs a driver process against the
     emulator serves it from a process of its own instead (emulator_process.py), as a controller
     runs apart from the host. Node processes the test starts run at normal priority
-    (ros_harness.Procs), as they would."""
+    (ros_harness.Procs), as they would. Two such tests take turns across the test workers (a lock
+    in their shared temporary folder): at SCHED_FIFO on two cores, the other's threads are not a
+    CPU-bound process beside this one but its equal, and they held off each other's polls."""
+    import fcntl
+
     from vs6577_driver.nodes.serial_link import FIFO_PRIORITY
 
+    # the workers' folders share this parent (without xdist it is the user's, and sessions take turns)
+    lock = open(tmp_path_factory.getbasetemp().parent / "controller_priority.lock", "w")
+    fcntl.flock(lock, fcntl.LOCK_EX)
     switch = sys.getswitchinterval()
     before: tuple | None = None
     try:
@@ -138,3 +173,4 @@ def controller_priority():
         if before is not None:
             os.sched_setscheduler(0, before[0], before[1])
         sys.setswitchinterval(switch)
+        lock.close()  # and with it the lock

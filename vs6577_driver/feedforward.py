@@ -8,23 +8,30 @@ the discrete inverse, exact away from the limits. The command waits the dead tim
 driver's command delay before the loop sees it, so each joint's command is that inverse taken
 ``advance`` ahead on the reference: the reference's future, which a reference published ahead
 of its stamps has. Where a shaped command would leave the joint limits or the servo's velocity
-and acceleration limits, ``shape`` holds the commands inside them by the controller link's rule
-(``limits.StepLimiter``) and says where (``Saturation``).
+and acceleration limits, ``shape`` holds the commands inside them (``saturation.held``) and says
+where (``saturation.Saturation``).
+
+A reference with corners or noise (poses sampled at 100 Hz and replayed piecewise linear, a
+measured path) asks the inverse for impulses: its second difference over dt^2 / kp amplifies a
+velocity step or a rounding 4 / (kp dt^2) times (some 6600 for 4 Hz at 1024 Hz). ``Shaping.filter_hz``
+smooths the reference first by a zero-phase Gaussian (``gaussian_taps``), so the modelled servo
+follows the smoothed reference; the filter takes its lag from the reference's future (it reaches
+its half-width further ahead), so it adds none.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, replace
+from collections.abc import Callable
+from dataclasses import dataclass
 from functools import cached_property
-from typing import Any
 
 import numpy as np
 
 from vs6577_kinematics.model import VS6577, RobotModel
 
-from .limits import StepLimiter, stopping_speeds
+from .reference_filter import gaussian_taps
+from .saturation import STREAM_GAP_NS, Saturation, held, violation
 from .servo import loop_gains
 from .servo_params import ServoParams
 
@@ -37,21 +44,15 @@ def cycle_advance(command_delay_s: float, dt: float) -> float:
     return command_delay_s + 0.5 * dt - dt
 
 
-def stream_shaping(servo: ServoParams, dt: float, command_delay_s: float, link: bool = False) -> Shaping:
+def stream_shaping(
+    servo: ServoParams, dt: float, command_delay_s: float, link: bool = False, filter_hz: float = 0.0
+) -> Shaping:
     """How the driver shapes its stream, at period dt: for its simulated servo's own cycles
     (``cycle_advance``), or on a controller link (``link``), where the model is `vs6577 identify`'s
     of a run on that link, whose dead time already holds the link's cycle and buffer (identify holds
     the commands for the command delay, as the driver does), so the command delay is the advance
-    beyond it. The learning inverts the same."""
-    return Shaping(servo, dt, command_delay_s if link else cycle_advance(command_delay_s, dt))
-
-
-# a gap between two streamed commands longer than this starts a new stream (StreamShaper, Saturator)
-STREAM_GAP_NS = 50_000_000
-
-# a speed or acceleration at its limit to rounding is at it (as the emulated controller's check,
-# rc.SlaveCycle, allows)
-ROUNDING = 1.0 + 1e-9
+    beyond it. The learning inverts the same. ``filter_hz``: ``Shaping.filter_hz``."""
+    return Shaping(servo, dt, command_delay_s if link else cycle_advance(command_delay_s, dt), filter_hz)
 
 
 class FeedforwardError(ValueError):
@@ -60,12 +61,24 @@ class FeedforwardError(ValueError):
 
 @dataclass(frozen=True)
 class Shaping:
-    """How commands are shaped: the servo model, its period, and how far ahead of its stamp a
-    command reaches the loop beyond the model's own dead time (``cycle_advance``)."""
+    """How commands are shaped: the servo model, its period, how far ahead of its stamp a
+    command reaches the loop beyond the model's own dead time (``cycle_advance``), and the cutoff of
+    the reference's zero-phase filter (``gaussian_taps``; 0: none, the inverse exact)."""
 
     servo: ServoParams
     dt: float
     advance_s: float = 0.0
+    filter_hz: float = 0.0
+
+    @cached_property
+    def taps(self) -> np.ndarray:
+        """The filter's weights, of the samples -h..h periods about each ([1.0]: none)."""
+        return gaussian_taps(self.filter_hz, self.dt) if self.filter_hz else np.ones(1)
+
+    @property
+    def half_width(self) -> int:
+        """h: how many periods the filter reaches either side."""
+        return (self.taps.shape[0] - 1) // 2
 
     def advances(self) -> np.ndarray:
         return self.advance_s + np.asarray(self.servo.joint("dead_time_s"), dtype=float)
@@ -82,33 +95,6 @@ class Shaping:
         return kp, kd
 
 
-@dataclass(frozen=True)
-class Saturation:
-    """Where ``shape`` held shaped commands inside the limits: how many samples it changed, on
-    which joints, and the first."""
-
-    samples: int = 0
-    per_joint: tuple[int, ...] = (0, 0, 0, 0, 0, 0)
-    first: str = ""  # the first ``violation``
-
-    def message(self) -> str:
-        if not self.samples:
-            return "feedforward: every shaped or corrected command inside the limits"
-        joints = ", ".join(f"joint_{j + 1} {n}" for j, n in enumerate(self.per_joint) if n)
-        return (
-            f"feedforward: {self.samples} shaped or corrected commands saturated at the limits ({joints}); first "
-            f"{self.first}. The commands ask for more than the arm allows there: the arm lags the path (slow the path)"
-        )
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> Saturation:
-        """``as_dict``'s inverse."""
-        return cls(int(d["saturated"]), tuple(int(n) for n in d["per_joint"]), str(d["first"]))
-
-    def as_dict(self) -> dict[str, object]:
-        return {"saturated": self.samples, "per_joint": list(self.per_joint), "first": self.first}
-
-
 def shape(
     t: np.ndarray, q: np.ndarray, how: Shaping, model: RobotModel = VS6577, extra: np.ndarray | None = None
 ) -> tuple[np.ndarray, Saturation]:
@@ -122,126 +108,12 @@ def shape(
     return held(t, inverse(t, q, how, extra), how.servo, model)
 
 
-def held(t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = VS6577) -> tuple[np.ndarray, Saturation]:
-    """The commands u (N, 6) at t as the driver queues them: u itself where every command is inside
-    the limits (no ``violation``), else ``saturate``'s."""
-    first = violation(t, u, servo, model)
-    return saturate(t, u, servo, model, first) if first else (u, Saturation())
-
-
-def saturate(
-    t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = VS6577, first: str = ""
-) -> tuple[np.ndarray, Saturation]:
-    """The commands u (N, 6) at t held inside the joint limits and the servo's velocity and
-    acceleration limits by the controller link's rule (``StepLimiter``: a command within reach is
-    taken exactly, one beyond it approached as fast as the limits allow, never overshot, and never
-    faster than the joint can still stop inside its limits), one at a time as the driver holds
-    them (``Saturator``). ``first``: u's first ``violation``, for the Saturation."""
-    sat = Saturator(servo, model)
-    t = np.asarray(t, dtype=float)
-    dts = np.diff(t, prepend=t[0]).tolist()
-    out = np.array([sat.take(row, dt, ti - t[0], k == 0) for k, (row, dt, ti) in enumerate(zip(u.tolist(), dts, t))])
-    return out, replace(sat.saturation, first=first or sat.saturation.first)
-
-
-class Saturator:
-    """``saturate`` on a stream: the driver holds each shaped or corrected command it queues inside
-    the limits as ``vs6577 offline`` holds a whole run's, and counts what it changed. A command
-    stamped before the one before it, or a gap of ``gap_ns`` (a new stream, as ``StreamShaper``
-    starts one), starts the limiter again from that command, as a run starts from its first."""
-
-    def __init__(self, servo: ServoParams, model: RobotModel = VS6577, gap_ns: int = STREAM_GAP_NS) -> None:
-        self.model = replace(model, velocity=tuple(servo.velocity_limit), acceleration=tuple(servo.acceleration_limit))
-        self.gap_ns = gap_ns
-        self._lim: StepLimiter | None = None
-        self._last_ns = 0
-        self._t0_ns = 0
-        self.samples = 0
-        self.per_joint = [0] * 6
-        self.first = ""
-
-    @property
-    def saturation(self) -> Saturation:
-        return Saturation(self.samples, tuple(self.per_joint), self.first)
-
-    def push(self, stamp_ns: int, u: list[float]) -> list[float]:
-        """The command to queue at stamp_ns for the command u."""
-        dt_ns = stamp_ns - self._last_ns
-        again = self._lim is None or not 0 < dt_ns <= self.gap_ns
-        if again:
-            self._t0_ns = stamp_ns
-        self._last_ns = stamp_ns
-        return self.take(u, dt_ns / 1e9, (stamp_ns - self._t0_ns) / 1e9, again)
-
-    def take(self, u: list[float], dt: float, t: float, again: bool = False) -> list[float]:
-        """``push`` in seconds: u a time dt after the command before it, at t in its stream; ``again``:
-        the first of a stream. (Offline, where stamps in whole nanoseconds would round dt.)"""
-        if self._lim is None or again:
-            m = self.model
-            self._lim = StepLimiter([min(max(x, lo), hi) for x, lo, hi in zip(u, m.lower, m.upper)], m)
-            out = self._lim.q[:]
-        else:
-            out = self._lim.step(u, dt)
-        changed = [j for j in range(6) if abs(out[j] - u[j]) > 1e-12]
-        if changed:
-            self.samples += 1
-            for j in changed:
-                self.per_joint[j] += 1
-            if not self.first:
-                j = changed[0]
-                self.first = (
-                    f"{self.model.joint_names[j]} at t = {t:.3f} s held at {math.degrees(out[j]):.6g} deg for "
-                    f"{math.degrees(u[j]):.6g} deg"
-                )
-        return out
-
-
 def cycle_waits(stamps_ns: np.ndarray, command_delay_ns: int, first_cycle_ns: int, period_ns: int) -> np.ndarray:
     """How much each command's wait for its servo cycle differs from the half period
     ``cycle_advance`` assumes (s), for cycles at first_cycle_ns + k period_ns."""
     wait = (first_cycle_ns - (np.asarray(stamps_ns, dtype=np.int64) + command_delay_ns)) % period_ns
     out: np.ndarray = (wait - 0.5 * period_ns) / 1e9
     return out
-
-
-def violation(t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = VS6577) -> str:
-    """The first shaped command outside the joint limits, changing faster than the servo's
-    velocity limit or its acceleration limit between samples, or moving toward a joint limit faster
-    than it can still stop inside it (what ``StepLimiter`` would change), e.g. "joint_2 at t = 0.499 s is
-    36208.99 deg, outside [-100, 135]"; '' when every command is inside them."""
-    lo, hi = (np.asarray(x) for x in model.limits_array())
-
-    def at(i: int, j: int, why: str) -> str:
-        return f"{model.joint_names[j]} at t = {t[i] - t[0]:.3f} s {why}"
-
-    bad = np.argwhere((u < lo) | (u > hi))
-    if bad.size:
-        i, j = (int(x) for x in bad[0])
-        return at(
-            i, j, f"is {math.degrees(u[i, j]):.2f} deg, outside [{math.degrees(lo[j]):g}, {math.degrees(hi[j]):g}]"
-        )
-    dts = np.diff(t)[:, None]
-    v = np.diff(u, axis=0) / dts
-    bad = np.argwhere(np.abs(v) > np.asarray(servo.velocity_limit) * ROUNDING)
-    if bad.size:
-        i, j = (int(x) for x in bad[0])
-        return at(i + 1, j, f"moves at {math.degrees(abs(v[i, j])):.1f} deg/s, over the servo's velocity limit")
-    # each step's speed change over its own period, from rest before the first (as the limiter starts)
-    a = np.diff(v, axis=0, prepend=np.zeros((1, v.shape[1]))) / dts
-    bad = np.argwhere(np.abs(a) > np.asarray(servo.acceleration_limit) * ROUNDING)
-    if bad.size:
-        i, j = (int(x) for x in bad[0])
-        return at(i + 1, j, f"accelerates at {math.degrees(abs(a[i, j])):.0f} deg/s^2, over the servo's limit")
-    # the limiter's braking curve: never faster toward a joint limit than the joint can still stop
-    amax = np.asarray(servo.acceleration_limit)
-    up, down = stopping_speeds(hi - u[:-1], amax, dts), stopping_speeds(u[:-1] - lo, amax, dts)
-    over = np.maximum(v - up * ROUNDING, -down * ROUNDING - v) * dts  # how far past the curve in a step
-    bad = np.argwhere(over > 1e-12)  # rounding at a limit the joint holds is not past it
-    if bad.size:
-        i, j = (int(x) for x in bad[0])
-        speed = math.degrees(abs(v[i, j]))
-        return at(i + 1, j, f"moves at {speed:.1f} deg/s, faster than it can stop inside its limits")
-    return ""
 
 
 def check(t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = VS6577) -> None:
@@ -255,9 +127,10 @@ def check(t: np.ndarray, u: np.ndarray, servo: ServoParams, model: RobotModel = 
 
 
 def _reach_periods(how: Shaping) -> int:
-    """How many periods past its stamp a command's inverse reaches (its advance, the difference
-    and a cycle's wait), and so how long before its motion a reference must be known."""
-    return max(1, math.ceil(float(how.advances().max()) / how.dt) + 3)
+    """How many periods past its stamp a command's inverse reaches (its advance, the filter's
+    half-width, the difference and a cycle's wait), and so how long before its motion a reference
+    must be known."""
+    return max(1, math.ceil(float(how.advances().max()) / how.dt) + how.half_width + 3)
 
 
 def preroll(t: np.ndarray, q: np.ndarray, how: Shaping) -> tuple[np.ndarray, np.ndarray]:
@@ -292,7 +165,7 @@ class StreamShaper:
         self.period_ns = round(how.dt * 1e9)
         self.first_cycle, self.command_delay_ns = first_cycle, command_delay_ns
         self.reach_ns = _reach_periods(how) * self.period_ns
-        self.back_ns = round((max(0.0, -float(how.advances().min())) + 2.0 * how.dt) * 1e9)
+        self.back_ns = round((max(0.0, -float(how.advances().min())) + (how.half_width + 2.0) * how.dt) * 1e9)
         self.gap_ns = max(gap_ns, 5 * self.period_ns)
         # the window, as arrays written in place: a command a message, and turning lists into
         # arrays at every one cost more than the shaping itself
@@ -363,7 +236,12 @@ def inverse(
     dt = how.dt
     base = t[rows] + (0.0 if extra is None else extra[rows])
     at = base[:, None] + how.advances()[None, :]  # (n, 6): each joint's own advance
-    y0, ym, yp = _interp_joints(np.array([at, at - dt, at + dt]), t, q)
+    h = how.half_width
+    if h:  # the filtered reference at at - dt, at and at + dt: the taps over samples h + 1 either side
+        y = _interp_joints(at[None] + (np.arange(-h - 1, h + 2) * dt)[:, None, None], t, q)
+        ym, y0, yp = (np.tensordot(how.taps, y[m : m + 2 * h + 1], axes=1) for m in (0, 1, 2))
+    else:
+        y0, ym, yp = _interp_joints(np.array([at, at - dt, at + dt]), t, q)
     kp, kd = how.gain_arrays
     out: np.ndarray = y0 + (kd * (y0 - ym) / dt + (yp - 2.0 * y0 + ym) / (dt * dt)) / kp
     return out

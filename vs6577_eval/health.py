@@ -36,7 +36,7 @@ import numpy as np
 
 from vs6577_common.driver_status import DriverStatus
 from vs6577_common.topics import FK_POSE, JOINT_COMMAND, JOINT_STATES, REFERENCE_POSE
-from vs6577_driver.feedforward import Saturation
+from vs6577_driver.saturation import Saturation
 
 from .metrics import Track, lag_at_limit
 

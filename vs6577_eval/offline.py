@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 import vs6577_kinematics as kin
-from vs6577_driver.feedforward import Saturation, cycle_waits, held, inverse, preroll, stream_shaping
+from vs6577_driver.feedforward import cycle_waits, inverse, preroll, stream_shaping
+from vs6577_driver.saturation import Saturation, held
 from vs6577_driver.servo import ServoModel, quantised, simulate_linear
 from vs6577_driver.servo_params import ServoParams
 
@@ -69,9 +70,11 @@ def run(
     estimate_lags: bool = True,
     feedforward: ServoParams | None = None,
     correction: np.ndarray | None = None,
+    feedforward_filter_hz: float = 0.0,
 ) -> OfflineResult:
     """The run offline: the experiment of a profile, or any checked reference (``reference.load``).
-    ``feedforward``: a servo model the commands are shaped for (``feedforward.shape``);
+    ``feedforward``: a servo model the commands are shaped for (``feedforward.shape``), with the
+    reference smoothed at ``feedforward_filter_hz`` (``Shaping.filter_hz``; 0: not);
     ``correction``: (N, 6) rad added to the command of each reference sample (``learn``)."""
     servo = servo or ServoParams()
     traj = prof if isinstance(prof, Trajectory) else reference.generate(prof)
@@ -87,7 +90,7 @@ def run(
     cmd_t, cmd_q = ref_t, traj.q
     saturation = None
     if feedforward is not None:
-        how = stream_shaping(feedforward, period / NS, command_delay_s)
+        how = stream_shaping(feedforward, period / NS, command_delay_s, filter_hz=feedforward_filter_hz)
         t_ext, q_ext = preroll(traj.t, traj.q, how)
         cmd_t = t0 + np.round(t_ext * NS).astype(np.int64)
         extra = cycle_waits(cmd_t, round(command_delay_s * NS), int(cyc_t[0]), period)

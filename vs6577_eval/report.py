@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from vs6577_driver.feedforward import Saturation
+from vs6577_driver.saturation import Saturation
 
 from .metrics import AXES
 from .outfile import write_text

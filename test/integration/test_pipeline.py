@@ -340,6 +340,26 @@ def test_feedforward_over_ros_tracks_the_circle_within_20_micrometres(tmp_path_f
     assert off["circle"]["rmse_m"]["3d"] > 50 * ph["circle"]["rmse_m"]["3d"]  # unshaped: the servo's lag
 
 
+def test_a_path_with_corners_is_shaped_through_the_filter_over_ros_as_offline(tmp_path_factory):
+    # poses at 100 Hz replayed piecewise linear: the driver smooths the reference it inverts, so
+    # nothing saturates, and the figures are the offline pipeline's
+    from conftest import cornered_path_file
+
+    file = cornered_path_file(tmp_path_factory.mktemp("cornered"))
+    _, rep = _experiment(
+        tmp_path_factory, path=str(file), one_process=True, feedforward="own", feedforward_filter_hz=20.0
+    )
+    assert rep["run"]["valid"], rep["run"]["reasons"]
+    assert rep["run"]["driver"]["feedforward"] == "own, reference filtered at 20 Hz"
+    assert rep["run"]["driver"]["saturation"]["saturated"] == 0 and rep["run"]["driver"]["refused"] == {}
+    off = offline.run(
+        reference.load(file), command_delay_s=DELAY, feedforward=ServoParams(), feedforward_filter_hz=20.0
+    ).report["phases"]
+    a, b = rep["phases"]["replay"]["rmse_m"]["3d"], off["replay"]["rmse_m"]["3d"]
+    print("replay RMSE 3d over ROS", a, "offline", b)
+    assert a == pytest.approx(b, rel=0.05) and b < 0.005e-3
+
+
 def test_shaped_commands_a_step_asks_beyond_the_limits_saturate_over_ros_as_offline(tmp_path_factory):
     # the step's inverse is an impulse far past the limits: the driver holds the shaped commands
     # inside them (it refuses none), as the offline pipeline does, and the report says where

@@ -77,12 +77,14 @@ from vs6577_common.topics import (
 from vs6577_driver import goal, speed_scaling
 from vs6577_driver.command_path import COMMAND_DELAY_MAX_S, CommandPath
 from vs6577_driver.correction import Applied, Correction, CorrectionError
-from vs6577_driver.feedforward import Saturator, StreamShaper, stream_shaping
+from vs6577_driver.feedforward import StreamShaper, stream_shaping
 from vs6577_driver.joint_trajectory import MAX_POINTS, NS, TrajectoryError, prepare
 from vs6577_driver.nodes.follow_joint_trajectory import TrajectoryAction
 from vs6577_driver.nodes.serial_link import FIFO_PRIORITY_PUBLISH, LinkSettings, SerialLink, settings_error
 from vs6577_driver.planner import Planner
 from vs6577_driver.realtime import fifo
+from vs6577_driver.reference_filter import FILTER_HZ, FilterError, gaussian_taps
+from vs6577_driver.saturation import Saturator
 from vs6577_driver.servo import ServoModel
 from vs6577_driver.servo_params import RANGES, SERVO_KEYS, ServoConfigError, ServoParams, load_servo_file
 from vs6577_kinematics.model import JOINT_NAMES, RobotModel, finite
@@ -276,6 +278,14 @@ class Driver(VsNode):
             "(in serial mode `vs6577 identify`'s of a run on that link), or own (sim: the simulated servo's "
             "parameters); '' = off. Needs command_delay_s > 0",
         ),
+        Param(
+            "feedforward_filter_hz",
+            0.0,
+            "smooth the reference feedforward inverts by a zero-phase Gaussian of this cutoff (Hz), for a path "
+            f"with corners or noise (reference_filter.gaussian_taps: {FILTER_HZ[0]:g}-{FILTER_HZ[1]:g}); 0 = off",
+            0.0,
+            FILTER_HZ[1],
+        ),
     )
 
     def __init__(self, **node_kwargs: Any) -> None:
@@ -383,8 +393,16 @@ class Driver(VsNode):
         (``feedforward.stream_shaping``; in sim the cycles' phase is known, so each command is
         shaped for the cycle that takes it)."""
         c = self.cfg
+        f = c["feedforward_filter_hz"]
+        if f and not c["feedforward"]:
+            raise ParameterError("feedforward_filter_hz smooths the reference feedforward inverts: set feedforward")
         if not c["feedforward"]:
             return None, ""
+        if f:
+            try:
+                gaussian_taps(f, 1.0 / c["rate_hz"])
+            except FilterError as exc:
+                raise ParameterError(f"feedforward_filter_hz: {exc}") from None
         if c["command_delay_s"] <= 0.0:
             raise ParameterError(
                 "feedforward shapes commands on the command delay's schedule (it needs the reference's future): "
@@ -399,7 +417,9 @@ class Driver(VsNode):
         dt = 1.0 / c["rate_hz"]
         delay_ns = round(c["command_delay_s"] * 1e9)
         label = "own" if c["feedforward"] == "own" else f"{c['feedforward']} sha256:{_sha256(c['feedforward'])}"
-        how = stream_shaping(servo, dt, c["command_delay_s"], link=c["mode"] != "sim")
+        if f:
+            label += f", reference filtered at {f:g} Hz"
+        how = stream_shaping(servo, dt, c["command_delay_s"], link=c["mode"] != "sim", filter_hz=f)
         if c["mode"] != "sim":
             return StreamShaper(how), label
         # the servo cycles run at t0_ns + k period_ns (_tick): each command is shaped for its own
@@ -457,7 +477,7 @@ class Driver(VsNode):
             self.timer.reset()
 
     def _stream_made(self, stamp: int, u: list[float], now: int) -> None:
-        """A shaped or corrected command: held inside the limits (``feedforward.Saturator``, as
+        """A shaped or corrected command: held inside the limits (``saturation.Saturator``, as
         `vs6577 offline` holds them) and queued."""
         if self.correction is not None:
             if self._applied is None:

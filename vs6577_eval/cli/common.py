@@ -56,6 +56,36 @@ def command_delay(text: str) -> float:
     return v
 
 
+def feedforward_filter_arg(sp: argparse.ArgumentParser, where: str) -> None:
+    """--feedforward-filter, as the driver's feedforward_filter_hz takes it."""
+    from vs6577_driver.reference_filter import FILTER_HZ
+
+    sp.add_argument(
+        "--feedforward-filter",
+        dest="feedforward_filter_hz",
+        type=feedforward_filter,
+        default=0.0,
+        metavar="HZ",
+        help=f"smooth the reference the feedforward inverts by a zero-phase Gaussian of this cutoff "
+        f"({FILTER_HZ[0]:g}-{FILTER_HZ[1]:g} Hz; for a path with corners or noise, as a TUM file's poses){where}",
+    )
+
+
+def feedforward_filter(text: str) -> float:
+    """`--feedforward-filter` (Hz): 0 (off) or what ``reference_filter.gaussian_taps`` takes."""
+    from vs6577_driver.reference_filter import FILTER_HZ
+
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (v == 0.0 or FILTER_HZ[0] <= v <= FILTER_HZ[1]):  # NaN too
+        raise argparse.ArgumentTypeError(
+            f"takes a cutoff in [{FILTER_HZ[0]:g}, {FILTER_HZ[1]:g}] Hz, or 0 (off), got {text!r}"
+        )
+    return v
+
+
 def load_reference(args: argparse.Namespace, rate_hz: float | None = None) -> Trajectory:
     """The reference the options name, checked whole (PathError / ProfileError: exit 2)."""
     return reference.load(args.path, args.profile, args.step, rate_hz=rate_hz)

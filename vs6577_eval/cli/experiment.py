@@ -6,7 +6,16 @@ import argparse
 import sys
 from typing import Any
 
-from .common import emulator_args, load_reference, parse_set, profile_args, run_name, runner_call, utf8_path
+from .common import (
+    emulator_args,
+    feedforward_filter_arg,
+    load_reference,
+    parse_set,
+    profile_args,
+    run_name,
+    runner_call,
+    utf8_path,
+)
 
 
 def register(sub: Any) -> argparse.ArgumentParser:
@@ -19,6 +28,7 @@ def register(sub: Any) -> argparse.ArgumentParser:
         "YAML (with --emulator, `vs6577 identify`'s of an earlier run on it), or own (sim: its simulated servo); "
         "the driver's feedforward parameter",
     )
+    feedforward_filter_arg(sp, "; the driver's feedforward_filter_hz")
     sp.add_argument(
         "--correction",
         metavar="FILE",
@@ -87,6 +97,14 @@ def run(args: argparse.Namespace) -> int:
     if args.feedforward:
         ff = args.feedforward if args.feedforward == "own" else str(Path(args.feedforward).resolve())
         given.setdefault("driver", {})["feedforward"] = ff
+    if args.feedforward_filter_hz:
+        if not args.feedforward:
+            raise ValueError(
+                "--feedforward-filter smooths the reference the feedforward inverts: it needs --feedforward"
+            )
+        if args.correction:
+            raise ValueError("a correction is learned on shaping without the filter: leave --feedforward-filter out")
+        given.setdefault("driver", {})["feedforward_filter_hz"] = args.feedforward_filter_hz
     if args.correction:
         _check_correction(args, traj)
         given.setdefault("driver", {})["correction"] = str(Path(args.correction).resolve())

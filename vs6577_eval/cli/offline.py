@@ -8,7 +8,7 @@ import sys
 import time
 from typing import Any
 
-from .common import command_delay, command_delay_arg, load_reference, profile_args
+from .common import command_delay, command_delay_arg, feedforward_filter_arg, load_reference, profile_args
 
 
 class _Deprecated(argparse.Action):
@@ -34,6 +34,7 @@ def register(sub: Any) -> argparse.ArgumentParser:
         help="shape the commands for a servo model (a servo YAML as `vs6577 identify` writes, or own: the servo "
         "this run simulates) so that its output follows the reference",
     )
+    feedforward_filter_arg(sp, "")
     sp.add_argument("--correction", metavar="FILE", help="add a learned correction (`vs6577 learn` writes it)")
     sp.add_argument("--json", action="store_true", help="also print the per-phase figures as JSON")
     return sp
@@ -49,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
     # ServoConfigError and FeedforwardError are ValueErrors: one line, exit 2
     servo = load_servo_file(args.servo) if args.servo else ServoParams()
     ff = None
+    if args.feedforward_filter_hz and not args.feedforward:
+        raise ValueError("--feedforward-filter smooths the reference the feedforward inverts: it needs --feedforward")
     if args.feedforward:
         ff = servo if args.feedforward == "own" else load_servo_file(args.feedforward)
     correction = None
@@ -65,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
         command_delay_s=args.command_delay_s,
         estimate_lags=not args.no_lag,
         feedforward=ff,
+        feedforward_filter_hz=args.feedforward_filter_hz,
         correction=correction,
     )
     print(report.table(res.report))  # with where the commands saturated, if they did

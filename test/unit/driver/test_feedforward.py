@@ -10,22 +10,13 @@ import re
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import cornered_path_file, run_cli
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vs6577_driver.feedforward import (
-    Saturator,
-    Shaping,
-    StreamShaper,
-    check,
-    cycle_advance,
-    inverse,
-    preroll,
-    saturate,
-    shape,
-    violation,
-)
+from vs6577_driver.feedforward import Shaping, StreamShaper, check, cycle_advance, inverse, preroll, shape
+from vs6577_driver.reference_filter import FilterError, gaussian_taps
+from vs6577_driver.saturation import Saturator, saturate, violation
 from vs6577_driver.servo import ServoModel
 from vs6577_driver.servo_params import ServoParams
 from vs6577_eval import offline, reference
@@ -190,10 +181,11 @@ def test_the_command_line_shapes_for_the_servos_own_model_or_a_file(tmp_path):
     assert len(said) == 1 and "shaped or corrected commands saturated at the limits" in said[0]  # a step asks for more
 
 
-def test_the_stream_shaper_releases_what_shape_gives_for_the_whole():
+@pytest.mark.parametrize("filter_hz", [0.0, 20.0])
+def test_the_stream_shaper_releases_what_shape_gives_for_the_whole(filter_hz):
     t = np.arange(0, 4.5, DT)
     y = smooth(t)
-    how = Shaping(ServoParams(dead_time_s=0.01), DT, cycle_advance(0.03, DT))
+    how = Shaping(ServoParams(dead_time_s=0.01), DT, cycle_advance(0.03, DT), filter_hz)
     t_ext, y_ext = preroll(t, y, how)  # the stream starts with its first command held before it
     whole, _ = shape(t_ext, y_ext, how)
     stamps = np.round(t * 1e9).astype(np.int64) + 10**9
@@ -223,3 +215,59 @@ def test_a_gap_in_the_stream_drops_what_waits_and_starts_again():
     out = sh.push(new, list(HOME))
     assert waiting and all(s not in waiting for s, _ in out)  # stale: never applied late
     assert all(new - sh.reach_ns <= s <= new for s, _ in out)  # only the new stream's (its preroll)
+
+
+def test_a_filtered_shaping_makes_the_servo_follow_the_reference_smoothed_and_its_jerk_falls():
+    # the known answer: with the filter the modelled servo's output is the reference through the
+    # taps (ends held), to rounding; unfiltered the commands' jerk at the moves' starts is ~900 rad/s^3
+    servo = ServoParams()
+    t = np.arange(0, 4.5, DT)
+    y = smooth(t)
+    jerk = {}
+    for f in (0.0, 20.0, 5.0):
+        how = Shaping(servo, DT, advance_s=-DT, filter_hz=f)
+        u, sat = shape(t, y, how)
+        assert sat.samples == 0
+        model = ServoModel(servo, DT, HOME.tolist())
+        out = []
+        for c in u:
+            model.step(c.tolist())
+            out.append(model.measured())
+        h = how.half_width
+        padded = np.vstack([np.tile(y[0], (h, 1)), y, np.tile(y[-1], (h, 1))])
+        smoothed = np.stack([np.convolve(padded[:, j], how.taps[::-1], mode="valid") for j in range(6)], axis=1)
+        assert np.abs(np.array(out) - smoothed).max() < 1e-12, f
+        jerk[f] = np.abs(np.diff(u, 3, axis=0)).max() / DT**3
+        if f:  # the smoothing's own error: the quintic's curvature over the Gaussian's width
+            assert 1e-7 < np.abs(np.array(out) - y).max() < (2e-5 if f == 20.0 else 2e-4), f
+    assert jerk[0.0] > 500 and jerk[20.0] < jerk[0.0] / 50 and jerk[5.0] < jerk[20.0] / 5, jerk
+
+
+@pytest.mark.parametrize("f", [5.0, 20.0, 100.0])
+def test_the_filter_passes_half_the_power_at_its_cutoff_and_takes_a_cutoff_in_its_range(f):
+    how = Shaping(ServoParams(), DT, filter_hz=f)
+    k = np.arange(-how.half_width, how.half_width + 1)
+    gain = lambda hz: abs(np.sum(how.taps * np.exp(-2j * math.pi * hz * k * DT)))  # noqa: E731
+    assert how.taps.sum() == pytest.approx(1.0, abs=1e-15) and np.array_equal(how.taps, how.taps[::-1])
+    assert gain(f) == pytest.approx(math.sqrt(0.5), abs=0.005)
+    assert gain(0.1 * f) > 0.996 and gain(3 * f) < 0.05
+    for bad in (4.9, 501.0, math.nan):
+        with pytest.raises(FilterError, match=r"give 5 to 500 Hz, or 0 \(off\)"):
+            gaussian_taps(bad, DT)
+
+
+def test_a_path_with_corners_saturates_unfiltered_and_is_followed_filtered(tmp_path):
+    # poses at 100 Hz replayed piecewise linear: the inverse makes an impulse of every corner
+    traj = reference.load(cornered_path_file(tmp_path))
+    runs = {
+        f: offline.run(
+            traj, command_delay_s=0.03, estimate_lags=False, feedforward=ServoParams(), feedforward_filter_hz=f
+        )
+        for f in (0.0, 20.0)
+    }
+    none = offline.run(traj, command_delay_s=0.03, estimate_lags=False)
+    replay = {f: r.report["phases"]["replay"]["rmse_m"]["3d"] for f, r in runs.items()}
+    print("replay RMSE 3d (mm): unshaped", 1e3 * none.report["phases"]["replay"]["rmse_m"]["3d"], "shaped", replay)
+    assert runs[0.0].saturation.samples > 1000 and replay[0.0] > 0.05e-3
+    assert runs[20.0].saturation.samples == 0 and replay[20.0] < 0.005e-3
+    assert none.report["phases"]["replay"]["rmse_m"]["3d"] > 500 * replay[20.0]

@@ -151,6 +151,15 @@ def _children(pid: int) -> list[int]:
         (["--set", "driver.initial_joints=[0,0,1.57,0,0]"], "initial_joints takes 6 numbers, got 5"),
         (["--set", "driver.initial_joints=[4,0,1.57,0,0,0]"], "outside the joint limits"),
         (["--set", "driver.servo_config=SERVO5"], "natural_hz takes one value or a list of 6 (J1..J6), got 5"),
+        (["--set", "driver.feedforward_filter_hz=3"], "a feedforward filter of 3 Hz: give 5 to 500 Hz, or 0 (off)"),
+        (
+            ["--feedforward-filter", "20"],
+            "--feedforward-filter smooths the reference the feedforward inverts: it needs",
+        ),
+        (
+            ["--feedforward", "own", "--feedforward-filter", "20", "--correction", "c.npz"],
+            "a correction is learned on shaping without the filter: leave --feedforward-filter out",
+        ),
     ],
 )
 def test_a_node_setting_the_node_would_refuse_is_refused_before_anything_starts(args, fragment, tmp_path):
@@ -192,6 +201,7 @@ def test_a_string_parameter_keeps_a_hash_and_a_quote_on_the_ros_command_line():
         (["compare", "A", "./A", "--labels", "sim,robot"], "A is given twice"),
         (["analyze", "A", "A"], "A is given twice"),
         (["offline", "--correction", "README.md"], "README.md is not a correction (the .npz `vs6577 learn` writes"),
+        (["offline", "--feedforward-filter", "20"], "it needs --feedforward"),
         (["emulator", "--tcp", "127.0.0.1:99999"], "the port must be a number 0 to 65535 (b-CAP's is 5007), got '99"),
         (["emulator", "--udp", "localhost:x"], "--udp 'localhost:x': the port must be a number 0 to 65535"),
         (["probe", "udp://127.0.0.1:65536"], "the port must be a number 1 to 65535 (b-CAP's is 5007), got '65536'"),
@@ -204,6 +214,14 @@ def test_small_mistakes_get_one_short_line(args, fragment):
     proc = run_cli(*args)
     assert proc.returncode == 2 and fragment in proc.stderr, proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and len(proc.stderr) < 300, proc.stderr
+
+
+@pytest.mark.parametrize("cutoff", ["3", "nan", "600", "20Hz"])
+def test_a_feedforward_filter_the_driver_would_refuse_is_refused(cutoff):
+    for cmd in (["offline", "--feedforward", "own"], ["experiment", "--feedforward", "own"]):
+        proc = run_cli(*cmd, "--feedforward-filter", cutoff)
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+        assert f"--feedforward-filter: takes a cutoff in [5, 500] Hz, or 0 (off), got '{cutoff}'" in proc.stderr
 
 
 @pytest.mark.parametrize("delay", ["-0.03", "nan", "1.5", "30ms"])

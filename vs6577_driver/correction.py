@@ -38,6 +38,7 @@ class Correction:
     path: str  # the reference it was learned on (its name)
     feedforward_model: str  # JSON of the servo model whose shaping it was learned on top of ('' none)
     label: str  # "FILE sha256:HEX", for driver_status and the report
+    feedforward_filter_hz: float = 0.0  # the cutoff of the reference's filter in that shaping (0: none)
 
     @classmethod
     def load(cls, file: str | Path) -> Correction:
@@ -54,6 +55,8 @@ class Correction:
                     rad = np.asarray(z["correction_rad"], dtype=float)
                     path, samples = str(z["path"]), int(z["samples"])
                     model = str(z["feedforward_model"])
+                    # a file of a learning before the filter existed: shaped without it
+                    cutoff = float(z["feedforward_filter_hz"]) if "feedforward_filter_hz" in z.files else 0.0
         except CorrectionError:
             raise
         except (OSError, ValueError, zipfile.BadZipFile) as exc:
@@ -62,7 +65,7 @@ class Correction:
             raise CorrectionError(f"the correction {file} has no {', '.join(missing)}: it is not {what}")
         if rad.ndim != 2 or rad.shape != (samples, 6) or not np.isfinite(rad).all():
             raise CorrectionError(f"the correction {file} is not {samples} finite rows of 6 joints")
-        return cls(rad, path, model, f"{file} sha256:{digest}")
+        return cls(rad, path, model, f"{file} sha256:{digest}", cutoff)
 
     def feedforward_servo(self) -> ServoParams | None:
         """The servo model whose shaping the correction was learned on top of (None: unshaped)."""
@@ -72,6 +75,14 @@ class Correction:
             k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(self.feedforward_model).items()
         }
         return ServoParams(**kw)
+
+    def shaping(self) -> str:
+        """What it was learned on top of, in words: "unshaped commands", "shaped commands" or
+        "shaped commands, the reference filtered at 20 Hz"."""
+        if not self.feedforward_model:
+            return "unshaped commands"
+        cut = self.feedforward_filter_hz
+        return "shaped commands" + (f", the reference filtered at {cut:g} Hz" if cut else "")
 
     def fits(self, name: str, samples: int) -> str:
         """Why it does not fit a reference of that name and sample count ('' when it does)."""

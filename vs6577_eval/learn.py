@@ -39,6 +39,7 @@ class LearnSettings:
     robot: ServoParams = field(default_factory=ServoParams)  # the servo run offline
     command_delay_s: float = 0.03
     feedforward: bool = True  # start from commands shaped for the model
+    feedforward_filter_hz: float = 0.0  # with the reference filtered (``Shaping.filter_hz``; 0: not)
 
 
 @dataclass
@@ -73,7 +74,8 @@ def learn(traj: Trajectory, s: LearnSettings) -> Learned:
 
     def run(k: int, c: np.ndarray) -> tuple[dict[str, Any], np.ndarray]:
         res = offline.run(traj, servo=s.robot, command_delay_s=s.command_delay_s, estimate_lags=False,
-                          feedforward=s.model if s.feedforward else None, correction=c)  # fmt: skip
+                          feedforward=s.model if s.feedforward else None, correction=c,
+                          feedforward_filter_hz=s.feedforward_filter_hz if s.feedforward else 0.0)  # fmt: skip
         return {"phases": res.report["phases"], "run": {"valid": True}}, joint_error(traj, res)
 
     floor = measurement_floor(traj, s.robot)
@@ -247,6 +249,7 @@ def write_correction(file: Any, traj: Trajectory, c: np.ndarray, s: LearnSetting
         samples=np.array(len(traj)),
         # the shaping the correction was learned on top of
         feedforward_model=np.array(model_json(s.model if s.feedforward else None)),
+        feedforward_filter_hz=np.array(s.feedforward_filter_hz if s.feedforward else 0.0),
     )
 
 
@@ -327,13 +330,14 @@ def save(out_dir: Any, traj: Trajectory, result: Learned, s: LearnSettings) -> l
     return [out / n for n in ("correction.npz", "convergence.json", "convergence.md", "convergence.png")]
 
 
-def load_correction(file: Any, traj: Trajectory) -> tuple[np.ndarray, ServoParams | None]:
-    """A learned correction for this reference, and the servo model whose shaping it was learned on
-    top of (None: unshaped commands); ValueError when it was learned on another reference."""
+def load_correction(file: Any, traj: Trajectory) -> tuple[np.ndarray, ServoParams | None, float]:
+    """A learned correction for this reference, the servo model whose shaping it was learned on
+    top of (None: unshaped commands) and that shaping's filter cutoff (0: none); ValueError when it
+    was learned on another reference."""
     from vs6577_driver.correction import Correction
 
     c = Correction.load(file)
     why = c.fits(traj.name, len(traj))
     if why:
         raise ValueError(f"{file}: {why}")
-    return c.rad, c.feedforward_servo()
+    return c.rad, c.feedforward_servo(), c.feedforward_filter_hz

@@ -102,8 +102,6 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(
                 "--feedforward-filter smooths the reference the feedforward inverts: it needs --feedforward"
             )
-        if args.correction:
-            raise ValueError("a correction is learned on shaping without the filter: leave --feedforward-filter out")
         given.setdefault("driver", {})["feedforward_filter_hz"] = args.feedforward_filter_hz
     if args.correction:
         _check_correction(args, traj)
@@ -176,8 +174,13 @@ def _check_correction(args: argparse.Namespace, traj: Any) -> None:
         given = ServoParams() if args.feedforward == "own" else load_servo_file(args.feedforward)
     learned_on = c.feedforward_servo()
     if given != learned_on:
-        learned = "shaped commands" if learned_on is not None else "unshaped commands"
         raise ValueError(
-            f"the correction {args.correction} was learned on {learned}; give the --feedforward it was learned "
+            f"the correction {args.correction} was learned on {c.shaping()}; give the --feedforward it was learned "
             "with" + (" (or none)" if learned_on is None else "")
+        )
+    if args.feedforward_filter_hz != c.feedforward_filter_hz:
+        cut = c.feedforward_filter_hz
+        raise ValueError(
+            f"the correction {args.correction} was learned on {c.shaping()}; "
+            + (f"give --feedforward-filter {cut:g}" if cut else "leave --feedforward-filter out")
         )

@@ -10,7 +10,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .common import command_delay_arg, emulator_args, load_reference, profile_args, runner_call
+from .common import (
+    command_delay_arg,
+    emulator_args,
+    feedforward_filter_arg,
+    load_reference,
+    profile_args,
+    runner_call,
+)
 
 
 def register(sub: Any) -> argparse.ArgumentParser:
@@ -22,6 +29,7 @@ def register(sub: Any) -> argparse.ArgumentParser:
     sp.add_argument("--gain", type=float, default=1.0, help="learning gain (default 1)")
     sp.add_argument("--q-cutoff", type=float, default=10.0, metavar="HZ", help="Q-filter cutoff (default 10 Hz)")
     sp.add_argument("--no-feedforward", action="store_true", help="start from unshaped commands")
+    feedforward_filter_arg(sp, "; the correction records it")
     command_delay_arg(sp)
     sp.add_argument("--ros", action="store_true", help="each run the ROS experiment on the simulated driver")
     emulator_args(sp, "each run the ROS experiment against the robot (--model: identify's model of a run on it)")
@@ -40,6 +48,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--gain must be in (0, 2], got {args.gain}")
     if not 0.1 <= args.q_cutoff <= 500.0:
         raise ValueError(f"--q-cutoff must be in [0.1, 500] Hz, got {args.q_cutoff}")
+    if args.feedforward_filter_hz and args.no_feedforward:
+        raise ValueError("--feedforward-filter smooths the reference the shaping inverts: leave out --no-feedforward")
     traj = load_reference(args)
     s = learn.LearnSettings(
         iterations=args.iterations,
@@ -49,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
         robot=load_servo_file(args.servo) if args.servo else ServoParams(),
         command_delay_s=args.command_delay_s,
         feedforward=not args.no_feedforward,
+        feedforward_filter_hz=args.feedforward_filter_hz,
     )
     t0 = time.perf_counter()
     if args.ros and args.emulator:
@@ -83,6 +94,8 @@ def _over_ros(args: argparse.Namespace, traj: Any, s: Any) -> Any:
     driver: dict[str, Any] = {"command_delay_s": args.command_delay_s}
     if s.feedforward:
         driver["feedforward"] = str(Path(args.model).resolve())
+    if s.feedforward_filter_hz:
+        driver["feedforward_filter_hz"] = s.feedforward_filter_hz
     # the inverse the update takes: as the driver shapes in that mode, at its servo rate
     how = stream_shaping(s.model, 1.0 / offline.DRIVER_RATE_HZ, args.command_delay_s, link=bool(args.emulator))
     runs = experiment.learning_runs(

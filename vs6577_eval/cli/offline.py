@@ -54,11 +54,11 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("--feedforward-filter smooths the reference the feedforward inverts: it needs --feedforward")
     if args.feedforward:
         ff = servo if args.feedforward == "own" else load_servo_file(args.feedforward)
-    correction = None
+    correction, cutoff = None, args.feedforward_filter_hz
     if args.correction:
         from ..learn import load_correction
 
-        correction, learned_on = load_correction(args.correction, traj)
+        correction, learned_on, cutoff = load_correction(args.correction, traj)
         if args.feedforward:
             raise ValueError("--correction brings the shaping it was learned with; leave --feedforward out")
         ff = learned_on
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         command_delay_s=args.command_delay_s,
         estimate_lags=not args.no_lag,
         feedforward=ff,
-        feedforward_filter_hz=args.feedforward_filter_hz,
+        feedforward_filter_hz=cutoff,
         correction=correction,
     )
     print(report.table(res.report))  # with where the commands saturated, if they did

@@ -156,10 +156,6 @@ def _children(pid: int) -> list[int]:
             ["--feedforward-filter", "20"],
             "--feedforward-filter smooths the reference the feedforward inverts: it needs",
         ),
-        (
-            ["--feedforward", "own", "--feedforward-filter", "20", "--correction", "c.npz"],
-            "a correction is learned on shaping without the filter: leave --feedforward-filter out",
-        ),
     ],
 )
 def test_a_node_setting_the_node_would_refuse_is_refused_before_anything_starts(args, fragment, tmp_path):
@@ -202,6 +198,7 @@ def test_a_string_parameter_keeps_a_hash_and_a_quote_on_the_ros_command_line():
         (["analyze", "A", "A"], "A is given twice"),
         (["offline", "--correction", "README.md"], "README.md is not a correction (the .npz `vs6577 learn` writes"),
         (["offline", "--feedforward-filter", "20"], "it needs --feedforward"),
+        (["learn", "--out", "x", "--no-feedforward", "--feedforward-filter", "20"], "leave out --no-feedforward"),
         (["emulator", "--tcp", "127.0.0.1:99999"], "the port must be a number 0 to 65535 (b-CAP's is 5007), got '99"),
         (["emulator", "--udp", "localhost:x"], "--udp 'localhost:x': the port must be a number 0 to 65535"),
         (["probe", "udp://127.0.0.1:65536"], "the port must be a number 1 to 65535 (b-CAP's is 5007), got '65536'"),

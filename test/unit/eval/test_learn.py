@@ -253,3 +253,32 @@ def test_the_driver_places_a_correction_by_its_reference_sample_and_refuses_anot
         Correction.load(tmp_path / "other.npz")
     with pytest.raises(CorrectionError, match=r"cannot read the correction .*none\.npz: .*No such file"):
         Correction.load(tmp_path / "none.npz")
+
+
+def test_a_correction_learned_on_filtered_shaping_records_the_filter_and_is_applied_with_it(tmp_path):
+    # a path with corners, shaped through the reference's filter for a model of the robot's servo
+    from conftest import cornered_path_file
+
+    from vs6577_driver.correction import Correction
+
+    file = cornered_path_file(tmp_path)
+    traj = reference.load(file)
+    s = learn.LearnSettings(iterations=2, robot=load_servo_file(ROBOT), model=ServoParams(), feedforward_filter_hz=20.0)
+    r = learn.learn(traj, s)
+    replay = [h["replay"]["rmse_m"]["3d"] for h in r.history]
+    assert replay[2] < replay[1] < replay[0] / 5, replay
+    out = tmp_path / "out"
+    learn.save(out, traj, r, s)
+    c = Correction.load(out / "correction.npz")
+    assert c.feedforward_filter_hz == 20.0 and c.shaping() == "shaped commands, the reference filtered at 20 Hz"
+    # offline, the correction brings its shaping, filter and all: the learning's own best run again
+    again = run_cli(
+        "offline", "--path", file, "--servo", ROBOT, "--correction", out / "correction.npz", "--json", "--no-lag"
+    )
+    assert again.returncode == 0, again.stderr
+    phases = json.loads(again.stdout.strip().splitlines()[-1])
+    assert phases["replay"]["rmse_m"]["3d"] == pytest.approx(r.history[r.best]["replay"]["rmse_m"]["3d"], rel=1e-9)
+    # the driver would shape without it: refused before anything starts
+    bare = run_cli("experiment", "--path", file, "--feedforward", "own", "--correction", out / "correction.npz")
+    assert bare.returncode == 2, bare.stderr
+    assert "learned on shaped commands, the reference filtered at 20 Hz; give --feedforward-filter 20" in bare.stderr

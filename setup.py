@@ -58,7 +58,10 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/launch", glob("launch/*.py")),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
-        (f"share/{PACKAGE}/config/paths", glob("config/paths/*.yaml")),
+        (
+            f"share/{PACKAGE}/config/paths",
+            glob("config/paths/*.yaml") + glob("config/paths/*.txt"),
+        ),  # a tum segment's poses
         (f"share/{PACKAGE}/config/moveit", glob("config/moveit/*")),
         (f"share/{PACKAGE}/urdf", glob("urdf/*.xacro")),
         (f"share/{PACKAGE}/rviz", glob("rviz/*.rviz")),

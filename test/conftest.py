@@ -17,6 +17,8 @@ from vs6577_eval import reference
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
+# a path with corners: a circle's poses at 100 Hz, replayed piecewise linear (docs/feedforward.md)
+CIRCLE_POSES = REPO / "config" / "paths" / "circle_poses.yaml"
 # CI and developer machines have the project's shared/ folder beside the repository.
 SHARED_REFERENCE = REPO.parent / "shared" / "reference" / "fk_vectors.json"
 
@@ -38,34 +40,6 @@ def brief_path_file(directory: Path) -> Path:
         seg["duration_s"] = s
     file = directory / "brief.yaml"
     file.write_text(yaml.safe_dump(spec))
-    return file
-
-
-def cornered_path_file(directory: Path) -> Path:
-    """A path with corners: a 2 cm circle's poses sampled at 100 Hz in a TUM file, which the path
-    replays piecewise linear (its speed steps at every pose), between two smooth joint moves."""
-    import math
-
-    import vs6577_kinematics as kin
-
-    t = np.arange(0.0, 4.0 + 1e-9, 0.01)
-    phi = 2 * math.pi * (t / 4.0 - np.sin(2 * math.pi * t / 4.0) / (2 * math.pi))  # from rest to rest
-    r, (x, y, z) = 0.02, (0.35, 0.0, 0.60)
-    poses = np.tile(np.eye(4), (t.shape[0], 1, 1))
-    poses[:, :3, :3] = kin.rpy_to_matrix((0.0, math.pi, 0.0))
-    poses[:, :3, 3] = np.stack([x + r * np.cos(phi) - r, y + r * np.sin(phi), np.full_like(t, z)], axis=1)
-    np.savetxt(
-        directory / "circle_100hz.txt",
-        np.hstack([t[:, None], poses[:, :3, 3], kin.matrix_to_quaternion(poses)]),
-        header="t x y z qx qy qz qw",
-    )
-    file = directory / "cornered.yaml"
-    file.write_text(
-        "name: cornered\nsegments:\n"
-        f"  - {{name: approach, move_pose: {{xyz: [{x}, {y}, {z}], rpy_deg: [0, 180, 0]}}, duration_s: 3.0}}\n"
-        "  - {name: replay, tum: {file: circle_100hz.txt}}\n"
-        "  - {name: home, move_joint: start, duration_s: 3.0}\n"
-    )
     return file
 
 

@@ -52,8 +52,9 @@ def test_ament_index_and_share(installed):
     assert (share / "launch" / "experiment.launch.py").is_file()
     assert (share / "config" / "experiment.yaml").is_file() and (share / "config" / "vs6577_model.yaml").is_file()
     assert (share / "urdf" / "vs6577.urdf.xacro").is_file()
-    assert sorted(p.name for p in (share / "config" / "paths").glob("*.yaml")) == sorted(
-        p.name for p in (REPO / "config" / "paths").glob("*.yaml")
+    # the path files and the pose files their tum segments replay
+    assert sorted(p.name for p in (share / "config" / "paths").iterdir()) == sorted(
+        p.name for p in (REPO / "config" / "paths").iterdir()
     )
 
 

@@ -343,9 +343,10 @@ def test_feedforward_over_ros_tracks_the_circle_within_20_micrometres(tmp_path_f
 def test_a_path_with_corners_is_shaped_through_the_filter_over_ros_as_offline(tmp_path_factory):
     # poses at 100 Hz replayed piecewise linear: the driver smooths the reference it inverts, so
     # nothing saturates, and the figures are the offline pipeline's
-    from conftest import cornered_path_file
+    from conftest import CIRCLE_POSES
 
-    file = cornered_path_file(tmp_path_factory.mktemp("cornered"))
+    file = CIRCLE_POSES
+
     _, rep = _experiment(
         tmp_path_factory, path=str(file), one_process=True, feedforward="own", feedforward_filter_hz=20.0
     )
@@ -355,8 +356,8 @@ def test_a_path_with_corners_is_shaped_through_the_filter_over_ros_as_offline(tm
     off = offline.run(
         reference.load(file), command_delay_s=DELAY, feedforward=ServoParams(), feedforward_filter_hz=20.0
     ).report["phases"]
-    a, b = rep["phases"]["replay"]["rmse_m"]["3d"], off["replay"]["rmse_m"]["3d"]
-    print("replay RMSE 3d over ROS", a, "offline", b)
+    a, b = rep["phases"]["circle"]["rmse_m"]["3d"], off["circle"]["rmse_m"]["3d"]
+    print("circle RMSE 3d over ROS", a, "offline", b)
     assert a == pytest.approx(b, rel=0.05) and b < 0.005e-3
 
 

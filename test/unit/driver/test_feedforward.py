@@ -10,7 +10,7 @@ import re
 
 import numpy as np
 import pytest
-from conftest import cornered_path_file, run_cli
+from conftest import CIRCLE_POSES, run_cli
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -256,9 +256,9 @@ def test_the_filter_passes_half_the_power_at_its_cutoff_and_takes_a_cutoff_in_it
             gaussian_taps(bad, DT)
 
 
-def test_a_path_with_corners_saturates_unfiltered_and_is_followed_filtered(tmp_path):
+def test_a_path_with_corners_saturates_unfiltered_and_is_followed_filtered():
     # poses at 100 Hz replayed piecewise linear: the inverse makes an impulse of every corner
-    traj = reference.load(cornered_path_file(tmp_path))
+    traj = reference.load(CIRCLE_POSES)
     runs = {
         f: offline.run(
             traj, command_delay_s=0.03, estimate_lags=False, feedforward=ServoParams(), feedforward_filter_hz=f
@@ -266,8 +266,8 @@ def test_a_path_with_corners_saturates_unfiltered_and_is_followed_filtered(tmp_p
         for f in (0.0, 20.0)
     }
     none = offline.run(traj, command_delay_s=0.03, estimate_lags=False)
-    replay = {f: r.report["phases"]["replay"]["rmse_m"]["3d"] for f, r in runs.items()}
-    print("replay RMSE 3d (mm): unshaped", 1e3 * none.report["phases"]["replay"]["rmse_m"]["3d"], "shaped", replay)
-    assert runs[0.0].saturation.samples > 1000 and replay[0.0] > 0.05e-3
-    assert runs[20.0].saturation.samples == 0 and replay[20.0] < 0.005e-3
-    assert none.report["phases"]["replay"]["rmse_m"]["3d"] > 500 * replay[20.0]
+    circle = {f: r.report["phases"]["circle"]["rmse_m"]["3d"] for f, r in runs.items()}
+    print("circle RMSE 3d (m): unshaped", none.report["phases"]["circle"]["rmse_m"]["3d"], "shaped", circle)
+    assert runs[0.0].saturation.samples > 1000 and circle[0.0] > 0.05e-3
+    assert runs[20.0].saturation.samples == 0 and circle[20.0] < 0.005e-3
+    assert none.report["phases"]["circle"]["rmse_m"]["3d"] > 500 * circle[20.0]

@@ -257,16 +257,17 @@ def test_the_driver_places_a_correction_by_its_reference_sample_and_refuses_anot
 
 def test_a_correction_learned_on_filtered_shaping_records_the_filter_and_is_applied_with_it(tmp_path):
     # a path with corners, shaped through the reference's filter for a model of the robot's servo
-    from conftest import cornered_path_file
+    from conftest import CIRCLE_POSES
+
+    file = CIRCLE_POSES
 
     from vs6577_driver.correction import Correction
 
-    file = cornered_path_file(tmp_path)
     traj = reference.load(file)
     s = learn.LearnSettings(iterations=2, robot=load_servo_file(ROBOT), model=ServoParams(), feedforward_filter_hz=20.0)
     r = learn.learn(traj, s)
-    replay = [h["replay"]["rmse_m"]["3d"] for h in r.history]
-    assert replay[2] < replay[1] < replay[0] / 5, replay
+    runs = [circle(h) for h in r.history]
+    assert runs[2] < runs[1] < runs[0] / 5, runs
     out = tmp_path / "out"
     learn.save(out, traj, r, s)
     c = Correction.load(out / "correction.npz")
@@ -277,7 +278,7 @@ def test_a_correction_learned_on_filtered_shaping_records_the_filter_and_is_appl
     )
     assert again.returncode == 0, again.stderr
     phases = json.loads(again.stdout.strip().splitlines()[-1])
-    assert phases["replay"]["rmse_m"]["3d"] == pytest.approx(r.history[r.best]["replay"]["rmse_m"]["3d"], rel=1e-9)
+    assert circle(phases) == pytest.approx(circle(r.history[r.best]), rel=1e-9)
     # the driver would shape without it: refused before anything starts
     bare = run_cli("experiment", "--path", file, "--feedforward", "own", "--correction", out / "correction.npz")
     assert bare.returncode == 2, bare.stderr

@@ -17,7 +17,7 @@ from vs6577_eval.paths import PathError, check, load_path, parse, sample
 
 REPO = Path(__file__).resolve().parents[3]
 PATHS = REPO / "config" / "paths"
-EXAMPLES = ("square", "figure_eight", "pick_and_place")
+EXAMPLES = ("square", "figure_eight", "pick_and_place", "circle_poses")
 DOWN = [0, 180, 0]
 
 

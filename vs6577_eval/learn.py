@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -22,6 +22,9 @@ from vs6577_driver.servo_params import ServoParams
 
 from . import offline
 from .paths.sample import Trajectory
+
+if TYPE_CHECKING:
+    from .bag.read import BagData
 
 NS = 1_000_000_000
 
@@ -140,12 +143,14 @@ def update(c: np.ndarray, e: np.ndarray, traj: Trajectory, how: Shaping, s: Lear
     return _q_filter(c + s.gain * inverse(traj.t, e, how), traj.rate_hz, s.q_cutoff_hz)
 
 
-def bag_joint_error(traj: Trajectory, bag_dir: Any) -> np.ndarray:
+def bag_joint_error(traj: Trajectory, bag_dir: Any, data: BagData | None = None) -> np.ndarray:
     """(N, 6) reference joints minus the joints a run's bag recorded, at the reference's samples
-    (t0 from its trajectory_windows): what a robot run's bag gives the learning as well."""
+    (t0 from its trajectory_windows): what a robot run's bag gives the learning as well. ``data``:
+    the bag as ``bag.read.load`` gave it already (poses not needed)."""
     from .bag.read import load
 
-    data = load(bag_dir, poses=False)
+    if data is None:
+        data = load(bag_dir, poses=False)
     if data.joints is None or data.trajectory is None:
         raise ValueError(f"{bag_dir}: the bag has no joint_states or no trajectory_windows to learn from")
     if int(data.trajectory["samples"]) != len(traj):
@@ -185,11 +190,13 @@ def learn_over_ros(
             file = out / f"correction_{k}.npz"
             write_correction(file, traj, c, s)
         rep, bag_dir = run(k, file)
-        if k == 0:
-            jitter = offline.cycle_scatter(load(bag_dir, poses=False))
+        data = None
+        if k == 0:  # its bag read once, for the floor and for the error
+            data = load(bag_dir, poses=False)
+            jitter = offline.cycle_scatter(data)
             scatter_us = float(np.std(jitter.offsets_ns)) / 1e3 if jitter is not None else None
             first[0] = (measurement_floor(traj, s.model, jitter), scatter_us)
-        return rep, lambda: bag_joint_error(traj, bag_dir)
+        return rep, lambda: bag_joint_error(traj, bag_dir, data)
 
     return _iterate(traj, s, how, one, lambda: first[0])
 

@@ -103,7 +103,12 @@ def markdown(report: dict[str, Any], title: str = "vs6577 tracking report") -> s
                 f"(p50 {late['p50_ms']} ms, "
                 f"p99 {late['p99_ms']} ms, max {late['max_ms']} ms after their stamps)",
             ]
-    sat = report.get("saturation") or ((run or {}).get("driver") or {}).get("saturation")
+    driver = (run or {}).get("driver") or {}
+    if driver.get("feedforward") or driver.get("correction"):  # how the commands were made
+        made = [f"shaped for {driver['feedforward']}" if driver.get("feedforward") else "not shaped"]
+        made += [f"corrected by {driver['correction']}"] if driver.get("correction") else []
+        out += ["", "Commands: " + "; ".join(made)]
+    sat = report.get("saturation") or driver.get("saturation")
     if sat and sat["saturated"]:
         out += ["", Saturation.from_dict(sat).message()]
     if "counts" in report:

@@ -347,9 +347,10 @@ def test_a_path_with_corners_is_shaped_through_the_filter_over_ros_as_offline(tm
 
     file = CIRCLE_POSES
 
-    _, rep = _experiment(
+    out, rep = _experiment(
         tmp_path_factory, path=str(file), one_process=True, feedforward="own", feedforward_filter_hz=20.0
     )
+    assert "Commands: shaped for own, reference filtered at 20 Hz" in (out / "report.md").read_text()
     assert rep["run"]["valid"], rep["run"]["reasons"]
     assert rep["run"]["driver"]["feedforward"] == "own, reference filtered at 20 Hz"
     assert rep["run"]["driver"]["saturation"]["saturated"] == 0 and rep["run"]["driver"]["refused"] == {}

@@ -234,6 +234,21 @@ def test_commands_the_driver_held_at_the_limits_during_the_run_are_counted_and_t
     assert run["driver"]["saturation"] == {"saturated": 7, "per_joint": [0, 7, 0, 0, 0, 0], "first": ""}
     line = report.markdown({"phases": {}, "run": run})
     assert "feedforward: 7 shaped or corrected commands saturated at the limits (joint_2 7)" in line
+    assert "Commands:" not in line  # nothing says how they were made: the driver did not say
+
+
+def test_the_report_says_how_the_commands_were_made():
+    run = assess(make())
+    for driver, said in (
+        ({"feedforward": "own, reference filtered at 20 Hz"}, "Commands: shaped for own, reference filtered at 20 Hz"),
+        (
+            {"feedforward": "m.yaml sha256:ab", "correction": "c.npz sha256:cd"},
+            "shaped for m.yaml sha256:ab; corrected by c.npz sha256:cd",
+        ),
+        ({"correction": "c.npz sha256:cd"}, "Commands: not shaped; corrected by c.npz sha256:cd"),
+    ):
+        md = report.markdown({"phases": {}, "run": dict(run, driver=dict(run["driver"], **driver))})
+        assert said in md, md
 
 
 def test_interrupted_and_partial_counts():

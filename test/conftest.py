@@ -47,16 +47,23 @@ def run_cli(*args: object) -> subprocess.CompletedProcess:
     """`vs6577 ARGS` in this process: cli.main, the installed command's own code, with its exit code,
     stdout and stderr, without an interpreter start and imports per call (~0.4 s each). An exception
     that main lets through fails the test, as its traceback would. test_cli and test_colcon run the
-    command as a process."""
+    command as a process. The thread's scheduling is as it was afterwards: `vs6577 emulator` raises
+    its process to SCHED_FIFO before it binds, and one that could not bind left this test worker at
+    that priority, above the real-time threads of the tests beside it."""
     from vs6577_eval import cli
 
     out, err = io.StringIO(), io.StringIO()
     argv = [str(a) for a in args]
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = cli.main(argv)
-        except SystemExit as exc:  # argparse's usage errors
-            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    policy = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = cli.main(argv)
+            except SystemExit as exc:  # argparse's usage errors
+                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    finally:
+        if (os.sched_getscheduler(0), os.sched_getparam(0)) != policy:
+            os.sched_setscheduler(0, *policy)
     return subprocess.CompletedProcess(["vs6577", *argv], code, out.getvalue(), err.getvalue())
 
 

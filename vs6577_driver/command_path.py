@@ -8,7 +8,9 @@ set-point of that moment and followed, in its own time under the speed scaling f
 decelerating to rest at the joints' acceleration limits. ``set_point_at(t)`` is the set-point due
 at t: the simulated servo loop asks for each of its cycles, the controller link for each 8 ms
 slave-mode step or for via-points ahead of time. Times only move forward: whatever is due by t is
-used up.
+used up. With a ``shaper`` (feedforward) a followed trajectory's set-points are shaped for the
+servo model, read ahead on the trajectory (``feedforward.PlanShaper``); its end is reached once the
+shaped set-point is its last point.
 
 Each trajectory belongs to an epoch (``next_epoch``); whatever ends it (a command, a newer
 trajectory, a stop, clear) starts a new one, so its owner (the action server) can tell that it
@@ -23,11 +25,15 @@ import bisect
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from vs6577_driver.joint_trajectory import NS, Plan, Prepared, TrajectoryError, join
 from vs6577_driver.speed_scaling import ScaledTime
 from vs6577_driver.stopping import stopping
 from vs6577_kinematics.model import RobotModel
+
+if TYPE_CHECKING:
+    from vs6577_driver.feedforward import PlanShaper
 
 
 @dataclass
@@ -81,6 +87,7 @@ class CommandPath:
         self.epoch = 0
         self.started = 0  # trajectories started
         self.time = ScaledTime()
+        self.shaper: PlanShaper | None = None  # shapes a followed trajectory's set-points (feedforward)
         self._limits = list(model.acceleration)
         self._plan_epoch = 0  # the epoch of the trajectory in self.follow or self.pending
         # epoch -> "" (ran to its end) or why it was not joined, for the newest ENDED_KEPT epochs
@@ -187,8 +194,11 @@ class CommandPath:
             with self.lock:
                 if self.follow is follow:
                     tau = self._advance(follow, t_ns)
-                    self.command = follow.sample(tau)
-                    if tau >= follow.end_ns:
+                    if self.shaper is None:
+                        self.command = follow.sample(tau)
+                    else:
+                        self.command = self.shaper.command(follow, tau, self.time.factor, t_ns)
+                    if tau >= follow.end_ns and self._at_last(follow):
                         self.follow = None  # the arm holds the last point
                         self._end("")
                         done = True
@@ -205,6 +215,16 @@ class CommandPath:
                     self.command = queue[k - 1][1]
                     del queue[:k]
 
+    def _at_last(self, follow: Plan) -> bool:
+        """The set-point is the trajectory's last point (a shaped one: to 1e-9 rad, and then exactly,
+        once the limits that held it let it get there); under self.lock."""
+        last = follow.sample(follow.end_ns)
+        if self.shaper is not None:
+            if max(abs(a - b) for a, b in zip(self.command, last)) > 1e-9:
+                return False
+            self.command = last
+        return True
+
     def _start(self, t_ns: int) -> None:
         """Join the checked trajectory to the set-point at t_ns (its start); under self.lock."""
         pending, self.pending = self.pending, None
@@ -214,7 +234,10 @@ class CommandPath:
         # the old trajectory's velocity in its own time: the new one runs at the same factor
         here = follow.sample(tau) if follow is not None else list(self.command)
         speed = follow.velocity(tau) if follow is not None else [0.0] * 6
-        self.command = here
+        if self.shaper is None:
+            self.command = here
+        elif follow is None:  # from rest at the set-point; joining a shaped one, the limiter goes on
+            self.shaper.start(t_ns, here)
         try:
             self.follow = join(pending.prep, here, speed, 0, self.model)
         except TrajectoryError as exc:
@@ -237,7 +260,7 @@ class CommandPath:
 
     def _drop(self, now_ns: int) -> None:
         """End a trajectory (followed or waiting) where the set-point is; under self.lock."""
-        if self.follow is not None:
+        if self.follow is not None and self.shaper is None:  # a shaped set-point is where it is
             self.command = self.follow.sample(self.time.tau_ns)
         self.follow = None
         self.pending = None

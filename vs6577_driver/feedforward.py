@@ -30,8 +30,9 @@ import numpy as np
 
 from vs6577_kinematics.model import VS6577, RobotModel
 
+from .joint_trajectory import Plan
 from .reference_filter import gaussian_taps
-from .saturation import STREAM_GAP_NS, Saturation, held, violation
+from .saturation import STREAM_GAP_NS, Saturation, Saturator, held, violation
 from .servo import loop_gains
 from .servo_params import ServoParams
 
@@ -226,6 +227,45 @@ class StreamShaper:
                 self._t[:m] = self._t[k : self.n]
                 self._q[:m] = self._q[k : self.n]
                 self.n, self.next = m, self.next - k
+
+
+class PlanShaper:
+    """``inverse`` of a followed trajectory (``command_path.CommandPath``): its whole future is
+    known, so each set-point is shaped from the trajectory itself, read in its own time under the
+    speed scaling factor, and held inside the limits (``Saturator``). ``how.advance_s`` is how far
+    ahead of the time it is asked for a set-point meets the loop, beyond the model's dead time:
+    in sim -dt (the cycle steps on the set-point of its own time, and reports what that step
+    reached), on a controller link 0 (identify's dead time holds the link and its buffer). Where
+    the trajectory starts, the motion its first advance holds cannot be led: the set-point steps
+    there, within the limits."""
+
+    def __init__(self, how: Shaping, model: RobotModel = VS6577) -> None:
+        self.how = how
+        self.saturator = Saturator(how.servo, model)
+        h = how.half_width
+        # each joint's reading times about a set-point, s: the filter's and the difference's
+        self._offsets = how.advances()[None, :] + (np.arange(-h - 1, h + 2) * how.dt)[:, None]
+        self._period_ns = round(how.dt * 1e9)
+
+    def start(self, t_ns: int, here: list[float]) -> None:
+        """A trajectory starts at t_ns from the set-point ``here``: the limiter steps from it. (Asked
+        a period or a slave-mode cycle apart, it then holds each set-point to the one before; asked
+        for via-points, further apart than a stream's gap, it starts again at each, and the link's
+        segments keep the limits.)"""
+        self.saturator.restart(t_ns - self._period_ns, here)
+
+    def command(self, plan: Plan, tau_ns: int, factor: float, t_ns: int) -> list[float]:
+        """The set-point at t_ns, where the trajectory's own time is tau_ns."""
+        how, h = self.how, self.how.half_width
+        y = plan.positions_at(tau_ns + factor * self._offsets * 1e9)
+        if h:
+            ym, y0, yp = (np.tensordot(how.taps, y[m : m + 2 * h + 1], axes=1) for m in (0, 1, 2))
+        else:
+            ym, y0, yp = y
+        kp, kd = how.gain_arrays
+        dt = how.dt
+        u = y0 + (kd * (y0 - ym) / dt + (yp - 2.0 * y0 + ym) / (dt * dt)) / kp
+        return self.saturator.push(t_ns, u.tolist())
 
 
 def inverse(

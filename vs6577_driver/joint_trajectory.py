@@ -307,6 +307,7 @@ class Plan:
         self._first = tuple(float(x) for x in first)
         self._last = tuple(float(x) for x in last)
         self._k = 0
+        self._arrays: tuple[np.ndarray, np.ndarray] | None = None  # knots and segments, for positions_at
 
     def _segment(self, t: float) -> int:
         k, times = self._k, self.times
@@ -338,6 +339,22 @@ class Plan:
         tau = t - self.times[k]
         _, v0, c2, c3 = self._seg[k]
         return [b + tau * (2 * c + 3 * tau * d) for b, c, d in zip(v0, c2, c3)]
+
+    def positions_at(self, t_ns: np.ndarray) -> np.ndarray:
+        """``sample`` of many times at once: t_ns (..., 6) ns, column j a time for joint j; the
+        positions there (..., 6). (Feedforward reads a trajectory at some 3-60 times a joint for
+        each set-point, which one sample call each would cost a cycle.)"""
+        if self._arrays is None:
+            self._arrays = np.asarray(self.times, dtype=float), np.asarray(self._seg, dtype=float)
+        knots, c = self._arrays  # c: (segments, 4, 6)
+        t = (np.asarray(t_ns, dtype=float) - self.start_ns) / NS
+        k = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, len(self._seg) - 1)
+        tau = t - knots[k]
+        j = np.broadcast_to(np.arange(6), t.shape)
+        out: np.ndarray = c[k, 0, j] + tau * (c[k, 1, j] + tau * (c[k, 2, j] + tau * c[k, 3, j]))
+        out = np.where(t <= 0.0, np.asarray(self._first)[j], out)
+        out = np.where(t >= self.times[-1], np.asarray(self._last)[j], out)
+        return out
 
     def acceleration(self, t_ns: int) -> list[float]:
         """The set-point's acceleration at t_ns (zero outside the trajectory)."""

@@ -95,10 +95,20 @@ class Saturator:
     def saturation(self) -> Saturation:
         return Saturation(self.samples, tuple(self.per_joint), self.first)
 
+    def restart(self, stamp_ns: int, q: list[float]) -> None:
+        """Start again from the set-point q, at rest, as at stamp_ns: the next ``push`` is a step from it."""
+        m = self.model
+        self._lim = StepLimiter([min(max(x, lo), hi) for x, lo, hi in zip(q, m.lower, m.upper)], m)
+        self._last_ns = self._t0_ns = stamp_ns
+
+    def continues(self, stamp_ns: int) -> bool:
+        """A command at stamp_ns continues the stream (else ``push`` starts again from it)."""
+        return self._lim is not None and 0 < stamp_ns - self._last_ns <= self.gap_ns
+
     def push(self, stamp_ns: int, u: list[float]) -> list[float]:
         """The command to queue at stamp_ns for the command u."""
         dt_ns = stamp_ns - self._last_ns
-        again = self._lim is None or not 0 < dt_ns <= self.gap_ns
+        again = not self.continues(stamp_ns)
         if again:
             self._t0_ns = stamp_ns
         self._last_ns = stamp_ns

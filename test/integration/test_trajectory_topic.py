@@ -134,3 +134,40 @@ def test_hostile_trajectories_are_refused_and_the_arm_holds(ros):
     probe.spin_for(1.5)  # three times the watchdog's 0.5 s
     assert "refused (watchdog)" not in procs.log("driver"), procs.log("driver")
     assert np.abs(np.array(states[-1].position) - W1).max() < 1e-6
+
+
+def test_with_feedforward_the_driver_shapes_a_trajectory_so_the_arm_follows_it_in_time(ros):
+    # the trajectory's whole future is known: each set-point is shaped for the servo's own model,
+    # so the arm is on the trajectory at each stamp, where unshaped it lags by tens of milliradians
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    from vs6577_common.nodes.qos import qos_profile
+    from vs6577_common.topics import NODES
+    from vs6577_driver.joint_trajectory import join, prepare
+    from vs6577_kinematics.model import VS6577
+
+    _, procs, probe = ros
+    procs.start("driver", NODES["driver"], start_enabled=True, feedforward="own", command_delay_s=0.03)
+    states = probe.collect(JointState, "joint_states")
+    pub = probe.node.create_publisher(JointTrajectory, "joint_trajectory", qos_profile("trajectory"))
+    probe.spin_until(lambda: pub.get_subscription_count() > 0 and len(states) > 10, 30, "the driver")
+    waypoints = [(1.0, W1), (2.0, W2)]
+    msg = _trajectory(waypoints)
+    start = probe.node.get_clock().now().nanoseconds + NS  # a second ahead: it starts at its stamp
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(start, NS)
+    pub.publish(msg)
+    stamp = lambda s: s.header.stamp.sec * NS + s.header.stamp.nanosec  # noqa: E731
+    probe.spin_until(lambda: stamp(states[-1]) > start + 3 * NS, 30, "the trajectory's end")
+    t = np.array([stamp(s) for s in states])
+    q = np.array([s.position for s in states])
+    first = int(t[t >= start][0])  # the servo cycle that started it
+    plan = join(
+        prepare(NAMES, [w[0] for w in waypoints], [w[1] for w in waypoints], None, VS6577), HOME, [0.0] * 6, 0, VS6577
+    )
+    moving = (t >= first + 0.2 * NS) & (t <= first + 2.5 * NS)  # the start's advance cannot be led
+    ref = np.array([plan.sample(int(x) - first) for x in t[moving]])
+    err = np.abs(q[moving] - ref).max()
+    print("largest joint error over the trajectory (rad):", err)
+    assert err < 1e-3, err
+    assert np.abs(q[-1] - W2).max() < 1e-6  # and it ends on its last point

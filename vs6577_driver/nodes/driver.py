@@ -77,14 +77,14 @@ from vs6577_common.topics import (
 from vs6577_driver import goal, speed_scaling
 from vs6577_driver.command_path import COMMAND_DELAY_MAX_S, CommandPath
 from vs6577_driver.correction import Applied, Correction, CorrectionError
-from vs6577_driver.feedforward import StreamShaper, stream_shaping
+from vs6577_driver.feedforward import PlanShaper, Shaping, StreamShaper, stream_shaping
 from vs6577_driver.joint_trajectory import MAX_POINTS, NS, TrajectoryError, prepare
 from vs6577_driver.nodes.follow_joint_trajectory import TrajectoryAction
 from vs6577_driver.nodes.serial_link import FIFO_PRIORITY_PUBLISH, LinkSettings, SerialLink, settings_error
 from vs6577_driver.planner import Planner
 from vs6577_driver.realtime import fifo
 from vs6577_driver.reference_filter import FILTER_HZ, FilterError, gaussian_taps
-from vs6577_driver.saturation import Saturator
+from vs6577_driver.saturation import Saturation, Saturator
 from vs6577_driver.servo import ServoModel
 from vs6577_driver.servo_params import RANGES, SERVO_KEYS, ServoConfigError, ServoParams, load_servo_file
 from vs6577_kinematics.model import JOINT_NAMES, RobotModel, finite
@@ -274,7 +274,8 @@ class Driver(VsNode):
         Param(
             "feedforward",
             "",
-            "shape streamed commands so a servo model follows them (vs6577_driver/feedforward.py): a servo YAML "
+            "shape streamed commands and followed trajectories so a servo model follows them "
+            "(vs6577_driver/feedforward.py): a servo YAML "
             "(in serial mode `vs6577 identify`'s of a run on that link), or own (sim: the simulated servo's "
             "parameters); '' = off. Needs command_delay_s > 0",
         ),
@@ -324,6 +325,7 @@ class Driver(VsNode):
         self.planner: Planner[_Arrived] = Planner(
             self._prepare_trajectory, lambda why: self.diag.error(f"trajectory planner error, nothing moves: {why}")
         )
+        self.path.shaper = self._plan_shaper()
         self._last_q = list(self.servo.measured())  # the last finite joint state published
         self._last_v = [0.0] * 6
         self._last_state_ns = 0
@@ -424,6 +426,15 @@ class Driver(VsNode):
             return StreamShaper(how), label
         # the servo cycles run at t0_ns + k period_ns (_tick): each command is shaped for its own
         return StreamShaper(how, first_cycle=lambda: self.t0_ns, command_delay_ns=delay_ns), label
+
+    def _plan_shaper(self) -> PlanShaper | None:
+        """Followed trajectories shaped for the streams' model, each set-point read at its own time
+        (None: feedforward off). In sim the cycle steps on its own set-point (advance -dt); on a
+        link identify's dead time holds the link (0)."""
+        if self.shaper is None:
+            return None
+        h = self.shaper.how
+        return PlanShaper(Shaping(h.servo, h.dt, -h.dt if self.cfg["mode"] == "sim" else 0.0, h.filter_hz))
 
     # -- commands -----------------------------------------------------------
     def _on_command(self, raw: bytes) -> None:
@@ -788,10 +799,22 @@ class Driver(VsNode):
             lateness=Lateness(s0, [(t - s0) // 1000 for t in stamps], [v // 1000 for v in late]),
             feedforward=self.feedforward,
             correction=self.correction.label if self.correction is not None else "",
-            saturation=self.saturator.saturation.as_dict(),
+            saturation=self._saturation().as_dict(),
         )
         self.status_pub.publish(String(data=status.to_json()))
         self.publish_robot_status()
+
+    def _saturation(self) -> Saturation:
+        """What was held at the limits: of streamed commands and of followed trajectories."""
+        own = self.saturator.saturation
+        if self.path.shaper is None:
+            return own
+        plan = self.path.shaper.saturator.saturation
+        return Saturation(
+            own.samples + plan.samples,
+            tuple(a + b for a, b in zip(own.per_joint, plan.per_joint)),
+            own.first or plan.first,
+        )
 
     def on_shutdown(self) -> None:
         self.planner.close()

@@ -271,3 +271,70 @@ def test_a_path_with_corners_saturates_unfiltered_and_is_followed_filtered():
     assert runs[0.0].saturation.samples > 1000 and circle[0.0] > 0.05e-3
     assert runs[20.0].saturation.samples == 0 and circle[20.0] < 0.005e-3
     assert none.report["phases"]["circle"]["rmse_m"]["3d"] > 500 * circle[20.0]
+
+
+@pytest.mark.parametrize("filter_hz", [0.0, 20.0])
+def test_a_followed_trajectory_is_shaped_so_the_servo_follows_it_and_ends_at_its_last_point(filter_hz):
+    # the driver's command path in sim: each cycle steps on the set-point of its own time
+    from vs6577_driver.command_path import CommandPath
+    from vs6577_driver.feedforward import PlanShaper
+    from vs6577_driver.joint_trajectory import NS, prepare
+    from vs6577_kinematics.model import JOINT_NAMES
+
+    w1, w2 = [0.3, 0.1, 1.4, 0.2, 0.3, 0.1], [0.5, -0.1, 1.6, 0.0, 0.5, -0.2]
+    prep = prepare(list(JOINT_NAMES), [1.0, 2.0], [w1, w2], None, VS6577)  # positions only, from HOME
+    period = round(DT * NS)
+    err, held = {}, 0
+    for shaped in (False, True):
+        servo = ServoParams(dead_time_s=0.01)
+        done: list[int] = []
+        path = CommandPath(HOME.tolist(), VS6577, on_done=lambda: done.append(1))  # noqa: B023
+        if shaped:
+            path.shaper = PlanShaper(Shaping(servo, DT, -DT, filter_hz))
+        path.install(prep, 500 * period, 2, path.next_epoch())
+        model = ServoModel(servo, DT, HOME.tolist())
+        e = []
+        for k in range(1, 4 * 1024):
+            model.step(path.set_point_at(k * period))
+            e.append(np.abs(np.array(model.measured()) - path.progress().q).max())
+        err[shaped] = np.array(e)[700:]  # from 0.2 s into the motion: the start's advance cannot be led
+        assert done == [1] and path.follow is None and path.set_point_at(4 * 1024 * period) == w2
+        if shaped:
+            held = path.shaper.saturator.saturation.samples
+    print("largest joint error (rad): unshaped", err[False].max(), "shaped", err[True].max(), "held", held)
+    assert err[False].max() > 0.03  # the servo's lag: tens of milliradians
+    assert err[True].max() < err[False].max() / (100 if filter_hz else 50)
+    # the monotone cubic's acceleration steps at its knots: the inverse steps there, which the limits hold
+    assert 0 < held < (50 if filter_hz else 100)
+
+
+def test_a_shaped_trajectory_preempted_or_stopped_moves_on_within_the_limits():
+    # the shaped set-point leads the trajectory; a new trajectory joins the trajectory's own state
+    # and a stop decelerates from it, so the shaped set-points change course there: the limiter
+    # holds every step within the servo's speed and acceleration, and nothing jumps
+    from vs6577_driver.command_path import CommandPath
+    from vs6577_driver.feedforward import PlanShaper
+    from vs6577_driver.joint_trajectory import NS, prepare
+    from vs6577_kinematics.model import JOINT_NAMES
+
+    w1, w2 = [0.3, 0.1, 1.4, 0.2, 0.3, 0.1], [0.5, -0.1, 1.6, 0.0, 0.5, -0.2]
+    servo = ServoParams()
+    period = round(DT * NS)
+    path = CommandPath(HOME.tolist(), VS6577)
+    path.shaper = PlanShaper(Shaping(servo, DT, -DT))
+    path.install(prepare(list(JOINT_NAMES), [1.0, 2.0], [w1, w2], None, VS6577), period, 2, path.next_epoch())
+    u = []
+    for k in range(1, 3 * 1024):
+        if k == 1024:  # mid-way: another trajectory, back home
+            path.install(
+                prepare(list(JOINT_NAMES), [1.5], [HOME.tolist()], None, VS6577), k * period, 1, path.next_epoch()
+            )
+        if k == 1800:  # and a stop on the way
+            assert path.stop(k * period)
+        u.append(path.set_point_at(k * period))
+    u = np.array(u)
+    v = np.diff(u, axis=0) / DT
+    a = np.diff(v, axis=0) / DT
+    assert np.all(np.abs(v) <= np.asarray(servo.velocity_limit) * (1 + 1e-9))
+    assert np.all(np.abs(a) <= np.asarray(servo.acceleration_limit) * (1 + 1e-9))
+    assert np.abs(v[-100:]).max() < 1e-9  # at rest after the stop

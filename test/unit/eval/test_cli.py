@@ -232,12 +232,17 @@ def test_a_command_delay_the_driver_would_refuse_is_refused(delay):
 def test_an_emulator_that_cannot_serve_where_it_is_told_says_so_and_exits_2():
     import socket
 
+    import os
+
+    before = os.sched_getscheduler(0)
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen(1)
         port = taken.getsockname()[1]
         proc = run_cli("emulator", "--tcp", f"127.0.0.1:{port}")
     assert proc.returncode == 2, proc.stderr
+    # it raised itself to real time before it tried (where allowed); run_cli leaves this worker as it was
+    assert os.sched_getscheduler(0) == before
     assert proc.stderr.startswith(f"vs6577 emulator: cannot serve on 127.0.0.1:{port}: ") and "in use" in proc.stderr
     assert "Traceback" not in proc.stderr
 

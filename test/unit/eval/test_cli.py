@@ -230,9 +230,8 @@ def test_a_command_delay_the_driver_would_refuse_is_refused(delay):
 
 
 def test_an_emulator_that_cannot_serve_where_it_is_told_says_so_and_exits_2():
-    import socket
-
     import os
+    import socket
 
     before = os.sched_getscheduler(0)
     with socket.socket() as taken:

@@ -434,7 +434,7 @@ class Driver(VsNode):
         if self.shaper is None:
             return None
         h = self.shaper.how
-        return PlanShaper(Shaping(h.servo, h.dt, -h.dt if self.cfg["mode"] == "sim" else 0.0, h.filter_hz))
+        return PlanShaper(Shaping(h.servo, h.dt, -h.dt if self.cfg["mode"] == "sim" else 0.0, h.filter_hz), self.model)
 
     # -- commands -----------------------------------------------------------
     def _on_command(self, raw: bytes) -> None:

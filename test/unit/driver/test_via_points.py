@@ -480,10 +480,13 @@ def test_a_segment_is_late_only_when_the_controller_took_it_late(delay_s, late_e
     assert not host.faults and not host.errors and ctrl.error == 0, (host.faults, host.errors)
     n_late, n_sent = (int(x) for x in host.values["via_points_late"].split(" of "))
     # the driver judges from its side what the controller did: its count is the controller's (the
-    # wave has no crawl, whose follower the emulator counts late and the driver sends as planned)
+    # wave has no crawl, whose follower the emulator counts late and the driver sends as planned).
+    # A motion the emulator started late because its own thread was held off (a loaded machine:
+    # the emulator says so) arrived in time, which is what the driver sees and a controller,
+    # running its cycle on time, would have done
     emu = ctrl.late_starts
     assert n_sent > 20 and (n_late > 0) == late, host.values
-    assert emu.started == n_sent and emu.late == n_late, (emu, host.values)
+    assert emu.started == n_sent and emu.arrived_late == n_late, (emu, host.values)
 
 
 def test_a_link_makes_its_process_hand_the_gil_over_within_gil_switch_s(controller_priority):

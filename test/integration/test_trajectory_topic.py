@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -171,3 +172,50 @@ def test_with_feedforward_the_driver_shapes_a_trajectory_so_the_arm_follows_it_i
     print("largest joint error over the trajectory (rad):", err)
     assert err < 1e-3, err
     assert np.abs(q[-1] - W2).max() < 1e-6  # and it ends on its last point
+
+
+def test_over_the_controller_link_a_shaped_trajectory_follows_from_the_step_that_starts_it(ros):
+    # the emulator in Ethernet slave mode; the model is identify's of a run on it: its dead time
+    # holds the link and the controller's buffer, so the set-point of each 8 ms step is shaped for
+    # that step's time. A trajectory starts at the first step at or after its stamp
+    from emulator_process import EmulatorProcess
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    from vs6577_common.nodes.qos import qos_profile
+    from vs6577_common.topics import NODES
+    from vs6577_driver.bcap import rc
+    from vs6577_driver.joint_trajectory import join, prepare
+    from vs6577_kinematics.model import VS6577
+
+    model = Path(__file__).resolve().parents[1] / "data" / "identified_emulator_link.yaml"
+    _, procs, probe = ros
+    waypoints = [(1.0, W1), (2.0, W2)]
+    plan = join(
+        prepare(NAMES, [w[0] for w in waypoints], [w[1] for w in waypoints], None, VS6577), HOME, [0.0] * 6, 0, VS6577
+    )
+    with EmulatorProcess() as emu:
+        procs.start("driver", NODES["driver"], mode="serial", port=f"socket://127.0.0.1:{emu.port}",
+                    start_enabled=True, command_delay_s=0.03, feedforward=str(model))  # fmt: skip
+        states = probe.collect(JointState, "joint_states")
+        pub = probe.node.create_publisher(JointTrajectory, "joint_trajectory", qos_profile("trajectory"))
+        probe.spin_until(lambda: pub.get_subscription_count() > 0 and len(states) > 10, 60, "the driver")
+        msg = _trajectory(waypoints)
+        start = probe.node.get_clock().now().nanoseconds + NS
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(start, NS)
+        pub.publish(msg)
+        stamp = lambda s: s.header.stamp.sec * NS + s.header.stamp.nanosec  # noqa: E731
+        probe.spin_until(lambda: stamp(states[-1]) > start + 3 * NS, 30, "the trajectory's end")
+        assert emu.state().error == 0
+    t = np.array([stamp(s) for s in states])
+    q = np.array([s.position for s in states])
+
+    def error(begin: int) -> float:
+        moving = (t >= begin + 0.2 * NS) & (t <= begin + 2.5 * NS)
+        return float(np.abs(q[moving] - np.array([plan.sample(int(x) - begin) for x in t[moving]])).max())
+
+    # where in the cycle after the stamp it started (to 0.25 ms): the error from there
+    err = min(error(start + k * 250_000) for k in range(rc.CYCLE_NS // 250_000 + 1))
+    print("largest joint error from the step that started it (rad):", err, "from the stamp:", error(start))
+    assert err < 1e-3, err  # unshaped: 0.04 rad, the servo's and the link's lag
+    assert np.abs(q[-1] - W2).max() < 1e-6

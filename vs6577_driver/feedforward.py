@@ -95,6 +95,26 @@ class Shaping:
         kp, kd = (np.array(g, dtype=float) for g in zip(*self.gains))
         return kp, kd
 
+    @cached_property
+    def offsets(self) -> np.ndarray:
+        """Where the inverse reads the reference about a command's own time (s, beyond its advance):
+        -h-1 .. h+1 periods, the filter's taps either side of the difference's three samples."""
+        h = self.half_width
+        out: np.ndarray = np.arange(-h - 1, h + 2) * self.dt
+        return out
+
+    def invert(self, y: np.ndarray) -> np.ndarray:
+        """The commands from the reference read at ``offsets`` (axis 0): the filter's taps at the
+        difference's three samples, then the discrete inverse of the servo loop."""
+        h, dt = self.half_width, self.dt
+        if h:
+            ym, y0, yp = (np.tensordot(self.taps, y[m : m + 2 * h + 1], axes=1) for m in (0, 1, 2))
+        else:
+            ym, y0, yp = y
+        kp, kd = self.gain_arrays
+        out: np.ndarray = y0 + (kd * (y0 - ym) / dt + (yp - 2.0 * y0 + ym) / (dt * dt)) / kp
+        return out
+
 
 def shape(
     t: np.ndarray, q: np.ndarray, how: Shaping, model: RobotModel = VS6577, extra: np.ndarray | None = None
@@ -242,9 +262,8 @@ class PlanShaper:
     def __init__(self, how: Shaping, model: RobotModel = VS6577) -> None:
         self.how = how
         self.saturator = Saturator(how.servo, model)
-        h = how.half_width
-        # each joint's reading times about a set-point, s: the filter's and the difference's
-        self._offsets = how.advances()[None, :] + (np.arange(-h - 1, h + 2) * how.dt)[:, None]
+        # each joint's reading times about a set-point, ns of the trajectory's time at factor 1
+        self._reach_ns = (how.advances()[None, :] + how.offsets[:, None]) * 1e9
         self._period_ns = round(how.dt * 1e9)
 
     def start(self, t_ns: int, here: list[float]) -> None:
@@ -256,15 +275,7 @@ class PlanShaper:
 
     def command(self, plan: Plan, tau_ns: int, factor: float, t_ns: int) -> list[float]:
         """The set-point at t_ns, where the trajectory's own time is tau_ns."""
-        how, h = self.how, self.how.half_width
-        y = plan.positions_at(tau_ns + factor * self._offsets * 1e9)
-        if h:
-            ym, y0, yp = (np.tensordot(how.taps, y[m : m + 2 * h + 1], axes=1) for m in (0, 1, 2))
-        else:
-            ym, y0, yp = y
-        kp, kd = how.gain_arrays
-        dt = how.dt
-        u = y0 + (kd * (y0 - ym) / dt + (yp - 2.0 * y0 + ym) / (dt * dt)) / kp
+        u = self.how.invert(plan.positions_at(tau_ns + factor * self._reach_ns))
         return self.saturator.push(t_ns, u.tolist())
 
 
@@ -273,18 +284,9 @@ def inverse(
 ) -> np.ndarray:
     """The commands ``shape`` gives, without its limit check: linear in q (so it takes an error as well
     as a reference); the driver checks each command it queues. ``rows``: only those samples'."""
-    dt = how.dt
     base = t[rows] + (0.0 if extra is None else extra[rows])
     at = base[:, None] + how.advances()[None, :]  # (n, 6): each joint's own advance
-    h = how.half_width
-    if h:  # the filtered reference at at - dt, at and at + dt: the taps over samples h + 1 either side
-        y = _interp_joints(at[None] + (np.arange(-h - 1, h + 2) * dt)[:, None, None], t, q)
-        ym, y0, yp = (np.tensordot(how.taps, y[m : m + 2 * h + 1], axes=1) for m in (0, 1, 2))
-    else:
-        y0, ym, yp = _interp_joints(np.array([at, at - dt, at + dt]), t, q)
-    kp, kd = how.gain_arrays
-    out: np.ndarray = y0 + (kd * (y0 - ym) / dt + (yp - 2.0 * y0 + ym) / (dt * dt)) / kp
-    return out
+    return how.invert(_interp_joints(at[None] + how.offsets[:, None, None], t, q))
 
 
 def _interp_joints(x: np.ndarray, t: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -83,7 +83,7 @@ from vs6577_driver.nodes.follow_joint_trajectory import TrajectoryAction
 from vs6577_driver.nodes.serial_link import FIFO_PRIORITY_PUBLISH, LinkSettings, SerialLink, settings_error
 from vs6577_driver.planner import Planner
 from vs6577_driver.realtime import fifo
-from vs6577_driver.reference_filter import FILTER_HZ, FilterError, gaussian_taps
+from vs6577_driver.reference_filter import FILTER_HZ, cutoff_error
 from vs6577_driver.saturation import Saturation, Saturator
 from vs6577_driver.servo import ServoModel
 from vs6577_driver.servo_params import RANGES, SERVO_KEYS, ServoConfigError, ServoParams, load_servo_file
@@ -400,11 +400,9 @@ class Driver(VsNode):
             raise ParameterError("feedforward_filter_hz smooths the reference feedforward inverts: set feedforward")
         if not c["feedforward"]:
             return None, ""
-        if f:
-            try:
-                gaussian_taps(f, 1.0 / c["rate_hz"])
-            except FilterError as exc:
-                raise ParameterError(f"feedforward_filter_hz: {exc}") from None
+        why = cutoff_error(f) if f else ""
+        if why:
+            raise ParameterError(f"feedforward_filter_hz: {why}")
         if c["command_delay_s"] <= 0.0:
             raise ParameterError(
                 "feedforward shapes commands on the command delay's schedule (it needs the reference's future): "

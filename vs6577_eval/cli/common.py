@@ -72,14 +72,14 @@ def feedforward_filter_arg(sp: argparse.ArgumentParser, where: str) -> None:
 
 
 def feedforward_filter(text: str) -> float:
-    """`--feedforward-filter` (Hz): 0 (off) or what ``reference_filter.gaussian_taps`` takes."""
-    from vs6577_driver.reference_filter import FILTER_HZ
+    """`--feedforward-filter` (Hz): 0 (off) or a cutoff ``reference_filter.cutoff_error`` takes."""
+    from vs6577_driver.reference_filter import FILTER_HZ, cutoff_error
 
     try:
         v = float(text)
     except ValueError:
         v = math.nan
-    if not (v == 0.0 or FILTER_HZ[0] <= v <= FILTER_HZ[1]):  # NaN too
+    if v != 0.0 and cutoff_error(v):  # NaN too
         raise argparse.ArgumentTypeError(
             f"takes a cutoff in [{FILTER_HZ[0]:g}, {FILTER_HZ[1]:g}] Hz, or 0 (off), got {text!r}"
         )

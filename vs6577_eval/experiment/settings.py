@@ -74,12 +74,9 @@ def _node_check(node: str, name: str, value: Any, given: dict[str, Any]) -> str 
     if name == "initial_joints" and not model.within_limits([float(v) for v in value]):
         return f"initial_joints {value} are outside the joint limits (rad)"
     if name == "feedforward_filter_hz" and value:
-        from vs6577_driver.reference_filter import FilterError, gaussian_taps
+        from vs6577_driver.reference_filter import cutoff_error
 
-        try:
-            gaussian_taps(float(value), 1e-3)
-        except FilterError as exc:
-            return str(exc)
+        return cutoff_error(float(value)) or None
     return None
 
 

@@ -307,7 +307,8 @@ class Plan:
         self._first = tuple(float(x) for x in first)
         self._last = tuple(float(x) for x in last)
         self._k = 0
-        self._arrays: tuple[np.ndarray, np.ndarray] | None = None  # knots and segments, for positions_at
+        # knots, segments, first and last point as arrays, once positions_at is asked
+        self._arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def _segment(self, t: float) -> int:
         k, times = self._k, self.times
@@ -345,15 +346,16 @@ class Plan:
         positions there (..., 6). (Feedforward reads a trajectory at some 3-60 times a joint for
         each set-point, which one sample call each would cost a cycle.)"""
         if self._arrays is None:
-            self._arrays = np.asarray(self.times, dtype=float), np.asarray(self._seg, dtype=float)
-        knots, c = self._arrays  # c: (segments, 4, 6)
+            arr = [np.asarray(x, dtype=float) for x in (self.times, self._seg, self._first, self._last)]
+            self._arrays = arr[0], arr[1], arr[2], arr[3]
+        knots, c, first, last = self._arrays  # c: (segments, 4, 6)
         t = (np.asarray(t_ns, dtype=float) - self.start_ns) / NS
         k = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, len(self._seg) - 1)
         tau = t - knots[k]
         j = np.broadcast_to(np.arange(6), t.shape)
         out: np.ndarray = c[k, 0, j] + tau * (c[k, 1, j] + tau * (c[k, 2, j] + tau * c[k, 3, j]))
-        out = np.where(t <= 0.0, np.asarray(self._first)[j], out)
-        out = np.where(t >= self.times[-1], np.asarray(self._last)[j], out)
+        out = np.where(t <= 0.0, first[j], out)
+        out = np.where(t >= knots[-1], last[j], out)
         return out
 
     def acceleration(self, t_ns: int) -> list[float]:

@@ -78,7 +78,7 @@ def learn(traj: Trajectory, s: LearnSettings) -> Learned:
     def run(k: int, c: np.ndarray) -> tuple[dict[str, Any], np.ndarray]:
         res = offline.run(traj, servo=s.robot, command_delay_s=s.command_delay_s, estimate_lags=False,
                           feedforward=s.model if s.feedforward else None, correction=c,
-                          feedforward_filter_hz=s.feedforward_filter_hz if s.feedforward else 0.0)  # fmt: skip
+                          feedforward_filter_hz=s.feedforward_filter_hz)  # fmt: skip
         return {"phases": res.report["phases"], "run": {"valid": True}}, joint_error(traj, res)
 
     floor = measurement_floor(traj, s.robot)

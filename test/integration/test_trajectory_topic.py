@@ -137,24 +137,23 @@ def test_hostile_trajectories_are_refused_and_the_arm_holds(ros):
     assert np.abs(np.array(states[-1].position) - W1).max() < 1e-6
 
 
-def test_with_feedforward_the_driver_shapes_a_trajectory_so_the_arm_follows_it_in_time(ros):
-    # the trajectory's whole future is known: each set-point is shaped for the servo's own model,
-    # so the arm is on the trajectory at each stamp, where unshaped it lags by tens of milliradians
+WAYPOINTS = [(1.0, W1), (2.0, W2)]
+
+
+def _stamped_run(probe, wait_s: float):
+    """WAYPOINTS sent to the driver stamped a second ahead, its joint_states until a second after
+    their end: (the trajectory as the driver joins it from HOME at rest, its stamp, stamps, joints)."""
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
 
     from vs6577_common.nodes.qos import qos_profile
-    from vs6577_common.topics import NODES
     from vs6577_driver.joint_trajectory import join, prepare
     from vs6577_kinematics.model import VS6577
 
-    _, procs, probe = ros
-    procs.start("driver", NODES["driver"], start_enabled=True, feedforward="own", command_delay_s=0.03)
     states = probe.collect(JointState, "joint_states")
     pub = probe.node.create_publisher(JointTrajectory, "joint_trajectory", qos_profile("trajectory"))
-    probe.spin_until(lambda: pub.get_subscription_count() > 0 and len(states) > 10, 30, "the driver")
-    waypoints = [(1.0, W1), (2.0, W2)]
-    msg = _trajectory(waypoints)
+    probe.spin_until(lambda: pub.get_subscription_count() > 0 and len(states) > 10, wait_s, "the driver")
+    msg = _trajectory(WAYPOINTS)
     start = probe.node.get_clock().now().nanoseconds + NS  # a second ahead: it starts at its stamp
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(start, NS)
     pub.publish(msg)
@@ -162,13 +161,26 @@ def test_with_feedforward_the_driver_shapes_a_trajectory_so_the_arm_follows_it_i
     probe.spin_until(lambda: stamp(states[-1]) > start + 3 * NS, 30, "the trajectory's end")
     t = np.array([stamp(s) for s in states])
     q = np.array([s.position for s in states])
-    first = int(t[t >= start][0])  # the servo cycle that started it
-    plan = join(
-        prepare(NAMES, [w[0] for w in waypoints], [w[1] for w in waypoints], None, VS6577), HOME, [0.0] * 6, 0, VS6577
-    )
-    moving = (t >= first + 0.2 * NS) & (t <= first + 2.5 * NS)  # the start's advance cannot be led
-    ref = np.array([plan.sample(int(x) - first) for x in t[moving]])
-    err = np.abs(q[moving] - ref).max()
+    times, points = [w[0] for w in WAYPOINTS], [w[1] for w in WAYPOINTS]
+    return join(prepare(NAMES, times, points, None, VS6577), HOME, [0.0] * 6, 0, VS6577), start, t, q
+
+
+def _largest_error(plan, begin: int, t: np.ndarray, q: np.ndarray) -> float:
+    """The largest joint error against the trajectory started at ``begin``, from 0.2 s into it (the
+    start's advance cannot be led) to 2.5 s."""
+    moving = (t >= begin + 0.2 * NS) & (t <= begin + 2.5 * NS)
+    return float(np.abs(q[moving] - np.array([plan.sample(int(x) - begin) for x in t[moving]])).max())
+
+
+def test_with_feedforward_the_driver_shapes_a_trajectory_so_the_arm_follows_it_in_time(ros):
+    # the trajectory's whole future is known: each set-point is shaped for the servo's own model,
+    # so the arm is on the trajectory at each stamp, where unshaped it lags by tens of milliradians
+    from vs6577_common.topics import NODES
+
+    _, procs, probe = ros
+    procs.start("driver", NODES["driver"], start_enabled=True, feedforward="own", command_delay_s=0.03)
+    plan, start, t, q = _stamped_run(probe, 30)
+    err = _largest_error(plan, int(t[t >= start][0]), t, q)  # from the servo cycle that started it
     print("largest joint error over the trajectory (rad):", err)
     assert err < 1e-3, err
     assert np.abs(q[-1] - W2).max() < 1e-6  # and it ends on its last point
@@ -179,43 +191,24 @@ def test_over_the_controller_link_a_shaped_trajectory_follows_from_the_step_that
     # holds the link and the controller's buffer, so the set-point of each 8 ms step is shaped for
     # that step's time. A trajectory starts at the first step at or after its stamp
     from emulator_process import EmulatorProcess
-    from sensor_msgs.msg import JointState
-    from trajectory_msgs.msg import JointTrajectory
 
-    from vs6577_common.nodes.qos import qos_profile
     from vs6577_common.topics import NODES
     from vs6577_driver.bcap import rc
-    from vs6577_driver.joint_trajectory import join, prepare
-    from vs6577_kinematics.model import VS6577
 
     model = Path(__file__).resolve().parents[1] / "data" / "identified_emulator_link.yaml"
     _, procs, probe = ros
-    waypoints = [(1.0, W1), (2.0, W2)]
-    plan = join(
-        prepare(NAMES, [w[0] for w in waypoints], [w[1] for w in waypoints], None, VS6577), HOME, [0.0] * 6, 0, VS6577
-    )
     with EmulatorProcess() as emu:
         procs.start("driver", NODES["driver"], mode="serial", port=f"socket://127.0.0.1:{emu.port}",
                     start_enabled=True, command_delay_s=0.03, feedforward=str(model))  # fmt: skip
-        states = probe.collect(JointState, "joint_states")
-        pub = probe.node.create_publisher(JointTrajectory, "joint_trajectory", qos_profile("trajectory"))
-        probe.spin_until(lambda: pub.get_subscription_count() > 0 and len(states) > 10, 60, "the driver")
-        msg = _trajectory(waypoints)
-        start = probe.node.get_clock().now().nanoseconds + NS
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(start, NS)
-        pub.publish(msg)
-        stamp = lambda s: s.header.stamp.sec * NS + s.header.stamp.nanosec  # noqa: E731
-        probe.spin_until(lambda: stamp(states[-1]) > start + 3 * NS, 30, "the trajectory's end")
+        plan, start, t, q = _stamped_run(probe, 60)
         assert emu.state().error == 0
-    t = np.array([stamp(s) for s in states])
-    q = np.array([s.position for s in states])
-
-    def error(begin: int) -> float:
-        moving = (t >= begin + 0.2 * NS) & (t <= begin + 2.5 * NS)
-        return float(np.abs(q[moving] - np.array([plan.sample(int(x) - begin) for x in t[moving]])).max())
-
     # where in the cycle after the stamp it started (to 0.25 ms): the error from there
-    err = min(error(start + k * 250_000) for k in range(rc.CYCLE_NS // 250_000 + 1))
-    print("largest joint error from the step that started it (rad):", err, "from the stamp:", error(start))
+    err = min(_largest_error(plan, start + k * 250_000, t, q) for k in range(rc.CYCLE_NS // 250_000 + 1))
+    print(
+        "largest joint error from the step that started it (rad):",
+        err,
+        "from the stamp:",
+        _largest_error(plan, start, t, q),
+    )
     assert err < 1e-3, err  # unshaped: 0.04 rad, the servo's and the link's lag
     assert np.abs(q[-1] - W2).max() < 1e-6
